@@ -1,0 +1,298 @@
+"""Participating media: density fields and their optical coefficients.
+
+A medium is a density field d(x) (dimensionless, >= 0) times RGB coefficients per unit
+density: sigma_s(x) = d(x) * sigma_s, sigma_a(x) = d(x) * sigma_a (1/m), with a
+Henyey-Greenstein phase function of asymmetry g.
+
+Blender's Principled Volume maps its inputs the same way (``from_principled``), so a
+scene read from Blender means the same to Cycles and to this project.
+
+Density fields:
+- ``BoxDensity``: constant density inside an axis-aligned box (a homogeneous medium).
+- ``SphereDensity``: a ball with an optional smooth falloff towards its surface.
+- ``VoxelGrid``: a dense grid sampled trilinearly, voxel centres at integer indices, with a
+  4x4 index-to-world transform. Sampling clamps to the edge exactly as OpenGL's
+  CLAMP_TO_EDGE + LINEAR filtering does, and every grid carries one voxel of zero padding,
+  so density falls to zero over one voxel beyond the data, as in OpenVDB and Cycles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError, SceneError
+
+
+# --------------------------------------------------------------------------- density fields
+
+
+@dataclass(frozen=True)
+class BoxDensity:
+    """Constant ``density`` inside the axis-aligned box [lo, hi] (metres)."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    density: float = 1.0
+
+    kind = "box"
+
+    def __post_init__(self):
+        lo, hi = np.asarray(self.lo, float), np.asarray(self.hi, float)
+        if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo):
+            raise SceneError(f"box bounds must satisfy lo < hi, got {lo} {hi}")
+        _check_scalar_density(self.density)
+        object.__setattr__(self, "lo", lo)
+        object.__setattr__(self, "hi", hi)
+
+    def bounds(self):
+        return self.lo, self.hi
+
+    @property
+    def max_density(self) -> float:
+        return float(self.density)
+
+    def sample(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, float)
+        inside = np.all((x >= self.lo) & (x <= self.hi), axis=-1)
+        return np.where(inside, self.density, 0.0)
+
+
+@dataclass(frozen=True)
+class SphereDensity:
+    """A ball of radius ``radius`` (m) at ``center``: density * (1 - (r/R)^2)^falloff.
+
+    falloff = 0 is a homogeneous ball; falloff = 2 is a smooth puff.
+    """
+
+    center: np.ndarray
+    radius: float
+    density: float = 1.0
+    falloff: float = 0.0
+
+    kind = "sphere"
+
+    def __post_init__(self):
+        c = np.asarray(self.center, float)
+        if c.shape != (3,) or not np.all(np.isfinite(c)) or not self.radius > 0:
+            raise SceneError("a density sphere needs a finite centre and a positive radius")
+        _check_scalar_density(self.density)
+        if self.falloff < 0:
+            raise SceneError("sphere falloff must be >= 0")
+        object.__setattr__(self, "center", c)
+
+    def bounds(self):
+        return self.center - self.radius, self.center + self.radius
+
+    @property
+    def max_density(self) -> float:
+        return float(self.density)
+
+    def sample(self, x: np.ndarray) -> np.ndarray:
+        q = np.sum((np.asarray(x, float) - self.center) ** 2, axis=-1) / self.radius**2
+        base = np.clip(1.0 - q, 0.0, 1.0)
+        shape = base**self.falloff if self.falloff > 0 else (q <= 1.0).astype(float)
+        return self.density * shape
+
+
+@dataclass(frozen=True)
+class DensityReport:
+    """What ``sanitize_density`` repaired."""
+
+    nonfinite: int = 0
+    negative: int = 0
+
+    def messages(self) -> list[str]:
+        out = []
+        if self.nonfinite:
+            out.append(f"{self.nonfinite} NaN or infinite voxels set to 0")
+        if self.negative:
+            out.append(f"{self.negative} negative voxels clamped to 0")
+        return out
+
+
+def sanitize_density(data: np.ndarray) -> tuple[np.ndarray, DensityReport]:
+    """Return a float32 copy with NaN/inf set to 0 and negatives clamped to 0."""
+    a = np.array(data, dtype=np.float32, copy=True)
+    bad = ~np.isfinite(a)
+    n_bad = int(bad.sum())
+    a[bad] = 0.0
+    neg = a < 0
+    n_neg = int(neg.sum())
+    a[neg] = 0.0
+    return a, DensityReport(n_bad, n_neg)
+
+
+@dataclass(frozen=True)
+class VoxelGrid:
+    """Dense density grid.
+
+    data: float32 array (nz, ny, nx), already padded (use ``from_array``), >= 0 and finite.
+    index_to_world: 4x4 affine matrix taking (i, j, k, 1) (x, y, z voxel indices into
+    ``data[k, j, i]``) to world metres.
+    """
+
+    data: np.ndarray = field(repr=False)
+    index_to_world: np.ndarray = field(repr=False)
+
+    kind = "grid"
+
+    def __post_init__(self):
+        d = np.ascontiguousarray(self.data, dtype=np.float32)
+        if d.ndim != 3 or min(d.shape) < 1:
+            raise SceneError(f"a voxel grid must be a non-empty 3D array, got shape {d.shape}")
+        if not np.all(np.isfinite(d)) or np.any(d < 0):
+            raise SceneError("voxel densities must be finite and >= 0 (use sanitize_density)")
+        m = np.asarray(self.index_to_world, float)
+        if m.shape != (4, 4) or abs(np.linalg.det(m[:3, :3])) < 1e-30:
+            raise SceneError("a voxel grid transform must be an invertible 4x4 matrix")
+        object.__setattr__(self, "data", d)
+        object.__setattr__(self, "index_to_world", m)
+        object.__setattr__(self, "_world_to_index", np.linalg.inv(m))
+        object.__setattr__(self, "_max", float(d.max()))
+
+    @classmethod
+    def from_array(cls, data_zyx, index_to_world=None, pad: bool = True) -> "VoxelGrid":
+        """Build from an unpadded (nz, ny, nx) array; adds one voxel of zeros around it
+        and shifts the transform so that original voxel (i, j, k) stays where it was."""
+        d = np.asarray(data_zyx, dtype=np.float32)
+        m = np.eye(4) if index_to_world is None else np.asarray(index_to_world, float)
+        if pad:
+            d = np.pad(d, 1)
+            shift = np.eye(4)
+            shift[:3, 3] = -1.0
+            m = m @ shift
+        return cls(d, m)
+
+    @property
+    def shape_xyz(self) -> tuple[int, int, int]:
+        nz, ny, nx = self.data.shape
+        return nx, ny, nz
+
+    @property
+    def world_to_index(self) -> np.ndarray:
+        return self._world_to_index
+
+    @property
+    def max_density(self) -> float:
+        return self._max
+
+    @property
+    def voxel_size(self) -> float:
+        """Smallest voxel edge length (metres)."""
+        return float(np.min(np.linalg.norm(self.index_to_world[:3, :3], axis=0)))
+
+    def bounds(self):
+        """World AABB of the grid's domain: index box [-0.5, n - 0.5] on each axis."""
+        n = np.array(self.shape_xyz, float)
+        corners = np.array(np.meshgrid(*[[-0.5, s - 0.5] for s in n], indexing="ij"))
+        corners = corners.reshape(3, -1).T
+        w = corners @ self.index_to_world[:3, :3].T + self.index_to_world[:3, 3]
+        return w.min(axis=0), w.max(axis=0)
+
+    def sample(self, x: np.ndarray) -> np.ndarray:
+        """Trilinear density at world points x (..., 3)."""
+        m = self._world_to_index
+        p = np.asarray(x, float) @ m[:3, :3].T + m[:3, 3]
+        return trilinear(self.data, p)
+
+
+def trilinear(data: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Trilinear interpolation of ``data[k, j, i]`` at index coordinates p (..., 3) = (i, j, k),
+    clamping indices to the edge (OpenGL CLAMP_TO_EDGE, LINEAR)."""
+    nz, ny, nx = data.shape
+    shape = p.shape[:-1]
+    p = p.reshape(-1, 3)
+    i0 = np.floor(p).astype(np.int64)
+    f = (p - i0).astype(np.float32)
+    hi = np.array([nx - 1, ny - 1, nz - 1])
+    a = np.clip(i0, 0, hi)
+    b = np.clip(i0 + 1, 0, hi)
+    flat = data.ravel()
+    sy, sz = nx, nx * ny
+    fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
+    out = np.zeros(len(p), np.float32)
+    for zi, wz in ((a[:, 2], 1 - fz), (b[:, 2], fz)):
+        for yi, wy in ((a[:, 1], 1 - fy), (b[:, 1], fy)):
+            row = zi * sz + yi * sy
+            out += wz * wy * ((1 - fx) * flat[row + a[:, 0]] + fx * flat[row + b[:, 0]])
+    return out.reshape(shape)
+
+
+def _check_scalar_density(v):
+    if not np.isfinite(v) or v < 0:
+        raise SceneError(f"density must be finite and >= 0, got {v}")
+
+
+DensityField = BoxDensity | SphereDensity | VoxelGrid
+
+
+# --------------------------------------------------------------------------- media
+
+
+def _rgb_coefficient(value, what: str) -> np.ndarray:
+    a = np.broadcast_to(np.asarray(value, dtype=np.float64), (3,)).copy()
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{what} must be finite, got {a.tolist()}")
+    if np.any(a < 0):
+        raise InputError(f"{what} must be >= 0 (1/m), got {a.tolist()}")
+    return a
+
+
+@dataclass(frozen=True)
+class Medium:
+    """A density field with RGB coefficients per unit density (1/m) and HG asymmetry g."""
+
+    density: DensityField
+    sigma_s: np.ndarray
+    sigma_a: np.ndarray
+    g: float = 0.0
+    name: str = "medium"
+
+    def __post_init__(self):
+        object.__setattr__(self, "sigma_s", _rgb_coefficient(self.sigma_s, "sigma_s"))
+        object.__setattr__(self, "sigma_a", _rgb_coefficient(self.sigma_a, "sigma_a"))
+        if not (-1.0 < float(self.g) < 1.0):
+            raise InputError(f"Henyey-Greenstein g must be in (-1, 1), got {self.g}")
+
+    @classmethod
+    def from_principled(cls, density, color=(1, 1, 1), density_scale=1.0,
+                        absorption_color=(0, 0, 0), anisotropy=0.0, name="medium"):
+        """Blender's Principled Volume: sigma_s = Color * Density,
+        sigma_a = (1 - Color) (1 - sqrt(AbsorptionColor)) * Density, as Cycles'
+        svm_node_principled_volume computes it."""
+        sigma_s, sigma_a = principled_coefficients(color, density_scale, absorption_color)
+        return cls(density, sigma_s, sigma_a, float(anisotropy), name)
+
+    @property
+    def sigma_t(self) -> np.ndarray:
+        return self.sigma_s + self.sigma_a
+
+    @property
+    def albedo(self) -> np.ndarray:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.sigma_t > 0, self.sigma_s / self.sigma_t, 0.0)
+
+    def bounds(self):
+        return self.density.bounds()
+
+    @property
+    def homogeneous(self) -> bool:
+        return isinstance(self.density, BoxDensity)
+
+    def extinction(self, x: np.ndarray) -> np.ndarray:
+        """sigma_t at world points x (..., 3) -> (..., 3) in 1/m."""
+        return self.density.sample(x)[..., None] * self.sigma_t
+
+
+def principled_coefficients(color, density, absorption_color=(0, 0, 0)):
+    """Principled Volume inputs -> (sigma_s, sigma_a) in 1/m per unit of the density field."""
+    color = np.clip(np.broadcast_to(np.asarray(color, float), (3,)), 0.0, None)
+    absorption_color = np.clip(np.broadcast_to(np.asarray(absorption_color, float), (3,)), 0.0, None)
+    d = float(density)
+    if not np.isfinite(d) or d < 0:
+        raise InputError(f"Principled Volume density must be finite and >= 0, got {density}")
+    sigma_s = color * d
+    sigma_a = np.maximum(1.0 - color, 0.0) * np.maximum(1.0 - np.sqrt(absorption_color), 0.0) * d
+    return sigma_s, sigma_a

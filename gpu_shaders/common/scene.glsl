@@ -1,0 +1,132 @@
+/* Scene queries shared by every shader family; each mirrors a function of core/.
+ * Needs: uniform block `scene` (SceneData), samplers grid0..grid3 and `triangles`. */
+#define INF 1.0e30
+
+/* core/camera.py Camera.pixel_to_direction: pixel coordinates with row 0 at the top. */
+void camera_ray(vec2 pixel_from_top, out vec3 o, out vec3 d)
+{
+  o = scene.cam_origin.xyz;
+  d = normalize(pixel_from_top.x * scene.pix_col0.xyz + pixel_from_top.y * scene.pix_col1.xyz +
+                scene.pix_col2.xyz);
+}
+
+/* The pixel this invocation shades, with row 0 at the top (GL's row 0 is the bottom). */
+vec2 invocation_pixel(ivec2 gid, vec2 offset)
+{
+  return vec2(float(gid.x) + offset.x, scene.resolution.y - float(gid.y) - 1.0 + offset.y);
+}
+
+/* core/geometry.py intersect_aabb: (t_enter, t_exit). */
+vec2 intersect_box(vec3 o, vec3 d, vec3 lo, vec3 hi)
+{
+  vec3 inv = 1.0 / d;
+  vec3 t0 = (lo - o) * inv;
+  vec3 t1 = (hi - o) * inv;
+  vec3 tmin = min(t0, t1);
+  vec3 tmax = max(t0, t1);
+  return vec2(max(max(tmin.x, tmin.y), tmin.z), min(min(tmax.x, tmax.y), tmax.z));
+}
+
+/* core/geometry.py intersect_triangles: nearest two-sided hit, INF on a miss. */
+float opaque_hit(vec3 o, vec3 d)
+{
+  float best = INF;
+  int n = int(scene.counts.z);
+  for (int k = 0; k < n; k++) {
+    vec3 a = texelFetch(triangles, ivec2(3 * k, 0), 0).xyz;
+    vec3 e1 = texelFetch(triangles, ivec2(3 * k + 1, 0), 0).xyz - a;
+    vec3 e2 = texelFetch(triangles, ivec2(3 * k + 2, 0), 0).xyz - a;
+    vec3 p = cross(d, e2);
+    float det = dot(p, e1);
+    if (abs(det) <= 1e-12) {
+      continue;
+    }
+    float inv = 1.0 / det;
+    vec3 s = o - a;
+    float u = dot(s, p) * inv;
+    vec3 q = cross(s, e1);
+    float v = dot(d, q) * inv;
+    float t = dot(q, e2) * inv;
+    if (u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t > 1e-7 && t < best) {
+      best = t;
+    }
+  }
+  return best;
+}
+
+/* core/scene.py Scene.medium_interval. */
+vec2 medium_interval(vec3 o, vec3 d, float t_far)
+{
+  vec2 t = intersect_box(o, d, scene.bounds_lo.xyz, scene.bounds_hi.xyz);
+  t.x = max(t.x, scene.resolution.z);
+  t.y = min(min(t.y, scene.resolution.w), t_far);
+  return t;
+}
+
+float sample_grid(int slot, vec3 index_coord, vec3 size)
+{
+  vec3 uvw = (index_coord + 0.5) / size; /* voxel centres at integer indices */
+  if (slot == 0) return texture(grid0, uvw).r;
+  if (slot == 1) return texture(grid1, uvw).r;
+  if (slot == 2) return texture(grid2, uvw).r;
+  return texture(grid3, uvw).r;
+}
+
+/* core/media.py: BoxDensity, SphereDensity, VoxelGrid .sample */
+float medium_density(int i, vec3 x)
+{
+  MediumData m = scene.media[i];
+  int kind = int(m.kind.x);
+  if (kind == KIND_BOX) {
+    return all(greaterThanEqual(x, m.lo.xyz)) && all(lessThanEqual(x, m.hi.xyz)) ? m.kind.z : 0.0;
+  }
+  if (kind == KIND_SPHERE) {
+    vec3 r = x - m.sphere.xyz;
+    float q = dot(r, r) / (m.sphere.w * m.sphere.w);
+    if (m.kind.w > 0.0) {
+      return m.kind.z * pow(clamp(1.0 - q, 0.0, 1.0), m.kind.w);
+    }
+    return q <= 1.0 ? m.kind.z : 0.0;
+  }
+  vec3 p = (m.world_to_index * vec4(x, 1.0)).xyz;
+  return sample_grid(i, p, m.grid_size.xyz);
+}
+
+/* core/scene.py Scene.extinction: total sigma_t (1/m). */
+vec3 extinction(vec3 x)
+{
+  vec3 s = vec3(0.0);
+  int n = int(scene.counts.x);
+  for (int i = 0; i < n; i++) {
+    s += medium_density(i, x) * (scene.media[i].sigma_s.rgb + scene.media[i].sigma_a.rgb);
+  }
+  return s;
+}
+
+/* core/lights.py .incident: irradiance at x before attenuation; to_light is unit. */
+vec3 light_incident(int i, vec3 x, out vec3 to_light, out float dist)
+{
+  LightData l = scene.lights[i];
+  int kind = int(l.kind.x);
+  if (kind == LIGHT_SUN) {
+    to_light = -l.direction.xyz;
+    dist = INF;
+    return l.radiance.rgb;
+  }
+  vec3 v = l.position.xyz - x;
+  dist = length(v);
+  float safe = max(dist, 1e-12);
+  to_light = v / safe;
+  float falloff = 1.0;
+  if (kind == LIGHT_SPOT) {
+    float t = dot(-to_light, l.direction.xyz) - l.kind.y;
+    if (l.kind.z > 0.0) {
+      float s = clamp(t / l.kind.z, 0.0, 1.0);
+      falloff = t > 0.0 ? s * s * (3.0 - 2.0 * s) : 0.0;
+    }
+    else {
+      falloff = t > 0.0 ? 1.0 : 0.0;
+    }
+  }
+  return l.radiance.rgb * (falloff / (safe * safe));
+}

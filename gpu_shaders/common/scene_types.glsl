@@ -1,0 +1,42 @@
+/* Scene uniform block, mirrored by gpu_shaders/scene_block.py (vec4s and mat4s only, std140).
+ * Units: metres, 1/m, W/sr (point and spot intensity), W/m^2 (sun irradiance). */
+#define MAX_MEDIA 4
+#define MAX_LIGHTS 8
+#define KIND_BOX 0
+#define KIND_SPHERE 1
+#define KIND_GRID 2
+#define LIGHT_SUN 0
+#define LIGHT_POINT 1
+#define LIGHT_SPOT 2
+
+struct MediumData {
+  vec4 kind;     /* x: KIND_*, y: HG g, z: density value (box, sphere), w: sphere falloff */
+  vec4 sigma_s;  /* rgb, 1/m per unit density */
+  vec4 sigma_a;
+  vec4 lo;       /* world bounds */
+  vec4 hi;
+  vec4 sphere;   /* centre xyz, radius w */
+  mat4 world_to_index;
+  vec4 grid_size; /* nx, ny, nz (padded) */
+};
+
+struct LightData {
+  vec4 kind;      /* x: LIGHT_*, y: cos(spot half angle), z: blend band (1 - cos) * blend */
+  vec4 position;
+  vec4 direction; /* sun and spot: direction light travels */
+  vec4 radiance;  /* sun: irradiance W/m^2; point, spot: intensity W/sr */
+};
+
+struct SceneData {
+  vec4 cam_origin;
+  vec4 pix_col0;   /* columns of the pixel-to-direction matrix (core/camera.py) */
+  vec4 pix_col1;
+  vec4 pix_col2;
+  vec4 resolution; /* width, height, clip_start, clip_end */
+  vec4 background;
+  vec4 counts;     /* media, lights, triangles */
+  vec4 bounds_lo;  /* union of the media boxes */
+  vec4 bounds_hi;
+  MediumData media[MAX_MEDIA];
+  LightData lights[MAX_LIGHTS];
+};
