@@ -1,0 +1,95 @@
+"""Run a method on a scene: choose the device, fall back honestly, guard the output.
+
+This is the one entry the operators, the CLI and the benchmark call. It imports Blender's
+gpu module only through gpu_shaders/, and only when the GPU path is taken.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+
+import numpy as np
+
+from ..core import methods
+from ..core.errors import InputError, MethodRangeError
+from ..core.methods import RenderResult
+
+DEVICES = ("auto", "gpu", "cpu")
+
+
+def gpu_status():
+    from ..gpu_shaders import runtime
+
+    return runtime.ensure_context()
+
+
+def _gpu_render(spec, scene, params):
+    from ..gpu_shaders import runtime
+
+    family = importlib.import_module(f"{__package__.rsplit('.', 1)[0]}.gpu_shaders.{spec.gpu_family}")
+    before = runtime.compiled_shader_count()
+    t = time.perf_counter()
+    image = family.render(scene, params)
+    seconds = time.perf_counter() - t
+    compiled = runtime.compiled_shader_count() - before
+    return np.ascontiguousarray(image, np.float32), seconds, compiled
+
+
+def guard_image(image: np.ndarray, warnings: list[str]) -> np.ndarray:
+    """Every written pixel is finite and non-negative; say how many were not."""
+    bad = ~np.isfinite(image)
+    neg = image < 0
+    if bad.any() or neg.any():
+        warnings.append(f"output guard: {int(bad.sum())} non-finite and {int(neg.sum())} negative values set to 0")
+        image = np.where(bad | neg, 0.0, image).astype(np.float32)
+    return image
+
+
+def render(scene, method: str, device: str = "auto", params: dict | None = None,
+           progress=None, _fallback_from: str | None = None) -> RenderResult:
+    """Render ``scene`` with ``method`` on ``device`` ('auto', 'gpu' or 'cpu')."""
+    if device not in DEVICES:
+        raise InputError(f"unknown device '{device}'; use one of {', '.join(DEVICES)}")
+    spec = methods.get(method)
+    p = spec.params(params)
+    scene.validate(need_lights=spec.needs_lights)
+    warnings: list[str] = []
+    try:
+        if spec.check is not None:
+            warnings += list(spec.check(scene, p))
+    except MethodRangeError as exc:
+        if spec.fallback is None:
+            raise
+        fb = methods.get(spec.fallback)
+        shared = {k: v for k, v in (params or {}).items() if k in fb.defaults}
+        result = render(scene, spec.fallback, device, shared, progress, _fallback_from=method)
+        result.warnings.insert(0, f"{method} is outside its valid range ({exc}); rendered with {spec.fallback} instead")
+        return result
+
+    used = "cpu"
+    info: dict = {}
+    image = None
+    if device in ("auto", "gpu") and spec.gpu_family:
+        status = gpu_status()
+        if status.available:
+            try:
+                image, seconds, compiled = _gpu_render(spec, scene, p)
+                used = "gpu"
+                if compiled:
+                    info["shaders_compiled"] = compiled
+            except InputError as exc:
+                warnings.append(f"GPU path refused the scene ({exc}); used the numpy core")
+        else:
+            warnings.append(f"{status.describe()}; used the numpy core")
+    elif device == "gpu":
+        warnings.append(f"{method} has no GPU implementation; used the numpy core")
+    if image is None:
+        t = time.perf_counter()
+        image, info_cpu = methods.run_numpy(spec, scene, p, progress)
+        seconds = time.perf_counter() - t
+        info.update(info_cpu)
+    image = guard_image(image, warnings)
+    if _fallback_from:
+        info["requested_method"] = _fallback_from
+    return RenderResult(image, method, used, seconds, p, warnings, info)
