@@ -43,6 +43,22 @@ class RenderResult:
 
 
 @dataclass(frozen=True)
+class StabilityCase:
+    """One point of a stability sweep.
+
+    label: what is varied, e.g. "steps=1" or "T_sv=20, gamma=170deg".
+    scene: the Scene to render (None for sky methods).
+    params: method parameters for this point.
+    inside_range: whether the method claims to be valid here (its check() should agree).
+    """
+
+    label: str
+    scene: Any
+    params: dict
+    inside_range: bool = True
+
+
+@dataclass(frozen=True)
 class MethodSpec:
     """One rendering method.
 
@@ -54,6 +70,9 @@ class MethodSpec:
     gpu_family: module name under gpu_shaders/ with ``render(scene, params)``, or None.
     reference: name of the method whose image is this method's ground truth.
     needs_lights: refuse a scene without lights.
+    kind: "image" (scene -> (H, W, 4) image) or "sky" (scene None, params -> equirect sky).
+    sweep: quality settings (param dicts, cheapest first) the benchmark runs.
+    stability: () -> list of StabilityCase, the points where the method is known to break.
     """
 
     name: str
@@ -65,6 +84,9 @@ class MethodSpec:
     reference: str | None = None
     fallback: str | None = None
     needs_lights: bool = False
+    kind: str = "image"
+    sweep: tuple = ()
+    stability: Callable[[], list] | None = None
 
     def params(self, overrides: dict | None = None) -> dict:
         """Defaults updated by the non-None overrides; unknown names are refused."""
@@ -74,8 +96,24 @@ class MethodSpec:
                 continue
             if k not in p:
                 raise InputError(f"method '{self.name}' has no parameter '{k}' (it has: {', '.join(p) or 'none'})")
-            p[k] = type(p[k])(v) if p[k] is not None else v
+            p[k] = _coerce(p[k], v, f"{self.name}.{k}")
         return p
+
+
+def _coerce(default, value, what: str):
+    """Cast a parameter (possibly a string from the command line) to its default's type."""
+    if default is None:
+        return value
+    if isinstance(default, bool):
+        if isinstance(value, str):
+            if value.lower() not in ("1", "0", "true", "false", "yes", "no", "on", "off"):
+                raise InputError(f"{what} takes true or false, got '{value}'")
+            return value.lower() in ("1", "true", "yes", "on")
+        return bool(value)
+    try:
+        return type(default)(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} takes a {type(default).__name__}, got '{value}'") from None
 
 
 # Method modules, in the order the UI lists them.
@@ -93,6 +131,11 @@ def _load() -> dict[str, MethodSpec]:
             spec = importlib.import_module(f"{__package__}.{mod}").METHOD
             _REGISTRY[spec.name] = spec
     return _REGISTRY
+
+
+def register(spec: MethodSpec) -> None:
+    """Add a method defined outside core/ (e.g. the Cycles referee in operators/)."""
+    _load()[spec.name] = spec
 
 
 def all_methods() -> dict[str, MethodSpec]:

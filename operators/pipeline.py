@@ -17,6 +17,19 @@ from ..core.methods import RenderResult
 
 DEVICES = ("auto", "gpu", "cpu")
 
+#: Methods that live on the Blender side (they need bpy); each module defines METHOD.
+BLENDER_METHOD_MODULES: list[str] = []
+
+_blender_methods_loaded = False
+
+
+def load_blender_methods() -> None:
+    global _blender_methods_loaded
+    if not _blender_methods_loaded:
+        for mod in BLENDER_METHOD_MODULES:
+            methods.register(importlib.import_module(f"{__package__}.{mod}").METHOD)
+        _blender_methods_loaded = True
+
 
 def gpu_status():
     from ..gpu_shaders import runtime
@@ -51,6 +64,7 @@ def render(scene, method: str, device: str = "auto", params: dict | None = None,
     """Render ``scene`` with ``method`` on ``device`` ('auto', 'gpu' or 'cpu')."""
     if device not in DEVICES:
         raise InputError(f"unknown device '{device}'; use one of {', '.join(DEVICES)}")
+    load_blender_methods()
     spec = methods.get(method)
     p = spec.params(params)
     scene.validate(need_lights=spec.needs_lights)

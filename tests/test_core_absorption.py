@@ -1,0 +1,75 @@
+"""absorption in numpy against closed forms, and the GPU path against numpy."""
+
+import numpy as np
+import pytest
+
+from participating_media.core import builtin_scenes, methods
+from participating_media.core.camera import Camera
+from participating_media.core.media import BoxDensity, Medium
+from participating_media.core.scene import Scene
+
+
+def rel_rmse(a, b, mask):
+    return float(np.sqrt(np.mean((a[mask] - b[mask]) ** 2)) / np.sqrt(np.mean(b[mask] ** 2)))
+
+
+def slab_scene(sigma_t=(0.5, 1.0, 2.0), depth=1.5):
+    med = Medium(BoxDensity((-5, -5, 0), (5, 5, depth)), sigma_s=np.asarray(sigma_t) * 0.5,
+                 sigma_a=np.asarray(sigma_t) * 0.5)
+    cam = Camera.look_at((0, 0, 10), (0, 0, 0), np.radians(5), 8, 8, up=(0, 1, 0))
+    return Scene(cam, (), (med,))
+
+
+def test_homogeneous_slab_matches_beer_lambert():
+    scene = slab_scene()
+    img, _ = methods.run_numpy(methods.get("absorption"), scene, {"steps": 16})
+    o, d = scene.camera.rays()
+    path = 1.5 / np.abs(d[..., 2])  # each ray crosses the slab obliquely
+    expected = 1.0 - np.exp(-path[..., None] * np.array([0.5, 1.0, 2.0]))
+    np.testing.assert_allclose(img[..., :3], expected, rtol=1e-5)
+    np.testing.assert_allclose(img[..., 3], 1 - np.exp(-path[..., None] * [0.5, 1.0, 2.0]).mean(-1), rtol=1e-5)
+
+
+def test_reference_converges_and_reports_its_error():
+    scene = builtin_scenes.build("smoke", 24, 24)
+    ref, info = methods.run_numpy(methods.get("absorption_reference"), scene, methods.get("absorption_reference").params())
+    coarse, _ = methods.run_numpy(methods.get("absorption"), scene, {"steps": 8})
+    fine, _ = methods.run_numpy(methods.get("absorption"), scene, {"steps": 256})
+    err = [np.abs(x - ref).max() for x in (coarse, fine)]
+    assert err[1] < err[0]
+    assert err[1] < 2e-3
+    assert 0 < info["error_estimate"] < 1e-4
+
+
+def test_gpu_matches_numpy_on_every_builtin_scene(gpu):
+    from participating_media.operators import pipeline
+
+    for name in builtin_scenes.BUILTIN:
+        scene = builtin_scenes.build(name, 64, 48)
+        cpu = pipeline.render(scene, "absorption", "cpu")
+        gpu_result = pipeline.render(scene, "absorption", "gpu")
+        assert gpu_result.device == "gpu" and cpu.device == "cpu"
+        mask = cpu.image[..., 3] > 1e-4
+        assert mask.sum() > 100, name
+        assert rel_rmse(gpu_result.image, cpu.image, mask) < 1e-3, name
+
+
+def test_cpu_fallback_says_why(monkeypatch):
+    from participating_media.gpu_shaders import runtime
+    from participating_media.operators import pipeline
+
+    monkeypatch.setattr(runtime, "_status", runtime.GPUStatus(False, reason="test: no GPU"))
+    result = pipeline.render(builtin_scenes.build("smoke", 16, 16), "absorption", "gpu")
+    assert result.device == "cpu"
+    assert any("test: no GPU" in w for w in result.warnings)
+
+
+def test_unknown_method_and_bad_params_are_refused():
+    from participating_media.core.errors import InputError
+
+    with pytest.raises(InputError, match="unknown method"):
+        methods.get("nope")
+    with pytest.raises(InputError, match="no parameter"):
+        methods.get("absorption").params({"bogus": 1})
+    with pytest.raises(InputError, match="takes a int"):
+        methods.get("absorption").params({"steps": "many"})
