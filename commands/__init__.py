@@ -9,7 +9,7 @@ import sys
 
 from ..core.errors import InputError
 
-COMMANDS = ["info", "render"]
+COMMANDS = ["info", "render", "demo"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,93 @@
+"""``cli.py demo``: the gallery of the built-in scenes (the project's main job).
+
+Renders every built-in scene with every image method that is valid for it (references
+and external renderers only when asked), writes scene-linear EXRs, PNG previews
+(display-referred: exposure-normalised, sRGB-encoded, for looking only) and a Markdown
+index with devices, timings and warnings.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..core import builtin_scenes, methods
+from ..core.errors import InputError, MethodRangeError
+
+
+def add_parser(sub):
+    p = sub.add_parser("demo", help="render the demo gallery of the built-in scenes")
+    p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    p.add_argument("--scenes", nargs="+", default=list(builtin_scenes.BUILTIN))
+    p.add_argument("--methods", nargs="+", help="methods to run (default: every image method but references)")
+    p.add_argument("--size", type=int, default=192, help="image width in pixels (height follows the scene)")
+    p.add_argument("--device", choices=["gpu", "cpu", "auto"], default="auto")
+    p.set_defaults(func=run)
+
+
+def preview_png(image: np.ndarray, path: Path) -> None:
+    """A display-referred PNG of a scene-linear image: scaled so the 99.5th percentile of
+    the radiance maps to 1, then sRGB-encoded."""
+    from ..operators.image_io import _oiio
+
+    rgb = np.nan_to_num(image[..., :3].astype(np.float64))
+    scale = np.percentile(rgb, 99.5)
+    rgb = np.clip(rgb / scale if scale > 0 else rgb, 0.0, 1.0)
+    srgb = np.where(rgb <= 0.0031308, 12.92 * rgb, 1.055 * rgb ** (1 / 2.4) - 0.055)
+    oiio = _oiio()
+    out = oiio.ImageOutput.create(str(path))
+    spec = oiio.ImageSpec(image.shape[1], image.shape[0], 3, oiio.UINT8)
+    out.open(str(path), spec)
+    out.write_image((srgb * 255 + 0.5).astype(np.uint8))
+    out.close()
+
+
+def default_methods() -> list[str]:
+    from ..operators import pipeline
+
+    pipeline.load_blender_methods()
+    refs = {s.reference for s in methods.all_methods().values() if s.reference}
+    return [n for n, s in methods.all_methods().items() if s.kind == "image" and n not in refs and n != "cycles"]
+
+
+def run(args) -> int:
+    from ..operators import pipeline
+    from ..operators.image_io import write_exr
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    names = args.methods or default_methods()
+    rows = []
+    for scene_name in args.scenes:
+        scene = builtin_scenes.build(scene_name, width=args.size)
+        for method in names:
+            try:
+                result = pipeline.render(scene, method, args.device)
+            except (MethodRangeError, InputError) as exc:
+                rows.append({"scene": scene_name, "method": method, "skipped": str(exc)})
+                print(f"{scene_name:10s} {method:18s} skipped: {exc}")
+                continue
+            stem = f"{scene_name}_{method}"
+            write_exr(out / f"{stem}.exr", result.image)
+            preview_png(result.image, out / f"{stem}.png")
+            row = {"scene": scene_name, **result.summary(), "exr": f"{stem}.exr", "png": f"{stem}.png"}
+            rows.append(row)
+            print(f"{scene_name:10s} {method:18s} {result.device:3s} {result.seconds:8.3f} s"
+                  + (f"  ({'; '.join(result.warnings)})" if result.warnings else ""))
+            sys.stdout.flush()
+    (out / "demo.json").write_text(json.dumps(rows, indent=1, default=float))
+    lines = ["# Participating Media demo gallery", "",
+             "Scene-linear EXRs beside this file; the PNGs are display previews (exposure-normalised, sRGB).", "",
+             "| scene | method | device | seconds | preview | notes |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        if "skipped" in r:
+            lines.append(f"| {r['scene']} | {r['method']} | - | - | - | skipped: {r['skipped']} |")
+        else:
+            lines.append(f"| {r['scene']} | {r['method']} | {r['device']} | {r['seconds']:.3f} | "
+                         f"![]({r['png']}) | {'; '.join(r['warnings'])} |")
+    (out / "index.md").write_text("\n".join(lines) + "\n")
+    print(f"gallery: {out / 'index.md'}")
+    return 0

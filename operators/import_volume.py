@@ -1,0 +1,112 @@
+"""Import an OpenVDB file as a Blender Volume object that Cycles and the project render.
+
+The file is read and checked first (operators/vdb_io.py): a file that is missing, not a
+VDB, has no float grid or an empty one is refused before anything in the scene changes.
+If the grid needed repair (NaN, negative voxels) or downsampling, the repaired grid is
+written to the cache folder and the Volume object points at that copy; the user's file is
+never modified.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import bpy
+import numpy as np
+from bpy_extras.io_utils import ImportHelper
+
+from ..core.errors import InputError
+from .vdb_io import DEFAULT_BUDGET_BYTES, read_vdb, write_vdb
+
+
+def cache_dir() -> Path:
+    """The project's one cache folder (outside the checkout)."""
+    base = os.environ.get("PM_CACHE") or os.path.join(os.environ.get("XDG_CACHE_HOME") or
+                                                      os.path.expanduser("~/.cache"), "participating-media")
+    path = Path(base)
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def volume_material(name: str, grid_name: str = "density", density_scale: float = 1.0,
+                    color=(0.5, 0.5, 0.5), anisotropy: float = 0.0, absorption_color=(0, 0, 0)):
+    """A Principled Volume whose Density is Attribute(grid) x scale. Cycles rendered the
+    node's own Density Attribute field black in 5.2; an Attribute node renders correctly."""
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    nodes.clear()
+    out = nodes.new("ShaderNodeOutputMaterial")
+    pv = nodes.new("ShaderNodeVolumePrincipled")
+    attr = nodes.new("ShaderNodeAttribute")
+    mul = nodes.new("ShaderNodeMath")
+    attr.attribute_name = grid_name
+    mul.operation = "MULTIPLY"
+    mul.inputs[1].default_value = density_scale
+    pv.inputs["Density Attribute"].default_value = ""
+    pv.inputs["Color"].default_value = (*color, 1.0)
+    pv.inputs["Absorption Color"].default_value = (*absorption_color, 1.0)
+    pv.inputs["Anisotropy"].default_value = anisotropy
+    links.new(attr.outputs["Fac"], mul.inputs[0])
+    links.new(mul.outputs["Value"], pv.inputs["Density"])
+    links.new(pv.outputs["Volume"], out.inputs["Volume"])
+    attr.location, mul.location, pv.location, out.location = (-600, 0), (-400, 0), (-200, 0), (100, 0)
+    return mat
+
+
+def import_vdb(context, filepath: str, grid_name: str = "density", density_scale: float = 1.0,
+               budget_bytes: int = DEFAULT_BUDGET_BYTES):
+    """Check the file, then create the Volume object. Returns (object, warnings)."""
+    loaded = read_vdb(filepath, grid_name, budget_bytes)  # raises InputError before any change
+    path = Path(filepath).resolve()
+    if loaded.warnings and any(k in w for w in loaded.warnings for k in ("set to 0", "clamped", "downsampled")):
+        # Blender would load the raw file: point it at the repaired grid instead.
+        repaired = cache_dir() / f"{path.stem}_{grid_name}_repaired.vdb"
+        g = loaded.grid
+        unpadded = g.data[1:-1, 1:-1, 1:-1]
+        shift = np.eye(4)
+        shift[:3, 3] = 1.0
+        write_vdb(repaired, unpadded, g.index_to_world @ shift, name=grid_name)
+        loaded.warnings.append(f"the Volume object reads a repaired copy: {repaired}")
+        path = repaired
+    vol = bpy.data.volumes.new(path.stem)
+    vol.filepath = str(path)
+    obj = bpy.data.objects.new(path.stem, vol)
+    obj.data.materials.append(volume_material(f"{path.stem} volume", grid_name, density_scale))
+    context.collection.objects.link(obj)
+    for other in context.view_layer.objects.selected:
+        other.select_set(False)
+    obj.select_set(True)
+    context.view_layer.objects.active = obj
+    return obj, loaded.warnings
+
+
+class PM_OT_import_vdb(bpy.types.Operator, ImportHelper):
+    """Import an OpenVDB file as a Volume object with a Principled Volume material"""
+
+    bl_idname = "participating_media.import_vdb"
+    bl_label = "Import OpenVDB"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filename_ext = ".vdb"
+    filter_glob: bpy.props.StringProperty(default="*.vdb", options={"HIDDEN"})
+    grid: bpy.props.StringProperty(name="Grid", default="density")
+    density_scale: bpy.props.FloatProperty(name="Density", default=1.0, min=0.0,
+                                           description="Principled Volume density (1/m per grid unit)")
+    budget_mib: bpy.props.FloatProperty(name="Memory Budget (MiB)", default=512, min=1)
+
+    def execute(self, context):
+        try:
+            obj, warnings = import_vdb(context, self.filepath, self.grid, self.density_scale,
+                                       int(self.budget_mib * 2**20))
+        except InputError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        for w in warnings:
+            self.report({"WARNING"}, w)
+        self.report({"INFO"}, f"imported '{obj.name}'")
+        return {"FINISHED"}
+
+
+CLASSES = (PM_OT_import_vdb,)

@@ -1,0 +1,94 @@
+"""The Render operator: the user's scene -> core scene model -> a method -> a float Image.
+
+Runs synchronously (gpu calls must stay on the main thread, and background scripts have no
+event loop). The result goes to a Blender Image named "PM <method>" (a user's image of that
+name is never overwritten) and, when a path is given, to a scene-linear EXR.
+"""
+
+from __future__ import annotations
+
+import bpy
+
+from ..core import methods
+from ..core.errors import InputError
+from . import pipeline
+from .image_io import to_blender_image, write_exr
+from .scene_from_blender import scene_from_blender
+
+_ENUM_CACHE: list = []  # Blender needs the enum item strings to stay referenced
+
+
+def image_method_items(self, context):
+    _ENUM_CACHE[:] = [(n, n, s.summary) for n, s in methods.all_methods().items() if s.kind == "image"]
+    return _ENUM_CACHE
+
+
+def method_params(spec, steps: int, light_steps: int) -> dict:
+    """The panel's generic quality knobs, for the methods that take them."""
+    params = {}
+    if "steps" in spec.defaults:
+        params["steps"] = steps
+    if "light_steps" in spec.defaults:
+        params["light_steps"] = light_steps
+    return params
+
+
+def render_context(context, method: str, device: str = "auto", steps: int = 128, light_steps: int = 16,
+                   width: int | None = None, height: int | None = None, only_selected: bool = False,
+                   filepath: str = "", budget_bytes: int = 512 * 2**20):
+    """Render the context's scene; returns (RenderResult, bpy Image). Raises InputError."""
+    pipeline.load_blender_methods()
+    spec = methods.get(method)
+    selected = list(context.selected_objects) if only_selected else None
+    if selected is not None and not any(o.type in ("VOLUME", "MESH") for o in selected):
+        selected = None  # nothing volumetric selected: use every volume of the scene
+    scene, warnings = scene_from_blender(context.scene, context.evaluated_depsgraph_get(), width, height,
+                                         budget_bytes, only_objects=selected)
+    result = pipeline.render(scene, method, device, method_params(spec, steps, light_steps))
+    result.warnings[:0] = warnings
+    image = to_blender_image(f"PM {method}", result.image)
+    if filepath:
+        write_exr(bpy.path.abspath(filepath), result.image)
+    return result, image
+
+
+class PM_OT_render(bpy.types.Operator):
+    """Render the scene's volumes with a participating-media method into a float image"""
+
+    bl_idname = "participating_media.render"
+    bl_label = "Render Volume"
+    bl_options = {"REGISTER"}
+
+    method: bpy.props.EnumProperty(name="Method", items=image_method_items)
+    device: bpy.props.EnumProperty(name="Device", items=[("auto", "Auto", ""), ("gpu", "GPU", ""), ("cpu", "CPU", "")])
+    steps: bpy.props.IntProperty(name="Steps", default=128, min=1)
+    light_steps: bpy.props.IntProperty(name="Light Steps", default=16, min=1)
+    width: bpy.props.IntProperty(name="Width", default=0, min=0, description="0: the scene's resolution")
+    height: bpy.props.IntProperty(name="Height", default=0, min=0)
+    only_selected: bpy.props.BoolProperty(name="Selected Volumes Only", default=False)
+    filepath: bpy.props.StringProperty(name="EXR", subtype="FILE_PATH", default="")
+
+    def execute(self, context):
+        settings = getattr(context.scene, "participating_media", None)
+        budget = int(settings.budget_mib * 2**20) if settings else 512 * 2**20
+        try:
+            result, image = render_context(context, self.method, self.device, self.steps, self.light_steps,
+                                           self.width or None, self.height or None, self.only_selected,
+                                           self.filepath, budget)
+        except InputError as exc:
+            self.report({"ERROR"}, str(exc))
+            if settings:
+                settings.last_report = f"error: {exc}"
+            return {"CANCELLED"}
+        for w in result.warnings:
+            self.report({"WARNING"}, w)
+        line = f"{result.method} on {result.device}: {result.seconds:.3f} s -> image '{image.name}'"
+        if "rel_rmse" in result.info:
+            line += f", {100 * result.info['rel_rmse']:.2f}% rel. RMSE vs {result.info.get('reference', 'reference')}"
+        self.report({"INFO"}, line)
+        if settings:
+            settings.last_report = "\n".join([line] + [f"warning: {w}" for w in result.warnings])
+        return {"FINISHED"}
+
+
+CLASSES = (PM_OT_render,)
