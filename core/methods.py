@@ -120,6 +120,8 @@ def _coerce(default, value, what: str):
 _MODULES = [
     "absorption",
     "absorption_reference",
+    "single_reference",
+    "sky_preetham",
 ]
 
 _REGISTRY: dict[str, MethodSpec] = {}

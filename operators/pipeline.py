@@ -67,7 +67,8 @@ def render(scene, method: str, device: str = "auto", params: dict | None = None,
     load_blender_methods()
     spec = methods.get(method)
     p = spec.params(params)
-    scene.validate(need_lights=spec.needs_lights)
+    if spec.kind != "sky":  # sky methods take no scene (scene is None)
+        scene.validate(need_lights=spec.needs_lights)
     warnings: list[str] = []
     try:
         if spec.check is not None:
