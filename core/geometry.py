@@ -75,7 +75,7 @@ def intersect_triangles(o: np.ndarray, d: np.ndarray, tris: np.ndarray, t_max=No
             q = np.cross(s, e1)
             v = np.sum(d * q, axis=-1) * inv
             t = (q @ e2) * inv
-        hit = (np.abs(det) > 1e-12) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-7) & (t < t_best)
+            hit = (np.abs(det) > 1e-12) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-7) & (t < t_best)
         t_best = np.where(hit, t, t_best)
         idx = np.where(hit, k, idx)
     if t_max is not None:

@@ -34,7 +34,8 @@ def volume_material(name: str, grid_name: str = "density", density_scale: float 
     """A Principled Volume whose Density is Attribute(grid) x scale. Cycles rendered the
     node's own Density Attribute field black in 5.2; an Attribute node renders correctly."""
     mat = bpy.data.materials.new(name)
-    mat.use_nodes = True
+    if mat.node_tree is None:  # Blender 5 materials always have one; older ones need use_nodes
+        mat.use_nodes = True
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     nodes.clear()
     out = nodes.new("ShaderNodeOutputMaterial")

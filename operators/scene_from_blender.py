@@ -79,7 +79,7 @@ def light_from_blender(obj, warnings: list[str]):
 
 def _principled_volume(material):
     """The Principled Volume node feeding the material output's Volume socket, or None."""
-    if material is None or not material.use_nodes:
+    if material is None or material.node_tree is None:
         return None
     out = next((n for n in material.node_tree.nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
     if out is None or not out.inputs["Volume"].is_linked:
@@ -126,7 +126,7 @@ def world_background(bl_scene) -> np.ndarray:
     world = bl_scene.world
     if world is None:
         return np.zeros(3)
-    if world.use_nodes:
+    if world.node_tree is not None:
         out = next((n for n in world.node_tree.nodes if n.type == "OUTPUT_WORLD" and n.is_active_output), None)
         if out is not None and out.inputs["Surface"].is_linked:
             bg = out.inputs["Surface"].links[0].from_node
@@ -205,7 +205,7 @@ def mesh_from_blender(obj, depsgraph) -> Mesh:
 def _surface_albedo(material) -> np.ndarray:
     if material is None:
         return np.full(3, 0.8)
-    if material.use_nodes:
+    if material.node_tree is not None:
         for node in material.node_tree.nodes:
             if node.type in ("BSDF_PRINCIPLED", "BSDF_DIFFUSE") and not node.inputs[0].is_linked:
                 return np.array(node.inputs[0].default_value[:3], float)
