@@ -73,3 +73,36 @@ def test_unknown_method_and_bad_params_are_refused():
         methods.get("absorption").params({"bogus": 1})
     with pytest.raises(InputError, match="takes a int"):
         methods.get("absorption").params({"steps": "many"})
+
+
+def test_grid_too_big_for_the_gpu_falls_back(gpu, monkeypatch):
+    from participating_media.gpu_shaders import runtime
+    from participating_media.operators import pipeline
+
+    monkeypatch.setattr(runtime, "MAX_TEXTURE_3D_VOXELS", 1000)
+    result = pipeline.render(builtin_scenes.build("smoke", 16, 16), "absorption", "gpu")
+    assert result.device == "cpu"
+    assert any("exceeds the GPU budget" in w for w in result.warnings)
+
+
+def test_probe_survives_a_crashing_gpu_init(monkeypatch):
+    import sys
+
+    from participating_media.gpu_shaders import runtime
+
+    crash = "import os, signal; os.kill(os.getpid(), signal.SIGSEGV)"
+    monkeypatch.setattr(runtime, "_status", None)
+    monkeypatch.setattr(runtime, "_probe_command", lambda: [sys.executable, "-c", crash])
+    status = runtime.probe()
+    assert not status.available and "signal 11" in status.reason
+    monkeypatch.setattr(runtime, "_status", None)  # let later tests probe for real
+
+
+def test_output_guard_counts_bad_pixels():
+    from participating_media.operators.pipeline import guard_image
+
+    warnings = []
+    img = np.array([[[1.0, np.nan, -0.5, np.inf]]], np.float32)
+    out = guard_image(img, warnings)
+    assert out.tolist() == [[[1.0, 0.0, 0.0, 0.0]]]
+    assert warnings == ["output guard: 2 non-finite and 1 negative values set to 0"]
