@@ -5,6 +5,16 @@ import importlib
 import bpy
 
 
+def _reference_of(method: str) -> str | None:
+    from ..core import methods
+
+    try:
+        reference = methods.get(method).reference
+    except Exception:
+        return None
+    return reference if reference in methods.all_methods() else None
+
+
 class PM_PT_main(bpy.types.Panel):
     bl_label = "Participating Media"
     bl_idname = "PM_PT_main"
@@ -33,6 +43,10 @@ class PM_PT_main(bpy.types.Panel):
         op.method, op.device, op.steps, op.light_steps = s.method, s.device, s.steps, s.light_steps
         op.width, op.height = (0, 0) if s.use_render_size else (s.width, s.height)
         op.only_selected, op.filepath = s.only_selected, s.output_path
+        reference = _reference_of(s.method)
+        if reference:
+            ref = box.operator("participating_media.render_long", text=f"Render Reference ({reference})")
+            ref.method, ref.width, ref.height = reference, s.width, s.height
         if s.last_report:
             col = layout.column(align=True)
             for line in s.last_report.splitlines():
