@@ -9,7 +9,7 @@ import sys
 
 from ..core.errors import InputError
 
-COMMANDS = ["info", "render", "demo"]
+COMMANDS = ["info", "render", "demo", "export"]
 
 
 def build_parser() -> argparse.ArgumentParser:

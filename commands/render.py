@@ -56,6 +56,8 @@ def add_parser(sub):
     p.add_argument("--device", choices=["gpu", "cpu", "auto"], default="auto")
     p.add_argument("--steps", type=int, help="samples between the medium's entry and exit per camera ray")
     p.add_argument("--light-steps", type=int, help="samples along each light ray")
+    p.add_argument("--spp", type=int, help="samples per pixel (method cycles)")
+    p.add_argument("--single", action="store_true", default=None, help="single scattering only (method cycles)")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="any other method parameter")
     p.add_argument("--json", action="store_true", help="print one JSON line describing the result")
     p.set_defaults(func=run)
@@ -69,6 +71,12 @@ def method_params(args, spec) -> dict:
             if flag not in spec.defaults:
                 raise InputError(f"method '{spec.name}' does not take --{flag.replace('_', '-')}")
             params[flag] = value
+    for flag in ("spp", "single"):  # Cycles' own flags
+        value = getattr(args, flag, None)
+        if value is not None:
+            if spec.name != "cycles":
+                raise InputError(f"--{flag} is for --method cycles, not '{spec.name}'")
+            params[flag] = value
     return params
 
 
@@ -76,6 +84,7 @@ def run(args) -> int:
     from ..operators import pipeline
     from ..operators.image_io import write_exr
 
+    pipeline.load_blender_methods()  # Blender-side methods such as cycles
     spec = methods.get(args.method)
     params = method_params(args, spec)
     scene, warnings = load_scene(args)

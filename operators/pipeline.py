@@ -18,7 +18,7 @@ from ..core.methods import RenderResult
 DEVICES = ("auto", "gpu", "cpu")
 
 #: Methods that live on the Blender side (they need bpy); each module defines METHOD.
-BLENDER_METHOD_MODULES: list[str] = []
+BLENDER_METHOD_MODULES: list[str] = ["cycles_reference"]
 
 _blender_methods_loaded = False
 

@@ -1,0 +1,124 @@
+"""``cycles``: Blender's Cycles as the outside referee.
+
+The scene model becomes a new Blender scene (``operators/scene_to_blender.py``), Cycles
+renders it on the CPU to a 32-bit scene-linear EXR (Standard view transform, Box filter of
+1 px, no denoising, no adaptive sampling, no clamping, a fixed seed), the EXR is read back
+(row 0 at the top) and everything the render created in ``bpy.data`` and on disk is
+removed again; the user's scenes are never touched.
+
+Image convention (the project's): RGB is the radiance *with* the background, alpha = 1 - T.
+Cycles renders with a transparent film, so its RGB excludes the background seen straight
+through the medium and its alpha is 1 - mean(T) of the camera path; the background is then
+added back as RGB += (1 - alpha) * background. That is exact where the transmittance is
+grey (every built-in medium) or the background is black (every built-in scene), and
+otherwise off by the spread of T across channels times the background.
+
+Parameters: spp (samples per pixel), single (one scattering event per path: volume
+bounces 0), seed, volume_bounces (for multiple scattering; the dense cloud needs about 128),
+diffuse_bounces (bounces off opaque meshes, 0: meshes are lit directly only), filter_width
+(the Box pixel filter's width in pixels: 1 averages each pixel uniformly, like the
+project's jittered methods; 0.01, Cycles' minimum, samples the pixel centre, like
+``single_reference`` and the other centre-sampled methods).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..core.errors import InputError, SceneError
+from ..core.methods import MethodSpec
+
+
+class BlackReferenceError(SceneError):
+    """A Cycles reference came out black where the model says the medium is lit."""
+
+
+def render_cycles(scene, spp: int = 64, single: bool = False, seed: int = 0,
+                  volume_bounces: int = 128, diffuse_bounces: int = 0, filter_width: float = 1.0,
+                  check_black: bool = True, progress=None) -> tuple[np.ndarray, dict]:
+    """Render ``scene`` with Cycles; returns ((H, W, 4) float32 image, info)."""
+    import bpy
+
+    from .image_io import read_exr
+    from .scene_to_blender import build_blender_scene, remove_blender_scene
+
+    if int(spp) < 1:
+        raise InputError(f"cycles needs spp >= 1, got {spp}")
+    if not 0.01 <= float(filter_width) <= 10.0:
+        raise InputError(f"cycles filter_width must be in [0.01, 10] pixels, got {filter_width}")
+    t_build = time.perf_counter()
+    built = build_blender_scene(scene, name="pm_cycles_render", cycles=dict(
+        spp=int(spp), seed=int(seed), single=bool(single), volume_bounces=int(volume_bounces),
+        diffuse_bounces=int(diffuse_bounces), filter_width=float(filter_width)))
+    try:
+        out = Path(built.temp_dir) / "render.exr"
+        built.scene.render.filepath = str(out)
+        t_render = time.perf_counter()
+        with _quiet():
+            bpy.ops.render.render(write_still=True, scene=built.scene.name)
+        seconds_render = time.perf_counter() - t_render
+        if not out.exists():
+            raise SceneError("Cycles wrote no image (render failed)")
+        img = read_exr(out)
+    finally:
+        remove_blender_scene(built)
+    if img.shape[2] == 3:
+        img = np.concatenate([img, np.ones(img.shape[:2] + (1,), np.float32)], axis=2)
+    img = img[..., :4].astype(np.float32)
+    bg = np.asarray(scene.background, np.float32)
+    img[..., :3] += (1.0 - img[..., 3:4]) * bg
+    if progress is not None:
+        progress(1.0)
+    if check_black:
+        assert_not_black(img, scene)
+    info = {"spp": int(spp), "single": bool(single), "render_seconds": round(seconds_render, 4),
+            "build_seconds": round(t_render - t_build, 4)}
+    return img, info
+
+
+def assert_not_black(img: np.ndarray, scene) -> None:
+    """Refuse a reference whose RGB is all zero while the scene has light."""
+    lit = bool(scene.lights) or float(np.max(scene.background)) > 0
+    if lit and not float(np.max(img[..., :3])) > 0:
+        raise BlackReferenceError("the Cycles reference image is black although the scene is lit "
+                                  "(a material or a unit conversion is wrong)")
+
+
+class _quiet:
+    """Silence Cycles' per-tile progress lines on stdout (file descriptor 1)."""
+
+    def __enter__(self):
+        import sys
+
+        sys.stdout.flush()
+        self.saved = os.dup(1)
+        self.null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(self.null, 1)
+
+    def __exit__(self, *exc):
+        import sys
+
+        sys.stdout.flush()
+        os.dup2(self.saved, 1)
+        os.close(self.saved)
+        os.close(self.null)
+
+
+def render(scene, params, progress=None):
+    return render_cycles(scene, spp=params["spp"], single=params["single"], seed=params["seed"],
+                         volume_bounces=params["volume_bounces"], diffuse_bounces=params["diffuse_bounces"],
+                         filter_width=params["filter_width"], progress=progress)
+
+
+METHOD = MethodSpec(
+    name="cycles",
+    summary="Blender Cycles on the CPU (outside referee): unbiased volumetric path tracing",
+    render=render,
+    defaults={"spp": 64, "single": False, "seed": 0, "volume_bounces": 128, "diffuse_bounces": 0,
+              "filter_width": 1.0},
+    sweep=tuple({"spp": s} for s in (4, 16, 64, 256)),
+)
