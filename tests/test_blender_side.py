@@ -149,3 +149,24 @@ def test_scene_without_volume_is_refused(blank):
     sc.camera = cam
     with pytest.raises(RuntimeError, match="no volume"):
         bpy.ops.participating_media.render(method="absorption", device="cpu", width=8, height=8)
+
+
+def test_imported_volume_renders_in_cycles(blank, tmp_path):
+    """The material wiring of Import OpenVDB (Attribute x scale into Density) is one Cycles
+    renders: the node's own Density Attribute field rendered black in 5.2."""
+    make_scene(tmp_path, blank)
+    sc = blank.scene
+    sc.render.engine = "CYCLES"
+    sc.cycles.device, sc.cycles.samples = "CPU", 4
+    sc.render.resolution_x, sc.render.resolution_y, sc.render.resolution_percentage = 24, 24, 100
+    bpy.data.objects["Cube"].hide_render = True
+    sc.world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.0
+    sc.render.image_settings.file_format = "OPEN_EXR"
+    sc.render.filepath = str(tmp_path / "cycles.exr")
+    bpy.ops.render.render(write_still=True)
+    from participating_media.operators.image_io import read_exr
+
+    img = read_exr(tmp_path / "cycles.exr")
+    assert img[..., :3].max() > 0.05, "the imported volume rendered black in Cycles"
+    centre, corner = img[10:14, 10:14, :3].mean(), img[:3, :3, :3].mean()
+    assert centre > 5 * corner

@@ -152,3 +152,26 @@ def test_builtin_scenes_are_deterministic_and_documented():
     with pytest.raises(InputError, match="unknown scene"):
         builtin_scenes.build("nope")
     assert builtin_scenes.build("smoke", 40).camera.height == 40
+
+
+def test_core_imports_without_blender():
+    """Every core module imports in a Python where bpy, gpu and openvdb cannot be imported."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    code = (
+        "import sys, pkgutil, importlib\n"
+        "for m in ('bpy', 'gpu', 'openvdb', 'mathutils'): sys.modules[m] = None\n"
+        f"sys.path.insert(0, {str(root)!r})\n"
+        "from cli import load_package; load_package()\n"
+        "import participating_media.core as core\n"
+        "names = [m.name for m in pkgutil.iter_modules(core.__path__)]\n"
+        "for n in names: importlib.import_module('participating_media.core.' + n)\n"
+        "from participating_media.core import methods; methods.all_methods()\n"
+        "print(len(names))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert int(proc.stdout.split()[-1]) >= 10
