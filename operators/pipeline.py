@@ -95,6 +95,8 @@ def render(scene, method: str, device: str = "auto", params: dict | None = None,
                     info["shaders_compiled"] = compiled
             except InputError as exc:
                 warnings.append(f"GPU path refused the scene ({exc}); used the numpy core")
+            except Exception as exc:  # a driver or shader failure must not cost the user the image
+                warnings.append(f"GPU path failed ({type(exc).__name__}: {exc}); used the numpy core")
         else:
             warnings.append(f"{status.describe()}; used the numpy core")
     elif device == "gpu":
