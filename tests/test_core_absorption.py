@@ -106,3 +106,16 @@ def test_output_guard_counts_bad_pixels():
     out = guard_image(img, warnings)
     assert out.tolist() == [[[1.0, 0.0, 0.0, 0.0]]]
     assert warnings == ["output guard: 2 non-finite and 1 negative values set to 0"]
+
+
+def test_gpu_failure_falls_back_with_the_reason(gpu, monkeypatch):
+    from participating_media.gpu_shaders import absorption as family
+    from participating_media.operators import pipeline
+
+    def broken(scene, params):
+        raise RuntimeError("shader compile failed")
+
+    monkeypatch.setattr(family, "render", broken)
+    result = pipeline.render(builtin_scenes.build("smoke", 8, 8), "absorption", "gpu")
+    assert result.device == "cpu" and np.isfinite(result.image).all()
+    assert any("RuntimeError: shader compile failed" in w for w in result.warnings)
