@@ -15,10 +15,10 @@ otherwise off by the spread of T across channels times the background.
 
 Parameters: spp (samples per pixel), single (one scattering event per path: volume
 bounces 0), seed, volume_bounces (for multiple scattering; the dense cloud needs about 128),
-diffuse_bounces (bounces off opaque meshes, 0: meshes are lit directly only), filter_width
-(the Box pixel filter's width in pixels: 1 averages each pixel uniformly, like the
-project's jittered methods; 0.01, Cycles' minimum, samples the pixel centre, like
-``single_reference`` and the other centre-sampled methods).
+diffuse_bounces (bounces off opaque meshes, 0: meshes are lit directly only), pixel_filter
+("box": each pixel the average over its area, like the project's jittered methods;
+"center": every sample at the pixel centre, like ``single_reference`` and the other
+centre-sampled methods).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ class BlackReferenceError(SceneError):
 
 
 def render_cycles(scene, spp: int = 64, single: bool = False, seed: int = 0,
-                  volume_bounces: int = 128, diffuse_bounces: int = 0, filter_width: float = 1.0,
+                  volume_bounces: int = 128, diffuse_bounces: int = 0, pixel_filter: str = "box",
                   check_black: bool = True, progress=None) -> tuple[np.ndarray, dict]:
     """Render ``scene`` with Cycles; returns ((H, W, 4) float32 image, info)."""
     import bpy
@@ -48,12 +48,12 @@ def render_cycles(scene, spp: int = 64, single: bool = False, seed: int = 0,
 
     if int(spp) < 1:
         raise InputError(f"cycles needs spp >= 1, got {spp}")
-    if not 0.01 <= float(filter_width) <= 10.0:
-        raise InputError(f"cycles filter_width must be in [0.01, 10] pixels, got {filter_width}")
+    if pixel_filter not in ("box", "center"):
+        raise InputError(f"cycles pixel_filter must be 'box' or 'center', got '{pixel_filter}'")
     t_build = time.perf_counter()
     built = build_blender_scene(scene, name="pm_cycles_render", cycles=dict(
         spp=int(spp), seed=int(seed), single=bool(single), volume_bounces=int(volume_bounces),
-        diffuse_bounces=int(diffuse_bounces), filter_width=float(filter_width)))
+        diffuse_bounces=int(diffuse_bounces), pixel_filter=str(pixel_filter)))
     try:
         out = Path(built.temp_dir) / "render.exr"
         built.scene.render.filepath = str(out)
@@ -111,7 +111,7 @@ class _quiet:
 def render(scene, params, progress=None):
     return render_cycles(scene, spp=params["spp"], single=params["single"], seed=params["seed"],
                          volume_bounces=params["volume_bounces"], diffuse_bounces=params["diffuse_bounces"],
-                         filter_width=params["filter_width"], progress=progress)
+                         pixel_filter=params["pixel_filter"], progress=progress)
 
 
 METHOD = MethodSpec(
@@ -119,6 +119,6 @@ METHOD = MethodSpec(
     summary="Blender Cycles on the CPU (outside referee): unbiased volumetric path tracing",
     render=render,
     defaults={"spp": 64, "single": False, "seed": 0, "volume_bounces": 128, "diffuse_bounces": 0,
-              "filter_width": 1.0},
+              "pixel_filter": "box"},
     sweep=tuple({"spp": s} for s in (4, 16, 64, 256)),
 )

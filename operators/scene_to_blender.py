@@ -27,10 +27,12 @@ objects are never touched) holding:
 - opaque meshes with a Diffuse BSDF of the mesh albedo (roughness 0, Lambertian).
 
 Cycles settings (``configure_cycles``): CPU, Standard view transform, look None, exposure 0,
-gamma 1, film exposure 1, pixel filter Box of width 1 px (each sample uniform inside its
-pixel: the pixel *average*, which is what the project's jittered pixel sampling converges
-to; width 0.01 px, Cycles' minimum, samples the pixel centre like the centre-sampled
-references: measured in tests/test_cycles.py), explicit
+gamma 1, film exposure 1, the pixel filter: ``box`` (default; Cycles' Box filter is
+uniform over the pixel [i, i+1] x [r, r+1] whatever its width, so a pixel is the *average*
+radiance over its area, what the project's jittered pixel sampling converges to) or
+``center`` (a Gaussian of width 0.01 px, Cycles' minimum: every sample at the pixel centre,
+like the centre-sampled references such as ``single_reference``); both measured on a
+slanted edge in tests/test_cycles.py. ``use_pixel_jitter`` stays False. Then explicit
 bounce counts, seed, clamps off, no denoising, no adaptive sampling, unbiased null-scattering
 volumes (``volume_biased = False``, Cycles 5.x's default).
 
@@ -410,7 +412,7 @@ def build_blender_scene(scene, name: str = "pm_cycles", vdb_dir=None, cycles: di
 def configure_cycles(bscene, spp: int = 64, seed: int = 0, single: bool = False,
                      volume_bounces: int = 128, diffuse_bounces: int = 0,
                      transparent_bounces: int = 256, film_transparent: bool = True,
-                     filter_width: float = 1.0) -> None:
+                     pixel_filter: str = "box") -> None:
     """Cycles settings that make the render mean what the model means (module docstring).
 
     single: one scattering event per path (volume_bounces 0, max_bounces 0: direct light
@@ -427,8 +429,15 @@ def configure_cycles(bscene, spp: int = 64, seed: int = 0, single: bool = False,
     c.use_animated_seed = False
     c.sample_clamp_direct = 0.0
     c.sample_clamp_indirect = 0.0
-    c.pixel_filter_type = "BOX"
-    c.filter_width = float(filter_width)
+    if pixel_filter == "box":
+        c.pixel_filter_type = "BOX"  # uniform over the pixel; Cycles ignores the width of BOX
+        c.filter_width = 1.0
+    elif pixel_filter == "center":
+        c.pixel_filter_type = "GAUSSIAN"  # a 0.01 px Gaussian: every sample at the centre
+        c.filter_width = 0.01
+    else:
+        raise InputError(f"pixel_filter must be 'box' or 'center', got '{pixel_filter}'")
+    c.use_pixel_jitter = False  # True moves the samples off the box (measured)
     c.film_exposure = 1.0
     c.volume_biased = False
     c.use_light_tree = True
