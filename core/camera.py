@@ -65,6 +65,46 @@ class Camera:
         m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, cam_up, -forward, eye
         return cls(m, float(fov_x), width, height, **kw)
 
+    @classmethod
+    def from_view_projection(cls, view, projection, width: int, height: int) -> "Camera":
+        """The camera of a 4x4 world-to-view matrix and an OpenGL perspective projection
+        (Blender's RegionView3D.view_matrix and window_matrix), for a width x height image.
+
+        fov_x = 2 atan(1 / P[0, 0]); the near and far planes become clip_start/clip_end
+        (measured along the ray here, along the view axis in OpenGL: a ray at the image
+        corner clips slightly nearer). Off-centre (shifted) and orthographic projections
+        are refused: the core camera has neither."""
+        v = _as_matrix(view)
+        p = _as_matrix(projection)
+        if abs(p[3, 3]) > 1e-9 or abs(p[3, 2] + 1.0) > 1e-6:
+            raise SceneError("only perspective views are supported (this view is orthographic)")
+        if abs(p[0, 2]) > 1e-6 or abs(p[1, 2]) > 1e-6:
+            raise SceneError("off-centre (shifted) projections are not supported")
+        if p[0, 0] <= 0 or p[1, 1] <= 0:
+            raise SceneError("the projection matrix has a non-positive focal term")
+        fov_x = 2.0 * np.arctan(1.0 / p[0, 0])
+        a, b = p[2, 2], p[2, 3]
+        near, far = b / (a - 1.0), b / (a + 1.0)
+        if not (0.0 <= near < far):
+            near, far = 0.0, 1.0e6
+        return cls(np.linalg.inv(v), float(fov_x), width, height, clip_start=float(near), clip_end=float(far))
+
+    def view_matrix(self) -> np.ndarray:
+        """4x4 world-to-view matrix (the inverse of to_world with unit axes)."""
+        m = self.to_world.copy()
+        for k in range(3):
+            m[:3, k] /= np.linalg.norm(m[:3, k])
+        return np.linalg.inv(m)
+
+    def projection_matrix(self, near: float = 0.01, far: float = 1000.0) -> np.ndarray:
+        """OpenGL perspective projection of this camera (square pixels)."""
+        tx, ty = self.tan_half_fov
+        p = np.zeros((4, 4))
+        p[0, 0], p[1, 1] = 1.0 / tx, 1.0 / ty
+        p[2, 2], p[2, 3] = (far + near) / (near - far), 2.0 * far * near / (near - far)
+        p[3, 2] = -1.0
+        return p
+
     def with_resolution(self, width: int, height: int) -> "Camera":
         return replace(self, width=int(width), height=int(height))
 

@@ -10,6 +10,7 @@ scene read from Blender means the same to Cycles and to this project.
 Density fields:
 - ``BoxDensity``: constant density inside an axis-aligned box (a homogeneous medium).
 - ``SphereDensity``: a ball with an optional smooth falloff towards its surface.
+- ``NoiseDensity``: fractal value noise (core/noise.py, hashed, identical in GLSL) in a box.
 - ``VoxelGrid``: a dense grid sampled trilinearly, voxel centres at integer indices, with a
   4x4 index-to-world transform. Sampling clamps to the edge exactly as OpenGL's
   CLAMP_TO_EDGE + LINEAR filtering does, and every grid carries one voxel of zero padding,
@@ -94,6 +95,53 @@ class SphereDensity:
         base = np.clip(1.0 - q, 0.0, 1.0)
         shape = base**self.falloff if self.falloff > 0 else (q <= 1.0).astype(float)
         return self.density * shape
+
+
+@dataclass(frozen=True)
+class NoiseDensity:
+    """Fractal value noise in the box [lo, hi] (metres):
+    density * clamp((n(x) - cutoff) / (1 - cutoff), 0, 1), n = core/noise.py value_noise of
+    (x - lo) / cell, ``octaves`` octaves, lattice hashed from ``seed``."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    density: float = 1.0
+    cell: float = 0.25
+    seed: int = 0
+    octaves: int = 3
+    cutoff: float = 0.4
+
+    kind = "noise"
+
+    def __post_init__(self):
+        lo, hi = np.asarray(self.lo, float), np.asarray(self.hi, float)
+        if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo):
+            raise SceneError(f"noise box bounds must satisfy lo < hi, got {lo} {hi}")
+        _check_scalar_density(self.density)
+        if not self.cell > 0 or not (1 <= int(self.octaves) <= 6) or not (0.0 <= self.cutoff < 1.0):
+            raise SceneError("noise density needs cell > 0, 1 <= octaves <= 6 and 0 <= cutoff < 1")
+        if not (0 <= int(self.seed) < 2**24):
+            raise SceneError("noise seed must be in [0, 2^24)")
+        object.__setattr__(self, "lo", lo)
+        object.__setattr__(self, "hi", hi)
+        object.__setattr__(self, "seed", int(self.seed))
+        object.__setattr__(self, "octaves", int(self.octaves))
+
+    def bounds(self):
+        return self.lo, self.hi
+
+    @property
+    def max_density(self) -> float:
+        return float(self.density)
+
+    def sample(self, x: np.ndarray) -> np.ndarray:
+        from .noise import value_noise
+
+        x = np.asarray(x, float)
+        inside = np.all((x >= self.lo) & (x <= self.hi), axis=-1)
+        n = value_noise((x - self.lo) / self.cell, self.seed, self.octaves)
+        shaped = np.clip((n - self.cutoff) / (1.0 - self.cutoff), 0.0, 1.0)
+        return np.where(inside, self.density * shaped, 0.0)
 
 
 @dataclass(frozen=True)
@@ -225,7 +273,7 @@ def _check_scalar_density(v):
         raise SceneError(f"density must be finite and >= 0, got {v}")
 
 
-DensityField = BoxDensity | SphereDensity | VoxelGrid
+DensityField = BoxDensity | SphereDensity | NoiseDensity | VoxelGrid
 
 
 # --------------------------------------------------------------------------- media

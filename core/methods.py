@@ -121,6 +121,7 @@ _MODULES = [
     "absorption",
     "absorption_reference",
     "single_reference",
+    "raymarch",
     "sky_preetham",
 ]
 

@@ -15,13 +15,13 @@ import numpy as np
 from ..core.errors import InputError
 from ..core.geometry import scene_triangles
 from ..core.lights import SpotLight, SunLight
-from ..core.media import BoxDensity, SphereDensity, VoxelGrid
+from ..core.media import BoxDensity, NoiseDensity, SphereDensity, VoxelGrid
 from . import runtime
 
 MAX_MEDIA = 4
 MAX_LIGHTS = 8
 FIRST_FREE_SLOT = 5
-KIND = {BoxDensity: 0, SphereDensity: 1, VoxelGrid: 2}
+KIND = {BoxDensity: 0, SphereDensity: 1, VoxelGrid: 2, NoiseDensity: 3}
 
 
 def add_scene_resources(info) -> None:
@@ -56,13 +56,15 @@ def scene_block(scene) -> np.ndarray:
         b.vec4(mlo).vec4(mhi)
         if isinstance(dens, SphereDensity):
             b.vec4(dens.center, dens.radius)
+        elif isinstance(dens, NoiseDensity):
+            b.vec4(dens.cell, dens.seed, dens.octaves, dens.cutoff)
         else:
             b.vec4()
         if isinstance(dens, VoxelGrid):
             b.mat4(dens.world_to_index).vec4(*dens.shape_xyz)
         else:
             b.mat4(np.eye(4)).vec4(1, 1, 1)
-    b.zeros(13 * (MAX_MEDIA - len(scene.media)))
+    b.zeros(11 * (MAX_MEDIA - len(scene.media)))  # MediumData is 11 vec4s
     for light in scene.lights:
         if isinstance(light, SunLight):
             b.vec4(0).vec4().vec4(light.direction).vec4(light.irradiance)

@@ -72,7 +72,52 @@ float sample_grid(int slot, vec3 index_coord, vec3 size)
   return texture(grid3, uvw).r;
 }
 
-/* core/media.py: BoxDensity, SphereDensity, VoxelGrid .sample */
+/* core/noise.py pcg_hash: PCG-RXS-M-XS on uint32, bit for bit. */
+uint pcg_hash(uint v)
+{
+  uint state = v * 747796405u + 2891336453u;
+  uint word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+  return (word >> 22u) ^ word;
+}
+
+/* core/noise.py unit_float: top 24 bits, exact in float32. */
+float unit_float(uint h)
+{
+  return float(h >> 8u) * (1.0 / 16777216.0);
+}
+
+/* core/noise.py value_noise: fractal value noise in [0, 1], p in lattice units. */
+float value_noise(vec3 p, int seed, int octaves)
+{
+  float total = 0.0, amp = 1.0, amp_sum = 0.0;
+  for (int o = 0; o < octaves; o++) {
+    vec3 q = p * float(1 << o);
+    vec3 fi = floor(q);
+    vec3 f = q - fi;
+    f = f * f * (3.0 - 2.0 * f);
+    ivec3 i = ivec3(fi);
+    uint hs = pcg_hash(uint(seed + o));
+    float acc = 0.0;
+    for (int dz = 0; dz < 2; dz++) {
+      uint hz = pcg_hash(uint(i.z + dz) ^ hs);
+      float wz = dz == 1 ? f.z : 1.0 - f.z;
+      for (int dy = 0; dy < 2; dy++) {
+        uint hy = pcg_hash(uint(i.y + dy) ^ hz);
+        float wy = dy == 1 ? f.y : 1.0 - f.y;
+        for (int dx = 0; dx < 2; dx++) {
+          float wx = dx == 1 ? f.x : 1.0 - f.x;
+          acc += wx * wy * wz * unit_float(pcg_hash(uint(i.x + dx) ^ hy));
+        }
+      }
+    }
+    total += amp * acc;
+    amp_sum += amp;
+    amp *= 0.5;
+  }
+  return total / amp_sum;
+}
+
+/* core/media.py: BoxDensity, SphereDensity, NoiseDensity, VoxelGrid .sample */
 float medium_density(int i, vec3 x)
 {
   MediumData m = scene.media[i];
@@ -87,6 +132,13 @@ float medium_density(int i, vec3 x)
       return m.kind.z * pow(clamp(1.0 - q, 0.0, 1.0), m.kind.w);
     }
     return q <= 1.0 ? m.kind.z : 0.0;
+  }
+  if (kind == KIND_NOISE) {
+    if (!(all(greaterThanEqual(x, m.lo.xyz)) && all(lessThanEqual(x, m.hi.xyz)))) {
+      return 0.0;
+    }
+    float n = value_noise((x - m.lo.xyz) / m.sphere.x, int(m.sphere.y), int(m.sphere.z));
+    return m.kind.z * clamp((n - m.sphere.w) / (1.0 - m.sphere.w), 0.0, 1.0);
   }
   vec3 p = (m.world_to_index * vec4(x, 1.0)).xyz;
   return sample_grid(i, p, m.grid_size.xyz);

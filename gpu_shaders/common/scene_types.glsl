@@ -5,6 +5,7 @@
 #define KIND_BOX 0
 #define KIND_SPHERE 1
 #define KIND_GRID 2
+#define KIND_NOISE 3
 #define LIGHT_SUN 0
 #define LIGHT_POINT 1
 #define LIGHT_SPOT 2
@@ -15,7 +16,7 @@ struct MediumData {
   vec4 sigma_a;
   vec4 lo;       /* world bounds */
   vec4 hi;
-  vec4 sphere;   /* centre xyz, radius w */
+  vec4 sphere;   /* sphere: centre xyz, radius w; noise: cell, seed, octaves, cutoff */
   mat4 world_to_index;
   vec4 grid_size; /* nx, ny, nz (padded) */
 };

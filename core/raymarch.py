@@ -1,0 +1,206 @@
+"""``raymarch``: single scattering by ray marching with light marching (methods.md, 1).
+
+Along each camera ray, between the media's entry t0 and exit t1 (clipped by the first
+opaque surface), ``steps`` samples sit at t_i = t0 + (i + u) dt, dt = (t1 - t0) / steps,
+with u the pixel's offset (core/noise.py pixel_offsets: the midpoint 0.5, white noise,
+blue noise or interleaved gradient noise). At each sample x the in-scattered radiance is
+
+    S(x) = sum_m d_m(x) sigma_s,m sum_l p_m(cos theta_l) E_l(x) T_l(x)     (W/(m^3 sr))
+
+with p_m the HG phase of medium m (core/phase.py, cos theta_l = dot(to_light, d)), E_l the
+light's irradiance before attenuation (core/lights.py incident) and T_l the transmittance
+toward the light: a midpoint sum of ``light_steps`` samples on the part of the light ray
+inside the media box, up to the light (point, spot) or the box exit (sun), with the same
+offset u. The energy-conserving step (Hillaire 2015) accumulates
+
+    L += T S (1 - exp(-sigma_t dt)) / sigma_t,    T *= exp(-sigma_t dt)
+
+per RGB channel (the factor tends to dt as sigma_t dt -> 0). Behind the medium: the
+background radiance, or an opaque surface shaded diffusely, albedo / pi sum_l E_l
+max(0, n . l) T_l (light-marched like a volume sample; the world background does not light
+surfaces or the medium), both times the camera ray's T.
+
+Early termination: the march stops before a sample where max_c T < ``threshold``; T
+then stays as it was, so the background still shows through at that T.
+Empty-space skipping (``skip``): samples whose macro-grid cell (core/macrogrid.py) bounds
+sigma_t by exactly 0 are not evaluated; their density is 0, so the image is unchanged.
+Opaque meshes do not shadow light rays (check() says so on a scene with meshes).
+
+gpu_shaders/raymarch.glsl runs the same samples in float32.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import macrogrid, noise
+from .errors import MethodRangeError
+from .marching import CHUNK_SAMPLES, light_segment, report, row_chunks, sample_distances, surface_hit
+from .methods import MethodSpec, StabilityCase
+from .phase import henyey_greenstein
+
+DEFAULTS = {"steps": 128, "light_steps": 16, "offset": "midpoint", "seed": 0,
+            "threshold": 1e-3, "skip": True}
+
+
+def step_weight(sigma_t: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """(1 - exp(-sigma_t dt)) / sigma_t (m), -> dt as sigma_t -> 0 (Hillaire 2015)."""
+    x = sigma_t * dt
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = np.where(x > 1e-8, -np.expm1(-x) / np.where(x > 0, sigma_t, 1.0), dt * (1.0 - 0.5 * x))
+    return w
+
+
+def light_transmittance(scene, x: np.ndarray, light, light_steps: int, off: np.ndarray):
+    """For points x (K, 3): (to_light (K, 3), E (K, 3) W/m^2, T_l (K, 3)), the light march
+    of ``light_steps`` midpoint-offset samples on the light ray's part inside the media box."""
+    to_light, _, e, ta, tb = light_segment(scene, x, light)
+    tau = np.zeros(x.shape)
+    per = max(1, CHUNK_SAMPLES // max(1, light_steps))
+    for a in range(0, len(x), per):
+        s = slice(a, a + per)
+        t, dt = sample_distances(ta[s], np.maximum(tb[s], ta[s]), light_steps, off[s])
+        p = x[s, None, :] + t[..., None] * to_light[s, None, :]
+        tau[s] = scene.extinction(p).sum(axis=-2) * dt[:, None]
+    return to_light, e, np.exp(-tau)
+
+
+def in_scattering(scene, x, d, dens, light_steps, off):
+    """S (K, 3) at points x (K, 3) seen along unit directions d (K, 3); dens (M, K) the
+    media's densities at x."""
+    s = np.zeros(x.shape)
+    for light in scene.lights:
+        to_light, e, tl = light_transmittance(scene, x, light, light_steps, off)
+        cos = np.sum(to_light * d, axis=-1)
+        coef = np.zeros(x.shape)
+        for m, med in enumerate(scene.media):
+            coef += (dens[m] * henyey_greenstein(cos, med.g))[:, None] * med.sigma_s
+        s += coef * e * tl
+    return s
+
+
+def surface_radiance(scene, p, normal, albedo, light_steps, off):
+    """Diffuse radiance (K, 3) leaving surface points p toward the camera."""
+    out = np.zeros(p.shape)
+    for light in scene.lights:
+        to_light, e, tl = light_transmittance(scene, p, light, light_steps, off)
+        cos = np.maximum(np.sum(normal * to_light, axis=-1), 0.0)
+        out += albedo / np.pi * e * tl * cos[:, None]
+    return out
+
+
+def march_rays(scene, o, d, off, params, macro=None):
+    """Radiance (N, 3) and transmittance (N, 3) of rays (N, 3) with offsets off (N,)."""
+    steps, light_steps = int(params["steps"]), int(params["light_steps"])
+    thr = float(params["threshold"])
+    t_hit, normal, albedo = surface_hit(scene, o, d)
+    t0, t1 = scene.medium_interval(o, d, t_far=t_hit)
+    t, dt = sample_distances(t0, t1, steps, off)
+    x = o[:, None, :] + t[..., None] * d[:, None, :]
+    live = np.broadcast_to((t1 > t0)[:, None], t.shape)
+    if macro is not None:
+        live = live & macro.occupied(x)
+    dens = np.zeros((len(scene.media),) + t.shape)
+    sig_t = np.zeros(t.shape + (3,))
+    for m, med in enumerate(scene.media):
+        if live.any():
+            dens[m][live] = med.density.sample(x[live])
+        sig_t += dens[m][..., None] * med.sigma_t
+    tau_step = sig_t * dt[:, None, None]
+    tau_before = np.cumsum(tau_step, axis=1) - tau_step
+    T_before = np.exp(-tau_before)
+    run = T_before.max(axis=-1) >= thr  # monotone along the ray: the march stops at the first False
+    T = np.exp(-np.sum(np.where(run[..., None], tau_step, 0.0), axis=1))
+    L = np.zeros(o.shape)
+    scat = run & live & (dens.sum(axis=0) > 0)
+    if scat.any() and scene.lights:
+        ri, si = np.nonzero(scat)
+        S = in_scattering(scene, x[ri, si], d[ri], dens[:, ri, si], light_steps, off[ri])
+        contrib = np.zeros(t.shape + (3,))
+        contrib[ri, si] = T_before[ri, si] * S * step_weight(sig_t[ri, si], dt[ri][:, None])
+        L = contrib.sum(axis=1)
+    behind = np.broadcast_to(scene.background, o.shape).copy()
+    hit = np.isfinite(t_hit)
+    if hit.any():
+        p = o[hit] + t_hit[hit, None] * d[hit]
+        behind[hit] = surface_radiance(scene, p, normal[hit], albedo[hit], light_steps, off[hit])
+    return L + T * behind, T
+
+
+def validate_params(params) -> None:
+    if int(params["steps"]) < 1 or int(params["light_steps"]) < 1:
+        raise MethodRangeError("raymarch needs at least 1 step and 1 light step")
+    if params["offset"] not in noise.OFFSET_MODES:
+        from .errors import InputError
+
+        raise InputError(f"raymarch offset must be one of {', '.join(noise.OFFSET_MODES)}, got '{params['offset']}'")
+    if not (0.0 <= float(params["threshold"]) < 1.0):
+        from .errors import InputError
+
+        raise InputError(f"raymarch threshold must be in [0, 1), got {params['threshold']}")
+
+
+def render(scene, params, progress=None):
+    validate_params(params)
+    cam = scene.camera
+    o, d = cam.rays()
+    off = noise.pixel_offsets(params["offset"], cam.width, cam.height, int(params["seed"])).astype(float)
+    macro = macrogrid.build(scene) if params["skip"] else None
+    img = np.zeros((cam.height, cam.width, 4), np.float32)
+    per_pixel = int(params["steps"]) * (1 + len(scene.lights))
+    for rows in row_chunks(cam.height, cam.width, per_pixel):
+        oo, dd = o[rows].reshape(-1, 3), d[rows].reshape(-1, 3)
+        L, T = march_rays(scene, oo, dd, off[rows].ravel(), params, macro)
+        h = rows.stop - rows.start
+        img[rows, :, :3] = L.reshape(h, cam.width, 3)
+        img[rows, :, 3] = 1.0 - T.mean(axis=-1).reshape(h, cam.width)
+        report(progress, rows.stop / cam.height)
+    return img
+
+
+def mesh_shadow_warning(scene, method: str) -> list[str]:
+    if scene.meshes:
+        return [f"{method} ignores shadows of opaque meshes on light rays "
+                f"({len(scene.meshes)} mesh(es) in the scene light the medium as if absent)"]
+    return []
+
+
+def check(scene, params):
+    validate_params(params)
+    warnings = mesh_shadow_warning(scene, "raymarch")
+    if not scene.lights:
+        warnings.append("the scene has no lights: only the attenuated background is drawn")
+    return warnings
+
+
+def _stability():
+    from . import builtin_scenes
+    from .media import BoxDensity, Medium
+    from .scene import Scene
+
+    base = builtin_scenes.build("smoke", 24, 24)
+    cases = [StabilityCase(f"steps={n}, light_steps={m}", base, {"steps": n, "light_steps": m})
+             for n, m in ((1, 1), (2, 1), (4, 2), (16, 4))]
+    lo, hi = np.array([-1.0, -1.0, 0.0]), np.array([1.0, 1.0, 2.0])
+    for tau in (1.0, 10.0, 100.0):
+        # optical depth tau across the 2 m box
+        med = Medium(BoxDensity(lo, hi), sigma_s=0.9 * tau / 2.0, sigma_a=0.1 * tau / 2.0, g=0.5)
+        sc = Scene(base.camera, base.lights, (med,), name=f"box tau {tau}")
+        for n in (1, 8, 64):
+            cases.append(StabilityCase(f"optical depth {tau:g}, steps={n}", sc, {"steps": n, "light_steps": max(1, n // 8)}))
+    return cases
+
+
+METHOD = MethodSpec(
+    name="raymarch",
+    summary="Single scattering: ray marching with light marching (energy-conserving steps)",
+    render=render,
+    defaults=dict(DEFAULTS),
+    check=check,
+    gpu_family="raymarch",
+    reference="single_reference",
+    needs_lights=False,
+    sweep=tuple({"steps": n, "light_steps": m} for n, m in
+                ((8, 2), (16, 4), (32, 8), (64, 8), (128, 16), (256, 32), (512, 64))),
+    stability=_stability,
+)

@@ -1,0 +1,119 @@
+/* Shared pieces of the single-scattering marchers (core/raymarch.py, core/analytic.py).
+ * Needs common/scene.glsl (pcg_hash, unit_float, intersect_box, extinction, scene block),
+ * and, for opaque_surface, a sampler `surface_albedo` (1 x triangles, RGBA: albedo rgb). */
+#define OFFSET_MIDPOINT 0
+#define OFFSET_WHITE 1
+#define OFFSET_BLUE 2
+#define OFFSET_IGN 3
+#define BLUE_SIZE 32
+#define PI 3.141592653589793
+
+/* Pixel (column, row from the top) of an invocation: the index core/noise.py hashes. */
+ivec2 pixel_from_top(ivec2 gid)
+{
+  return ivec2(gid.x, int(scene.resolution.y) - 1 - gid.y);
+}
+
+/* core/noise.py ign, operation by operation in float32 (precise: no fused multiply-add). */
+float ign_offset(ivec2 pix, int seed)
+{
+  precise float x = float(pix.x + 5 * seed);
+  precise float y = float(pix.y + 7 * seed);
+  precise float a = x * 0.06711056;
+  precise float b = y * 0.00583715;
+  precise float inner = a + b;
+  precise float fi = inner - floor(inner);
+  precise float outer = 52.9829189 * fi;
+  return outer - floor(outer);
+}
+
+/* core/noise.py pixel_offsets: the offset u of sample i at t0 + (i + u) dt.
+ * blue_tile: the 32x32 tile of core/noise.py blue_noise_tile (R channel). */
+float pixel_offset(ivec2 pix, int mode, int seed, sampler2D blue_tile)
+{
+  if (mode == OFFSET_WHITE) {
+    uint idx = uint(pix.y) * uint(scene.resolution.x) + uint(pix.x);
+    return unit_float(pcg_hash(idx ^ pcg_hash(uint(seed))));
+  }
+  if (mode == OFFSET_BLUE) {
+    ivec2 c = ivec2((pix.x + 3 * seed) % BLUE_SIZE, (pix.y + 11 * seed) % BLUE_SIZE);
+    return texelFetch(blue_tile, c, 0).r;
+  }
+  if (mode == OFFSET_IGN) {
+    return ign_offset(pix, seed);
+  }
+  return 0.5;
+}
+
+/* core/raymarch.py step_weight: (1 - exp(-sigma_t dt)) / sigma_t per channel, a series
+ * below sigma_t dt = 1e-2 where float32 1 - exp(-x) would cancel. */
+vec3 step_weight(vec3 sigma_t, float dt)
+{
+  vec3 x = sigma_t * dt;
+  vec3 series = dt * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0))));
+  vec3 exact = (1.0 - exp(-x)) / max(sigma_t, vec3(1e-30));
+  return mix(series, exact, greaterThan(x, vec3(1e-2)));
+}
+
+/* core/raymarch.py light_transmittance: midpoint-offset march of `steps` samples on the
+ * part of the light ray from x inside the media box, up to `dist` (the light). */
+vec3 light_transmittance(vec3 x, vec3 to_light, float dist, int steps, float u)
+{
+  vec2 t = intersect_box(x, to_light, scene.bounds_lo.xyz, scene.bounds_hi.xyz);
+  float ta = max(t.x, 0.0);
+  float tb = min(t.y, dist);
+  if (!(tb > ta)) {
+    return vec3(1.0);
+  }
+  float dt = (tb - ta) / float(steps);
+  vec3 tau = vec3(0.0);
+  for (int j = 0; j < steps; j++) {
+    tau += extinction(x + (ta + (float(j) + u) * dt) * to_light);
+  }
+  return exp(-tau * dt);
+}
+
+/* core/marching.py surface_hit: nearest opaque hit (INF on a miss), its unit normal turned
+ * toward the ray's origin and its diffuse albedo. Same test as scene.glsl opaque_hit. */
+float opaque_surface(vec3 o, vec3 d, out vec3 normal, out vec3 albedo)
+{
+  float best = INF;
+  int best_k = -1;
+  int n = int(scene.counts.z);
+  for (int k = 0; k < n; k++) {
+    vec3 a = texelFetch(triangles, ivec2(3 * k, 0), 0).xyz;
+    vec3 e1 = texelFetch(triangles, ivec2(3 * k + 1, 0), 0).xyz - a;
+    vec3 e2 = texelFetch(triangles, ivec2(3 * k + 2, 0), 0).xyz - a;
+    vec3 p = cross(d, e2);
+    float det = dot(p, e1);
+    if (abs(det) <= 1e-12) {
+      continue;
+    }
+    float inv = 1.0 / det;
+    vec3 s = o - a;
+    float u = dot(s, p) * inv;
+    vec3 q = cross(s, e1);
+    float v = dot(d, q) * inv;
+    float t = dot(q, e2) * inv;
+    if (u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t > 1e-7 && t < best) {
+      best = t;
+      best_k = k;
+    }
+  }
+  normal = vec3(0.0);
+  albedo = vec3(0.0);
+  if (best_k >= 0) {
+    vec3 a = texelFetch(triangles, ivec2(3 * best_k, 0), 0).xyz;
+    vec3 e1 = texelFetch(triangles, ivec2(3 * best_k + 1, 0), 0).xyz - a;
+    vec3 e2 = texelFetch(triangles, ivec2(3 * best_k + 2, 0), 0).xyz - a;
+    normal = normalize(cross(e1, e2));
+    normal = dot(normal, d) >= 0.0 ? -normal : normal;
+    albedo = texelFetch(surface_albedo, ivec2(best_k, 0), 0).rgb;
+  }
+  return best;
+}
+
+float max3(vec3 v)
+{
+  return max(max(v.x, v.y), v.z);
+}

@@ -1,0 +1,89 @@
+/* raymarch: single scattering with light marching; core/raymarch.py, sample for sample.
+ * Push constants: steps, light_steps, offset_mode, seed, threshold, skip, macro_lo,
+ * macro_cell, macro_dims. Samplers: macro (max sigma_t per cell), blue_tile, surface_albedo. */
+
+ivec3 macro_cell_of(vec3 x)
+{
+  ivec3 c = ivec3(floor((x - macro_lo.xyz) / macro_cell.xyz));
+  return clamp(c, ivec3(0), ivec3(macro_dims.xyz) - 1);
+}
+
+void main()
+{
+  ivec2 gid = ivec2(gl_GlobalInvocationID.xy);
+  if (gid.x >= int(scene.resolution.x) || gid.y >= int(scene.resolution.y)) {
+    return;
+  }
+  ivec2 pix = pixel_from_top(gid);
+  float u = pixel_offset(pix, offset_mode, seed, blue_tile);
+  vec3 o, d;
+  camera_ray(vec2(pix) + 0.5, o, d);
+  vec3 normal, albedo;
+  float t_hit = opaque_surface(o, d, normal, albedo);
+  vec2 t = medium_interval(o, d, t_hit);
+  int n_media = int(scene.counts.x);
+  int n_lights = int(scene.counts.y);
+  vec3 L = vec3(0.0);
+  vec3 T = vec3(1.0);
+  if (t.y > t.x) {
+    float dt = (t.y - t.x) / float(steps);
+    int i = 0;
+    while (i < steps) {
+      if (max3(T) < threshold) {
+        break; /* early termination */
+      }
+      vec3 x = o + (t.x + (float(i) + u) * dt) * d;
+      if (skip != 0) {
+        ivec3 c = macro_cell_of(x);
+        if (texelFetch(macro, c, 0).r <= 0.0) {
+          /* empty cell: jump to the first sample past its exit (same sample grid) */
+          vec3 clo = macro_lo.xyz + vec3(c) * macro_cell.xyz;
+          float t_exit = intersect_box(o, d, clo, clo + macro_cell.xyz).y;
+          int j = int(ceil((t_exit - t.x) / dt - u));
+          i = max(i + 1, j);
+          continue;
+        }
+      }
+      float dens[MAX_MEDIA];
+      vec3 sigma_t = vec3(0.0);
+      bool any_scatter = false;
+      for (int m = 0; m < n_media; m++) {
+        dens[m] = medium_density(m, x);
+        sigma_t += dens[m] * (scene.media[m].sigma_s.rgb + scene.media[m].sigma_a.rgb);
+        any_scatter = any_scatter || dens[m] > 0.0;
+      }
+      if (any_scatter) {
+        vec3 S = vec3(0.0);
+        for (int l = 0; l < n_lights; l++) {
+          vec3 to_light;
+          float dist;
+          vec3 E = light_incident(l, x, to_light, dist);
+          float cos_theta = dot(to_light, d);
+          vec3 coef = vec3(0.0);
+          for (int m = 0; m < n_media; m++) {
+            coef += dens[m] * henyey_greenstein(cos_theta, scene.media[m].kind.y) * scene.media[m].sigma_s.rgb;
+          }
+          S += coef * E * light_transmittance(x, to_light, dist, light_steps, u);
+        }
+        L += T * S * step_weight(sigma_t, dt);
+        T *= exp(-sigma_t * dt);
+      }
+      i++;
+    }
+  }
+  vec3 behind = scene.background.rgb;
+  if (t_hit < INF) {
+    vec3 p = o + t_hit * d;
+    behind = vec3(0.0);
+    for (int l = 0; l < n_lights; l++) {
+      vec3 to_light;
+      float dist;
+      vec3 E = light_incident(l, p, to_light, dist);
+      float c = max(dot(normal, to_light), 0.0);
+      if (c > 0.0) {
+        behind += albedo / PI * E * c * light_transmittance(p, to_light, dist, light_steps, u);
+      }
+    }
+  }
+  imageStore(result, gid, vec4(L + T * behind, 1.0 - (T.r + T.g + T.b) / 3.0));
+}

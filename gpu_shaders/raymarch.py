@@ -1,0 +1,108 @@
+"""GPU family ``raymarch`` (compute shader): see gpu_shaders/raymarch.glsl and
+core/raymarch.py (same samples, float32)."""
+
+from __future__ import annotations
+
+import gpu
+import numpy as np
+
+from ..core import macrogrid, noise
+from ..core.geometry import scene_triangles
+from . import runtime
+from .scene_block import FIRST_FREE_SLOT, add_scene_resources, upload_scene
+
+OFFSET_CODE = {"midpoint": 0, "white": 1, "blue": 2, "ign": 3}
+
+
+def add_march_resources(info) -> None:
+    """Samplers of common/march.glsl: blue-noise tile and per-triangle albedo."""
+    info.sampler(FIRST_FREE_SLOT + 1, "FLOAT_2D", "blue_tile")
+    info.sampler(FIRST_FREE_SLOT + 2, "FLOAT_2D", "surface_albedo")
+
+
+def _create_info():
+    info = gpu.types.GPUShaderCreateInfo()
+    add_scene_resources(info)
+    info.sampler(FIRST_FREE_SLOT, "FLOAT_3D", "macro")
+    add_march_resources(info)
+    info.image(0, "RGBA32F", "FLOAT_2D", "result", qualifiers={"WRITE"})
+    for name in ("steps", "light_steps", "offset_mode", "seed", "skip"):
+        info.push_constant("INT", name)
+    info.push_constant("FLOAT", "threshold")
+    for name in ("macro_lo", "macro_cell", "macro_dims"):
+        info.push_constant("VEC4", name)
+    info.local_group_size(8, 8)
+    info.compute_source(runtime.glsl("common/scene.glsl", "common/phase.glsl", "common/march.glsl", "raymarch.glsl"))
+    return info
+
+
+_static: dict = {}
+
+
+def blue_texture():
+    if "blue" not in _static:
+        tile = noise.blue_noise_tile()
+        rgba = np.zeros(tile.shape + (4,), np.float32)
+        rgba[..., 0] = tile
+        _static["blue"] = runtime.texture_2d(rgba)
+    return _static["blue"]
+
+
+def albedo_texture(scene):
+    tris, owner = scene_triangles(scene.meshes)
+    rows = np.zeros((max(1, len(tris)), 4), np.float32)
+    for k, i in enumerate(owner):
+        rows[k, :3] = scene.meshes[i].albedo
+    return runtime.texture_1d_rows(rows)
+
+
+_macro_cache: dict = {}
+
+
+def macro_texture(scene):
+    """(texture, MacroGrid) of the scene's media, cached while the same media objects are
+    rendered (media are immutable values)."""
+    hit = _macro_cache.get("entry")
+    same = hit is not None and len(hit[0]) == len(scene.media) and all(
+        a is b for a, b in zip(hit[0], scene.media))
+    if not same:
+        grid = macrogrid.build(scene)
+        hit = (tuple(scene.media), runtime.texture_3d(grid.data), grid)
+        _macro_cache["entry"] = hit
+    return hit[1], hit[2]
+
+
+def dispatch(scene, params, out):
+    """Run the shader into the RGBA32F texture ``out`` (GL orientation, row 0 at the bottom)."""
+    cam = scene.camera
+    shader = runtime.cached_shader("raymarch", _create_info)
+    res = upload_scene(scene)
+    macro_tex, grid = macro_texture(scene)
+    albedo = albedo_texture(scene)
+    shader.bind()
+    res.bind(shader)
+    shader.uniform_sampler("macro", macro_tex)
+    shader.uniform_sampler("blue_tile", blue_texture())
+    shader.uniform_sampler("surface_albedo", albedo)
+    shader.uniform_int("steps", int(params["steps"]))
+    shader.uniform_int("light_steps", int(params["light_steps"]))
+    shader.uniform_int("offset_mode", OFFSET_CODE[params["offset"]])
+    shader.uniform_int("seed", int(params["seed"]))
+    shader.uniform_int("skip", 1 if params["skip"] else 0)
+    shader.uniform_float("threshold", float(params["threshold"]))
+    shader.uniform_float("macro_lo", (*grid.lo, 0.0))
+    shader.uniform_float("macro_cell", (*grid.cell, 0.0))
+    shader.uniform_float("macro_dims", (*grid.shape_xyz, 0.0))
+    shader.image("result", out)
+    runtime.dispatch(shader, cam.width, cam.height)
+    return (res, macro_tex, albedo)  # keep alive until the caller reads the result
+
+
+def render(scene, params):
+    """(H, W, 4) float32 image, row 0 at the top."""
+    cam = scene.camera
+    out = runtime.output_image(cam.width, cam.height)
+    keep = dispatch(scene, params, out)
+    image = runtime.read_image(out, cam.width, cam.height)
+    del keep
+    return image
