@@ -52,3 +52,53 @@ def optical_depth(extinction: Callable[[np.ndarray], np.ndarray], o, d, t0, t1, 
 def report(progress: Progress | None, fraction: float) -> None:
     if progress is not None:
         progress(min(1.0, max(0.0, fraction)))
+
+
+# --------------------------------------------------------------------------- shared ray pieces
+# Used by the references (single_reference, path_reference): the opaque surface a ray hits,
+# with its normal, and the part of a light ray that lies inside the media.
+
+
+def surface_hit(scene, o: np.ndarray, d: np.ndarray):
+    """Nearest opaque hit of rays (N, 3): (t (N,) inf on a miss, unit geometric normal
+    (N, 3) turned toward the ray's origin, diffuse albedo (N, 3))."""
+    from .geometry import intersect_triangles, scene_triangles
+
+    n = len(o)
+    normal = np.zeros((n, 3))
+    albedo = np.zeros((n, 3))
+    tris, owner = scene_triangles(scene.meshes)
+    if len(tris) == 0:
+        return np.full(n, np.inf), normal, albedo
+    t, k = intersect_triangles(o, d, tris)
+    hit = k >= 0
+    if hit.any():
+        tri = tris[k[hit]]
+        nn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        nn /= np.linalg.norm(nn, axis=-1, keepdims=True)
+        # two-sided surfaces: the normal faces the side the ray comes from
+        nn *= -np.sign(np.sum(nn * d[hit], axis=-1, keepdims=True) + 1e-300)
+        normal[hit] = nn
+        albedo[hit] = np.stack([scene.meshes[i].albedo for i in owner[k[hit]]])
+    return t, normal, albedo
+
+
+def light_segment(scene, x: np.ndarray, light):
+    """For points x (N, 3) and one light: (unit direction to the light (N, 3), distance to
+    it (N,) (inf for a sun), E (N, 3) W/m^2 before attenuation, and the interval
+    [ta, tb] (N,) of the light ray inside the media's bounding box, tb <= ta when empty)."""
+    from .geometry import intersect_aabb
+
+    to_light, dist, e = light.incident(x)
+    to_light = np.ascontiguousarray(to_light, float)
+    lo, hi = scene.bounds()
+    t0, t1 = intersect_aabb(x, to_light, lo, hi)
+    return to_light, np.asarray(dist, float), np.asarray(e, float), np.maximum(t0, 0.0), np.minimum(t1, dist)
+
+
+def occluded(scene, x: np.ndarray, w: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Whether an opaque mesh blocks the segment from x (N, 3) along w (N, 3) before dist (N,)."""
+    if not scene.meshes:
+        return np.zeros(len(x), bool)
+    t, _ = scene.opaque_hit(x, w)
+    return t < dist * (1.0 - 1e-9)

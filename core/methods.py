@@ -39,7 +39,8 @@ class RenderResult:
 
     def summary(self) -> dict:
         return {"method": self.method, "device": self.device, "seconds": round(self.seconds, 6),
-                "params": self.params, "warnings": self.warnings, **self.info}
+                "params": self.params, "warnings": self.warnings,
+                **{k: v for k, v in self.info.items() if not isinstance(v, np.ndarray)}}
 
 
 @dataclass(frozen=True)
@@ -121,6 +122,7 @@ _MODULES = [
     "absorption",
     "absorption_reference",
     "single_reference",
+    "path_reference",
     "raymarch",
     "sky_preetham",
 ]

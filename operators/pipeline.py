@@ -60,8 +60,11 @@ def guard_image(image: np.ndarray, warnings: list[str]) -> np.ndarray:
 
 
 def render(scene, method: str, device: str = "auto", params: dict | None = None,
-           progress=None, _fallback_from: str | None = None) -> RenderResult:
-    """Render ``scene`` with ``method`` on ``device`` ('auto', 'gpu' or 'cpu')."""
+           progress=None, _fallback_from: str | None = None, raw_out: list | None = None) -> RenderResult:
+    """Render ``scene`` with ``method`` on ``device`` ('auto', 'gpu' or 'cpu').
+
+    raw_out: a list; when given, the method's raw image (before guard_image) is appended to
+    it (the stability sweeps count the NaN / negative values the guard then removes)."""
     if device not in DEVICES:
         raise InputError(f"unknown device '{device}'; use one of {', '.join(DEVICES)}")
     load_blender_methods()
@@ -78,7 +81,7 @@ def render(scene, method: str, device: str = "auto", params: dict | None = None,
             raise
         fb = methods.get(spec.fallback)
         shared = {k: v for k, v in (params or {}).items() if k in fb.defaults}
-        result = render(scene, spec.fallback, device, shared, progress, _fallback_from=method)
+        result = render(scene, spec.fallback, device, shared, progress, _fallback_from=method, raw_out=raw_out)
         result.warnings.insert(0, f"{method} is outside its valid range ({exc}); rendered with {spec.fallback} instead")
         return result
 
@@ -106,6 +109,8 @@ def render(scene, method: str, device: str = "auto", params: dict | None = None,
         image, info_cpu = methods.run_numpy(spec, scene, p, progress)
         seconds = time.perf_counter() - t
         info.update(info_cpu)
+    if raw_out is not None:
+        raw_out.append(np.array(image, copy=True))
     image = guard_image(image, warnings)
     if _fallback_from:
         info["requested_method"] = _fallback_from

@@ -1,0 +1,239 @@
+"""The pure parts of the benchmark: the reference cache, records, chart data, the report.
+
+The runner (commands/bench.py) renders through operators/pipeline.py and hands its results
+here; nothing in this module imports bpy or gpu (matplotlib is imported only to draw).
+
+Reference cache
+    ONE folder outside the checkout, the one tools/setup.sh uses:
+    ``$PM_CACHE``, else ``$XDG_CACHE_HOME/participating-media``, else
+    ``~/.cache/participating-media``; references live in its ``references/`` subfolder, one
+    ``<key>.npz`` (image, optional stderr) + ``<key>.json`` (method, params, info, scene) per
+    entry, key = sha256 of Scene.fingerprint() + method name + its parameters. Delete the
+    folder to recompute everything.
+
+Reference quality
+    ``REFERENCE_PARAMS[quality][method]`` are the parameters each reference runs with.
+    A stochastic reference (the path tracer ``reference``) is rendered twice with
+    independent seeds (SEEDS), each with half the samples; the cached reference is their
+    mean and its noise floor is rel_rmse(a, b) / 2 (the mean of two independent estimates
+    has 1/sqrt(2) of one's error, and a - b has sqrt(2) times it). A deterministic reference
+    reports its own error estimate (info["error_estimate"]) as its floor.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+#: methods whose output is ground truth (rows of theirs measure their own convergence)
+REFERENCE_METHODS = ("absorption_reference", "single_reference", "reference")
+#: methods that are stochastic (two seeds give the noise floor)
+STOCHASTIC = ("reference",)
+SEEDS = (1000, 1001)
+
+REFERENCE_PARAMS = {
+    "standard": {"reference": {"spp": 2048, "target_noise": 0.02}},
+    "quick": {"reference": {"spp": 256, "target_noise": 0.05}},
+}
+
+
+def cache_dir() -> Path:
+    """The project's one cache folder (shared with tools/setup.sh)."""
+    if os.environ.get("PM_CACHE"):
+        return Path(os.environ["PM_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "participating-media"
+
+
+def reference_dir() -> Path:
+    return cache_dir() / "references"
+
+
+def _jsonable(params: dict) -> dict:
+    return {k: (v.item() if isinstance(v, np.generic) else v) for k, v in sorted(params.items())}
+
+
+def cache_key(scene, method: str, params: dict) -> str:
+    h = hashlib.sha256()
+    h.update(scene.fingerprint().encode())
+    h.update(method.encode())
+    h.update(json.dumps(_jsonable(params), sort_keys=True, default=str).encode())
+    return h.hexdigest()[:24]
+
+
+def load_reference(key: str):
+    """(image, info) from the cache, or None. info["stderr"] is restored when stored."""
+    base = reference_dir() / key
+    npz, meta = base.with_suffix(".npz"), base.with_suffix(".json")
+    if not (npz.is_file() and meta.is_file()):
+        return None
+    try:
+        with np.load(npz) as data:
+            image = data["image"].astype(np.float32)
+            stderr = data["stderr"].astype(np.float32) if "stderr" in data else None
+        info = json.loads(meta.read_text())["info"]
+    except (OSError, ValueError, KeyError):
+        return None  # a damaged entry is recomputed
+    if stderr is not None:
+        info["stderr"] = stderr
+    return image, info
+
+
+def store_reference(key: str, image, info: dict, describe: dict) -> Path:
+    d = reference_dir()
+    d.mkdir(parents=True, exist_ok=True)
+    arrays = {"image": np.asarray(image, np.float32)}
+    if isinstance(info.get("stderr"), np.ndarray):
+        arrays["stderr"] = info["stderr"].astype(np.float32)
+    tmp = d / f"{key}.tmp.npz"
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, d / f"{key}.npz")
+    plain = {k: v for k, v in info.items() if not isinstance(v, np.ndarray)}
+    (d / f"{key}.json").write_text(json.dumps({**describe, "info": plain}, indent=1, default=float))
+    return d / f"{key}.npz"
+
+
+# --------------------------------------------------------------------------- records
+
+
+@dataclass
+class Record:
+    """One row of the benchmark: one scene x method x quality setting."""
+
+    scene: str
+    method: str
+    device: str
+    params: dict
+    seconds: float
+    rel_rmse: float | None
+    p95: float | None
+    flip: float | None
+    reference: str
+    bias: float | None = None
+    noise_floor: float = 0.0
+    rel_rmse_scored: float | None = None
+    first_seconds: float | None = None
+    one_time_seconds: float | None = None
+    shaders_compiled: int = 0
+    width: int = 0
+    height: int = 0
+    peer: bool = False
+    warnings: list = field(default_factory=list)
+    extra: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["params"] = _jsonable(d["params"])
+        return d
+
+
+def curves(records: list[dict]) -> dict:
+    """{scene: {curve label: [(seconds, error), ...] sorted by time}}; the error is
+    rel_rmse_scored (never below the reference's noise floor). Labels are
+    'method (device)'; peer curves (Cycles) are marked with 'peer: '."""
+    out: dict = {}
+    for r in records:
+        err = r.get("rel_rmse_scored", r.get("rel_rmse"))
+        if err is None or r.get("seconds") is None:
+            continue
+        label = f"{'peer: ' if r.get('peer') else ''}{r['method']} ({r['device']})"
+        out.setdefault(r["scene"], {}).setdefault(label, []).append((float(r["seconds"]), float(err)))
+    for scene in out.values():
+        for pts in scene.values():
+            pts.sort()
+    return out
+
+
+#: errors are drawn no lower than this on the log axis (an exact match would be -inf)
+CHART_FLOOR = 1e-5
+
+
+def draw_chart(records: list[dict], path) -> Path:
+    """Log-log error (rel_rmse_scored) against wall seconds per frame, one panel per scene,
+    one curve per method; the reference's noise floor is a dotted line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = curves(records)
+    scenes = sorted(data) or ["(no records)"]
+    cols = min(2, len(scenes))
+    rows = math.ceil(len(scenes) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(6.0 * cols, 4.2 * rows), squeeze=False)
+    for ax, scene in zip(axes.flat, scenes):
+        for label, pts in sorted(data.get(scene, {}).items()):
+            x = [p[0] for p in pts]
+            y = [max(p[1], CHART_FLOOR) for p in pts]
+            style = "--" if label.startswith("peer: ") else "-"
+            ax.plot(x, y, style, marker="o", ms=4, label=label)
+        floors = {r["reference"]: r.get("noise_floor", 0.0) for r in records
+                  if r["scene"] == scene and r.get("noise_floor")}
+        for ref, fl in sorted(floors.items()):
+            ax.axhline(max(fl, CHART_FLOOR), ls=":", lw=1, color="grey")
+            ax.annotate(f"{ref} noise", (0.01, max(fl, CHART_FLOOR)), xycoords=("axes fraction", "data"),
+                        fontsize=7, color="grey", va="bottom")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_title(scene)
+        ax.set_xlabel("seconds per frame (wall, after warm-up)")
+        ax.set_ylabel("relative RMSE vs reference")
+        ax.grid(True, which="both", alpha=0.3)
+        if data.get(scene):
+            ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(scenes):]:
+        ax.axis("off")
+    fig.suptitle("Error against time: lower left is better")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _fmt(v, spec="{:.3g}"):
+    if v is None:
+        return "-"
+    if isinstance(v, float) and not math.isfinite(v):
+        return str(v)
+    return spec.format(v)
+
+
+def report_text(records: list[dict], notes: list[str], meta: dict) -> str:
+    """A Markdown report: how to read it, the setting, one table per scene, notes."""
+    lines = ["# Benchmark: error against time", "",
+             "Each row is one scene x method x quality setting, rendered at the size below. "
+             "`seconds` is the median wall time of a frame after a warm-up run (GPU times include "
+             "the readback); `one-time` is what the first run cost on top (shader compiles, tables). "
+             "Errors are against the method's reference over the pixels the medium covers: "
+             "`rel RMSE` (scored: never below the reference's own noise floor), `p95` relative "
+             "error, `bias` of the mean luminance, `FLIP` = mean HDR-FLIP. "
+             "In the chart, lower left is better.", ""]
+    for k, v in meta.items():
+        lines.append(f"- {k}: {v}")
+    lines.append("")
+    by_scene: dict = {}
+    for r in records:
+        by_scene.setdefault(r["scene"], []).append(r)
+    for scene, rows in by_scene.items():
+        lines += [f"## {scene}", "",
+                  "| method | device | params | seconds | one-time | rel RMSE | p95 | bias | FLIP | reference (noise floor) |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in rows:
+            params = ", ".join(f"{k}={v}" for k, v in r["params"].items())
+            lines.append(
+                f"| {'peer: ' if r.get('peer') else ''}{r['method']} | {r['device']} | {params} | "
+                f"{_fmt(r['seconds'])} | {_fmt(r.get('one_time_seconds'))} | "
+                f"{_fmt(r.get('rel_rmse_scored'))} | {_fmt(r.get('p95'))} | {_fmt(r.get('bias'), '{:+.3g}')} | "
+                f"{_fmt(r.get('flip'))} | {r['reference']} ({_fmt(r.get('noise_floor'))}) |")
+        lines.append("")
+    if notes:
+        lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
+    return "\n".join(lines)

@@ -1,0 +1,137 @@
+"""Image error metrics against a reference, over the pixels the medium covers.
+
+Every metric compares scene-linear RGB (channels 0..2 of (H, W, 4) images) on the mask
+
+    M = {pixels where the reference's alpha > ALPHA_MASK}      (alpha = 1 - T of the camera ray)
+
+so empty background does not dilute the error. With a mask of no pixels the metrics fall
+back to the whole image (and ``coverage`` says 0).
+
+- rel_rmse = sqrt(mean_M |a - r|^2) / sqrt(mean_M |r|^2) (over pixels and channels);
+- p95 = the 95th percentile over M of the per-pixel relative error
+  |lum(a) - lum(r)| / max(lum(r), floor), floor = FLOOR_FRACTION * mean_M lum(r), so that
+  nearly black pixels do not make it explode;
+- bias = mean_M lum(a) / mean_M lum(r) - 1 (signed; > 0 means too bright);
+- flip = mean over M of HDR-FLIP (the ``flip-evaluator`` package, Andersson et al. 2021),
+  None with a note when the package is missing or fails;
+- noise floor: a stochastic reference rendered with two seeds, a and b, has its own error
+  against the exact image of rel_rmse(a, b) / sqrt(2) (independent errors add in quadrature).
+  ``score`` never puts a method below that floor: a method cannot be measured to be closer to
+  the truth than the reference's noise.
+
+lum = Rec. 709 luminance (0.2126, 0.7152, 0.0722), the project's linear RGB primaries.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+ALPHA_MASK = 1e-3
+FLOOR_FRACTION = 0.01
+LUMA = np.array([0.2126, 0.7152, 0.0722])
+
+
+def medium_mask(reference: np.ndarray) -> np.ndarray:
+    """The pixels the medium covers: reference alpha > ALPHA_MASK (H, W) bool."""
+    return np.asarray(reference)[..., 3] > ALPHA_MASK
+
+
+def _rgb(img) -> np.ndarray:
+    return np.asarray(img, np.float64)[..., :3]
+
+
+def _mask(reference, mask):
+    m = medium_mask(reference) if mask is None else np.asarray(mask, bool)
+    return m if m.any() else np.ones(m.shape, bool)
+
+
+def rel_rmse(image, reference, mask=None) -> float:
+    m = _mask(reference, mask)
+    a, r = _rgb(image)[m], _rgb(reference)[m]
+    den = float(np.sqrt(np.mean(r * r)))
+    num = float(np.sqrt(np.mean((a - r) ** 2)))
+    return num / den if den > 0 else (0.0 if num == 0 else float("inf"))
+
+
+def relative_error_map(image, reference, mask=None) -> np.ndarray:
+    """Per-pixel |lum(a) - lum(r)| / max(lum(r), floor) on the mask (1-D array)."""
+    m = _mask(reference, mask)
+    la, lr = _rgb(image)[m] @ LUMA, _rgb(reference)[m] @ LUMA
+    floor = max(FLOOR_FRACTION * float(np.mean(lr)), 1e-12)
+    return np.abs(la - lr) / np.maximum(lr, floor)
+
+
+def p95(image, reference, mask=None) -> float:
+    return float(np.percentile(relative_error_map(image, reference, mask), 95))
+
+
+def bias(image, reference, mask=None) -> float:
+    m = _mask(reference, mask)
+    la, lr = float(np.mean(_rgb(image)[m] @ LUMA)), float(np.mean(_rgb(reference)[m] @ LUMA))
+    return la / lr - 1.0 if lr > 0 else (0.0 if la == 0 else float("inf"))
+
+
+def flip(image, reference, mask=None) -> tuple[float | None, str | None]:
+    """(mean HDR-FLIP over the mask, None) or (None, why it could not be computed)."""
+    try:
+        import flip_evaluator
+    except ImportError as exc:
+        return None, f"HDR-FLIP unavailable: the flip-evaluator package is not installed ({exc})"
+    m = _mask(reference, mask)
+    ref = np.ascontiguousarray(np.clip(_rgb(reference), 0, None), np.float32)
+    test = np.ascontiguousarray(np.clip(np.nan_to_num(_rgb(image)), 0, None), np.float32)
+    if not np.any(ref > 0):
+        return None, "HDR-FLIP undefined: the reference is black"
+    try:
+        err, _, _ = flip_evaluator.evaluate(ref, test, "HDR", inputsRGB=False, applyMagma=False,
+                                            computeMeanError=False)
+    except Exception as exc:  # the package's C++ core raises plain RuntimeErrors
+        return None, f"HDR-FLIP failed: {exc}"
+    return float(np.asarray(err)[..., 0][m].mean()), None
+
+
+def noise_floor(reference_a, reference_b, mask=None) -> float:
+    """The relative RMSE of one seed of a stochastic reference against the exact image,
+    from two independent seeds: rel_rmse(a, b) / sqrt(2)."""
+    return rel_rmse(reference_a, reference_b, _mask(reference_a, mask)) / np.sqrt(2.0)
+
+
+def compare(image, reference, mask=None, floor: float = 0.0, with_flip: bool = True) -> dict:
+    """All metrics of ``image`` against ``reference`` as a dict (JSON-ready floats).
+
+    floor: the reference's noise floor (relative RMSE); ``rel_rmse_scored`` =
+    max(rel_rmse, floor) and ``at_noise_floor`` says whether the measured error is within it.
+    """
+    m = _mask(reference, mask)
+    out = {"rel_rmse": rel_rmse(image, reference, m), "p95": p95(image, reference, m),
+           "bias": bias(image, reference, m), "coverage": float(medium_mask(reference).mean())}
+    out["noise_floor"] = float(floor)
+    out["rel_rmse_scored"] = max(out["rel_rmse"], float(floor))
+    out["at_noise_floor"] = bool(out["rel_rmse"] <= float(floor))
+    if with_flip:
+        value, note = flip(image, reference, m)
+        out["flip"] = value
+        if note:
+            out["flip_note"] = note
+    else:
+        out["flip"] = None
+    return out
+
+
+#: radiance (W/(m^2 sr)) above which a finite pixel counts as out of range in stability
+#: sweeps: far above anything the built-in scenes can produce (their sources give < 10).
+MAX_RADIANCE = 1.0e4
+
+
+def output_counts(image) -> dict:
+    """Counts of bad values in an (H, W, 4) output: NaN, +-inf, negative, and out of range
+    (finite RGB above MAX_RADIANCE, or alpha outside [0, 1])."""
+    a = np.asarray(image, np.float64)
+    rgb, alpha = a[..., :3], a[..., 3]
+    finite = np.isfinite(a)
+    with np.errstate(invalid="ignore"):
+        oor = int(np.sum(np.isfinite(rgb) & (rgb > MAX_RADIANCE)))
+        oor += int(np.sum(np.isfinite(alpha) & ((alpha < -1e-6) | (alpha > 1.0 + 1e-6))))
+        neg = int(np.sum(finite & (a < 0)))
+    return {"nan": int(np.isnan(a).sum()), "inf": int(np.isinf(a).sum()), "negative": neg,
+            "out_of_range": oor}

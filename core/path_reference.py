@@ -1,0 +1,399 @@
+"""``reference``: multiple scattering, a volumetric path tracer (the ground truth of
+multiple-scattering methods).
+
+It solves the radiative transfer equation with delta lights, opaque diffuse meshes and a
+constant background, unbiased apart from the bounce cap (``max_bounces``, counted in
+``info["truncated_paths"]``):
+
+- free flights: delta tracking (Woodcock) against one constant majorant
+  mu = sum over media of max density * max_channel sigma_t (1/m) in the media's bounding box.
+  A tentative collision at x is real with probability P_r = mean_c sigma_t(x) / mu; the
+  throughput is then multiplied by sigma_s_i(x) / (mean sigma_t(x) P_i) for the medium i chosen
+  with probability P_i = mean sigma_s_i / sum_j mean sigma_s_j (absorption is taken as a
+  weight, not a termination). A null collision multiplies it by sigma_n / mean sigma_n with
+  sigma_n = mu - sigma_t. For grey media (every built-in scene) all null weights are 1 and
+  a real collision weighs the albedo: analog delta tracking.
+- next-event estimation at every real collision and surface hit: one shadow ray per light,
+  transmittance by ratio tracking, T *= 1 - sigma_t / mu per tentative collision (with
+  Russian roulette once T < 0.1), blocked by opaque meshes; the light's contribution is
+  beta * p_HG(cos) * E (volume) or beta * albedo / pi * E cos (surface).
+- new directions: Henyey-Greenstein sampling (core/phase.py) in the medium, cosine-weighted
+  hemisphere on surfaces; the weight p / pdf is 1 (HG) and albedo (surface).
+- Russian roulette after ``rr_depth`` bounces: survive with q = min(1, max_c beta).
+- escapes add beta * background (the world lights the medium from every direction).
+
+Pixels are sampled at their centres, like every other method (camera.rays()), so edges
+match pixel for pixel; noise is the only difference from the exact image.
+
+The renderer is a wavefront: all paths of a pass (pixels x spp_per_pass) advance one
+tentative collision per iteration in numpy, shadow rays in a second pool alongside. Passes
+run until ``spp`` samples or until the estimated relative noise falls below
+``target_noise``: noise = sqrt(mean stderr^2) / sqrt(mean L^2) over the pixels the medium
+covers (alpha > 1e-3), the relative RMSE the image is expected to have against the exact
+one. ``info`` holds ``spp``, ``noise`` and ``stderr`` (H, W, 3), the per-pixel standard
+error of the mean. Each pass p uses the generator default_rng([seed, p]): the same seed and
+pass size give the same image.
+
+Hybrid mode (``hybrid``, the default): the image is split exactly into the part light
+reaches the camera with at most one scattering or surface event (attenuated background,
+directly lit surfaces, single scattering) and the rest. The first part is the converged
+quadrature of ``single_reference`` (tolerance ``single_tol``; its error estimate is in
+info["single_error_estimate"]); the path tracer adds only the rest (no next-event estimate at
+the first vertex, no escape before it). This removes the noise of single scattering, most
+of all the 1/r^2 spikes of point lights seen through fog, which have infinite variance
+for a path tracer. ``hybrid=false`` is the plain path tracer.
+
+alpha = 1 - mean T of the camera ray is computed deterministically (a midpoint march with
+about eight samples per voxel), not estimated.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .absorption import transmittance_image
+from .absorption_reference import start_steps
+from .errors import MethodRangeError
+from .marching import light_segment, occluded, report, surface_hit
+from .methods import MethodSpec
+from .phase import henyey_greenstein, sample_henyey_greenstein
+from .geometry import intersect_aabb
+
+#: ratio-tracking transmittance below which shadow rays play Russian roulette
+SHADOW_RR = 0.1
+#: the medium-coverage mask used for the noise estimate
+ALPHA_MASK = 1e-3
+
+
+def majorant(scene) -> float:
+    """mu (1/m): an upper bound of max_c sigma_t over the media's bounding box."""
+    return float(sum(m.density.max_density * float(np.max(m.sigma_t)) for m in scene.media))
+
+
+def _frame_rotate(d, cos_t, phi):
+    """Unit directions at angle acos(cos_t) from unit d (N, 3), azimuth phi."""
+    sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t * cos_t))
+    # Duff et al. 2017 branchless orthonormal basis
+    sign = np.where(d[:, 2] >= 0, 1.0, -1.0)
+    a = -1.0 / (sign + d[:, 2])
+    b = d[:, 0] * d[:, 1] * a
+    t1 = np.stack([1.0 + sign * d[:, 0] ** 2 * a, sign * b, -sign * d[:, 0]], axis=-1)
+    t2 = np.stack([b, sign + d[:, 1] ** 2 * a, -d[:, 1]], axis=-1)
+    out = (sin_t * np.cos(phi))[:, None] * t1 + (sin_t * np.sin(phi))[:, None] * t2 + cos_t[:, None] * d
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+class _Tracer:
+    """One pass of the wavefront path tracer."""
+
+    def __init__(self, scene, params, rng):
+        self.scene = scene
+        self.rng = rng
+        self.mu = majorant(scene)
+        self.lo, self.hi = scene.bounds()
+        self.max_bounces = int(params["max_bounces"])
+        self.rr_depth = int(params["rr_depth"])
+        # hybrid: vertex 0's direct light and the depth-0 escape come from the quadrature
+        self.skip_first = bool(params["hybrid"])
+        self.truncated = 0
+        self.events = 0
+        self.bg = scene.background
+        # the shadow-ray pool: origins, directions, t, t_end, weight, owning path
+        self.sh = None
+
+    # ---------------------------------------------------------------- media
+
+    def coefficients(self, x):
+        """sigma_t (N, 3) and per medium sigma_s (N, 3) at points x (N, 3)."""
+        sig_t = np.zeros(x.shape[:-1] + (3,))
+        sig_s = []
+        for m in self.scene.media:
+            dens = m.density.sample(x)[..., None]
+            sig_t += dens * m.sigma_t
+            sig_s.append(dens * m.sigma_s)
+        return sig_t, sig_s
+
+    # ---------------------------------------------------------------- segments
+
+    def segment(self, o, d, primary=False):
+        """(t start, t end in the medium, t of the opaque surface (inf), normal, albedo)."""
+        ts, normal, albedo = surface_hit(self.scene, o, d)
+        if primary:
+            t0, t1 = self.scene.medium_interval(o, d, t_far=ts)
+        else:
+            t0, t1 = intersect_aabb(o, d, self.lo, self.hi)
+            t0, t1 = np.maximum(t0, 0.0), np.minimum(t1, ts)
+        return np.minimum(t0, t1), t1, ts, normal, albedo
+
+    # ---------------------------------------------------------------- shadow rays
+
+    def add_shadow_rays(self, x, owner, beta_f, lights_weight):
+        """Queue one shadow ray per light from x (N, 3); lights_weight(light, to_light, e)
+        returns the unshadowed contribution factor (N, 3) multiplying beta_f."""
+        for light in self.scene.lights:
+            w, dist, e, ta, tb = light_segment(self.scene, x, light)
+            contrib = beta_f * lights_weight(w, e)
+            keep = np.any(contrib > 0, axis=-1) & ~occluded(self.scene, x, w, dist)
+            if not keep.any():
+                continue
+            k = np.flatnonzero(keep)
+            new = {"x": x[k], "w": w[k], "t": np.minimum(ta[k], tb[k]), "tb": tb[k],
+                   "c": contrib[k], "tr": np.ones((len(k), 3)), "owner": owner[k]}
+            if self.sh is None:
+                self.sh = new
+            else:
+                self.sh = {key: np.concatenate([self.sh[key], new[key]]) for key in new}
+
+    def step_shadows(self, L):
+        """Advance every shadow ray by one ratio-tracking step; finished ones add to L."""
+        sh = self.sh
+        if sh is None or len(sh["t"]) == 0:
+            return
+        n = len(sh["t"])
+        t = sh["t"] - np.log1p(-self.rng.random(n)) / self.mu
+        done = t >= sh["tb"]
+        if done.any():
+            np.add.at(L, sh["owner"][done], sh["c"][done] * sh["tr"][done])
+        go = ~done
+        if go.any():
+            x = sh["x"][go] + t[go, None] * sh["w"][go]
+            sig_t, _ = self.coefficients(x)
+            tr = sh["tr"][go] * np.clip(1.0 - sig_t / self.mu, 0.0, 1.0)
+            # Russian roulette on weak shadow rays keeps dense media cheap, unbiased
+            m = tr.max(axis=-1)
+            weak = m < SHADOW_RR
+            alive = np.ones(len(tr), bool)
+            if weak.any():
+                q = m[weak] / SHADOW_RR
+                surv = self.rng.random(int(weak.sum())) < q
+                tr[weak] /= np.maximum(q, 1e-300)[:, None]
+                alive[np.flatnonzero(weak)[~surv]] = False
+            alive &= m > 0
+            idx = np.flatnonzero(go)[alive]
+            self.sh = {"x": sh["x"][idx], "w": sh["w"][idx], "t": t[idx], "tb": sh["tb"][idx],
+                       "c": sh["c"][idx], "tr": tr[alive], "owner": sh["owner"][idx]}
+        else:
+            self.sh = None
+
+    # ---------------------------------------------------------------- paths
+
+    def trace(self, o, d):
+        """Radiance (N, 3) of the paths starting at o along d (N, 3)."""
+        n = len(o)
+        L = np.zeros((n, 3))
+        pos, dirs = o.copy(), d.copy()
+        beta = np.ones((n, 3))
+        depth = np.zeros(n, np.int64)
+        t, tb, ts, nrm, alb = self.segment(pos, dirs, primary=True)
+        act = np.arange(n)  # indices of live paths
+        mu = self.mu
+        while act.size or (self.sh is not None and len(self.sh["t"])):
+            if act.size:
+                act = self._advance(act, L, pos, dirs, beta, depth, t, tb, ts, nrm, alb, mu)
+            self.step_shadows(L)
+        return L
+
+    def _advance(self, act, L, pos, dirs, beta, depth, t, tb, ts, nrm, alb, mu):
+        rng = self.rng
+        tt = t[act] - np.log1p(-rng.random(act.size)) / mu
+        passed = tt >= tb[act]
+        keep = np.ones(act.size, bool)
+        # ---- left the medium: a surface or the background
+        if passed.any():
+            p = act[passed]
+            surf = np.isfinite(ts[p])
+            esc = p[~surf]
+            if self.skip_first:
+                esc = esc[depth[esc] > 0]
+            if esc.size:
+                L[esc] += beta[esc] * self.bg
+            keep[np.flatnonzero(passed)[~surf]] = False
+            s = p[surf]
+            if s.size:
+                x = pos[s] + ts[s, None] * dirs[s]
+                n = nrm[s]
+                x = x + 1e-6 * np.maximum(1.0, np.abs(x).max()) * n
+                a = alb[s]
+                nee = depth[s] > 0 if self.skip_first else np.ones(s.size, bool)
+                if nee.any():
+                    nn = n[nee]
+                    self.add_shadow_rays(x[nee], s[nee], beta[s[nee]] * a[nee] / np.pi,
+                                         lambda w, e: e * np.maximum(np.sum(nn * w, axis=-1), 0.0)[:, None])
+                # cosine-weighted bounce: weight albedo
+                u1, u2 = rng.random(s.size), rng.random(s.size)
+                newd = _frame_rotate(n, np.sqrt(u1), 2 * np.pi * u2)
+                beta[s] *= a
+                ok = self._bounce(s, x, newd, pos, dirs, beta, depth, t, tb, ts, nrm, alb)
+                keep[np.flatnonzero(passed)[surf][~ok]] = False
+        # ---- a tentative collision inside the medium
+        inn = ~passed
+        if inn.any():
+            c = act[inn]
+            tc = tt[inn]
+            x = pos[c] + tc[:, None] * dirs[c]
+            sig_t, sig_s = self.coefficients(x)
+            mean_t = sig_t.mean(axis=-1)
+            real = rng.random(c.size) * mu < mean_t
+            null = ~real
+            if null.any():
+                cn = c[null]
+                sig_n = mu - sig_t[null]
+                beta[cn] *= sig_n / np.maximum(sig_n.mean(axis=-1, keepdims=True), 1e-300)
+                t[cn] = tc[null]
+            if real.any():
+                cr = c[real]
+                xr = x[real]
+                self.events += cr.size
+                # choose the scattering medium in proportion to its mean sigma_s
+                ss = np.stack([s[real] for s in sig_s])  # (media, R, 3)
+                ms = ss.mean(axis=-1)
+                tot = ms.sum(axis=0)
+                if len(sig_s) == 1:
+                    pick = np.zeros(cr.size, np.int64)
+                else:
+                    cdf = np.cumsum(ms, axis=0) / np.maximum(tot, 1e-300)
+                    pick = np.minimum((rng.random(cr.size) >= cdf).sum(axis=0), len(sig_s) - 1)
+                ri = np.arange(cr.size)
+                p_i = ms[pick, ri] / np.maximum(tot, 1e-300)
+                w = ss[pick, ri] / np.maximum(mean_t[real] * p_i, 1e-300)[:, None]
+                w[tot <= 0] = 0.0
+                beta[cr] *= w
+                g = np.array([m.g for m in self.scene.media])[pick]
+                d_in = dirs[cr]
+
+                def phase_weight(wl, e, d_in=d_in, g=g):
+                    cos = np.sum(wl * d_in, axis=-1)
+                    ph = np.empty(len(cos))
+                    for gv in np.unique(g):
+                        sel = g == gv
+                        ph[sel] = henyey_greenstein(cos[sel], gv)
+                    return e * ph[:, None]
+
+                if self.skip_first:
+                    nee = depth[cr] > 0
+                    if nee.any():
+                        self.add_shadow_rays(xr[nee], cr[nee], beta[cr[nee]],
+                                             lambda wl, e: phase_weight(wl, e, d_in[nee], g[nee]))
+                else:
+                    self.add_shadow_rays(xr, cr, beta[cr], phase_weight)
+                cos = np.empty(cr.size)
+                u = rng.random(cr.size)
+                for gv in np.unique(g):
+                    sel = g == gv
+                    cos[sel] = sample_henyey_greenstein(u[sel], gv)
+                newd = _frame_rotate(d_in, cos, 2 * np.pi * rng.random(cr.size))
+                ok = self._bounce(cr, xr, newd, pos, dirs, beta, depth, t, tb, ts, nrm, alb)
+                keep[np.flatnonzero(inn)[real][~ok]] = False
+        return act[keep]
+
+    def _bounce(self, idx, x, newd, pos, dirs, beta, depth, t, tb, ts, nrm, alb):
+        """Start new segments for paths idx at x along newd; returns which survive."""
+        depth[idx] += 1
+        ok = np.any(beta[idx] > 0, axis=-1)
+        rr = depth[idx] > self.rr_depth
+        if rr.any():
+            q = np.minimum(1.0, beta[idx].max(axis=-1))
+            surv = self.rng.random(idx.size) < q
+            ok &= ~rr | surv
+            sel = rr & surv
+            beta[idx[sel]] /= q[sel, None]
+        cap = depth[idx] >= self.max_bounces
+        self.truncated += int((cap & ok).sum())
+        ok &= ~cap
+        j = idx[ok]
+        if j.size:
+            pos[j], dirs[j] = x[ok], newd[ok]
+            t[j], tb[j], ts[j], nrm[j], alb[j] = self.segment(pos[j], dirs[j])
+        return ok
+
+
+def medium_mask(alpha: np.ndarray) -> np.ndarray:
+    return alpha > ALPHA_MASK
+
+
+def noise_level(mean: np.ndarray, stderr: np.ndarray, mask: np.ndarray) -> float:
+    """Expected relative RMSE of ``mean`` against the exact image: sqrt(mean stderr^2) /
+    sqrt(mean mean^2) over the mask."""
+    if not mask.any():
+        mask = np.ones(mask.shape, bool)
+    den = float(np.sqrt(np.mean(mean[mask] ** 2)))
+    num = float(np.sqrt(np.mean(stderr[mask] ** 2)))
+    return num / den if den > 0 else (0.0 if num == 0 else np.inf)
+
+
+def render(scene, params, progress=None):
+    spp, per_pass, seed = int(params["spp"]), int(params["spp_per_pass"]), int(params["seed"])
+    target = float(params["target_noise"])
+    cam = scene.camera
+    H, W = cam.height, cam.width
+    o, d = cam.rays()
+    o, d = o.reshape(-1, 3), d.reshape(-1, 3)
+    T = transmittance_image(scene, 4 * start_steps(scene))
+    alpha = 1.0 - T.mean(axis=-1)
+    mask = medium_mask(alpha).reshape(-1)
+    s1 = np.zeros((H * W, 3))
+    s2 = np.zeros((H * W, 3))
+    n = 0
+    p = 0
+    truncated = events = 0
+    noise = np.inf
+    single = single_info = None
+    if params["hybrid"]:
+        from . import single_reference
+
+        sp = dict(single_reference.METHOD.defaults, tol=float(params["single_tol"]))
+        single, single_info = single_reference.render(scene, sp)
+        single = single.astype(np.float64).reshape(H * W, 4)
+    while n < spp:
+        k = min(per_pass, spp - n)
+        tracer = _Tracer(scene, params, np.random.default_rng([seed, p]))
+        L = tracer.trace(np.tile(o, (k, 1)), np.tile(d, (k, 1))).reshape(k, H * W, 3)
+        s1 += L.sum(axis=0)
+        s2 += (L * L).sum(axis=0)
+        truncated += tracer.truncated
+        events += tracer.events
+        n += k
+        p += 1
+        report(progress, n / spp)
+        if n >= 2:
+            mean = s1 / n
+            var = np.maximum(s2 / n - mean * mean, 0.0) * n / (n - 1)
+            total = mean + (single[:, :3] if single is not None else 0.0)
+            noise = noise_level(total, np.sqrt(var / n), mask)
+            if target > 0 and noise < target:
+                break
+    mean = s1 / n
+    var = np.maximum(s2 / n - mean * mean, 0.0) * (n / (n - 1) if n > 1 else np.inf)
+    stderr = np.sqrt(var / n).reshape(H, W, 3)
+    img = np.empty((H, W, 4), np.float32)
+    img[..., :3] = (mean + (single[:, :3] if single is not None else 0.0)).reshape(H, W, 3)
+    img[..., 3] = alpha
+    if single is not None:  # the noise relative to the whole image, not to the L>=2 part
+        noise = noise_level(img[..., :3].reshape(-1, 3), stderr.reshape(-1, 3), mask)
+    info = {"spp": n, "noise": float(noise), "stderr": stderr.astype(np.float32),
+            "scatter_events_per_path": events / (n * H * W), "truncated_paths": truncated,
+            "seed": seed, "hybrid": single is not None}
+    if single is not None:
+        info["single_error_estimate"] = single_info["error_estimate"]
+    return img, info
+
+
+def check(scene, params):
+    warnings = []
+    for key in ("spp", "spp_per_pass", "max_bounces"):
+        if int(params[key]) < 1:
+            raise MethodRangeError(f"reference needs {key} >= 1")
+    if majorant(scene) <= 0:
+        warnings.append("the media have zero extinction: the reference only sees the background")
+    return warnings
+
+
+METHOD = MethodSpec(
+    name="reference",
+    summary="Volumetric path tracer (delta + ratio tracking, NEE, HG sampling), ground truth of multiple scattering",
+    render=render,
+    defaults={"spp": 1024, "spp_per_pass": 16, "seed": 0, "target_noise": 0.01,
+              "max_bounces": 1000, "rr_depth": 8, "hybrid": True, "single_tol": 0.005},
+    check=check,
+    sweep=tuple({"spp": k, "target_noise": 0.0, "seed": 1, "hybrid": False} for k in (4, 16, 64)),
+)

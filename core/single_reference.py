@@ -1,0 +1,197 @@
+"""``single_reference``: converged single scattering, the ground truth of single-scattering
+methods.
+
+Along each camera ray (pixel centres), up to the first opaque surface at s:
+
+    L = T(0, s) L_behind + integral_0^s T(0, t) sigma_s(t) sum_lights p(cos) E_l(t) T_l(t) V_l(t) dt
+
+with T(a, b) = exp(-integral sigma_t), p the Henyey-Greenstein phase of the medium, E_l the
+light's unattenuated irradiance (W/m^2), T_l the transmittance toward the light (sun: up to
+where the light ray leaves the media's bounding box; point / spot: up to the light) and V_l
+the opaque-mesh visibility of the light (meshes shadow the medium: the ``shafts`` scene's
+slats draw its shafts). L_behind is the background radiance when the ray escapes, or the
+diffuse surface's reflected direct light, albedo / pi * sum_l E_l cos T_l V_l.
+
+Only direct light is scattered: the world (constant background radiance) is seen through
+the medium but is NOT scattered in (no ambient in-scattering; every built-in scene has a
+black background, and a warning says so when the background is not black).
+
+Quadrature, per light:
+- sun: the midpoint rule in t on [t0, t1] with N samples;
+- point / spot: the midpoint rule in the equiangular angle theta (Kulla and Fajardo 2012),
+  t = delta + b tan(theta), where b is the ray's distance to the light; E dt = I dtheta / b,
+  so the 1/r^2 peak of a ray passing close to a light is integrated exactly.
+T(0, t) at the samples is the trapezoid sum of sigma_t over the sorted samples; T_l uses M
+midpoint samples. N and M double together until the image changes by less than ``tol``
+(relative L2 norm over the image). The remaining error is estimated by Richardson
+extrapolation with the observed order p of the last three levels (error ~ h^p):
+error_estimate = change / (2^p - 1), as a relative L2 norm; it is in ``info``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import MethodRangeError
+from .lights import SunLight
+from .marching import light_segment, occluded, optical_depth, report, row_chunks, surface_hit
+from .methods import MethodSpec
+from .phase import henyey_greenstein
+
+
+def _scatter_coefficients(scene, x):
+    """Per medium: (sigma_s (..., 3), g) at points x (..., 3)."""
+    return [(m.density.sample(x)[..., None] * m.sigma_s, m.g) for m in scene.media]
+
+
+def _light_transmittance(scene, x, light, steps):
+    """T_l * V_l (N, 3), the direction to the light and E for points x (N, 3)."""
+    to_light, dist, e, ta, tb = light_segment(scene, x, light)
+    tau = optical_depth(scene.extinction, x, to_light, ta, tb, steps)
+    tr = np.exp(-tau)
+    tr[occluded(scene, x, to_light, dist)] = 0.0
+    return tr, to_light, e
+
+
+def _samples(o, d, t0, t1, light, n):
+    """Sample distances (R, n) and quadrature weights (R, n) (metres) on [t0, t1]."""
+    length = np.maximum(t1 - t0, 0.0)
+    if isinstance(light, SunLight):
+        dt = length / n
+        t = t0[:, None] + (np.arange(n) + 0.5) * dt[:, None]
+        return t, np.broadcast_to(dt[:, None], t.shape)
+    # equiangular: theta in [theta_a, theta_b], t = delta + b tan(theta)
+    rel = light.position - o
+    delta = np.sum(rel * d, axis=-1)
+    b = np.maximum(np.linalg.norm(rel - delta[:, None] * d, axis=-1), 1e-9)
+    ta, tb = np.arctan((t0 - delta) / b), np.arctan((np.maximum(t1, t0) - delta) / b)
+    dth = (tb - ta) / n
+    th = ta[:, None] + (np.arange(n) + 0.5) * dth[:, None]
+    t = delta[:, None] + b[:, None] * np.tan(th)
+    w = dth[:, None] * (b[:, None] ** 2 + (t - delta[:, None]) ** 2) / b[:, None]
+    return t, w
+
+
+def _inscatter(scene, o, d, t0, t1, light, n, m):
+    """integral over [t0, t1] of T(0,t) sigma_s p E T_l V_l dt for one light, (R, 3)."""
+    t, w = _samples(o, d, t0, t1, light, n)
+    x = o[:, None, :] + t[..., None] * d[:, None, :]
+    # T(0, t): trapezoid sum of sigma_t over t0 and the sorted samples
+    s_all = scene.extinction(np.concatenate([(o + t0[:, None] * d)[:, None], x], axis=1))
+    gaps = np.diff(np.concatenate([t0[:, None], t], axis=1), axis=1)
+    tau = np.cumsum(0.5 * (s_all[:, 1:] + s_all[:, :-1]) * gaps[..., None], axis=1)
+    R = len(o)
+    tr_l, to_light, e = _light_transmittance(scene, x.reshape(-1, 3), light, m)
+    cos = np.sum(to_light.reshape(R, n, 3) * d[:, None, :], axis=-1)
+    scat = np.zeros((R, n, 3))
+    for sigma_s, g in _scatter_coefficients(scene, x):
+        scat += sigma_s * henyey_greenstein(cos, g)[..., None]
+    f = np.exp(-tau) * scat * (e * tr_l).reshape(R, n, 3) * w[..., None]
+    return f.sum(axis=1)
+
+
+def radiance(scene, n: int, m: int, progress=None, p0=0.0, p1=1.0):
+    """Single-scattering image (H, W, 3) and camera-ray transmittance (H, W, 3) with n
+    samples per camera ray (per light) and m per light ray."""
+    cam = scene.camera
+    H, W = cam.height, cam.width
+    o_all, d_all = cam.rays()
+    o_all, d_all = o_all.reshape(-1, 3), d_all.reshape(-1, 3)
+    L = np.zeros((H * W, 3))
+    T = np.ones((H * W, 3))
+    per_pixel = max(1, n * (m + 2) * max(1, len(scene.lights)))
+    for rows in row_chunks(H, W, per_pixel):
+        sl = slice(rows.start * W, rows.stop * W)
+        o, d = o_all[sl], d_all[sl]
+        t_hit, normal, albedo = surface_hit(scene, o, d)
+        t0, t1 = scene.medium_interval(o, d, t_far=t_hit)
+        inside = t1 > t0
+        t0c, t1c = t0.copy(), np.maximum(t1, t0)
+        tau = np.zeros((len(o), 3))
+        if inside.any():
+            tau[inside] = optical_depth(scene.extinction, o[inside], d[inside], t0c[inside], t1c[inside], 2 * n)
+        T[sl] = np.exp(-tau)
+        acc = np.zeros((len(o), 3))
+        if inside.any():
+            for light in scene.lights:
+                acc[inside] += _inscatter(scene, o[inside], d[inside], t0c[inside], t1c[inside], light, n, m)
+        # behind the medium: a diffuse surface lit directly, or the background
+        hit = np.isfinite(t_hit)
+        behind = np.broadcast_to(scene.background, (len(o), 3)).copy()
+        if hit.any():
+            xs = o[hit] + t_hit[hit, None] * d[hit]
+            xs_off = xs + 1e-6 * np.maximum(1.0, np.abs(xs).max()) * normal[hit]
+            surf = np.zeros((int(hit.sum()), 3))
+            for light in scene.lights:
+                tr_l, to_light, e = _light_transmittance(scene, xs_off, light, m)
+                cos = np.maximum(np.sum(normal[hit] * to_light, axis=-1), 0.0)
+                surf += e * tr_l * cos[:, None]
+            behind[hit] = albedo[hit] / np.pi * surf
+        L[sl] = acc + T[sl] * behind
+        report(progress, p0 + (p1 - p0) * rows.stop / H)
+    return L.reshape(H, W, 3), T.reshape(H, W, 3)
+
+
+def rel_change(a, b) -> float:
+    """||a - b|| / ||b|| (L2 over all pixels and channels); 0 for two black images."""
+    nb = float(np.sqrt(np.sum(b * b)))
+    diff = float(np.sqrt(np.sum((a - b) ** 2)))
+    return diff / nb if nb > 0 else (0.0 if diff == 0 else np.inf)
+
+
+def render(scene, params, progress=None):
+    tol = float(params["tol"])
+    n, m = int(params["start_steps"]), int(params["start_light_steps"])
+    max_steps = int(params["max_steps"])
+    levels = max(1, int(np.log2(max(1, max_steps // n))) + 1)
+    prev, _ = radiance(scene, n, m, progress, 0.0, 1.0 / 4**levels)
+    changes = []
+    T = None
+    k = 0
+    while 2 * n <= max_steps:
+        n, m = 2 * n, 2 * m
+        k += 1
+        cur, T = radiance(scene, n, m, progress, 1.0 / 4 ** (levels - k + 1), 1.0 / 4 ** (levels - k))
+        changes.append(rel_change(prev, cur))
+        prev = cur
+        if len(changes) >= 2 and changes[-1] < tol:  # two levels agree: no lucky early stop
+            break
+    if T is None:
+        raise MethodRangeError("single_reference needs max_steps >= 2 * start_steps")
+    change = changes[-1]
+    if not change < tol:
+        raise MethodRangeError(f"single_reference did not converge to {tol} within {max_steps} steps "
+                               f"(last change {change:.2e})")
+    # Richardson with the observed order (error ~ h^p), p clamped to [0.5, 3]
+    order = 2.0
+    if len(changes) >= 2 and changes[-1] > 0 and changes[-2] > 0:
+        order = float(np.clip(np.log2(changes[-2] / changes[-1]), 0.5, 3.0))
+    img = np.empty(prev.shape[:2] + (4,), np.float32)
+    img[..., :3] = prev
+    img[..., 3] = 1.0 - T.mean(axis=-1)
+    report(progress, 1.0)
+    info = {"steps": n, "light_steps": m, "last_change": change, "order": order,
+            "error_estimate": change / (2.0**order - 1.0)}
+    return img, info
+
+
+def check(scene, params):
+    warnings = []
+    if np.any(scene.background > 0):
+        warnings.append("single_reference does not scatter the background's light into the medium "
+                        "(it only attenuates it); compare with the path tracer 'reference' for that")
+    if not scene.lights:
+        warnings.append("the scene has no lights: single scattering is black apart from the background")
+    if int(params["start_steps"]) < 1 or int(params["start_light_steps"]) < 1:
+        raise MethodRangeError("single_reference needs start_steps and start_light_steps >= 1")
+    return warnings
+
+
+METHOD = MethodSpec(
+    name="single_reference",
+    summary="Converged single scattering (step halving to 0.2%), ground truth of single-scattering methods",
+    render=render,
+    defaults={"tol": 0.002, "start_steps": 16, "start_light_steps": 8, "max_steps": 1024},
+    check=check,
+    sweep=({"tol": 0.1}, {"tol": 0.03}, {"tol": 0.01}),
+)

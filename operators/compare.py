@@ -1,0 +1,97 @@
+"""How far is an image from ground truth? Used by ``cli.py render --compare``, the
+benchmark and (through ``compare_result``) the Blender Render operator's report.
+
+The reference of a method is ``MethodSpec.reference`` when it names one; otherwise a
+method that needs lights (a scattering method) is measured against ``single_reference``.
+References are computed on the CPU through pipeline.render and cached on disk (see
+core/benchmark.py for the folder, the key and the two-seed noise floor).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core import benchmark, methods
+from ..core import metrics as M
+from ..core.marching import report
+
+
+def reference_for(method: str) -> str | None:
+    """The name of ``method``'s reference, or None when it has none."""
+    spec = methods.get(method)
+    if spec.reference:
+        return spec.reference
+    if spec.needs_lights:
+        return "single_reference"
+    if spec.name in benchmark.REFERENCE_METHODS:
+        return spec.name  # a reference is measured against its own converged setting
+    return None
+
+
+def reference_params(name: str, quality: str = "standard") -> dict:
+    return dict(benchmark.REFERENCE_PARAMS.get(quality, {}).get(name, {}))
+
+
+def reference_image(scene, name: str, quality: str = "standard", progress=None, use_cache: bool = True):
+    """(image (H, W, 4), info, noise floor, cached?) of reference ``name`` for ``scene``.
+
+    A stochastic reference is the mean of two seeds (core/benchmark.py); its floor is
+    rel_rmse(a, b) / 2. A deterministic one reports info["error_estimate"] as its floor.
+    """
+    from . import pipeline
+
+    params = methods.get(name).params(reference_params(name, quality))
+    key = benchmark.cache_key(scene, name, params)
+    if use_cache:
+        hit = benchmark.load_reference(key)
+        if hit is not None:
+            image, info = hit
+            return image, info, float(info.get("noise_floor", 0.0)), True
+    if name in benchmark.STOCHASTIC:
+        runs = []
+        for i, seed in enumerate(benchmark.SEEDS):
+            p = dict(params, seed=seed, spp=max(2, int(params["spp"]) // 2))
+            if "target_noise" in p:
+                p["target_noise"] = float(p["target_noise"]) * np.sqrt(2.0)
+
+            def sub(f, i=i):
+                report(progress, (i + f) / len(benchmark.SEEDS))
+
+            runs.append(pipeline.render(scene, name, "cpu", p, progress=sub if progress else None))
+        a, b = runs[0].image, runs[1].image
+        image = 0.5 * (a + b)
+        floor = M.rel_rmse(a, b, M.medium_mask(image)) / 2.0
+        info = {"seeds": list(benchmark.SEEDS), "seconds": sum(r.seconds for r in runs),
+                "spp": sum(int(r.info.get("spp", 0)) for r in runs), "noise_floor": floor,
+                "noise_estimate": float(np.sqrt(sum(r.info.get("noise", 0.0) ** 2 for r in runs)) / 2.0)}
+        if all(isinstance(r.info.get("stderr"), np.ndarray) for r in runs):
+            info["stderr"] = 0.5 * np.sqrt(runs[0].info["stderr"] ** 2 + runs[1].info["stderr"] ** 2)
+        warnings = runs[0].warnings + runs[1].warnings
+    else:
+        r = pipeline.render(scene, name, "cpu", params, progress=progress)
+        image = r.image
+        floor = float(r.info.get("error_estimate", 0.0))
+        info = {k: v for k, v in r.info.items()}
+        info.update({"seconds": r.seconds, "noise_floor": floor})
+        warnings = r.warnings
+    info["warnings"] = list(warnings)
+    if not np.any(image[..., :3] > 0):
+        info["warnings"].append(f"the {name} image is black: nothing to compare with")
+    if use_cache:
+        benchmark.store_reference(key, image, info, {"scene": scene.name, "method": name,
+                                                     "params": params, "fingerprint": scene.fingerprint()})
+    return image, info, floor, False
+
+
+def compare_result(scene, result, quality: str = "standard", progress=None, with_flip: bool = True) -> dict:
+    """Metrics of a RenderResult against its method's reference, as a JSON-ready dict
+    with the reference's name, its noise floor and whether it came from the cache."""
+    method = result.info.get("requested_method", result.method)
+    name = reference_for(result.method) or reference_for(method)
+    if name is None:
+        return {"reference": None, "note": f"method '{result.method}' has no reference to compare with"}
+    ref, info, floor, cached = reference_image(scene, name, quality, progress)
+    out = {"reference": name, "reference_cached": cached, **M.compare(result.image, ref, floor=floor, with_flip=with_flip)}
+    if name == result.method:
+        out["note"] = f"{name} compared with its own cached setting ({quality})"
+    return out
