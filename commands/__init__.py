@@ -9,7 +9,7 @@ import sys
 
 from ..core.errors import InputError
 
-COMMANDS = ["info", "render", "demo", "export"]
+COMMANDS = ["info", "render", "demo", "export", "sky"]
 
 
 def build_parser() -> argparse.ArgumentParser:

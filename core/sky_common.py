@@ -75,10 +75,21 @@ def rgba(rgb: np.ndarray) -> np.ndarray:
     return out
 
 
+def colour_science():
+    """colour-science, imported lazily (without scipy it installs a MagicMock for scipy in
+    sys.modules, so never at import time) and without its scipy warning."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import colour
+    return colour
+
+
 def xyz_to_rec709_matrix() -> np.ndarray:
     """The plain XYZ -> linear Rec.709 matrix (D65 white, no chromatic adaptation, no
     transfer curve), from colour-science: the conversion Blender's sky models apply."""
-    import colour  # lazily: without scipy it installs a MagicMock for scipy
+    colour = colour_science()
 
     return np.array(colour.models.RGB_COLOURSPACE_BT709.matrix_XYZ_to_RGB, float)
 
@@ -87,9 +98,7 @@ def cie_1931_cmfs(wavelengths_nm) -> np.ndarray:
     """CIE 1931 2-degree colour matching functions (x_bar, y_bar, z_bar) at the given
     wavelengths (nm), shape (n, 3); zero outside 360-830 nm. Linear interpolation of
     colour-science's 1 nm table (no scipy needed)."""
-    import colour
-
-    cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"]
+    cmfs = colour_science().MSDS_CMFS["CIE 1931 2 Degree Standard Observer"]
     wl = np.asarray(wavelengths_nm, float)
     return np.stack([np.interp(wl, cmfs.wavelengths, cmfs.values[:, k], left=0.0, right=0.0)
                      for k in range(3)], axis=-1)

@@ -121,6 +121,7 @@ def xyY_to_XYZ(x, y, Y):
 def daylight_XYZ_basis() -> np.ndarray:
     """XYZ of the CIE daylight basis S0, S1, S2 (rows), integrated with the CIE 1931
     matching functions at 1 nm (colour-science's data, 300-830 nm)."""
+    sky_common.colour_science()
     from colour.colorimetry.datasets.illuminants.sds_d_illuminant_series import (
         SDS_BASIS_FUNCTIONS_CIE_ILLUMINANT_D_SERIES as basis)
 
@@ -317,3 +318,12 @@ METHOD = MethodSpec(
     sweep=({"width": 256}, {"width": 512}, {"width": 1024}, {"width": 2048}),
     stability=_stability,
 )
+
+
+def sun_irradiance_rgb(params: dict) -> np.ndarray:
+    """The sun's irradiance on a surface facing it, in the texture's units times sr
+    (disc radiance times the disc's solid angle), for a matching sun lamp."""
+    p = dict(METHOD.defaults, **params)
+    sun = sky_common.sun_direction(p["sun_elevation"], p["sun_rotation"])
+    omega = 2 * math.pi * (1 - math.cos(SUN_ANGULAR_DIAMETER / 2))
+    return sun_disc_rgb(sun, p["turbidity"], p["units"]) * omega * float(p["exposure"])
