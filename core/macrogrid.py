@@ -83,6 +83,31 @@ def _grid_bound(grid: VoxelGrid, clo: np.ndarray, chi: np.ndarray) -> np.ndarray
     return out
 
 
+def _noise_bound(dens: NoiseDensity, clo: np.ndarray, chi: np.ndarray) -> np.ndarray:
+    """Upper bound of a NoiseDensity per cell: value noise is, per octave, a convex
+    combination of its lattice corners, so the max lattice value over the cell's corners
+    bounds it (core/noise.py value_noise)."""
+    from .noise import _lattice
+
+    shape = clo.shape[:-1]
+    acc = np.zeros(shape)
+    amp_sum = 0.0
+    for o in range(dens.octaves):
+        f = 2.0**o / dens.cell
+        a = np.floor((clo - dens.lo) * f).astype(np.int64) - 1
+        b = np.floor((chi - dens.lo) * f).astype(np.int64) + 2
+        flat_a, flat_b = a.reshape(-1, 3), b.reshape(-1, 3)
+        best = np.zeros(len(flat_a))
+        for n in range(len(flat_a)):
+            rx, ry, rz = (np.arange(flat_a[n, k], flat_b[n, k] + 1) for k in range(3))
+            gx, gy, gz = np.meshgrid(rx, ry, rz, indexing="ij")
+            best[n] = _lattice(gx, gy, gz, dens.seed + o).max()
+        acc += 0.5**o * best.reshape(shape)
+        amp_sum += 0.5**o
+    n_max = acc / amp_sum
+    return dens.density * np.clip((n_max - dens.cutoff) / (1.0 - dens.cutoff), 0.0, 1.0)
+
+
 def _overlap(clo, chi, lo, hi) -> np.ndarray:
     return np.all((chi >= lo) & (clo <= hi), axis=-1)
 
@@ -110,7 +135,10 @@ def build(scene, cell_voxels: int = 4, max_cells: int = 32) -> MacroGrid:
             near = np.clip(dens.center, glo, ghi)
             inside = np.sum((near - dens.center) ** 2, axis=-1) <= dens.radius**2 * (1 + 1e-9)
             b = np.where(inside, dens.max_density, 0.0)
-        elif isinstance(dens, (BoxDensity, NoiseDensity)):
+        elif isinstance(dens, NoiseDensity):
+            blo, bhi = dens.bounds()
+            b = np.where(_overlap(glo, ghi, blo, bhi), _noise_bound(dens, glo, ghi), 0.0)
+        elif isinstance(dens, BoxDensity):
             blo, bhi = dens.bounds()
             b = np.where(_overlap(glo, ghi, blo, bhi), dens.max_density, 0.0)
         else:

@@ -1,6 +1,11 @@
 /* raymarch: single scattering with light marching; core/raymarch.py, sample for sample.
  * Push constants: steps, light_steps, offset_mode, seed, threshold, skip, macro_lo,
- * macro_cell, macro_dims. Samplers: macro (max sigma_t per cell), blue_tile, surface_albedo. */
+ * macro_cell, macro_dims, and the pass: samples [i_begin, i_end) of the camera ray.
+ * Samplers: macro (max sigma_t per cell), blue_tile, surface_albedo.
+ * One dispatch marches a slice of the samples, carrying L and T in the images state_l and
+ * state_t (llvmpipe ends a loop after about 65535 iterations per invocation, counting
+ * nested loops, so long marches are split into passes; gpu_shaders/raymarch.py sizes them).
+ * The pass with i_end == steps adds the background or the shaded surface into `result`. */
 
 ivec3 macro_cell_of(vec3 x)
 {
@@ -25,10 +30,14 @@ void main()
   int n_lights = int(scene.counts.y);
   vec3 L = vec3(0.0);
   vec3 T = vec3(1.0);
+  if (i_begin > 0) {
+    L = imageLoad(state_l, gid).rgb;
+    T = imageLoad(state_t, gid).rgb;
+  }
   if (t.y > t.x) {
     float dt = (t.y - t.x) / float(steps);
-    int i = 0;
-    while (i < steps) {
+    int i = i_begin;
+    while (i < i_end) {
       if (max3(T) < threshold) {
         break; /* early termination */
       }
@@ -70,6 +79,11 @@ void main()
       }
       i++;
     }
+  }
+  if (i_end < steps) {
+    imageStore(state_l, gid, vec4(L, 0.0));
+    imageStore(state_t, gid, vec4(T, 0.0));
+    return;
   }
   vec3 behind = scene.background.rgb;
   if (t_hit < INF) {

@@ -26,7 +26,9 @@ def _create_info():
     info.sampler(FIRST_FREE_SLOT, "FLOAT_3D", "macro")
     add_march_resources(info)
     info.image(0, "RGBA32F", "FLOAT_2D", "result", qualifiers={"WRITE"})
-    for name in ("steps", "light_steps", "offset_mode", "seed", "skip"):
+    info.image(1, "RGBA32F", "FLOAT_2D", "state_l", qualifiers={"READ", "WRITE"})
+    info.image(2, "RGBA32F", "FLOAT_2D", "state_t", qualifiers={"READ", "WRITE"})
+    for name in ("steps", "light_steps", "offset_mode", "seed", "skip", "i_begin", "i_end"):
         info.push_constant("INT", name)
     info.push_constant("FLOAT", "threshold")
     for name in ("macro_lo", "macro_cell", "macro_dims"):
@@ -72,6 +74,24 @@ def macro_texture(scene):
     return hit[1], hit[2]
 
 
+#: loop iterations one invocation may run per dispatch (llvmpipe stops loops near 65535,
+#: nested loops counting together; measured failures from about 35000 on)
+LOOP_BUDGET = 12000
+
+
+def density_cost(scene) -> int:
+    """Loop iterations of one extinction() call (noise fields loop over octaves and corners)."""
+    from ..core.media import NoiseDensity
+
+    return len(scene.media) + sum(15 * m.density.octaves for m in scene.media if isinstance(m.density, NoiseDensity))
+
+
+def samples_per_pass(scene, params) -> int:
+    f = density_cost(scene)
+    per_sample = 2 + f + len(scene.lights) * (1 + int(params["light_steps"]) * (1 + f))
+    return max(1, LOOP_BUDGET // per_sample)
+
+
 def dispatch(scene, params, out):
     """Run the shader into the RGBA32F texture ``out`` (GL orientation, row 0 at the bottom)."""
     cam = scene.camera
@@ -79,12 +99,16 @@ def dispatch(scene, params, out):
     res = upload_scene(scene)
     macro_tex, grid = macro_texture(scene)
     albedo = albedo_texture(scene)
+    steps = int(params["steps"])
+    per_pass = samples_per_pass(scene, params)
+    state = (runtime.output_image(cam.width, cam.height), runtime.output_image(cam.width, cam.height)) \
+        if per_pass < steps else (out, out)
     shader.bind()
     res.bind(shader)
     shader.uniform_sampler("macro", macro_tex)
     shader.uniform_sampler("blue_tile", blue_texture())
     shader.uniform_sampler("surface_albedo", albedo)
-    shader.uniform_int("steps", int(params["steps"]))
+    shader.uniform_int("steps", steps)
     shader.uniform_int("light_steps", int(params["light_steps"]))
     shader.uniform_int("offset_mode", OFFSET_CODE[params["offset"]])
     shader.uniform_int("seed", int(params["seed"]))
@@ -94,8 +118,13 @@ def dispatch(scene, params, out):
     shader.uniform_float("macro_cell", (*grid.cell, 0.0))
     shader.uniform_float("macro_dims", (*grid.shape_xyz, 0.0))
     shader.image("result", out)
-    runtime.dispatch(shader, cam.width, cam.height)
-    return (res, macro_tex, albedo)  # keep alive until the caller reads the result
+    shader.image("state_l", state[0])
+    shader.image("state_t", state[1])
+    for begin in range(0, steps, per_pass):
+        shader.uniform_int("i_begin", begin)
+        shader.uniform_int("i_end", min(steps, begin + per_pass))
+        runtime.dispatch(shader, cam.width, cam.height)
+    return (res, macro_tex, albedo, state)  # keep alive until the caller reads the result
 
 
 def render(scene, params):
