@@ -1,42 +1,79 @@
-"""Blender's light and volume units against the core's radiometry (measured).
+"""Blender's light and volume units against the core's radiometry, measured with Cycles.
 
-(Being measured: see tests/test_cycles.py.)
+Each convention below was measured by rendering a scene whose single scattering has a
+closed form (or a converged quadrature) with Cycles 5.2 and comparing in scene-linear
+values; the experiments are tests in ``tests/test_cycles.py`` (bpy 5.2.3, CPU):
+
+- Sun: Strength S (shown in W/m^2) IS the irradiance E on a surface facing the sun:
+  E = S. A chromatic homogeneous slab (sigma_s = (0.3, 0.2, 0.1), sigma_a = (0.05, 0.1,
+  0.3) 1/m, 1 m thick) lit by a sun 30 deg off its normal, viewed through its lower face:
+      L = sigma_s p E exp(-b h) (1 - exp(-(a - b) h)) / ((a - b) mu_v),
+      a = sigma_t / mu_v, b = sigma_t / mu_s,
+  Cycles / closed form = 1.0001 in every channel (isotropic, HG g = 0.6 and -0.4).
+- Point and spot: Power P (W) -> radiant intensity I = P / (4 pi) W/sr, with no further
+  factor of pi, once the light's radius is 0 (``shadow_soft_size``) and soft falloff is
+  off. A point light inside a homogeneous fog, against the equiangular quadrature
+      L = sigma_s p I / b * integral exp(-sigma_t (t(theta) + b sec theta)) dtheta:
+  per-pixel median ratio 1.000, mean 0.999 (a factor of 1/pi would show as 0.32).
+  A spot light of size s and blend B is that point light times Cycles' smoothstep of
+  (cos angle - cos(s/2)) / ((1 - cos(s/2)) B) (core/lights.py), measured to 1 % inside
+  the cone; the cone is NOT narrowed by a cos factor.
+- World: a Background node of colour C and strength k is a constant radiance C k
+  W/(m^2 sr): the camera sees exactly C k (ratio 1.000000).
+- Principled Volume: sigma_s = Color Density, sigma_a = (1 - Color)(1 - sqrt(Absorption
+  Color)) Density, as ``core/media.py principled_coefficients`` says (Cycles takes the
+  square root of the absorption colour); the chromatic slab above and the transmittance
+  (alpha) of the same slab (ratio 1.0001) confirm it, and HG's g is the Anisotropy with the
+  same sign convention as core/phase.py (g > 0 forward).
+- Pixels: Cycles' Box filter is uniform over the pixel (its width setting is ignored), so
+  a Cycles pixel is the pixel's average; a Gaussian of width 0.01 px samples the centre
+  (measured on a slanted edge).
 """
 
 import math
 
 import numpy as np
 
-#: W/sr of intensity per W of Blender point/spot power
+#: W/sr of radiant intensity per W of Blender point/spot Power (measured: 1 / (4 pi))
 POINT_INTENSITY_PER_WATT = 1.0 / (4.0 * math.pi)
-#: W/m^2 of irradiance per unit of sun strength
+#: W/m^2 of irradiance per unit of Blender sun Strength (measured: 1)
 SUN_IRRADIANCE_PER_STRENGTH = 1.0
-#: W/(m^2 sr) of radiance per unit of world colour x strength
+#: W/(m^2 sr) of radiance per unit of world Background colour x strength (measured: 1)
 WORLD_RADIANCE_PER_UNIT = 1.0
 
 
+def _scale(value, factor):
+    """value * factor for a scalar (returns float) or an RGB sequence (returns an array)."""
+    if np.ndim(value):
+        return np.asarray(value, float) * factor
+    return float(value) * factor
+
+
 def point_power_to_intensity(power_w):
-    """Blender point/spot Power (W) -> radiant intensity (W/sr)."""
-    return np.asarray(power_w, float) * POINT_INTENSITY_PER_WATT if np.ndim(power_w) else power_w * POINT_INTENSITY_PER_WATT
+    """Blender point/spot Power P (W) -> radiant intensity I = P / (4 pi) (W/sr)."""
+    return _scale(power_w, POINT_INTENSITY_PER_WATT)
 
 
 def point_intensity_to_power(intensity):
-    """Radiant intensity (W/sr) -> Blender point/spot Power (W)."""
-    return np.asarray(intensity, float) / POINT_INTENSITY_PER_WATT if np.ndim(intensity) else intensity / POINT_INTENSITY_PER_WATT
+    """Radiant intensity I (W/sr) -> Blender point/spot Power P = 4 pi I (W)."""
+    return _scale(intensity, 1.0 / POINT_INTENSITY_PER_WATT)
 
 
 def sun_strength_to_irradiance(strength):
-    return np.asarray(strength, float) * SUN_IRRADIANCE_PER_STRENGTH
+    """Blender sun Strength S -> irradiance E = S (W/m^2) on a surface facing the sun."""
+    return _scale(strength, SUN_IRRADIANCE_PER_STRENGTH)
 
 
 def sun_irradiance_to_strength(irradiance):
-    return np.asarray(irradiance, float) / SUN_IRRADIANCE_PER_STRENGTH
+    """Irradiance E (W/m^2) -> Blender sun Strength S = E."""
+    return _scale(irradiance, 1.0 / SUN_IRRADIANCE_PER_STRENGTH)
 
 
 def world_color_to_radiance(color, strength=1.0):
+    """World Background colour C and strength k -> constant radiance C k (W/(m^2 sr))."""
     return np.asarray(color, float) * float(strength) * WORLD_RADIANCE_PER_UNIT
 
 
 def radiance_to_world_color(radiance):
-    """Constant radiance -> Background colour at strength 1."""
+    """Constant radiance (W/(m^2 sr)) -> Background colour at strength 1 (RGB tuple)."""
     return tuple(float(v) for v in np.asarray(radiance, float) / WORLD_RADIANCE_PER_UNIT)

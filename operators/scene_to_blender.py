@@ -236,7 +236,8 @@ class _Builder:
 
     def world(self):
         world = self._new(self.bpy.data.worlds, "pm_world")
-        world.use_nodes = True
+        if world.node_tree is None:  # 5.x makes node trees up front
+            world.use_nodes = True
         nt = world.node_tree
         nt.nodes.clear()
         bg = nt.nodes.new("ShaderNodeBackground")
@@ -252,7 +253,8 @@ class _Builder:
         """A material with only a Principled Volume; returns (material, node tree, principled
         node, the socket to drive with the density field or None for a constant)."""
         mat = self._new(self.bpy.data.materials, name)
-        mat.use_nodes = True
+        if mat.node_tree is None:  # 5.x makes node trees up front
+            mat.use_nodes = True
         nt = mat.node_tree
         nt.nodes.clear()
         pv = nt.nodes.new("ShaderNodeVolumePrincipled")
@@ -370,7 +372,8 @@ class _Builder:
     def opaque(self, i: int, mesh: Mesh):
         name = f"pm_mesh{i}_{mesh.name}"
         mat = self._new(self.bpy.data.materials, name)
-        mat.use_nodes = True
+        if mat.node_tree is None:  # 5.x makes node trees up front
+            mat.use_nodes = True
         nt = mat.node_tree
         nt.nodes.clear()
         bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
