@@ -9,7 +9,7 @@ import sys
 
 from ..core.errors import InputError
 
-COMMANDS = ["info", "render", "demo", "export", "sky"]
+COMMANDS = ["info", "render", "demo", "export", "sky", "bench", "stability"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -60,6 +60,8 @@ def add_parser(sub):
     p.add_argument("--single", action="store_true", default=None, help="single scattering only (method cycles)")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="any other method parameter")
     p.add_argument("--json", action="store_true", help="print one JSON line describing the result")
+    p.add_argument("--compare", action="store_true",
+                   help="also measure the image against the method's reference (computed once, then cached)")
     p.set_defaults(func=run)
 
 
@@ -95,6 +97,17 @@ def run(args) -> int:
         print(f"warning: {w}", file=sys.stderr)
     line = {**result.summary(), "scene": scene.name, "width": scene.camera.width,
             "height": scene.camera.height, "out": str(out)}
+    if args.compare:
+        from ..operators.compare import compare_result
+
+        line["compare"] = cmp = compare_result(scene, result)
+        if cmp.get("reference"):
+            print(f"compare: against {cmp['reference']}{' (cached)' if cmp['reference_cached'] else ''}: "
+                  f"rel RMSE {cmp['rel_rmse']:.4g} (reference noise {cmp['noise_floor']:.2g}), p95 {cmp['p95']:.4g}, "
+                  f"bias {cmp['bias']:+.3g}, FLIP {cmp['flip'] if cmp['flip'] is None else round(cmp['flip'], 4)}",
+                  file=sys.stderr)
+        else:
+            print(f"compare: {cmp['note']}", file=sys.stderr)
     if args.json:
         print(json.dumps(line, default=float))
     else:

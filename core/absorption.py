@@ -51,6 +51,27 @@ def check(scene, params):
     return []
 
 
+def stability_cases():
+    """Where absorption can break: very few steps on a heterogeneous plume (banding, missed
+    features), optical depth up to 100 (T underflows toward 0; L = 1 - T must stay in [0, 1]),
+    and steps = 0 (refused)."""
+    from .builtin_scenes import smoke
+    from .camera import Camera
+    from .media import BoxDensity, Medium
+    from .methods import StabilityCase
+    from .scene import Scene
+
+    plume = smoke(32, 32)
+    cases = [StabilityCase(f"smoke, steps={n}", plume, {"steps": n}) for n in (1, 2, 4, 8, 32)]
+    cam = Camera.look_at((0, 0, 10), (0, 0, 0), np.radians(10), 16, 16, up=(0, 1, 0))
+    for tau in (1.0, 10.0, 30.0, 100.0):
+        slab = Scene(cam, (), (Medium(BoxDensity((-5, -5, 0), (5, 5, 1)), sigma_s=0.5 * tau, sigma_a=0.5 * tau),),
+                     name=f"slab_tau{tau:g}")
+        cases.append(StabilityCase(f"slab, optical depth {tau:g}, steps=8", slab, {"steps": 8}))
+    cases.append(StabilityCase("smoke, steps=0", plume, {"steps": 0}, inside_range=False))
+    return cases
+
+
 METHOD = MethodSpec(
     name="absorption",
     summary="Emission-absorption (L = 1 - T), midpoint ray march",
@@ -59,4 +80,6 @@ METHOD = MethodSpec(
     check=check,
     gpu_family="absorption",
     reference="absorption_reference",
+    sweep=tuple({"steps": n} for n in (8, 16, 32, 64, 128, 256, 512)),
+    stability=stability_cases,
 )

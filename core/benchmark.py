@@ -136,13 +136,13 @@ class Record:
 def curves(records: list[dict]) -> dict:
     """{scene: {curve label: [(seconds, error), ...] sorted by time}}; the error is
     rel_rmse_scored (never below the reference's noise floor). Labels are
-    'method (device)'; peer curves (Cycles) are marked with 'peer: '."""
+    'method (device) vs reference'; peer curves (Cycles) are marked with 'peer: '."""
     out: dict = {}
     for r in records:
         err = r.get("rel_rmse_scored", r.get("rel_rmse"))
         if err is None or r.get("seconds") is None:
             continue
-        label = f"{'peer: ' if r.get('peer') else ''}{r['method']} ({r['device']})"
+        label = f"{'peer: ' if r.get('peer') else ''}{r['method']} ({r['device']}) vs {r['reference']}"
         out.setdefault(r["scene"], {}).setdefault(label, []).append((float(r["seconds"]), float(err)))
     for scene in out.values():
         for pts in scene.values():
@@ -230,7 +230,8 @@ def report_text(records: list[dict], notes: list[str], meta: dict) -> str:
             params = ", ".join(f"{k}={v}" for k, v in r["params"].items())
             lines.append(
                 f"| {'peer: ' if r.get('peer') else ''}{r['method']} | {r['device']} | {params} | "
-                f"{_fmt(r['seconds'])} | {_fmt(r.get('one_time_seconds'))} | "
+                f"{_fmt(r['seconds'])} | {_fmt(r.get('one_time_seconds'))}"
+                f"{' (%d shaders)' % r['shaders_compiled'] if r.get('shaders_compiled') else ''} | "
                 f"{_fmt(r.get('rel_rmse_scored'))} | {_fmt(r.get('p95'))} | {_fmt(r.get('bias'), '{:+.3g}')} | "
                 f"{_fmt(r.get('flip'))} | {r['reference']} ({_fmt(r.get('noise_floor'))}) |")
         lines.append("")

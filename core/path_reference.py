@@ -27,7 +27,8 @@ match pixel for pixel; noise is the only difference from the exact image.
 
 The renderer is a wavefront: all paths of a pass (pixels x spp_per_pass) advance one
 tentative collision per iteration in numpy, shadow rays in a second pool alongside. Passes
-run until ``spp`` samples or until the estimated relative noise falls below
+run until ``spp`` samples or, after at least ``min_spp`` (the estimate of the noise is
+itself unreliable with few samples), until the estimated relative noise falls below
 ``target_noise``: noise = sqrt(mean stderr^2) / sqrt(mean L^2) over the pixels the medium
 covers (alpha > 1e-3), the relative RMSE the image is expected to have against the exact
 one. ``info`` holds ``spp``, ``noise`` and ``stderr`` (H, W, 3), the per-pixel standard
@@ -360,7 +361,7 @@ def render(scene, params, progress=None):
             var = np.maximum(s2 / n - mean * mean, 0.0) * n / (n - 1)
             total = mean + (single[:, :3] if single is not None else 0.0)
             noise = noise_level(total, np.sqrt(var / n), mask)
-            if target > 0 and noise < target:
+            if target > 0 and n >= int(params["min_spp"]) and noise < target:
                 break
     mean = s1 / n
     var = np.maximum(s2 / n - mean * mean, 0.0) * (n / (n - 1) if n > 1 else np.inf)
@@ -392,7 +393,7 @@ METHOD = MethodSpec(
     name="reference",
     summary="Volumetric path tracer (delta + ratio tracking, NEE, HG sampling), ground truth of multiple scattering",
     render=render,
-    defaults={"spp": 1024, "spp_per_pass": 16, "seed": 0, "target_noise": 0.01,
+    defaults={"spp": 1024, "spp_per_pass": 16, "seed": 0, "target_noise": 0.01, "min_spp": 64,
               "max_bounces": 1000, "rr_depth": 8, "hybrid": True, "single_tol": 0.005},
     check=check,
     sweep=tuple({"spp": k, "target_noise": 0.0, "seed": 1, "hybrid": False} for k in (4, 16, 64)),

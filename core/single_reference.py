@@ -193,5 +193,7 @@ METHOD = MethodSpec(
     render=render,
     defaults={"tol": 0.002, "start_steps": 16, "start_light_steps": 8, "max_steps": 1024},
     check=check,
-    sweep=({"tol": 0.1}, {"tol": 0.03}, {"tol": 0.01}),
+    # fixed quality settings for the benchmark: two doublings up to max_steps, accepted at once
+    sweep=tuple({"tol": 1.0, "start_steps": n // 4, "start_light_steps": max(1, n // 8), "max_steps": n}
+                for n in (8, 32, 128)),
 )
