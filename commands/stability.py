@@ -82,11 +82,14 @@ def report_text(rows: list[dict], notes: list[str], max_error: float) -> str:
     for r in rows:
         by.setdefault(r["method"], []).append(r)
     for method, rs in by.items():
-        first_bad = next((r for r in rs if not r["trustworthy"] and r["inside_range"]), None)
+        bad = [r["case"] for r in rs if not r["trustworthy"] and r["inside_range"]]
+        refused = [r["case"] for r in rs if r["status"] == "refused"]
         lines += [f"## {method}", "",
-                  f"Stops being trustworthy at: **{first_bad['case']}**" if first_bad else
-                  "Trustworthy at every point it claims to handle.", "",
-                  "| case | in range | status | raw nan/inf/neg/oor | guarded nan/inf/neg/oor | rel RMSE | trustworthy |",
+                  ("Not trustworthy (inside the range it claims): **" + "; ".join(bad) + "**") if bad else
+                  "Trustworthy at every point it claims to handle.", ""]
+        if refused:
+            lines += ["Refused (honestly, with an error): " + "; ".join(refused), ""]
+        lines += ["| case | in range | status | raw nan/inf/neg/oor | guarded nan/inf/neg/oor | rel RMSE | trustworthy |",
                   "|---|---|---|---|---|---|---|"]
         for r in rs:
             def c(d):

@@ -124,7 +124,7 @@ MAX_RADIANCE = 1.0e4
 
 
 def output_counts(image) -> dict:
-    """Counts of bad values in an (H, W, 4) output: NaN, +-inf, negative, and out of range
+    """Counts of bad values in an (H, W, 4) output: NaN, +-inf, finite negative, and out of range
     (finite RGB above MAX_RADIANCE, or alpha outside [0, 1])."""
     a = np.asarray(image, np.float64)
     rgb, alpha = a[..., :3], a[..., 3]

@@ -1,0 +1,80 @@
+"""The benchmark runner end to end on tiny images, the reference cache and render --compare."""
+
+import json
+
+import numpy as np
+import pytest
+
+from participating_media.commands import main
+from participating_media.core import benchmark, builtin_scenes, methods
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("PM_CACHE", str(tmp_path / "cache"))
+    return tmp_path / "cache"
+
+
+def test_cache_folder_is_pm_cache_or_the_user_cache(monkeypatch, tmp_path):
+    monkeypatch.setenv("PM_CACHE", str(tmp_path / "x"))
+    assert benchmark.cache_dir() == tmp_path / "x"
+    monkeypatch.delenv("PM_CACHE")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert benchmark.cache_dir() == tmp_path / "xdg" / "participating-media"
+
+
+def test_quick_bench_writes_json_chart_and_report(cache, tmp_path):
+    js, chart, rep = tmp_path / "b.json", tmp_path / "c.png", tmp_path / "r.md"
+    argv = ["bench", "--quick", "--scenes", "smoke", "--methods", "absorption", "single_reference", "reference",
+            "--width", "12", "--sweep-points", "2", "--cycles-spp", "1", "--device", "cpu",
+            "--json", str(js), "--chart", str(chart), "--report", str(rep)]
+    assert main(argv) == 0
+    data = json.loads(js.read_text())
+    recs = data["records"]
+    for r in recs:
+        for key in ("scene", "method", "device", "params", "seconds", "rel_rmse", "p95", "flip", "reference"):
+            assert key in r
+        assert r["seconds"] > 0 and np.isfinite(r["rel_rmse"])
+        assert r["rel_rmse_scored"] >= r["noise_floor"]
+    absorption = sorted((r for r in recs if r["method"] == "absorption"), key=lambda r: r["params"]["steps"])
+    assert [r["params"]["steps"] for r in absorption] == [8, 512]
+    assert absorption[0]["rel_rmse"] > absorption[1]["rel_rmse"]
+    assert all(r["reference"] == "absorption_reference" for r in absorption)
+    refs = [r for r in recs if r["method"] == "reference"]
+    assert len(refs) == 2 and refs[0]["rel_rmse"] > refs[1]["rel_rmse"]  # 4 spp noisier than 64 spp
+    assert any(r["method"] == "single_reference" for r in recs)
+    if "cycles" in methods.all_methods():
+        assert any(r["peer"] and r["method"] == "cycles" for r in recs)
+    else:
+        assert any("cycles" in n for n in data["notes"])
+    assert chart.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    text = rep.read_text()
+    assert "## smoke" in text and "| absorption |" in text
+    # the references are now cached in the one cache folder
+    assert len(list((cache / "references").glob("*.npz"))) >= 3
+
+
+def test_reference_cache_round_trip(cache):
+    from participating_media.operators import compare
+
+    scene = builtin_scenes.build("smoke", 10, 10)
+    a, info_a, floor_a, cached_a = compare.reference_image(scene, "reference", "quick")
+    b, info_b, floor_b, cached_b = compare.reference_image(scene, "reference", "quick")
+    assert not cached_a and cached_b
+    np.testing.assert_array_equal(a, b)
+    assert floor_a == floor_b > 0
+    assert info_b["stderr"].shape == (10, 10, 3)
+    # another scene (different fingerprint) is another entry
+    other = builtin_scenes.build("smoke", 10, 12)
+    assert not compare.reference_image(other, "absorption_reference")[3]
+
+
+def test_render_compare_adds_the_error_to_the_json_line(cache, tmp_path, capsys):
+    out = tmp_path / "a.exr"
+    assert main(["render", "--scene", "smoke", "--width", "16", "--method", "absorption", "--steps", "4",
+                 "--device", "cpu", "--out", str(out), "--json", "--compare"]) == 0
+    captured = capsys.readouterr()
+    line = json.loads(captured.out.strip().splitlines()[-1])
+    cmp = line["compare"]
+    assert cmp["reference"] == "absorption_reference" and cmp["rel_rmse"] > 0.01
+    assert "rel RMSE" in captured.err
