@@ -124,6 +124,7 @@ _MODULES = [
     "single_reference",
     "path_reference",
     "raymarch",
+    "analytic",
     "sky_preetham",
 ]
 

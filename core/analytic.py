@@ -1,0 +1,203 @@
+"""``analytic``: the closed-form airlight of Sun, Ramamoorthi, Narasimhan and Nayar (2005)
+for a homogeneous medium, isotropic phase and isotropic point lights (methods.md, 4).
+
+For a camera ray entering the medium box at v (the camera itself when it is inside) and
+leaving it, or meeting an opaque surface, after D_vp metres, and a point light of
+intensity I (W/sr) at distance D from v, at angle gamma from the ray:
+
+    h = D sin gamma,  u = sigma_t h,  v1 = pi/4 + atan((D_vp - D cos gamma) / h) / 2,
+    L_air = sigma_s I / (2 pi h) exp(-sigma_t D cos gamma) [F(u, v1) - F(u, gamma / 2)]
+
+which is the paper's A0 [F(A1, v1) - F(A1, gamma/2)] with A0 = sigma_s sigma_t I
+exp(-T_sv cos gamma) / (2 pi T_sv sin gamma), written with distances so that sigma_t -> 0
+stays finite. F comes from the warped 128^2 table (core/airlight_table.py).
+
+The validity rule, shared by numpy and GLSL (both call ``check`` first; the pixel rule is
+``uses_table`` here and in gpu_shaders/analytic.glsl):
+- anisotropic phase (g != 0), a heterogeneous medium (anything but one BoxDensity), several
+  media, sun or spot lights, or a point light outside the medium box -> MethodRangeError,
+  and the pipeline renders ``raymarch`` instead and says so;
+- per pixel and light: the table serves when cos gamma >= 0 and u <= U_MAX. Otherwise
+  (gamma > 90 degrees, where the bracket cancels and exp(T_sv |cos gamma|) magnifies the
+  table's error, about 6e-8 exp(2 T_sv) relative near 180 degrees in float32; or u beyond
+  the table) the same bracket is integrated by 32-point Gauss-Legendre on a log scale with
+  one combined exponent (airlight_table.bracket_quadrature), which has no cancellation.
+
+Behind the medium: the background, or an opaque surface lit by the point lights attenuated
+along their path inside the box, albedo / pi sum I / r^2 exp(-sigma_t r_in) max(0, n . l)
+(the paper's diffuse surface term also includes light scattered onto the surface by the
+fog, which needs two more tables; it is not implemented), times exp(-sigma_t D_vp).
+Opaque meshes do not shadow the lights (check() says so on a scene with meshes).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import airlight_table as table
+from .errors import MethodRangeError
+from .lights import PointLight
+from .marching import light_segment, report, row_chunks, surface_hit
+from .media import BoxDensity
+from .methods import MethodSpec, StabilityCase
+from .raymarch import mesh_shadow_warning
+
+#: parameters passed on to the ``raymarch`` fallback (the closed form has none)
+DEFAULTS = {"steps": 128, "light_steps": 16}
+
+
+def out_of_range(scene) -> list[str]:
+    """Why the closed form does not apply to this scene (empty when it does)."""
+    why = []
+    if len(scene.media) != 1:
+        why.append(f"it needs exactly one medium, the scene has {len(scene.media)}")
+        return why
+    med = scene.media[0]
+    if not isinstance(med.density, BoxDensity):
+        why.append(f"the medium is heterogeneous ({med.density.kind})")
+    if med.g != 0.0:
+        why.append(f"the phase function is anisotropic (g = {med.g:g})")
+    lo, hi = med.bounds()
+    for k, light in enumerate(scene.lights):
+        if type(light) is not PointLight:
+            why.append(f"light {k} is a {light.kind} light (only isotropic point lights)")
+        elif np.any(light.position < lo) or np.any(light.position > hi):
+            why.append(f"point light {k} is outside the medium box")
+    return why
+
+
+def uses_table(cos_gamma, u):
+    """The pixel rule: True where F comes from the table, False where the bracket is
+    integrated by quadrature (gamma > 90 degrees or u > U_MAX)."""
+    return (cos_gamma >= 0.0) & (u <= table.U_MAX)
+
+
+def airlight(v, d, d_vp, light_pos, intensity, sigma_s, sigma_t):
+    """Single-scattered radiance (N, 3) W/(m^2 sr) of one point light along rays from v
+    (N, 3) in unit directions d (N, 3) over d_vp (N,) metres of medium."""
+    w = light_pos - v
+    dist = np.maximum(np.linalg.norm(w, axis=-1), 1e-6)
+    cos_g = np.sum(w * d, axis=-1) / dist
+    sin_g = np.maximum(np.linalg.norm(np.cross(d, w), axis=-1) / dist, 1e-7)
+    h = dist * sin_g
+    gamma = np.arctan2(sin_g, cos_g)
+    q = (d_vp - dist * cos_g) / h
+    v1 = 0.25 * np.pi + 0.5 * np.arctan(q)
+    u = sigma_t[None, :] * h[:, None]  # (N, 3)
+    tc = sigma_t[None, :] * (dist * cos_g)[:, None]
+    from_table = np.exp(-tc) * np.maximum(
+        table.lookup(u, v1[:, None]).astype(float) - table.lookup(u, (0.5 * gamma)[:, None]).astype(float), 0.0)
+    use = uses_table(cos_g[:, None], u)
+    bracket = from_table
+    if not use.all():
+        psi0 = 0.5 * np.arctan2(sin_g, -cos_g)
+        psi1 = 0.5 * np.arctan2(1.0, q)
+        quad = table.bracket_quadrature(tc, u, psi0[:, None], psi1[:, None])
+        bracket = np.where(use, from_table, quad)
+    bracket = np.where((d_vp > 0)[:, None], bracket, 0.0)
+    return sigma_s[None, :] * intensity[None, :] / (2.0 * np.pi * h[:, None]) * bracket
+
+
+def shade_rays(scene, o, d):
+    """(radiance (N, 3), transmittance (N, 3)) of rays (N, 3)."""
+    med = scene.media[0]
+    sigma_t = med.density.density * med.sigma_t
+    sigma_s = med.density.density * med.sigma_s
+    t_hit, normal, albedo = surface_hit(scene, o, d)
+    t0, t1 = scene.medium_interval(o, d, t_far=t_hit)
+    d_vp = np.maximum(t1 - t0, 0.0)
+    v = o + np.maximum(t0, 0.0)[:, None] * d
+    L = np.zeros(o.shape)
+    for light in scene.lights:
+        L += airlight(v, d, d_vp, light.position, light.intensity, sigma_s, sigma_t)
+    T = np.exp(-sigma_t[None, :] * d_vp[:, None])
+    behind = np.broadcast_to(scene.background, o.shape).copy()
+    hit = np.isfinite(t_hit)
+    if hit.any():
+        p = o[hit] + t_hit[hit, None] * d[hit]
+        s = np.zeros(p.shape)
+        for light in scene.lights:
+            to_light, _, e, ta, tb = light_segment(scene, p, light)
+            cos = np.maximum(np.sum(normal[hit] * to_light, axis=-1), 0.0)
+            t_l = np.exp(-sigma_t[None, :] * np.maximum(tb - ta, 0.0)[:, None])
+            s += albedo[hit] / np.pi * e * t_l * cos[:, None]
+        behind[hit] = s
+    return L + T * behind, T
+
+
+def render(scene, params, progress=None):
+    why = out_of_range(scene)
+    if why:
+        raise MethodRangeError("; ".join(why))
+    cam = scene.camera
+    o, d = cam.rays()
+    img = np.zeros((cam.height, cam.width, 4), np.float32)
+    for rows in row_chunks(cam.height, cam.width, 64 * max(1, len(scene.lights))):
+        h = rows.stop - rows.start
+        L, T = shade_rays(scene, o[rows].reshape(-1, 3), d[rows].reshape(-1, 3))
+        img[rows, :, :3] = L.reshape(h, cam.width, 3)
+        img[rows, :, 3] = 1.0 - T.mean(axis=-1).reshape(h, cam.width)
+        report(progress, rows.stop / cam.height)
+    return img
+
+
+def check(scene, params):
+    why = out_of_range(scene)
+    if why:
+        raise MethodRangeError("; ".join(why))
+    return mesh_shadow_warning(scene, "analytic")
+
+
+def behind_camera_scene(t_sv: float, gamma_deg: float, width: int = 16, height: int = 16):
+    """Fog of sigma_t = 0.1 1/m holding the camera, one point light at optical distance
+    t_sv from it, at angle gamma from the view axis (the cancellation regime when > 90)."""
+    from .camera import Camera
+    from .media import Medium
+    from .scene import Scene
+
+    sigma_t = 0.1
+    dist = t_sv / sigma_t
+    half = dist + 20.0
+    fog = Medium(BoxDensity((-half, -half, -half), (half, half, half)), sigma_s=0.08, sigma_a=0.02)
+    g = np.radians(gamma_deg)
+    light = PointLight((0.0, dist * np.cos(g), dist * np.sin(g)), 50.0)
+    cam = Camera.look_at((0, 0, 0), (0, 1, 0), np.radians(30), width, height)
+    return Scene(cam, (light,), (fog,), name=f"fog T_sv={t_sv:g} gamma={gamma_deg:g}")
+
+
+def _stability():
+    from . import builtin_scenes
+    from .media import Medium
+    from .scene import Scene
+
+    cases = []
+    for t_sv in (1.0, 5.7, 10.0, 20.0, 50.0):
+        for gamma in (60.0, 120.0, 170.0, 179.9):
+            cases.append(StabilityCase(f"T_sv={t_sv:g}, gamma={gamma:g}deg", behind_camera_scene(t_sv, gamma), {}))
+    base = builtin_scenes.build("fog_point", 16, 12)
+    for tau in (10.0, 100.0):
+        # optical depth tau across the 20 m fog box
+        fog = Medium(BoxDensity((-10, -10, -2), (10, 10, 8)), sigma_s=0.8 * tau / 20, sigma_a=0.2 * tau / 20)
+        cases.append(StabilityCase(f"optical depth {tau:g}", Scene(base.camera, base.lights, (fog,)), {}))
+    on_axis = Scene(base.camera, (PointLight(base.camera.position + [0, 3.0, 0], 30.0),), base.media)
+    cases.append(StabilityCase("light on the central view ray", on_axis, {}))
+    at_eye = Scene(base.camera, (PointLight(base.camera.position, 30.0),), base.media)
+    cases.append(StabilityCase("light at the camera", at_eye, {}))
+    aniso = Scene(base.camera, base.lights, (Medium(base.media[0].density, 0.08, 0.02, g=0.5),))
+    cases.append(StabilityCase("anisotropic (falls back to raymarch)", aniso, {"steps": 16, "light_steps": 4},
+                               inside_range=False))
+    return cases
+
+
+METHOD = MethodSpec(
+    name="analytic",
+    summary="Analytic single scattering of Sun et al. 2005 (homogeneous, isotropic, point lights)",
+    render=render,
+    defaults=dict(DEFAULTS),
+    check=check,
+    gpu_family="analytic",
+    reference="single_reference",
+    fallback="raymarch",
+    sweep=({},),
+    stability=_stability,
+)

@@ -1,0 +1,129 @@
+/* analytic: Sun et al. 2005 airlight, core/analytic.py line for line (float32).
+ * Needs common/scene.glsl, common/march.glsl, the sampler airlight_table (N x N RGBA:
+ * F, dF/dv, v node, u node; core/airlight_table.py) and the defines AIRLIGHT_N,
+ * AIRLIGHT_U_MAX, and GL_X / GL_W (32-point Gauss-Legendre) prepended by analytic.py. */
+#define HALF_PI 1.5707963267948966
+
+/* core/airlight_table.py _hermite: cubic Hermite in v with the exact derivatives. */
+float hermite_v(vec4 a, vec4 b, float v)
+{
+  float h = b.z - a.z;
+  float x = clamp((v - a.z) / h, 0.0, 1.0);
+  float x2 = x * x;
+  float x3 = x2 * x;
+  return (2.0 * x3 - 3.0 * x2 + 1.0) * a.x + (x3 - 2.0 * x2 + x) * h * a.y +
+         (3.0 * x2 - 2.0 * x3) * b.x + (x3 - x2) * h * b.y;
+}
+
+/* core/airlight_table.py lookup: F(u, v), linear in s = sqrt(u / U_MAX), Hermite in v. */
+float airlight_F(float u, float v)
+{
+  u = clamp(u, 0.0, AIRLIGHT_U_MAX);
+  v = clamp(v, 0.0, HALF_PI);
+  float s = sqrt(u / AIRLIGHT_U_MAX);
+  float t = 1.0 - sqrt(max(1.0 - v / HALF_PI, 0.0));
+  float x = s * float(AIRLIGHT_N - 1);
+  float y = t * float(AIRLIGHT_N - 1);
+  int i0 = clamp(int(floor(x)), 0, AIRLIGHT_N - 2);
+  int j0 = clamp(int(floor(y)), 0, AIRLIGHT_N - 2);
+  float fx = x - float(i0);
+  float c0 = hermite_v(texelFetch(airlight_table, ivec2(i0, j0), 0),
+                       texelFetch(airlight_table, ivec2(i0, j0 + 1), 0), v);
+  float c1 = hermite_v(texelFetch(airlight_table, ivec2(i0 + 1, j0), 0),
+                       texelFetch(airlight_table, ivec2(i0 + 1, j0 + 1), 0), v);
+  return c0 * (1.0 - fx) + c1 * fx;
+}
+
+/* core/airlight_table.py bracket_quadrature: exp(-tc) [F(u, v1) - F(u, gamma/2)] as one
+ * integral over w = ln psi, 32-point Gauss-Legendre, no cancellation. */
+float bracket_quadrature(float tc, float u, float psi0, float psi1)
+{
+  psi1 = min(psi1, psi0);
+  float w0 = log(max(psi1, 1e-30));
+  float w1 = log(max(psi0, 1e-30));
+  float half_len = 0.5 * (w1 - w0);
+  float mid = 0.5 * (w1 + w0);
+  float total = 0.0;
+  for (int k = 0; k < 32; k++) {
+    float w = mid + half_len * GL_X[k];
+    total += GL_W[k] * exp(w - (tc + u / tan(exp(w))));
+  }
+  return total * half_len;
+}
+
+/* core/analytic.py uses_table: the pixel rule shared with numpy. */
+bool uses_table(float cos_gamma, float u)
+{
+  return cos_gamma >= 0.0 && u <= AIRLIGHT_U_MAX;
+}
+
+/* core/analytic.py airlight, one light, RGB. */
+vec3 airlight(vec3 v, vec3 d, float d_vp, vec3 light_pos, vec3 intensity, vec3 sigma_s, vec3 sigma_t)
+{
+  if (!(d_vp > 0.0)) {
+    return vec3(0.0);
+  }
+  vec3 w = light_pos - v;
+  float dist = max(length(w), 1e-6);
+  float cos_g = dot(w, d) / dist;
+  float sin_g = max(length(cross(d, w)) / dist, 1e-7);
+  float h = dist * sin_g;
+  float gamma = atan(sin_g, cos_g);
+  float q = (d_vp - dist * cos_g) / h;
+  float v1 = 0.25 * PI + 0.5 * atan(q);
+  float psi0 = 0.5 * atan(sin_g, -cos_g);
+  float psi1 = 0.5 * atan(1.0, q);
+  vec3 result;
+  for (int c = 0; c < 3; c++) {
+    float u = sigma_t[c] * h;
+    float tc = sigma_t[c] * dist * cos_g;
+    float bracket;
+    if (uses_table(cos_g, u)) {
+      bracket = exp(-tc) * max(airlight_F(u, v1) - airlight_F(u, 0.5 * gamma), 0.0);
+    }
+    else {
+      bracket = bracket_quadrature(tc, u, psi0, psi1);
+    }
+    result[c] = sigma_s[c] * intensity[c] / (2.0 * PI * h) * bracket;
+  }
+  return result;
+}
+
+void main()
+{
+  ivec2 gid = ivec2(gl_GlobalInvocationID.xy);
+  if (gid.x >= int(scene.resolution.x) || gid.y >= int(scene.resolution.y)) {
+    return;
+  }
+  ivec2 pix = pixel_from_top(gid);
+  vec3 o, d;
+  camera_ray(vec2(pix) + 0.5, o, d);
+  vec3 normal, albedo;
+  float t_hit = opaque_surface(o, d, normal, albedo);
+  vec2 t = medium_interval(o, d, t_hit);
+  float d_vp = max(t.y - t.x, 0.0);
+  vec3 v = o + max(t.x, 0.0) * d;
+  MediumData m = scene.media[0];
+  vec3 sigma_s = m.kind.z * m.sigma_s.rgb;
+  vec3 sigma_t = m.kind.z * (m.sigma_s.rgb + m.sigma_a.rgb);
+  int n_lights = int(scene.counts.y);
+  vec3 L = vec3(0.0);
+  for (int l = 0; l < n_lights; l++) {
+    L += airlight(v, d, d_vp, scene.lights[l].position.xyz, scene.lights[l].radiance.rgb, sigma_s, sigma_t);
+  }
+  vec3 T = exp(-sigma_t * d_vp);
+  vec3 behind = scene.background.rgb;
+  if (t_hit < INF) {
+    vec3 p = o + t_hit * d;
+    behind = vec3(0.0);
+    for (int l = 0; l < n_lights; l++) {
+      vec3 to_light;
+      float dist;
+      vec3 E = light_incident(l, p, to_light, dist);
+      vec2 tl = intersect_box(p, to_light, scene.bounds_lo.xyz, scene.bounds_hi.xyz);
+      float inside = max(min(tl.y, dist) - max(tl.x, 0.0), 0.0);
+      behind += albedo / PI * E * exp(-sigma_t * inside) * max(dot(normal, to_light), 0.0);
+    }
+  }
+  imageStore(result, gid, vec4(L + T * behind, 1.0 - (T.r + T.g + T.b) / 3.0));
+}

@@ -1,0 +1,65 @@
+"""GPU family ``analytic`` (compute shader): see gpu_shaders/analytic.glsl and
+core/analytic.py. The F table is an RGBA32F texture (F, dF/dv, v node, u node) read with
+texelFetch, interpolated in the shader exactly as core/airlight_table.py lookup does."""
+
+from __future__ import annotations
+
+import gpu
+import numpy as np
+
+from ..core import airlight_table
+from . import runtime
+from .raymarch import add_march_resources, albedo_texture
+from .scene_block import FIRST_FREE_SLOT, add_scene_resources, upload_scene
+
+
+def _constants() -> str:
+    x = ", ".join(f"{v:.17g}" for v in airlight_table.GL_NODES)
+    w = ", ".join(f"{v:.17g}" for v in airlight_table.GL_WEIGHTS)
+    return (f"#define AIRLIGHT_N {airlight_table.N}\n#define AIRLIGHT_U_MAX {airlight_table.U_MAX:.17g}\n"
+            f"const float GL_X[32] = float[32]({x});\nconst float GL_W[32] = float[32]({w});\n")
+
+
+def _create_info():
+    info = gpu.types.GPUShaderCreateInfo()
+    add_scene_resources(info)
+    info.sampler(FIRST_FREE_SLOT, "FLOAT_2D", "airlight_table")
+    add_march_resources(info)
+    info.image(0, "RGBA32F", "FLOAT_2D", "result", qualifiers={"WRITE"})
+    info.local_group_size(8, 8)
+    info.compute_source(_constants() + runtime.glsl("common/scene.glsl", "common/march.glsl", "analytic.glsl"))
+    return info
+
+
+_static: dict = {}
+
+
+def table_texture():
+    if "table" not in _static:
+        _static["table"] = runtime.texture_2d(np.ascontiguousarray(airlight_table.build()))
+    return _static["table"]
+
+
+def dispatch(scene, params, out):
+    """Run the shader into the RGBA32F texture ``out`` (GL orientation)."""
+    cam = scene.camera
+    shader = runtime.cached_shader("analytic", _create_info)
+    res = upload_scene(scene)
+    albedo = albedo_texture(scene)
+    shader.bind()
+    res.bind(shader)
+    shader.uniform_sampler("airlight_table", table_texture())
+    shader.uniform_sampler("surface_albedo", albedo)
+    shader.image("result", out)
+    runtime.dispatch(shader, cam.width, cam.height)
+    return (res, albedo)
+
+
+def render(scene, params):
+    """(H, W, 4) float32 image, row 0 at the top."""
+    cam = scene.camera
+    out = runtime.output_image(cam.width, cam.height)
+    keep = dispatch(scene, params, out)
+    image = runtime.read_image(out, cam.width, cam.height)
+    del keep
+    return image
