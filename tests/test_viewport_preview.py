@@ -1,0 +1,102 @@
+"""The viewport preview: Camera.from_view_projection, and the draw path offscreen against the
+Render path's image for the same matrices."""
+
+import numpy as np
+import pytest
+
+from participating_media.core import builtin_scenes
+from participating_media.core.camera import Camera
+from participating_media.core.errors import SceneError
+
+
+def rel_rmse(a, b, mask):
+    return float(np.sqrt(np.mean((a[mask] - b[mask]) ** 2)) / np.sqrt(np.mean(b[mask] ** 2)))
+
+
+def view_and_projection(w=40, h=30, scene="smoke"):
+    s = builtin_scenes.build(scene, w, h)
+    return s, s.camera.view_matrix(), s.camera.projection_matrix(0.05, 200.0)
+
+
+def test_camera_from_view_projection_shoots_the_same_rays():
+    scene, view, proj = view_and_projection(40, 30)
+    cam = Camera.from_view_projection(view, proj, 40, 30)
+    o, d = cam.rays()
+    o0, d0 = scene.camera.rays()
+    np.testing.assert_allclose(d, d0, atol=1e-12)
+    np.testing.assert_allclose(o, o0, atol=1e-12)
+    assert cam.clip_start == pytest.approx(0.05) and cam.clip_end == pytest.approx(200.0)
+
+
+def test_camera_from_view_projection_refuses_what_it_cannot_model():
+    _, view, proj = view_and_projection()
+    ortho = np.diag([0.5, 0.5, -0.01, 1.0])
+    with pytest.raises(SceneError, match="orthographic"):
+        Camera.from_view_projection(view, ortho, 16, 16)
+    shifted = proj.copy()
+    shifted[0, 2] = 0.2
+    with pytest.raises(SceneError, match="shifted"):
+        Camera.from_view_projection(view, shifted, 16, 16)
+
+
+@pytest.fixture(scope="module")
+def preview(gpu):
+    from participating_media.operators import viewport_preview
+
+    return viewport_preview
+
+
+@pytest.mark.parametrize("method,scene_name", [("raymarch", "smoke"), ("analytic", "fog_point"),
+                                               ("analytic", "smoke")])
+def test_offscreen_draw_matches_the_render_path(preview, method, scene_name):
+    from participating_media.operators import pipeline
+
+    scene, view, proj = view_and_projection(40, 30, scene_name)
+    params = {"steps": 48, "light_steps": 6}
+    drawn = preview.draw_offscreen(scene, view, proj, 40, 30, method, params)
+    seen = preview.preview_scene(scene, view, proj, 40, 30)
+    result = pipeline.render(seen, method, "gpu", params)
+    assert result.device == "gpu"
+    mask = np.ones((30, 40), bool)
+    assert result.image[..., :3].max() > 0
+    assert rel_rmse(drawn, result.image, mask) < 1e-5, (method, scene_name, result.method)
+
+
+def test_offscreen_draw_in_display_space_and_reduced_resolution(preview):
+    from participating_media.operators import pipeline
+
+    scene, view, proj = view_and_projection(40, 30)
+    params = {"steps": 32, "light_steps": 4}
+    seen = preview.preview_scene(scene, view, proj, 40, 30)
+    linear = pipeline.render(seen, "raymarch", "gpu", params).image
+    srgb = preview.draw_offscreen(scene, view, proj, 40, 30, "raymarch", params, display_srgb=True)
+    rgb = np.clip(linear[..., :3], 0, 1)
+    expected = np.where(rgb <= 0.0031308, 12.92 * rgb, 1.055 * rgb ** (1 / 2.4) - 0.055)
+    assert np.abs(srgb[..., :3] - expected).max() < 2e-3
+    # A quarter-resolution render scaled up keeps the picture (a blurred version of it).
+    low = preview.draw_offscreen(scene, view, proj, 40, 30, "raymarch", params, render_scale=0.25)
+    mask = linear[..., 3] > 1e-3
+    err = rel_rmse(low, linear, mask)
+    assert 1e-4 < err < 0.5
+
+
+def test_operator_toggles_the_draw_handler(preview):
+    import bpy
+
+    for cls in preview.CLASSES:
+        bpy.utils.register_class(cls)
+    preview.register_extra()
+    try:
+        assert not preview.is_enabled()
+        preview.enable()
+        assert preview.is_enabled()
+        assert preview._on_depsgraph_update in bpy.app.handlers.depsgraph_update_post
+        preview.disable()
+        assert not preview.is_enabled()
+        assert preview._on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post
+        settings = bpy.context.window_manager.pm_viewport_preview
+        assert settings.method == "raymarch" and settings.steps == 64
+    finally:
+        preview.unregister_extra()
+        for cls in reversed(preview.CLASSES):
+            bpy.utils.unregister_class(cls)
