@@ -13,10 +13,15 @@ constant background, unbiased apart from the bounce cap (``max_bounces``, counte
   weight, not a termination). A null collision multiplies it by sigma_n / mean sigma_n with
   sigma_n = mu - sigma_t. For grey media (every built-in scene) all null weights are 1 and
   a real collision weighs the albedo: analog delta tracking.
-- next-event estimation at every real collision and surface hit: one shadow ray per light,
-  transmittance by ratio tracking, T *= 1 - sigma_t / mu per tentative collision (with
-  Russian roulette once T < 0.1), blocked by opaque meshes; the light's contribution is
-  beta * p_HG(cos) * E (volume) or beta * albedo / pi * E cos (surface).
+- next-event estimation: one shadow ray per light, transmittance by ratio tracking,
+  T *= 1 - sigma_t / mu_h per tentative collision against the heterogeneous media's own
+  majorant mu_h (with Russian roulette once T < 0.1), times the closed form exp(-sigma_t
+  length) of the homogeneous boxes (ratio tracking in a box whose majorant equals its
+  sigma_t would give T = 0 or 1 only), blocked by opaque meshes. Suns: at every real collision, beta * p_HG(cos) * E * T.
+  Point and spot lights: NEE at a collision near the light has infinite variance (E ~ 1/r^2),
+  so instead every free-flight segment takes one equiangular sample toward each point light
+  (Kulla and Fajardo 2012), whose pdf cancels the 1/r^2 (see _Tracer.segment_nee).
+  Surfaces: beta * albedo / pi * E cos * T for every light.
 - new directions: Henyey-Greenstein sampling (core/phase.py) in the medium, cosine-weighted
   hemisphere on surfaces; the weight p / pdf is 1 (HG) and albedo (surface).
 - Russian roulette after ``rr_depth`` bounces: survive with q = min(1, max_c beta).
@@ -55,6 +60,7 @@ import numpy as np
 from .absorption import transmittance_image
 from .absorption_reference import start_steps
 from .errors import MethodRangeError
+from .lights import SunLight
 from .marching import light_segment, occluded, report, surface_hit
 from .methods import MethodSpec
 from .phase import henyey_greenstein, sample_henyey_greenstein
@@ -99,8 +105,15 @@ class _Tracer:
         self.truncated = 0
         self.events = 0
         self.bg = scene.background
-        # the shadow-ray pool: origins, directions, t, t_end, weight, owning path
+        # the shadow-ray pool: origins, directions, t, t_end, weight, owning path, 2nd leg
         self.sh = None
+        # homogeneous boxes are attenuated in closed form on shadow rays; ratio tracking
+        # handles the rest against their own majorant (mu_shadow, 0 when there is none)
+        self.box_media = [m for m in scene.media if m.homogeneous]
+        self.het_media = [m for m in scene.media if not m.homogeneous]
+        self.mu_shadow = float(sum(m.density.max_density * float(np.max(m.sigma_t)) for m in self.het_media))
+        self.point_lights = [lt for lt in scene.lights if not isinstance(lt, SunLight)]
+        self.sun_lights = [lt for lt in scene.lights if isinstance(lt, SunLight)]
 
     # ---------------------------------------------------------------- media
 
@@ -128,51 +141,123 @@ class _Tracer:
 
     # ---------------------------------------------------------------- shadow rays
 
-    def add_shadow_rays(self, x, owner, beta_f, lights_weight):
-        """Queue one shadow ray per light from x (N, 3); lights_weight(light, to_light, e)
+    def _box_transmittance(self, x, w, ta, tb):
+        """exp(-tau) (N, 3) of the homogeneous box media along x + t w, t in [ta, tb]:
+        exact, so shadow rays track only the heterogeneous media."""
+        tau = np.zeros((len(x), 3))
+        for m in self.box_media:
+            t0, t1 = intersect_aabb(x, w, m.density.lo, m.density.hi)
+            length = np.maximum(np.minimum(t1, tb) - np.maximum(t0, ta), 0.0)
+            tau += (m.density.density * length)[:, None] * m.sigma_t
+        return np.exp(-tau)
+
+    def _queue(self, new):
+        if self.box_media:
+            new["tr"] = new["tr"] * self._box_transmittance(new["x"], new["w"], new["t"], new["tb"])
+            two = new["next"]
+            if two.any():
+                new["tr"][two] *= self._box_transmittance(new["x2"][two], new["w2"][two], new["ta2"][two], new["tb2"][two])
+        if self.sh is None:
+            self.sh = new
+        else:
+            self.sh = {key: np.concatenate([self.sh[key], new[key]]) for key in new}
+
+    def add_shadow_rays(self, x, owner, beta_f, lights_weight, lights=None):
+        """Queue one shadow ray per light from x (N, 3); lights_weight(to_light, e)
         returns the unshadowed contribution factor (N, 3) multiplying beta_f."""
-        for light in self.scene.lights:
+        for light in self.scene.lights if lights is None else lights:
             w, dist, e, ta, tb = light_segment(self.scene, x, light)
             contrib = beta_f * lights_weight(w, e)
             keep = np.any(contrib > 0, axis=-1) & ~occluded(self.scene, x, w, dist)
             if not keep.any():
                 continue
             k = np.flatnonzero(keep)
-            new = {"x": x[k], "w": w[k], "t": np.minimum(ta[k], tb[k]), "tb": tb[k],
-                   "c": contrib[k], "tr": np.ones((len(k), 3)), "owner": owner[k]}
-            if self.sh is None:
-                self.sh = new
-            else:
-                self.sh = {key: np.concatenate([self.sh[key], new[key]]) for key in new}
+            n = len(k)
+            self._queue({"x": x[k], "w": w[k], "t": np.minimum(ta[k], tb[k]), "tb": tb[k],
+                         "c": contrib[k], "tr": np.ones((n, 3)), "owner": owner[k],
+                         "next": np.zeros(n, bool), "x2": np.zeros((n, 3)), "w2": np.zeros((n, 3)),
+                         "ta2": np.zeros(n), "tb2": np.zeros(n)})
+
+    def segment_nee(self, idx, pos, dirs, beta, t0, t1):
+        """Point and spot lights: for each new free-flight segment [t0, t1] of paths idx,
+        one equiangular sample t_e (pdf b / ((theta_b - theta_a) (b^2 + (t - delta)^2)),
+        Kulla and Fajardo 2012) of the light scattered toward the path there:
+        beta T(t0, t_e) sum_i sigma_s,i p_i E T_l V / pdf. This replaces next-event estimation
+        at the collisions for these lights: its 1/r^2 cancels against the pdf, where NEE at a
+        collision near the light has infinite variance. T(t0, t_e) and T_l are two ratio-
+        tracked legs of one shadow ray."""
+        ok = t1[idx] > t0[idx]
+        if not ok.any() or not self.point_lights:
+            return
+        idx = idx[ok]
+        o, d, a, b_end = pos[idx], dirs[idx], t0[idx], t1[idx]
+        for light in self.point_lights:
+            rel = light.position - o
+            delta = np.sum(rel * d, axis=-1)
+            bb = np.maximum(np.linalg.norm(rel - delta[:, None] * d, axis=-1), 1e-9)
+            th_a, th_b = np.arctan((a - delta) / bb), np.arctan((b_end - delta) / bb)
+            th = th_a + self.rng.random(idx.size) * (th_b - th_a)
+            te = np.clip(delta + bb * np.tan(th), a, b_end)
+            inv_pdf = (th_b - th_a) * (bb * bb + (te - delta) ** 2) / bb
+            xe = o + te[:, None] * d
+            w, dist, e, ta2, tb2 = light_segment(self.scene, xe, light)
+            cos = np.sum(w * d, axis=-1)
+            scat = np.zeros((idx.size, 3))
+            for m in self.scene.media:
+                scat += m.density.sample(xe)[..., None] * m.sigma_s * henyey_greenstein(cos, m.g)[:, None]
+            c = beta[idx] * scat * e * inv_pdf[:, None]
+            keep = np.any(c > 0, axis=-1) & ~occluded(self.scene, xe, w, dist)
+            if not keep.any():
+                continue
+            k = np.flatnonzero(keep)
+            n = len(k)
+            self._queue({"x": o[k], "w": d[k], "t": a[k], "tb": te[k], "c": c[k], "tr": np.ones((n, 3)),
+                         "owner": idx[k], "next": np.ones(n, bool), "x2": xe[k], "w2": w[k],
+                         "ta2": np.minimum(ta2[k], tb2[k]), "tb2": tb2[k]})
 
     def step_shadows(self, L):
-        """Advance every shadow ray by one ratio-tracking step; finished ones add to L."""
+        """Advance every shadow ray by one ratio-tracking step; finished ones add to L
+        (or, at the end of a first leg, turn toward the light)."""
         sh = self.sh
         if sh is None or len(sh["t"]) == 0:
             return
         n = len(sh["t"])
-        t = sh["t"] - np.log1p(-self.rng.random(n)) / self.mu
+        if self.mu_shadow > 0:
+            t = sh["t"] - np.log1p(-self.rng.random(n)) / self.mu_shadow
+        else:
+            t = np.full(n, np.inf)
         done = t >= sh["tb"]
-        if done.any():
-            np.add.at(L, sh["owner"][done], sh["c"][done] * sh["tr"][done])
+        turn = done & sh["next"]
+        fin = done & ~sh["next"]
+        if fin.any():
+            np.add.at(L, sh["owner"][fin], sh["c"][fin] * sh["tr"][fin])
+        if turn.any():  # the first leg reached the scattering point: continue to the light
+            sh["x"][turn], sh["w"][turn] = sh["x2"][turn], sh["w2"][turn]
+            t[turn], sh["tb"][turn] = sh["ta2"][turn], sh["tb2"][turn]
+            sh["next"][turn] = False
         go = ~done
+        tr = sh["tr"].copy()
+        alive = turn.copy()
         if go.any():
             x = sh["x"][go] + t[go, None] * sh["w"][go]
-            sig_t, _ = self.coefficients(x)
-            tr = sh["tr"][go] * np.clip(1.0 - sig_t / self.mu, 0.0, 1.0)
+            sig_t = np.zeros((len(x), 3))
+            for m in self.het_media:
+                sig_t += m.density.sample(x)[..., None] * m.sigma_t
+            tg = tr[go] * np.clip(1.0 - sig_t / self.mu_shadow, 0.0, 1.0)
             # Russian roulette on weak shadow rays keeps dense media cheap, unbiased
-            m = tr.max(axis=-1)
+            m = tg.max(axis=-1)
             weak = m < SHADOW_RR
-            alive = np.ones(len(tr), bool)
+            live = m > 0
             if weak.any():
                 q = m[weak] / SHADOW_RR
                 surv = self.rng.random(int(weak.sum())) < q
-                tr[weak] /= np.maximum(q, 1e-300)[:, None]
-                alive[np.flatnonzero(weak)[~surv]] = False
-            alive &= m > 0
-            idx = np.flatnonzero(go)[alive]
-            self.sh = {"x": sh["x"][idx], "w": sh["w"][idx], "t": t[idx], "tb": sh["tb"][idx],
-                       "c": sh["c"][idx], "tr": tr[alive], "owner": sh["owner"][idx]}
+                tg[weak] /= np.maximum(q, 1e-300)[:, None]
+                live[np.flatnonzero(weak)[~surv]] = False
+            tr[go] = tg
+            alive[np.flatnonzero(go)[live]] = True
+        idx = np.flatnonzero(alive)
+        if idx.size:
+            self.sh = {key: (t if key == "t" else tr if key == "tr" else v)[idx] for key, v in sh.items()}
         else:
             self.sh = None
 
@@ -187,6 +272,8 @@ class _Tracer:
         depth = np.zeros(n, np.int64)
         t, tb, ts, nrm, alb = self.segment(pos, dirs, primary=True)
         act = np.arange(n)  # indices of live paths
+        if not self.skip_first:
+            self.segment_nee(act, pos, dirs, beta, t, tb)
         mu = self.mu
         while act.size or (self.sh is not None and len(self.sh["t"])):
             if act.size:
@@ -270,13 +357,11 @@ class _Tracer:
                         ph[sel] = henyey_greenstein(cos[sel], gv)
                     return e * ph[:, None]
 
-                if self.skip_first:
-                    nee = depth[cr] > 0
-                    if nee.any():
-                        self.add_shadow_rays(xr[nee], cr[nee], beta[cr[nee]],
-                                             lambda wl, e: phase_weight(wl, e, d_in[nee], g[nee]))
-                else:
-                    self.add_shadow_rays(xr, cr, beta[cr], phase_weight)
+                # suns: next-event estimation here; point lights: segment_nee did it
+                nee = depth[cr] > 0 if self.skip_first else np.ones(cr.size, bool)
+                if nee.any() and self.sun_lights:
+                    self.add_shadow_rays(xr[nee], cr[nee], beta[cr[nee]],
+                                         lambda wl, e: phase_weight(wl, e, d_in[nee], g[nee]), self.sun_lights)
                 cos = np.empty(cr.size)
                 u = rng.random(cr.size)
                 for gv in np.unique(g):
@@ -305,6 +390,7 @@ class _Tracer:
         if j.size:
             pos[j], dirs[j] = x[ok], newd[ok]
             t[j], tb[j], ts[j], nrm[j], alb[j] = self.segment(pos[j], dirs[j])
+            self.segment_nee(j, pos, dirs, beta, t, tb)
         return ok
 
 

@@ -87,6 +87,19 @@ def test_single_scatter_only_path_tracer_matches_single_reference():
     assert M.rel_rmse(img, ref) == pytest.approx(info["noise"], rel=0.25)
 
 
+def test_point_light_segment_estimator_matches_single_reference_on_fog_point():
+    """Single scattering from two point lights inside fog: the path tracer's equiangular
+    segment estimate (one bounce allowed) against the deterministic quadrature."""
+    scene = builtin_scenes.build("fog_point", 24, 18)
+    ref, _ = run("single_reference", scene)
+    img, info = path(scene, spp=64, max_bounces=1, spp_per_pass=64)
+    mask = M.medium_mask(ref)
+    assert mask.all()
+    mean_within(img, info["stderr"], ref[..., :3], mask)
+    assert info["noise"] < 0.05
+    assert M.rel_rmse(img, ref) == pytest.approx(info["noise"], rel=0.3)
+
+
 def fog_single_scatter_quadrature(scene, pixels, n=200_000):
     """Direct brute-force quadrature of single scattering in homogeneous isotropic fog with
     point lights: L = int_0^s e^{-st t} ss/(4 pi) sum I / r^2 e^{-st r} dt, uniform grid in t."""
