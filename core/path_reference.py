@@ -408,6 +408,22 @@ def noise_level(mean: np.ndarray, stderr: np.ndarray, mask: np.ndarray) -> float
     return num / den if den > 0 else (0.0 if num == 0 else np.inf)
 
 
+#: the deterministic single-scattering part of recent hybrid renders, by (scene, tol):
+#: two seeds of one reference (core/benchmark.py) compute it once
+_SINGLE_MEMO: dict = {}
+
+
+def _single_part(scene, tol: float):
+    from . import single_reference
+
+    key = (scene.fingerprint(), tol)
+    if key not in _SINGLE_MEMO:
+        if len(_SINGLE_MEMO) >= 4:
+            _SINGLE_MEMO.pop(next(iter(_SINGLE_MEMO)))
+        _SINGLE_MEMO[key] = single_reference.render(scene, dict(single_reference.METHOD.defaults, tol=tol))
+    return _SINGLE_MEMO[key]
+
+
 def render(scene, params, progress=None):
     spp, per_pass, seed = int(params["spp"]), int(params["spp_per_pass"]), int(params["seed"])
     target = float(params["target_noise"])
@@ -426,10 +442,7 @@ def render(scene, params, progress=None):
     noise = np.inf
     single = single_info = None
     if params["hybrid"]:
-        from . import single_reference
-
-        sp = dict(single_reference.METHOD.defaults, tol=float(params["single_tol"]))
-        single, single_info = single_reference.render(scene, sp)
+        single, single_info = _single_part(scene, float(params["single_tol"]))
         single = single.astype(np.float64).reshape(H * W, 4)
     while n < spp:
         k = min(per_pass, spp - n)

@@ -22,7 +22,9 @@ Quadrature, per light:
   t = delta + b tan(theta), where b is the ray's distance to the light; E dt = I dtheta / b,
   so the 1/r^2 peak of a ray passing close to a light is integrated exactly.
 T(0, t) at the samples is the trapezoid sum of sigma_t over the sorted samples; T_l uses M
-midpoint samples. N and M double together until the image changes by less than ``tol``
+midpoint samples through the heterogeneous media (homogeneous boxes are attenuated in closed
+form). Light rays start only from samples with sigma_s > 0 that the camera still sees
+(T(0, t) > e^-30). N and M double together until the image changes by less than ``tol``
 (relative L2 norm over the image). The remaining error is estimated by Richardson
 extrapolation with the observed order p of the last three levels (error ~ h^p):
 error_estimate = change / (2^p - 1), as a relative L2 norm; it is in ``info``.
@@ -33,6 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import MethodRangeError
+from .geometry import intersect_aabb
 from .lights import SunLight
 from .marching import light_segment, occluded, optical_depth, report, row_chunks, surface_hit
 from .methods import MethodSpec
@@ -47,7 +50,19 @@ def _scatter_coefficients(scene, x):
 def _light_transmittance(scene, x, light, steps):
     """T_l * V_l (N, 3), the direction to the light and E for points x (N, 3)."""
     to_light, dist, e, ta, tb = light_segment(scene, x, light)
-    tau = optical_depth(scene.extinction, x, to_light, ta, tb, steps)
+    # homogeneous boxes in closed form, the rest by the midpoint rule
+    tau = np.zeros((len(x), 3))
+    het = [med for med in scene.media if not med.homogeneous]
+    for med in scene.media:
+        if med.homogeneous:
+            t0, t1 = intersect_aabb(x, to_light, med.density.lo, med.density.hi)
+            length = np.maximum(np.minimum(t1, tb) - np.maximum(t0, ta), 0.0)
+            tau += (med.density.density * length)[:, None] * med.sigma_t
+    if het:
+        def extinction(p):
+            return sum(med.extinction(p) for med in het)
+
+        tau += optical_depth(extinction, x, to_light, ta, tb, steps)
     tr = np.exp(-tau)
     tr[occluded(scene, x, to_light, dist)] = 0.0
     return tr, to_light, e
@@ -81,12 +96,18 @@ def _inscatter(scene, o, d, t0, t1, light, n, m):
     gaps = np.diff(np.concatenate([t0[:, None], t], axis=1), axis=1)
     tau = np.cumsum(0.5 * (s_all[:, 1:] + s_all[:, :-1]) * gaps[..., None], axis=1)
     R = len(o)
-    tr_l, to_light, e = _light_transmittance(scene, x.reshape(-1, 3), light, m)
-    cos = np.sum(to_light.reshape(R, n, 3) * d[:, None, :], axis=-1)
-    scat = np.zeros((R, n, 3))
-    for sigma_s, g in _scatter_coefficients(scene, x):
-        scat += sigma_s * henyey_greenstein(cos, g)[..., None]
-    f = np.exp(-tau) * scat * (e * tr_l).reshape(R, n, 3) * w[..., None]
+    coeffs = _scatter_coefficients(scene, x)
+    # light rays only from samples that can contribute: sigma_s > 0 and the camera still
+    # sees them (T(0, t) > e^-30: what is skipped is below 1e-13 of the light's radiance)
+    live = (sum(c.sum(axis=-1) for c, _ in coeffs) > 0) & (tau.max(axis=-1) < 30.0)
+    f = np.zeros((R, n, 3))
+    if live.any():
+        tr_l, to_light, e = _light_transmittance(scene, x[live], light, m)
+        cos = np.sum(to_light * np.broadcast_to(d[:, None, :], x.shape)[live], axis=-1)
+        scat = np.zeros((len(cos), 3))
+        for sigma_s, g in coeffs:
+            scat += sigma_s[live] * henyey_greenstein(cos, g)[..., None]
+        f[live] = np.exp(-tau[live]) * scat * e * tr_l * w[live][:, None]
     return f.sum(axis=1)
 
 
