@@ -216,3 +216,28 @@ def test_dense_cloud_scatters_many_times_and_stays_finite():
     # scattering events per path that enters the cloud (paths that miss it have none)
     assert info["scatter_events_per_path"] / inside > 3
     assert info["truncated_paths"] == 0
+
+
+@pytest.mark.parametrize("name", sorted(builtin_scenes.BUILTIN))
+def test_no_reference_image_is_black(name):
+    scene = builtin_scenes.build(name, 16)
+    single, _ = run("single_reference", scene, tol=0.01)
+    multi, info = path(scene, spp=8, spp_per_pass=8, hybrid=False)
+    mask = M.medium_mask(single)
+    assert mask.sum() > 10
+    for img in (single, multi):
+        assert np.all(np.isfinite(img)) and img.min() >= 0
+        assert img[..., :3][mask].mean() > 1e-4, name
+    # multiple scattering only adds light: the mean is at least the single-scattered one
+    # (to within the tracer's noise)
+    se = np.sqrt(np.sum(info["stderr"][mask] ** 2)) / info["stderr"][mask].size
+    assert multi[..., :3][mask].mean() > single[..., :3][mask].mean() - 4 * se
+
+
+def test_noise_estimate_agrees_with_two_seeds_on_the_cloud():
+    scene = builtin_scenes.build("cloud", 12, 12)
+    a, ia = path(scene, spp=64, seed=11, spp_per_pass=64)
+    b, ib = path(scene, spp=64, seed=12, spp_per_pass=64)
+    two_seed = M.noise_floor(a, b)
+    est = 0.5 * (ia["noise"] + ib["noise"])
+    assert 0.6 < two_seed / est < 1.6, (two_seed, est)
