@@ -51,9 +51,9 @@ def render_cycles(scene, spp: int = 64, single: bool = False, seed: int = 0,
     if pixel_filter not in ("box", "center"):
         raise InputError(f"cycles pixel_filter must be 'box' or 'center', got '{pixel_filter}'")
     t_build = time.perf_counter()
-    built = build_blender_scene(scene, name="pm_cycles_render", cycles=dict(
-        spp=int(spp), seed=int(seed), single=bool(single), volume_bounces=int(volume_bounces),
-        diffuse_bounces=int(diffuse_bounces), pixel_filter=str(pixel_filter)))
+    settings = {"spp": int(spp), "seed": int(seed), "single": bool(single), "volume_bounces": int(volume_bounces),
+                "diffuse_bounces": int(diffuse_bounces), "pixel_filter": str(pixel_filter)}
+    built = build_blender_scene(scene, name="pm_cycles_render", cycles=settings)
     try:
         out = Path(built.temp_dir) / "render.exr"
         built.scene.render.filepath = str(out)
@@ -114,10 +114,26 @@ def render(scene, params, progress=None):
                          pixel_filter=params["pixel_filter"], progress=progress)
 
 
+def check(scene, params) -> list[str]:
+    """Say where the Cycles image means something slightly different from the model."""
+    warnings = []
+    if int(params["spp"]) < 1:
+        raise InputError(f"cycles needs spp >= 1, got {params['spp']}")
+    if float(np.max(scene.background)) > 0:
+        grey = all(np.ptp(m.sigma_t) <= 1e-9 * max(float(np.max(m.sigma_t)), 1e-30) for m in scene.media)
+        if not grey:
+            warnings.append("cycles: the background behind a chromatic medium is composited with the mean "
+                            "transmittance (alpha), not per channel")
+        if params["single"]:
+            warnings.append("cycles --single scatters the world's light once as well (single_reference does not)")
+    return warnings
+
+
 METHOD = MethodSpec(
     name="cycles",
     summary="Blender Cycles on the CPU (outside referee): unbiased volumetric path tracing",
     render=render,
+    check=check,
     defaults={"spp": 64, "single": False, "seed": 0, "volume_bounces": 128, "diffuse_bounces": 0,
               "pixel_filter": "box"},
     sweep=tuple({"spp": s} for s in (4, 16, 64, 256)),

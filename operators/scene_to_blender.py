@@ -42,8 +42,6 @@ Everything created is tagged with ``CREATED_TAG`` and listed in the returned
 
 from __future__ import annotations
 
-import math
-import os
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -392,7 +390,6 @@ def build_blender_scene(scene, name: str = "pm_cycles", vdb_dir=None, cycles: di
     by ``remove_blender_scene``). cycles: keyword arguments for ``configure_cycles``.
     for_file: make the scene through the UI operator so that it can be written to a .blend.
     """
-    import bpy
 
     scene.validate()
     b = _Builder(scene, name, None if vdb_dir is None else str(vdb_dir), for_file)

@@ -11,7 +11,6 @@ import sys
 
 import numpy as np
 import pytest
-
 from participating_media.core import builtin_scenes
 from participating_media.core.camera import Camera
 from participating_media.core.geometry import Mesh, intersect_aabb
@@ -21,8 +20,7 @@ from participating_media.core.media import BoxDensity, Medium
 from participating_media.core.phase import henyey_greenstein
 from participating_media.core.scene import Scene
 from participating_media.operators import blender_units as units
-from participating_media.operators.cycles_reference import (BlackReferenceError, assert_not_black,
-                                                           render_cycles)
+from participating_media.operators.cycles_reference import BlackReferenceError, assert_not_black, render_cycles
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 
@@ -208,7 +206,6 @@ def test_black_reference_is_refused():
 
 def test_cycles_method_through_the_pipeline_cleans_up():
     import bpy
-
     from participating_media.operators import pipeline
 
     def census():
@@ -229,20 +226,22 @@ def test_cycles_method_through_the_pipeline_cleans_up():
 
 
 def test_cycles_seed_and_single_change_the_image():
-    scene = builtin_scenes.build("cloud", 16, 16)
+    cam = Camera.look_at((0, -4, 0.5), (0, 0, 0.5), np.radians(30), 16, 16)
+    cube = Medium(BoxDensity((-0.5, -0.5, 0), (0.5, 0.5, 1)), 4.0, 0.04, 0.0)  # albedo 0.99
+    scene = Scene(cam, (SunLight((0.3, 0.5, -1.0), 1.0),), (cube,))
     a, _ = render_cycles(scene, spp=4, seed=0, single=True)
     b, _ = render_cycles(scene, spp=4, seed=0, single=True)
     c, _ = render_cycles(scene, spp=4, seed=1, single=True)
     m, _ = render_cycles(scene, spp=4, seed=0, single=False, volume_bounces=64)
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
-    # albedo 0.99: multiple scattering adds a lot of light to single scattering
+    # optical depth 4, albedo 0.99: multiple scattering adds a lot of light to single
     assert m[..., :3].mean() > 1.5 * a[..., :3].mean()
 
 
 def _cli(*args):
     return subprocess.run([sys.executable, str(ROOT / "cli.py"), *args], capture_output=True, text=True,
-                          timeout=300, cwd=ROOT)
+                          timeout=300, cwd=ROOT, check=False)
 
 
 def test_cli_render_cycles(tmp_path):
@@ -277,7 +276,8 @@ def test_cli_export_blend_renders_elsewhere(tmp_path):
         f"sc.render.filepath = {str(tmp_path / 'r.exr')!r}\n"
         "sc.cycles.samples = 4\n"
         "bpy.ops.render.render(write_still=True, scene=sc.name)\n")
-    r2 = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    r2 = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=tmp_path,
+                        check=False)
     assert r2.returncode == 0, r2.stderr[-2000:]
     from participating_media.operators.image_io import read_exr
 
@@ -285,3 +285,96 @@ def test_cli_export_blend_renders_elsewhere(tmp_path):
     assert img.shape == (24, 24, 4) and img[..., :3].max() > 0 and img[..., 3].max() > 0.1
     bad = _cli("export", "--scene", "smoke", "--out", str(tmp_path / "x.exr"))
     assert bad.returncode == 2 and "error:" in bad.stderr
+
+
+# --------------------------------------------------------------------------- agreement
+
+#: scene -> (reference method, its params, image width, Cycles spp per seed, single, tolerance)
+AGREEMENT = {
+    "fog_point": ("single_reference", {}, 40, 2048, True, 0.03),
+    "smoke": ("single_reference", {}, 48, 1024, True, 0.03),
+    "cloud": ("reference", {"spp": 8192, "target_noise": 0.0}, 32, 4096, False, 0.05),
+}
+
+
+def _agreement(name):
+    """Cycles (two seeds, pixel centres) against the project's reference on a built-in
+    scene. The measured error of the two-seed mean includes both images' noise; what is
+    left after removing it in quadrature is the disagreement:
+        excess = sqrt(max(0, rel_rmse^2 - noise_cycles^2 - noise_reference^2)),
+    noise_cycles = rel_rmse(seed 0, seed 1) / 2 (the noise of the mean of two seeds),
+    noise_reference = the reference's own estimate (its info: ``noise`` for the path
+    tracer, ``error_estimate`` for the converged quadrature)."""
+    import time
+
+    from participating_media.core import methods, metrics
+
+    ref_method, ref_params, width, spp, single, tol = AGREEMENT[name]
+    scene = builtin_scenes.build(name, width)
+    spec = methods.get(ref_method)
+    t = time.perf_counter()
+    ref, info = methods.run_numpy(spec, scene, spec.params(ref_params))
+    t_ref = time.perf_counter() - t
+    noise_ref = float(info.get("noise", info.get("error_estimate", 0.0)))
+    t = time.perf_counter()
+    shots = [render_cycles(scene, spp=spp, single=single, seed=s, pixel_filter="center")[0] for s in (0, 1)]
+    t_cycles = (time.perf_counter() - t) / 2
+    mask = metrics.medium_mask(ref)
+    mean = 0.5 * (shots[0] + shots[1])
+    err = metrics.rel_rmse(mean, ref, mask)
+    noise_c = metrics.rel_rmse(shots[0], shots[1], mask) / 2.0
+    excess = float(np.sqrt(max(0.0, err**2 - noise_c**2 - noise_ref**2)))
+    # the same on 2x2 block means (a quarter of the noise variance, the same bias)
+    def blocks(img):
+        h, w = (img.shape[0] // 2) * 2, (img.shape[1] // 2) * 2
+        return img[:h, :w].reshape(h // 2, 2, w // 2, 2, -1).mean(axis=(1, 3))
+    err_2x2 = metrics.rel_rmse(blocks(mean), blocks(ref), blocks(ref)[..., 3] > metrics.ALPHA_MASK)
+    out = {"scene": name, "reference": ref_method, "size": f"{scene.camera.width}x{scene.camera.height}",
+           "cycles_spp": 2 * spp, "rel_rmse": err, "noise_cycles": noise_c, "noise_reference": noise_ref,
+           "excess": excess, "rel_rmse_2x2_blocks": err_2x2, "bias": metrics.bias(mean, ref, mask), "seconds_reference": t_ref,
+           "seconds_cycles_per_seed": t_cycles}
+    print("\nagreement", json.dumps({k: (round(v, 5) if isinstance(v, float) else v) for k, v in out.items()}))
+    for img in (ref, *shots):
+        assert_not_black(img, scene)
+    assert noise_c < tol, "Cycles is too noisy for the comparison to mean anything"
+    assert excess <= tol
+    assert abs(out["bias"]) < tol
+    return out
+
+
+def test_references_agree_with_cycles_fog_point():
+    _agreement("fog_point")
+
+
+@pytest.mark.slow
+def test_references_agree_with_cycles_smoke():
+    _agreement("smoke")
+
+
+@pytest.mark.slow
+def test_references_agree_with_cycles_cloud():
+    _agreement("cloud")
+
+
+def test_background_is_composited_like_an_opaque_film():
+    """RGB + (1 - alpha) * background from a transparent film equals Cycles' own opaque
+    film (a grey medium in front of a grey world that also lights it)."""
+    import bpy
+    from participating_media.operators.image_io import read_exr
+    from participating_media.operators.scene_to_blender import build_blender_scene, remove_blender_scene
+
+    cam = Camera.look_at((0, -5, 0), (0, 0, 0), np.radians(30), 16, 16)
+    scene = Scene(cam, (), (Medium(BoxDensity((-1, -1, -1), (1, 1, 1)), 0.8, 0.2),), background=0.5)
+    img, _ = render_cycles(scene, spp=64, single=True)
+    built = build_blender_scene(scene, cycles={"spp": 64, "single": True, "film_transparent": False, "seed": 1})
+    try:
+        built.scene.render.filepath = built.temp_dir + "/opaque.exr"
+        bpy.ops.render.render(write_still=True, scene=built.scene.name)
+        opaque = read_exr(built.temp_dir + "/opaque.exr")
+    finally:
+        remove_blender_scene(built)
+    assert np.all(opaque[..., 3] == 1.0)
+    assert img[..., :3].mean() == pytest.approx(opaque[..., :3].mean(), rel=0.01)
+    # the world is scattered in: the medium is brighter than the background it hides
+    T = 1.0 - img[8, 8, 3]
+    assert img[8, 8, 0] > 2.0 * 0.5 * T

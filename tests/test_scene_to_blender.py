@@ -4,7 +4,6 @@ is removed again, and the lead's reverse conversion gives the model back."""
 
 import numpy as np
 import pytest
-
 from participating_media.core import builtin_scenes
 from participating_media.core.camera import Camera
 from participating_media.core.errors import InputError
@@ -12,8 +11,12 @@ from participating_media.core.lights import PointLight, SpotLight, SunLight
 from participating_media.core.media import BoxDensity, Medium, SphereDensity, VoxelGrid, principled_coefficients
 from participating_media.core.scene import Scene
 from participating_media.operators import blender_units as units
-from participating_media.operators.scene_to_blender import (build_blender_scene, principled_inputs,
-                                                            remove_blender_scene, save_blend)
+from participating_media.operators.scene_to_blender import (
+    build_blender_scene,
+    principled_inputs,
+    remove_blender_scene,
+    save_blend,
+)
 
 
 def _np(m):
@@ -139,7 +142,6 @@ def _has_volume(obj):
 def test_reverse_conversion_gives_the_model_back(name):
     """model -> Blender (this module) -> model (the lead's scene_from_blender)."""
     import bpy
-
     from participating_media.operators.scene_from_blender import scene_from_blender
 
     scene = builtin_scenes.build(name, 40, 30)
@@ -150,7 +152,7 @@ def test_reverse_conversion_gives_the_model_back(name):
         # scene_from_blender asks obj.visible_get(), i.e. about the window's view layer:
         # show it our scene while it reads (the user's scene is shown again below)
         window.scene = built.scene
-        back, warnings = scene_from_blender(built.scene, bpy.context.evaluated_depsgraph_get())
+        back, _warnings = scene_from_blender(built.scene, bpy.context.evaluated_depsgraph_get())
     finally:
         window.scene = before
         remove_blender_scene(built)
@@ -179,7 +181,6 @@ def test_reverse_conversion_gives_the_model_back(name):
 
 
 def test_lights_and_media_of_every_kind_convert():
-    import bpy
 
     cam = Camera.look_at((0, -6, 1), (0, 0, 1), np.radians(40), 16, 16)
     spot = SpotLight((1, -2, 3), (5.0, 4.0, 3.0), direction=(-0.2, 0.5, -1), spot_size=np.radians(50), blend=0.2)
@@ -200,7 +201,7 @@ def test_lights_and_media_of_every_kind_convert():
         remove_blender_scene(built)
     from participating_media.operators.cycles_reference import render_cycles
 
-    img, _ = render_cycles(scene, spp=8, single=True)
+    img, _ = render_cycles(scene.with_resolution(12, 12), spp=4, single=True)
     assert img[..., 3].max() > 0.3 and img[..., :3].max() > 0
 
 
@@ -209,13 +210,13 @@ def test_sphere_density_nodes_match_the_model():
     from participating_media.core.marching import optical_depth
     from participating_media.operators.cycles_reference import render_cycles
 
-    cam = Camera.look_at((0, -4, 0), (0, 0, 0), np.radians(35), 24, 24)
+    cam = Camera.look_at((0, -4, 0), (0, 0, 0), np.radians(35), 16, 16)
     ball = Medium(SphereDensity((0, 0, 0), 1.0, 3.0, falloff=2.0), 0.0, 1.0)
     scene = Scene(cam, (SunLight((0, 0, -1), 1.0),), (ball,))
     o, d = cam.rays()
     t0, t1 = scene.medium_interval(o, d)
     alpha = 1 - np.exp(-optical_depth(scene.extinction, o, d, t0, t1, 256)).mean(-1)
-    img, _ = render_cycles(scene, spp=64, single=True, pixel_filter="center", check_black=False)
+    img, _ = render_cycles(scene, spp=32, single=True, pixel_filter="center", check_black=False)
     assert np.abs(img[..., 3] - alpha).max() < 0.06
     assert img[..., 3].mean() == pytest.approx(alpha.mean(), rel=0.02)
 
