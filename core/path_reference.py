@@ -61,7 +61,7 @@ from .absorption import transmittance_image
 from .absorption_reference import start_steps
 from .errors import MethodRangeError
 from .lights import SunLight
-from .marching import light_segment, occluded, report, surface_hit
+from .marching import fast_density, light_segment, occluded, report, surface_hit
 from .methods import MethodSpec
 from .phase import henyey_greenstein, sample_henyey_greenstein
 from .geometry import intersect_aabb
@@ -109,6 +109,7 @@ class _Tracer:
         self.sh = None
         # homogeneous boxes are attenuated in closed form on shadow rays; ratio tracking
         # handles the rest against their own majorant (mu_shadow, 0 when there is none)
+        self.dens = [fast_density(m) for m in scene.media]
         self.box_media = [m for m in scene.media if m.homogeneous]
         self.het_media = [m for m in scene.media if not m.homogeneous]
         self.mu_shadow = float(sum(m.density.max_density * float(np.max(m.sigma_t)) for m in self.het_media))
@@ -121,8 +122,8 @@ class _Tracer:
         """sigma_t (N, 3) and per medium sigma_s (N, 3) at points x (N, 3)."""
         sig_t = np.zeros(x.shape[:-1] + (3,))
         sig_s = []
-        for m in self.scene.media:
-            dens = m.density.sample(x)[..., None]
+        for m, f in zip(self.scene.media, self.dens):
+            dens = f(x)[..., None]
             sig_t += dens * m.sigma_t
             sig_s.append(dens * m.sigma_s)
         return sig_t, sig_s
@@ -203,8 +204,8 @@ class _Tracer:
             w, dist, e, ta2, tb2 = light_segment(self.scene, xe, light)
             cos = np.sum(w * d, axis=-1)
             scat = np.zeros((idx.size, 3))
-            for m in self.scene.media:
-                scat += m.density.sample(xe)[..., None] * m.sigma_s * henyey_greenstein(cos, m.g)[:, None]
+            for m, f in zip(self.scene.media, self.dens):
+                scat += f(xe)[..., None] * m.sigma_s * henyey_greenstein(cos, m.g)[:, None]
             c = beta[idx] * scat * e * inv_pdf[:, None]
             keep = np.any(c > 0, axis=-1) & ~occluded(self.scene, xe, w, dist)
             if not keep.any():
@@ -241,8 +242,9 @@ class _Tracer:
         if go.any():
             x = sh["x"][go] + t[go, None] * sh["w"][go]
             sig_t = np.zeros((len(x), 3))
-            for m in self.het_media:
-                sig_t += m.density.sample(x)[..., None] * m.sigma_t
+            for m, f in zip(self.scene.media, self.dens):
+                if not m.homogeneous:
+                    sig_t += f(x)[..., None] * m.sigma_t
             tg = tr[go] * np.clip(1.0 - sig_t / self.mu_shadow, 0.0, 1.0)
             # Russian roulette on weak shadow rays keeps dense media cheap, unbiased
             m = tg.max(axis=-1)
