@@ -111,7 +111,7 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
             is_ref = spec.name in benchmark.REFERENCE_METHODS
             for params in pick(points, 3 if quick and sweep_points is None else sweep_points):
                 try:
-                    result, timing = time_frames(lambda p=params: pipeline.render(scene, spec.name, device, p),
+                    result, timing = time_frames(lambda p=params, sc=scene, nm=spec.name: pipeline.render(sc, nm, device, p),
                                                  warmup=0 if is_ref else 1, repeats=1 if is_ref else repeats)
                 except InputError as exc:
                     notes.append(f"{scene_name}/{spec.name} {params}: refused ({exc})")
@@ -139,7 +139,7 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
             continue
         for spp in spps:
             try:
-                result, timing = time_frames(lambda s=spp: pipeline.render(scene, PEER, "auto", {"spp": s}),
+                result, timing = time_frames(lambda s=spp, sc=scene: pipeline.render(sc, PEER, "auto", {"spp": s}),
                                              warmup=0, repeats=1)
             except InputError as exc:
                 notes.append(f"{scene_name}: {PEER} at {spp} spp refused ({exc})")

@@ -76,8 +76,8 @@ def run_case(spec, case, device: str, max_error: float, with_path: bool) -> dict
 
 def report_text(rows: list[dict], notes: list[str], max_error: float) -> str:
     lines = ["# Stability sweeps", "",
-             "Counts are of the raw method output (before the output guard) and of the written, guarded "
-             f"output. A point is trustworthy when the raw output is clean and rel RMSE <= {max_error:g}.", ""]
+             ("Counts are of the raw method output (before the output guard) and of the written, guarded "
+              f"output. A point is trustworthy when the raw output is clean and rel RMSE <= {max_error:g}."), ""]
     by: dict = {}
     for r in rows:
         by.setdefault(r["method"], []).append(r)

@@ -209,13 +209,13 @@ def _fmt(v, spec="{:.3g}"):
 def report_text(records: list[dict], notes: list[str], meta: dict) -> str:
     """A Markdown report: how to read it, the setting, one table per scene, notes."""
     lines = ["# Benchmark: error against time", "",
-             "Each row is one scene x method x quality setting, rendered at the size below. "
+             ("Each row is one scene x method x quality setting, rendered at the size below. "
              "`seconds` is the median wall time of a frame after a warm-up run (GPU times include "
              "the readback); `one-time` is what the first run cost on top (shader compiles, tables). "
              "Errors are against the method's reference over the pixels the medium covers: "
              "`rel RMSE` (scored: never below the reference's own noise floor), `p95` relative "
              "error, `bias` of the mean luminance, `FLIP` = mean HDR-FLIP. "
-             "In the chart, lower left is better.", ""]
+             "In the chart, lower left is better."), ""]
     for k, v in meta.items():
         lines.append(f"- {k}: {v}")
     lines.append("")
@@ -231,7 +231,7 @@ def report_text(records: list[dict], notes: list[str], meta: dict) -> str:
             lines.append(
                 f"| {'peer: ' if r.get('peer') else ''}{r['method']} | {r['device']} | {params} | "
                 f"{_fmt(r['seconds'])} | {_fmt(r.get('one_time_seconds'))}"
-                f"{' (%d shaders)' % r['shaders_compiled'] if r.get('shaders_compiled') else ''} | "
+                f"{' (' + str(r['shaders_compiled']) + ' shaders)' if r.get('shaders_compiled') else ''} | "
                 f"{_fmt(r.get('rel_rmse_scored'))} | {_fmt(r.get('p95'))} | {_fmt(r.get('bias'), '{:+.3g}')} | "
                 f"{_fmt(r.get('flip'))} | {r['reference']} ({_fmt(r.get('noise_floor'))}) |")
         lines.append("")

@@ -85,7 +85,7 @@ def flip(image, reference, mask=None) -> tuple[float | None, str | None]:
     try:
         err, _, _ = flip_evaluator.evaluate(ref, test, "HDR", inputsRGB=False, applyMagma=False,
                                             computeMeanError=False)
-    except Exception as exc:  # the package's C++ core raises plain RuntimeErrors
+    except Exception as exc:  # noqa: BLE001 -- the package's C++ core raises plain RuntimeErrors
         return None, f"HDR-FLIP failed: {exc}"
     return float(np.asarray(err)[..., 0][m].mean()), None
 

@@ -60,11 +60,11 @@ import numpy as np
 from .absorption import transmittance_image
 from .absorption_reference import start_steps
 from .errors import MethodRangeError
+from .geometry import intersect_aabb
 from .lights import SunLight
 from .marching import fast_density, light_segment, occluded, report, surface_hit
 from .methods import MethodSpec
 from .phase import henyey_greenstein, sample_henyey_greenstein
-from .geometry import intersect_aabb
 
 #: ratio-tracking transmittance below which shadow rays play Russian roulette
 SHADOW_RR = 0.1

@@ -37,8 +37,16 @@ import numpy as np
 from .errors import MethodRangeError
 from .geometry import intersect_aabb
 from .lights import SunLight
-from .marching import (fast_density, fast_extinction, light_segment, occluded, optical_depth, report,
-                       row_chunks, surface_hit)
+from .marching import (
+    fast_density,
+    fast_extinction,
+    light_segment,
+    occluded,
+    optical_depth,
+    report,
+    row_chunks,
+    surface_hit,
+)
 from .methods import MethodSpec
 from .phase import henyey_greenstein
 

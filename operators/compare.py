@@ -90,7 +90,7 @@ def compare_result(scene, result, quality: str = "standard", progress=None, with
     name = reference_for(result.method) or reference_for(method)
     if name is None:
         return {"reference": None, "note": f"method '{result.method}' has no reference to compare with"}
-    ref, info, floor, cached = reference_image(scene, name, quality, progress)
+    ref, _, floor, cached = reference_image(scene, name, quality, progress)
     out = {"reference": name, "reference_cached": cached, **M.compare(result.image, ref, floor=floor, with_flip=with_flip)}
     if name == result.method:
         out["note"] = f"{name} compared with its own cached setting ({quality})"

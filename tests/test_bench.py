@@ -4,7 +4,6 @@ import json
 
 import numpy as np
 import pytest
-
 from participating_media.commands import main
 from participating_media.core import benchmark, builtin_scenes, methods
 
@@ -58,7 +57,7 @@ def test_reference_cache_round_trip(cache):
     from participating_media.operators import compare
 
     scene = builtin_scenes.build("smoke", 10, 10)
-    a, info_a, floor_a, cached_a = compare.reference_image(scene, "reference", "quick")
+    a, _, floor_a, cached_a = compare.reference_image(scene, "reference", "quick")
     b, info_b, floor_b, cached_b = compare.reference_image(scene, "reference", "quick")
     assert not cached_a and cached_b
     np.testing.assert_array_equal(a, b)

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from participating_media.core import metrics as M
 
 

@@ -7,7 +7,6 @@ in 10^4 runs; the seeds are fixed, so the suite is deterministic.
 
 import numpy as np
 import pytest
-
 from participating_media.core import builtin_scenes, methods
 from participating_media.core import metrics as M
 from participating_media.core.camera import Camera
@@ -67,7 +66,7 @@ def test_ratio_tracking_shadow_through_a_slab_onto_a_floor():
     sun = SunLight(sun_dir, 5.0)
     cam = Camera.look_at((0, 0, 1.0), (0, 0, 0), np.radians(30), 10, 10, up=(0, 1, 0))
     scene = Scene(cam, (sun,), (med,), (floor,))
-    img, info = path(scene, spp=32)
+    img, _ = path(scene, spp=32)
     cos = 1.0 / np.linalg.norm(sun_dir)
     expected = 0.6 / np.pi * 5.0 * cos * np.exp(-sigma * 1.0 / cos)
     np.testing.assert_allclose(img[..., :3].reshape(-1, 3).mean(0), expected, rtol=0.02)
@@ -78,7 +77,7 @@ def test_ratio_tracking_shadow_through_a_slab_onto_a_floor():
 
 def test_single_scatter_only_path_tracer_matches_single_reference():
     scene = builtin_scenes.build("smoke", 24, 24)
-    ref, ref_info = run("single_reference", scene)
+    ref, _ = run("single_reference", scene)
     img, info = path(scene, spp=192, max_bounces=1, spp_per_pass=64)
     mask = M.medium_mask(ref)
     assert mask.sum() > 50 and ref[..., :3][mask].mean() > 0  # the reference is not black

@@ -4,7 +4,6 @@ import json
 
 import numpy as np
 import pytest
-
 from participating_media.commands import main
 from participating_media.core import methods
 from participating_media.core.methods import MethodSpec, StabilityCase
