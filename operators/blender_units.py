@@ -9,12 +9,14 @@ values; the experiments are tests in ``tests/test_cycles.py`` (bpy 5.2.3, CPU):
   0.3) 1/m, 1 m thick) lit by a sun 30 deg off its normal, viewed through its lower face:
       L = sigma_s p E exp(-b h) (1 - exp(-(a - b) h)) / ((a - b) mu_v),
       a = sigma_t / mu_v, b = sigma_t / mu_s,
-  Cycles / closed form = 1.0001 in every channel (isotropic, HG g = 0.6 and -0.4).
+  Cycles / closed form = 1.0001 (isotropic), 0.9997 (HG g = 0.6), 0.9998 (g = -0.4),
+  the same in every channel.
 - Point and spot: Power P (W) -> radiant intensity I = P / (4 pi) W/sr, with no further
   factor of pi, once the light's radius is 0 (``shadow_soft_size``) and soft falloff is
   off. A point light inside a homogeneous fog, against the equiangular quadrature
       L = sigma_s p I / b * integral exp(-sigma_t (t(theta) + b sec theta)) dtheta:
-  per-pixel median ratio 1.000, mean 0.999 (a factor of 1/pi would show as 0.32).
+  per-pixel median ratio 1.000, mean 0.999 against the pixel-averaged quadrature (a
+  factor of 1/pi would show as 0.32).
   A spot light of size s and blend B is that point light times Cycles' smoothstep of
   (cos angle - cos(s/2)) / ((1 - cos(s/2)) B) (core/lights.py), measured to 1 % inside
   the cone; the cone is NOT narrowed by a cos factor.

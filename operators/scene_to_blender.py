@@ -5,9 +5,10 @@ objects are never touched) holding:
 
 - the camera: ``matrix_world = Camera.to_world`` (Blender's convention: looks along local
   -Z, +Y up), ``sensor_fit = 'HORIZONTAL'`` and ``angle_x = fov_x`` (the full horizontal
-  angle), the image size at 100 %, pixel aspect 1, no lens shift, clip start/end. Cycles
-  clips on planes at z-depth clip_start/clip_end, the model along the ray; the two agree
-  for the near plane 0 the built-in scenes use (Blender needs clip_start > 0: 1e-6 m).
+  angle), the image size at 100 %, pixel aspect 1, no lens shift, clip start/end (Blender
+  needs clip_start > 0: 0 becomes 1e-6 m). The model clips along the ray; whether Cycles
+  measures its clip distances along the ray or along the view axis was not measured: it
+  matters only where the clip planes cut the medium, which they do in no built-in scene.
 - lights, in the units of ``operators/blender_units.py`` (measured, see there): a sun of
   angle 0 with Strength = irradiance; point and spot lights of radius 0
   (``shadow_soft_size = 0``), soft falloff off, exposure 0, with Power from the intensity;
