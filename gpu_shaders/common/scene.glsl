@@ -120,28 +120,31 @@ float value_noise(vec3 p, int seed, int octaves)
 /* core/media.py: BoxDensity, SphereDensity, NoiseDensity, VoxelGrid .sample */
 float medium_density(int i, vec3 x)
 {
-  MediumData m = scene.media[i];
-  int kind = int(m.kind.x);
+  /* fields read in place: copying MediumData (11 vec4) per call halved llvmpipe's speed */
+  int kind = int(scene.media[i].kind.x);
   if (kind == KIND_BOX) {
-    return all(greaterThanEqual(x, m.lo.xyz)) && all(lessThanEqual(x, m.hi.xyz)) ? m.kind.z : 0.0;
+    return all(greaterThanEqual(x, scene.media[i].lo.xyz)) && all(lessThanEqual(x, scene.media[i].hi.xyz)) ? scene.media[i].kind.z : 0.0;
   }
   if (kind == KIND_SPHERE) {
-    vec3 r = x - m.sphere.xyz;
-    float q = dot(r, r) / (m.sphere.w * m.sphere.w);
-    if (m.kind.w > 0.0) {
-      return m.kind.z * pow(clamp(1.0 - q, 0.0, 1.0), m.kind.w);
+    vec4 sp = scene.media[i].sphere;
+    vec3 r = x - sp.xyz;
+    float q = dot(r, r) / (sp.w * sp.w);
+    float w = scene.media[i].kind.w;
+    if (w > 0.0) {
+      return scene.media[i].kind.z * pow(clamp(1.0 - q, 0.0, 1.0), w);
     }
-    return q <= 1.0 ? m.kind.z : 0.0;
+    return q <= 1.0 ? scene.media[i].kind.z : 0.0;
   }
   if (kind == KIND_NOISE) {
-    if (!(all(greaterThanEqual(x, m.lo.xyz)) && all(lessThanEqual(x, m.hi.xyz)))) {
+    if (!(all(greaterThanEqual(x, scene.media[i].lo.xyz)) && all(lessThanEqual(x, scene.media[i].hi.xyz)))) {
       return 0.0;
     }
-    float n = value_noise((x - m.lo.xyz) / m.sphere.x, int(m.sphere.y), int(m.sphere.z));
-    return m.kind.z * clamp((n - m.sphere.w) / (1.0 - m.sphere.w), 0.0, 1.0);
+    vec4 sp = scene.media[i].sphere;
+    float n = value_noise((x - scene.media[i].lo.xyz) / sp.x, int(sp.y), int(sp.z));
+    return scene.media[i].kind.z * clamp((n - sp.w) / (1.0 - sp.w), 0.0, 1.0);
   }
-  vec3 p = (m.world_to_index * vec4(x, 1.0)).xyz;
-  return sample_grid(i, p, m.grid_size.xyz);
+  vec3 p = (scene.media[i].world_to_index * vec4(x, 1.0)).xyz;
+  return sample_grid(i, p, scene.media[i].grid_size.xyz);
 }
 
 /* core/scene.py Scene.extinction: total sigma_t (1/m). */
