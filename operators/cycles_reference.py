@@ -1,8 +1,8 @@
 """``cycles``: Blender's Cycles as the outside referee.
 
 The scene model becomes a new Blender scene (``operators/scene_to_blender.py``), Cycles
-renders it on the CPU to a 32-bit scene-linear EXR (Standard view transform, Box filter of
-1 px, no denoising, no adaptive sampling, no clamping, a fixed seed), the EXR is read back
+renders it on the CPU to a 32-bit scene-linear EXR (Standard view transform, pixel-centre
+sampling, no denoising, no adaptive sampling, no clamping, a fixed seed), the EXR is read back
 (row 0 at the top) and everything the render created in ``bpy.data`` and on disk is
 removed again; the user's scenes are never touched.
 
@@ -14,11 +14,11 @@ grey (every built-in medium) or the background is black (every built-in scene), 
 otherwise off by the spread of T across channels times the background.
 
 Parameters: spp (samples per pixel), single (one scattering event per path: volume
-bounces 0), seed, volume_bounces (for multiple scattering; the dense cloud needs about 128),
+bounces 0), seed, volume_bounces (for multiple scattering; 128 is enough for the dense
+cloud: its mean radiance is the same at 128 and 1024 bounces and 19 % lower at 16),
 diffuse_bounces (bounces off opaque meshes, 0: meshes are lit directly only), pixel_filter
-("box": each pixel the average over its area, like the project's jittered methods;
-"center": every sample at the pixel centre, like ``single_reference`` and the other
-centre-sampled methods).
+("center", the default: every sample at the pixel centre, as every method and reference
+of the project samples pixels; "box": each pixel the average over its area).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ class BlackReferenceError(SceneError):
 
 
 def render_cycles(scene, spp: int = 64, single: bool = False, seed: int = 0,
-                  volume_bounces: int = 128, diffuse_bounces: int = 0, pixel_filter: str = "box",
+                  volume_bounces: int = 128, diffuse_bounces: int = 0, pixel_filter: str = "center",
                   check_black: bool = True, progress=None) -> tuple[np.ndarray, dict]:
     """Render ``scene`` with Cycles; returns ((H, W, 4) float32 image, info)."""
     import bpy
@@ -135,6 +135,6 @@ METHOD = MethodSpec(
     render=render,
     check=check,
     defaults={"spp": 64, "single": False, "seed": 0, "volume_bounces": 128, "diffuse_bounces": 0,
-              "pixel_filter": "box"},
+              "pixel_filter": "center"},
     sweep=tuple({"spp": s} for s in (4, 16, 64, 256)),
 )

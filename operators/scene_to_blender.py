@@ -28,13 +28,13 @@ objects are never touched) holding:
 - opaque meshes with a Diffuse BSDF of the mesh albedo (roughness 0, Lambertian).
 
 Cycles settings (``configure_cycles``): CPU, Standard view transform, look None, exposure 0,
-gamma 1, film exposure 1, the pixel filter: ``box`` (default; Cycles' Box filter is
-uniform over the pixel [i, i+1] x [r, r+1] whatever its width, so a pixel is the *average*
-radiance over its area, what the project's jittered pixel sampling converges to) or
-``center`` (a Gaussian of width 0.01 px, Cycles' minimum: every sample at the pixel centre,
-like the centre-sampled references such as ``single_reference``); both measured on a
-slanted edge in tests/test_cycles.py. ``use_pixel_jitter`` stays False. Then explicit
-bounce counts, seed, clamps off, no denoising, no adaptive sampling, unbiased null-scattering
+gamma 1, film exposure 1, the pixel filter: ``center`` (default: a Gaussian of width
+0.01 px, Cycles' minimum, so every sample sits at the pixel centre, which is how every
+method and reference of the project samples a pixel, camera.rays()) or ``box`` (Cycles'
+Box filter, uniform over the pixel [i, i+1] x [r, r+1] whatever its width setting: the
+pixel's *average* radiance, which does NOT match centre sampling at edges and next to point
+lights); both measured on a slanted edge in tests/test_cycles.py. ``use_pixel_jitter``
+stays False (True moves the samples off the pixel). Then explicit bounce counts, seed, clamps off, no denoising, no adaptive sampling, unbiased null-scattering
 volumes (``volume_biased = False``, Cycles 5.x's default).
 
 Everything created is tagged with ``CREATED_TAG`` and listed in the returned
@@ -413,7 +413,7 @@ def build_blender_scene(scene, name: str = "pm_cycles", vdb_dir=None, cycles: di
 def configure_cycles(bscene, spp: int = 64, seed: int = 0, single: bool = False,
                      volume_bounces: int = 128, diffuse_bounces: int = 0,
                      transparent_bounces: int = 256, film_transparent: bool = True,
-                     pixel_filter: str = "box") -> None:
+                     pixel_filter: str = "center") -> None:
     """Cycles settings that make the render mean what the model means (module docstring).
 
     single: one scattering event per path (volume_bounces 0, max_bounces 0: direct light
@@ -438,7 +438,7 @@ def configure_cycles(bscene, spp: int = 64, seed: int = 0, single: bool = False,
         c.filter_width = 0.01
     else:
         raise InputError(f"pixel_filter must be 'box' or 'center', got '{pixel_filter}'")
-    c.use_pixel_jitter = False  # True moves the samples off the box (measured)
+    c.use_pixel_jitter = False
     c.film_exposure = 1.0
     c.volume_biased = False
     c.use_light_tree = True

@@ -119,7 +119,8 @@ def test_builtin_scene_round_trip_of_parameters(name):
         # Cycles settings
         c = bs.cycles
         assert (c.device, c.samples, c.use_denoising, c.use_adaptive_sampling) == ("CPU", 8, False, False)
-        assert c.volume_bounces == 0 and c.pixel_filter_type == "BOX" and not c.volume_biased
+        assert c.volume_bounces == 0 and c.pixel_filter_type == "GAUSSIAN" and not c.volume_biased
+        assert c.filter_width == pytest.approx(0.01) and not c.use_pixel_jitter
         assert c.sample_clamp_direct == 0 and c.sample_clamp_indirect == 0
         assert bs.view_settings.view_transform == "Standard" and bs.view_settings.look == "None"
         assert bs.view_settings.exposure == 0.0
