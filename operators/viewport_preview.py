@@ -194,6 +194,9 @@ def _draw_callback():
     except InputError as exc:
         _state["message"] = f"error: {exc}"
         _state["texture"] = None
+    except Exception as exc:  # a draw handler must not raise on every redraw
+        _state["message"] = f"error: {type(exc).__name__}: {exc}"
+        _state["texture"] = None
 
 
 def enable() -> None:

@@ -153,3 +153,22 @@ def test_gpu_matches_numpy(gpu):
         assert cpu.image[..., :3].max() > 0
         assert rel_rmse(g.image[..., :3], cpu.image[..., :3], mask) < 5e-3, scene.name
         assert rel_rmse(g.image[..., 3:], cpu.image[..., 3:], mask) < 1e-4, scene.name
+
+
+def test_cli_render_analytic_and_its_fallback(tmp_path, capsys):
+    import json
+
+    from participating_media.commands import main
+
+    out = tmp_path / "a.exr"
+    assert main(["render", "--scene", "fog_point", "--width", "16", "--height", "12", "--method", "analytic",
+                 "--device", "cpu", "--out", str(out), "--json"]) == 0
+    line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert line["method"] == "analytic" and out.is_file()
+    # --steps reaches the raymarch fallback on a scene outside the closed form's range
+    assert main(["render", "--scene", "smoke", "--width", "16", "--height", "16", "--method", "analytic",
+                 "--steps", "12", "--light-steps", "3", "--device", "cpu", "--out", str(out), "--json"]) == 0
+    captured = capsys.readouterr()
+    line = json.loads(captured.out.strip().splitlines()[-1])
+    assert line["method"] == "raymarch" and line["params"]["steps"] == 12
+    assert "outside its valid range" in captured.err
