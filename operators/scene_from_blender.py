@@ -150,7 +150,10 @@ def scene_from_blender(bl_scene, depsgraph, width: int | None = None, height: in
         w, h = int(width), int(height)
     camera = camera_from_blender(bl_scene.camera, w, h, warnings)
     lights, media, meshes = [], [], []
-    view_layer_objects = [o for o in bl_scene.objects if o.visible_get()]
+    # Visibility is per view layer: ask the depsgraph's when it belongs to this scene (not
+    # the window's, so a scene that is not shown converts too).
+    layer = depsgraph.view_layer if depsgraph.scene.original == bl_scene else bl_scene.view_layers[0]
+    view_layer_objects = [o for o in bl_scene.objects if o.visible_get(view_layer=layer)]
     for obj in view_layer_objects:
         if obj.type == "LIGHT":
             light = light_from_blender(obj, warnings)

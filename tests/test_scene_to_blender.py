@@ -147,15 +147,13 @@ def test_reverse_conversion_gives_the_model_back(name):
 
     scene = builtin_scenes.build(name, 40, 30)
     built = build_blender_scene(scene)
-    window = bpy.context.window
-    before = window.scene
+    before = bpy.context.scene
     try:
-        # scene_from_blender asks obj.visible_get(), i.e. about the window's view layer:
-        # show it our scene while it reads (the user's scene is shown again below)
-        window.scene = built.scene
-        back, _warnings = scene_from_blender(built.scene, bpy.context.evaluated_depsgraph_get())
+        # the scene is not the window's: read it through its own view layer's depsgraph
+        depsgraph = built.scene.view_layers[0].depsgraph
+        depsgraph.update()
+        back, _warnings = scene_from_blender(built.scene, depsgraph)
     finally:
-        window.scene = before
         remove_blender_scene(built)
     assert bpy.context.scene == before
     np.testing.assert_allclose(back.camera.to_world, scene.camera.to_world, atol=1e-6)
