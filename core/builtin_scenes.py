@@ -56,11 +56,15 @@ def value_noise(shape_zyx, cells: int, seed: int, octaves: int = 3) -> np.ndarra
     return total / amp_sum
 
 
-def _grid_transform(voxel: float, origin) -> np.ndarray:
+def grid_medium(density_zyx: np.ndarray, extent: float, name: str, **principled) -> Medium:
+    """A cubic grid ``extent`` metres wide, centred on the z axis and standing on z = 0,
+    with Principled Volume inputs (color, density_scale, anisotropy)."""
+    n = density_zyx.shape[0]
+    voxel = extent / n
     m = np.eye(4) * voxel
     m[3, 3] = 1.0
-    m[:3, 3] = origin
-    return m
+    m[:3, 3] = (-0.5 * extent + 0.5 * voxel, -0.5 * extent + 0.5 * voxel, 0.5 * voxel)
+    return Medium.from_principled(VoxelGrid.from_array(density_zyx, m), name=name, **principled)
 
 
 def fog_point(width: int = 128, height: int = 96) -> Scene:
@@ -91,9 +95,7 @@ def smoke_density(n: int = 64) -> np.ndarray:
 
 def smoke(width: int = 128, height: int = 128) -> Scene:
     """A procedural heterogeneous plume of 64^3 voxels, albedo 0.9, lit by a sun."""
-    n, voxel = 64, 2.0 / 64
-    grid = VoxelGrid.from_array(smoke_density(n), _grid_transform(voxel, (-1.0 + voxel / 2, -1.0 + voxel / 2, voxel / 2)))
-    med = Medium.from_principled(grid, color=0.9, density_scale=6.0, anisotropy=0.2, name="smoke")
+    med = grid_medium(smoke_density(64), 2.0, "smoke", color=0.9, density_scale=6.0, anisotropy=0.2)
     sun = SunLight(sun_direction(35.0, 60.0), 3.0)
     cam = Camera.look_at((0.0, -3.6, 1.1), (0.0, 0.0, 1.0), np.radians(40), width, height)
     return Scene(cam, (sun,), (med,), name="smoke", description="procedural plume, 64^3, albedo 0.9, sun")
@@ -127,9 +129,7 @@ def cloud_density(n: int = 64) -> np.ndarray:
 
 def cloud(width: int = 96, height: int = 96) -> Scene:
     """A dense cloud: albedo 0.99, strongly forward-scattering (g = 0.8)."""
-    n, voxel = 64, 2.6 / 64
-    grid = VoxelGrid.from_array(cloud_density(n), _grid_transform(voxel, (-1.3 + voxel / 2, -1.3 + voxel / 2, voxel / 2)))
-    med = Medium.from_principled(grid, color=0.99, density_scale=12.0, anisotropy=0.8, name="cloud")
+    med = grid_medium(cloud_density(64), 2.6, "cloud", color=0.99, density_scale=12.0, anisotropy=0.8)
     sun = SunLight(sun_direction(40.0, 120.0), 4.0)
     cam = Camera.look_at((0.0, -5.0, 1.4), (0.0, 0.0, 1.2), np.radians(35), width, height)
     return Scene(cam, (sun,), (med,), name="cloud", description="dense cloud, albedo 0.99, HG g 0.8, sun")
