@@ -126,6 +126,7 @@ _MODULES = [
     "raymarch",
     "analytic",
     "sky_preetham",
+    "sky_precomputed",
 ]
 
 _REGISTRY: dict[str, MethodSpec] = {}

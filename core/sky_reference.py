@@ -1,0 +1,238 @@
+"""Brute-force spectral sky radiance for the precomputed method's atmosphere: the reference.
+
+For a viewer at altitude h and a few hundred view directions it solves the radiative
+transfer equation in the spherical atmosphere by path tracing over orders of scattering,
+with no table of scattering at all:
+
+    L(x, w) = int_0^t_end T(x, x_t) sigma_s(x_t) [ E_sun T_sun(x_t) p(w . s) + int p L dw' ] dt
+              + T(x, x_g) (a / pi) [ E_sun T_sun(x_g) (n . s) + int L (n . w') dw' ]   (ground)
+
+- Each ray is split at the point closest to the planet's centre (altitude varies
+  monotonically on either side) and sampled at ``nodes`` points per side, clustered
+  quadratically towards the low-altitude end; optical depth is accumulated by the
+  trapezoid rule on these nodes, so T(x, x_t) comes from the ray's own densities.
+- The sun's transmittance T_sun(r, mu_s) to every node comes from a fine table
+  (``SunTransmittance``: 256 r x 1024 mu_s, each entry a 768-node quadrature of the same
+  kind), linear interpolation; the sun is a point (its disc's mean cosine at the ground is
+  ignored).
+- Order 1 (single scattering) and the ground's direct light are summed over all nodes of
+  the camera ray: no noise. Each further order continues the path from one node chosen in
+  proportion to its scattering weight w_k T_k sigma_s,k (or from the ground, in
+  proportion to T_g a), in a direction drawn from the Rayleigh / Henyey-Greenstein mixture
+  (the Cornette-Shanks phase is reached by weighting) or from the cosine lobe of the
+  ground, and again sums the sun's light over all nodes of the new ray.
+- Spectral: every wavelength shares the path; throughputs are per wavelength (choices
+  use the mean over wavelengths).
+
+Radiance in W/(m^2 sr nm) at the wavelengths of the SpectralAtmosphere.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .atmosphere import SpectralAtmosphere, mie_phase, rayleigh_phase
+
+
+def _ray_geometry(atm: SpectralAtmosphere, x, d):
+    """For rays from points x (P, 3) along unit d (P, 3): distance to the exit (ground or
+    top), whether the ground is hit, and the distance to the closest approach t_c (clamped
+    into [0, t_end])."""
+    r2 = np.sum(x * x, -1)
+    b = np.sum(x * d, -1)
+    disc_g = b * b - r2 + atm.bottom**2
+    t_g = -b - np.sqrt(np.maximum(disc_g, 0.0))
+    # A ray starting on the ground and going down hits it at once (t_g ~ 0, maybe -eps).
+    ground = (disc_g >= 0) & (t_g > -1.0) & (b < 0)
+    t_g = np.maximum(t_g, 0.0)
+    disc_t = b * b - r2 + atm.top**2
+    t_top = -b + np.sqrt(np.maximum(disc_t, 0.0))
+    t_end = np.where(ground, t_g, np.maximum(t_top, 0.0))
+    t_c = np.clip(-b, 0.0, t_end)
+    return t_end, ground, t_c
+
+
+def march(atm: SpectralAtmosphere, x, d, nodes: int = 96):
+    """Quadrature nodes along rays: positions t (P, 2 nodes + 1), trapezoid weights wt (same
+    shape, m), densities (rho_R, rho_M, rho_O) at the nodes, cumulative optical depth tau
+    (P, N, n) from the ray's start, t_end and the ground flag.
+
+    Side 1 covers [0, t_c] with t = t_c (1 - (1 - s)^2) (nodes dense at t_c, the lowest
+    point); side 2 covers [t_c, t_end] with t = t_c + (t_end - t_c) s^2."""
+    t_end, ground, t_c = _ray_geometry(atm, x, d)
+    s = np.linspace(0.0, 1.0, nodes + 1)
+    t1 = t_c[:, None] * (1.0 - (1.0 - s) ** 2)[None, :]
+    t2 = t_c[:, None] + (t_end - t_c)[:, None] * (s**2)[None, :]
+    t = np.concatenate([t1, t2[:, 1:]], axis=1)
+    dt = np.diff(t, axis=1)
+    wt = np.zeros_like(t)
+    wt[:, :-1] += 0.5 * dt
+    wt[:, 1:] += 0.5 * dt
+    p = x[:, None, :] + t[..., None] * d[:, None, :]
+    r = np.linalg.norm(p, axis=-1)
+    dens = atm.densities(r - atm.bottom)
+    sig = atm.extinction_from_densities(dens)
+    tau = np.concatenate([np.zeros_like(sig[:, :1]), np.cumsum(0.5 * (sig[:, 1:] + sig[:, :-1]) * dt[..., None], 1)], 1)
+    return t, wt, p, r, dens, tau, t_end, ground
+
+
+class SunTransmittance:
+    """T_sun(r, mu_s): the transmittance to the top of the atmosphere from radius r
+    towards a direction of cosine mu_s with the local zenith (0 if the ray hits the
+    ground), tabulated finely on a direct (r, mu_s) grid: r quadratic in altitude,
+    mu_s = cos of the zenith angle uniform in angle (0..180 deg); 256 x 1024 entries, each a
+    768-node quadrature (2 x 384, clustered as in ``march``)."""
+
+    def __init__(self, atm: SpectralAtmosphere, n_r: int = 256, n_mu: int = 1024, nodes: int = 384):
+        self.atm = atm
+        top_h = atm.top - atm.bottom
+        self.s = np.linspace(0.0, 1.0, n_r)
+        self.h = top_h * self.s**2
+        self.theta = np.linspace(0.0, math.pi, n_mu)
+        table = np.empty((n_r, n_mu, len(atm.wavelengths)))
+        for i, h in enumerate(self.h):
+            x = np.tile([0.0, 0.0, atm.bottom + h], (n_mu, 1))
+            d = np.stack([np.sin(self.theta), np.zeros(n_mu), np.cos(self.theta)], -1)
+            _, _, _, _, _, tau, _, ground = march(atm, x, d, nodes)
+            table[i] = np.where(ground[:, None], 0.0, np.exp(-tau[:, -1]))
+        self.table = table
+        self.top_h = top_h
+
+    def __call__(self, r, mu_s):
+        h = np.clip(np.asarray(r, float) - self.atm.bottom, 0.0, self.top_h)
+        si = np.sqrt(h / self.top_h) * (len(self.s) - 1)
+        ti = np.arccos(np.clip(mu_s, -1.0, 1.0)) / math.pi * (len(self.theta) - 1)
+        i0 = np.clip(np.floor(si).astype(int), 0, len(self.s) - 2)
+        j0 = np.clip(np.floor(ti).astype(int), 0, len(self.theta) - 2)
+        fi = (si - i0)[..., None]
+        fj = (ti - j0)[..., None]
+        T = self.table
+        return ((T[i0, j0] * (1 - fj) + T[i0, j0 + 1] * fj) * (1 - fi)
+                + (T[i0 + 1, j0] * (1 - fj) + T[i0 + 1, j0 + 1] * fj) * fi)
+
+
+def _sample_rayleigh(xi):
+    """cos theta with density (3/8)(1 + mu^2) on [-1, 1]: the real root of
+    mu^3 + 3 mu + 4 - 8 xi = 0 (Cardano)."""
+    q = 4.0 - 8.0 * xi
+    sq = np.sqrt(q * q / 4.0 + 1.0)
+    return np.cbrt(-q / 2.0 + sq) + np.cbrt(-q / 2.0 - sq)
+
+
+def _sample_hg(g, xi):
+    s = (1.0 - g * g) / (1.0 - g + 2.0 * g * xi)
+    return (1.0 + g * g - s * s) / (2.0 * g)
+
+
+def _hg(g, mu):
+    return (1.0 - g * g) / (4.0 * math.pi * np.power(1.0 + g * g - 2.0 * g * mu, 1.5))
+
+
+def _frame_rotate(d, mu, phi):
+    """Directions at angle acos(mu) from unit d (P, 3), azimuth phi."""
+    a = np.where(np.abs(d[:, 2:3]) < 0.9, np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]))
+    u = np.cross(d, a)
+    u /= np.linalg.norm(u, axis=-1, keepdims=True)
+    v = np.cross(d, u)
+    st = np.sqrt(np.maximum(1.0 - mu * mu, 0.0))[:, None]
+    out = mu[:, None] * d + st * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v)
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def _sun_light_along(atm, sun_T, sun, d, wt, p, r, dens, tau, t_end, ground):
+    """The sun's light scattered once towards -d along each ray plus the ground's direct
+    reflection at its end, (P, n): sum_k wt_k T_k (beta_R rho_R p_R + beta_M rho_M p_M)
+    E_sun T_sun(r_k, mu_s,k) + T_g (a / pi) E_sun T_sun(r_b, mu_s,g) max(mu_s,g, 0)."""
+    nu = d @ sun
+    mu_s = np.sum(p * sun, -1) / r
+    Ts = sun_T(r, mu_s)
+    T = np.exp(-tau)
+    rR, rM, _ = dens
+    ph = (rR[..., None] * atm.rayleigh_scattering * rayleigh_phase(nu)[:, None, None]
+          + rM[..., None] * atm.mie_scattering * mie_phase(atm.atmosphere.mie_g, nu)[:, None, None])
+    L = np.sum(wt[..., None] * T * ph * Ts, axis=1) * atm.solar_irradiance
+    mu_g = mu_s[:, -1]
+    Lg = T[:, -1] * (atm.ground_albedo / math.pi) * atm.solar_irradiance * Ts[:, -1] * np.maximum(mu_g, 0.0)[:, None]
+    return L + np.where(ground[:, None], Lg, 0.0)
+
+
+def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orders: int = 20, paths: int = 256,
+                       nodes: int = 96, seed: int = 1, sun_T: SunTransmittance | None = None,
+                       chunk: int = 4096) -> np.ndarray:
+    """Spectral radiance (n_dirs, n) in W/(m^2 sr nm) seen from ``altitude`` (m, inside
+    the atmosphere) along unit ``dirs`` (n_dirs, 3), sun direction ``sun``; ``orders``
+    orders of scattering (order 1 exact up to the quadrature; higher orders by ``paths``
+    paths per direction)."""
+    rng = np.random.default_rng(seed)
+    dirs = np.asarray(dirs, float)
+    sun = np.asarray(sun, float)
+    sun_T = sun_T or SunTransmittance(atm)
+    nd, nl = len(dirs), len(atm.wavelengths)
+    cam = np.array([0.0, 0.0, atm.bottom + altitude])
+    # Order 1 and direct ground light: deterministic, one ray per direction.
+    x = np.tile(cam, (nd, 1))
+    t, wt, p, r, dens, tau, t_end, ground = march(atm, x, dirs, nodes)
+    out = _sun_light_along(atm, sun_T, sun, dirs, wt, p, r, dens, tau, t_end, ground)
+    if orders <= 1 or paths <= 0:
+        return out
+    g = atm.atmosphere.mie_g
+    acc = np.zeros((nd, nl))
+    idx_all = np.repeat(np.arange(nd), paths)
+    for s0 in range(0, len(idx_all), chunk):
+        owner = idx_all[s0:s0 + chunk]
+        n = len(owner)
+        x = np.tile(cam, (n, 1))
+        d = dirs[owner]
+        thr = np.ones((n, nl))
+        cur = march(atm, x, d, nodes)
+        for _ in range(2, orders + 1):
+            t, wt, p, r, dens, tau, t_end, ground = cur
+            T = np.exp(-tau)
+            rR, rM, _ = dens
+            sR = rR[..., None] * atm.rayleigh_scattering
+            sM = rM[..., None] * atm.mie_scattering
+            w_med = wt[..., None] * T * (sR + sM)                                    # (P, N, n)
+            w_gnd = np.where(ground[:, None], T[:, -1] * atm.ground_albedo, 0.0)       # (P, n)
+            m_med = w_med.mean(-1)
+            m_gnd = w_gnd.mean(-1)
+            total = m_med.sum(1) + m_gnd
+            # Choose the ground or one node with probability m / total; the estimator's
+            # weight is w / (m / total) per wavelength.
+            u = rng.random(n) * total
+            pick_ground = u < m_gnd
+            cdf = np.cumsum(m_med, 1)
+            k = np.minimum(np.sum(cdf < (u - m_gnd)[:, None], 1), cdf.shape[1] - 1)
+            rows = np.arange(n)
+            w_pick = np.where(pick_ground[:, None], w_gnd, w_med[rows, k])
+            m_pick = np.where(pick_ground, m_gnd, m_med[rows, k])
+            ok = (total > 1e-14) & (m_pick > 0)
+            thr = np.where(ok[:, None], thr * w_pick * (total / np.where(ok, m_pick, 1.0))[:, None], 0.0)
+            new_x = np.where(pick_ground[:, None], p[:, -1], p[rows, k])
+            # Ground: cosine lobe about the normal (its albedo is already in w_gnd).
+            n_g = new_x / np.linalg.norm(new_x, axis=-1, keepdims=True)
+            d_g = _frame_rotate(n_g, np.sqrt(rng.random(n)), 2 * math.pi * rng.random(n))
+            # Medium: the Rayleigh lobe with probability a (its mean share of scattering),
+            # else Henyey-Greenstein(g); weight f / q turns it into the true mixture.
+            sRk, sMk = sR[rows, k], sM[rows, k]
+            a = sRk.mean(-1) / np.maximum((sRk + sMk).mean(-1), 1e-300)
+            xi = rng.random(n)
+            use_r = rng.random(n) < a
+            mu_l = np.clip(np.where(use_r, _sample_rayleigh(xi), _sample_hg(g, xi)), -1.0, 1.0)
+            d_m = _frame_rotate(d, mu_l, 2 * math.pi * rng.random(n))
+            q = a * rayleigh_phase(mu_l) + (1 - a) * _hg(g, mu_l)
+            f = (sRk * rayleigh_phase(mu_l)[:, None] + sMk * mie_phase(g, mu_l)[:, None]) / np.maximum(sRk + sMk, 1e-300)
+            thr = np.where(pick_ground[:, None], thr, thr * f / np.maximum(q, 1e-300)[:, None])
+            d = np.where(pick_ground[:, None], d_g, d_m)
+            x = new_x + np.where(pick_ground[:, None], n_g * 0.01, 0.0)  # start just above the ground
+            cur = march(atm, x, d, nodes)
+            np.add.at(acc, owner, thr * _sun_light_along(atm, sun_T, sun, d, *cur[1:]))
+            keep = thr.max(-1) > 1e-8
+            if not keep.any():
+                break
+            if not keep.all():
+                x, d, thr, owner = x[keep], d[keep], thr[keep], owner[keep]
+                cur = tuple(c[keep] if isinstance(c, np.ndarray) else tuple(e[keep] for e in c) for c in cur)
+                n = len(owner)
+    return out + acc / paths
