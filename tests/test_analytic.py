@@ -80,6 +80,16 @@ def fog_with_floor(w=32, h=24):
     return Scene(base.camera, base.lights, base.media, (floor,), name="fog_floor")
 
 
+def fog_seen_from_outside(w=32, h=24):
+    """The camera outside the fog box: each ray's airlight starts at its entry point."""
+    from participating_media.core.camera import Camera
+
+    fog = Medium(BoxDensity((-3, -3, 0), (3, 3, 3)), sigma_s=0.25, sigma_a=0.05)
+    lights = (PointLight((-1.0, 0.5, 1.2), (8.0, 6.0, 4.0)), PointLight((1.5, -1.0, 2.0), 5.0))
+    cam = Camera.look_at((1.0, -9.0, 2.5), (0, 0, 1.5), np.radians(50), w, h)
+    return Scene(cam, lights, (fog,), background=(0.02, 0.03, 0.05), name="fog_outside")
+
+
 @pytest.mark.parametrize("scene_fn", [lambda: builtin_scenes.build("fog_point", 40, 30), fog_with_floor])
 def test_image_matches_the_single_scattering_reference(scene_fn):
     from participating_media.operators import pipeline
@@ -92,6 +102,19 @@ def test_image_matches_the_single_scattering_reference(scene_fn):
     assert ref.image[..., :3].mean() > 0
     assert rel_rmse(got.image[..., :3], ref.image[..., :3], mask) <= 0.01
     np.testing.assert_allclose(got.image[..., 3], ref.image[..., 3], atol=1e-6)
+
+
+def test_camera_outside_the_fog_matches_a_fine_raymarch():
+    """single_reference converges only to first order here (its transmittance is a
+    trapezoid over equiangular samples across the box faces: about 0.25% at 4096 steps,
+    11 s), so the referee is raymarch with 1024 uniform steps between entry and exit."""
+    scene = fog_seen_from_outside()
+    a, _ = methods.run_numpy(methods.get("analytic"), scene, {})
+    r, _ = methods.run_numpy(methods.get("raymarch"), scene, methods.get("raymarch").params({"steps": 1024, "light_steps": 4}))
+    mask = np.ones(a.shape[:2], bool)
+    assert (a[..., 3] == 0).any() and (a[..., 3] > 0).any()  # rays that miss the box, and rays through it
+    assert rel_rmse(a[..., :3], r[..., :3], mask) < 2e-3
+    np.testing.assert_allclose(a[..., 3], r[..., 3], atol=1e-5)
 
 
 def test_out_of_range_falls_back_to_raymarch_and_says_so():
@@ -143,7 +166,7 @@ def test_behind_the_camera_matches_raymarch():
 def test_gpu_matches_numpy(gpu):
     from participating_media.operators import pipeline
 
-    scenes = [builtin_scenes.build("fog_point", 40, 30), fog_with_floor()]
+    scenes = [builtin_scenes.build("fog_point", 40, 30), fog_with_floor(), fog_seen_from_outside()]
     scenes += [analytic.behind_camera_scene(t, g, 16, 16) for t, g in ((1.0, 60.0), (5.7, 120.0), (20.0, 170.0), (3.0, 89.0))]
     for scene in scenes:
         cpu = pipeline.render(scene, "analytic", "cpu")
