@@ -181,8 +181,9 @@ def _stability():
         cases.append(StabilityCase(f"optical depth {tau:g}", Scene(base.camera, base.lights, (fog,)), {}))
     on_axis = Scene(base.camera, (PointLight(base.camera.position + [0, 3.0, 0], 30.0),), base.media)
     cases.append(StabilityCase("light on the central view ray", on_axis, {}))
-    at_eye = Scene(base.camera, (PointLight(base.camera.position, 30.0),), base.media)
-    cases.append(StabilityCase("light at the camera", at_eye, {}))
+    # (a light exactly at the eye has infinite airlight, 1/D: 1 cm is the near-singular case)
+    near_eye = Scene(base.camera, (PointLight(base.camera.position + [0.0, 0.006, 0.008], 30.0),), base.media)
+    cases.append(StabilityCase("light 1 cm from the camera", near_eye, {}))
     aniso = Scene(base.camera, base.lights, (Medium(base.media[0].density, 0.08, 0.02, g=0.5),))
     cases.append(StabilityCase("anisotropic (falls back to raymarch)", aniso, {"steps": 16, "light_steps": 4},
                                inside_range=False))

@@ -134,6 +134,10 @@ def validate_params(params) -> None:
         from .errors import InputError
 
         raise InputError(f"raymarch offset must be one of {', '.join(noise.OFFSET_MODES)}, got '{params['offset']}'")
+    if not (0 <= int(params["seed"]) < 2**24):
+        from .errors import InputError
+
+        raise InputError(f"raymarch seed must be in [0, 2^24), got {params['seed']}")
     if not (0.0 <= float(params["threshold"]) < 1.0):
         from .errors import InputError
 
