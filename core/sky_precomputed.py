@@ -861,6 +861,8 @@ def check(scene, params: dict) -> list[str]:
 
 
 def builder_for(params: dict) -> str:
+    """Who builds the tables: "numpy" (the default of the numpy core, so device=cpu never
+    touches the GPU), "gpu" (set by the GPU family), or "auto" (the GPU when there is one)."""
     if params["builder"] != "auto":
         return params["builder"]
     try:
@@ -932,9 +934,9 @@ METHOD = MethodSpec(
     defaults={"sun_elevation": math.radians(15.0), "sun_rotation": 0.0, "altitude": 0.0, "width": 512,
               "height": 0, "wavelengths": 15, "orders": 4, "tables": "full", "air_density": 1.0,
               "aerosol_density": 1.0, "ozone_density": 1.0, "ground_albedo": 0.1, "sun_disc": False,
-              "exposure": 1.0, "builder": "auto", "cache": True},
+              "exposure": 1.0, "builder": "numpy", "cache": True},
     check=check,
-    gpu_family=None,
+    gpu_family="sky_precomputed",
     kind="sky",
     sweep=({"tables": "reduced", "wavelengths": 3, "orders": 2, "width": 256},
            {"tables": "medium", "wavelengths": 3, "orders": 4, "width": 512},

@@ -236,3 +236,19 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
                 cur = tuple(c[keep] if isinstance(c, np.ndarray) else tuple(e[keep] for e in c) for c in cur)
                 n = len(owner)
     return out + acc / paths
+
+
+def reference_directions(elevations_deg=(1.0, 3.0, 6.0, 10.0, 15.0, 22.0, 30.0, 40.0, 52.0, 65.0, 78.0, 89.0),
+                         n_azimuth: int = 24) -> np.ndarray:
+    """Unit directions above the horizon: the given elevations x n_azimuth azimuths
+    (288 by default), azimuth 0 towards +x, in Blender's z-up frame."""
+    el = np.radians(np.asarray(elevations_deg, float))[:, None]
+    az = (np.arange(n_azimuth) + 0.5) * 2 * math.pi / n_azimuth
+    return np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el) + 0 * az], -1).reshape(-1, 3)
+
+
+def compare(tables_radiance_rgb: np.ndarray, reference_rgb: np.ndarray) -> float:
+    """Relative RMSE over directions and channels: sqrt(mean (a - b)^2) / sqrt(mean b^2)."""
+    a = np.asarray(tables_radiance_rgb, float)
+    b = np.asarray(reference_rgb, float)
+    return float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b**2)))

@@ -1,0 +1,437 @@
+/* precomputed: Bruneton 2017 table builds, one compute kernel per step, selected by a
+ * define (KERNEL_TRANSMITTANCE, KERNEL_DIRECT_IRRADIANCE, KERNEL_SINGLE, KERNEL_DENSITY,
+ * KERNEL_INDIRECT_IRRADIANCE, KERNEL_MULTIPLE). The same steps, equations, quadratures and
+ * table parameterisation as core/sky_precomputed.py (read its docstrings for the maths);
+ * up to 4 wavelengths per dispatch (one per channel). Tables are read with texelFetch and
+ * explicit bilinear / trilinear weights (clamp to edge), exactly as the numpy sample2d /
+ * sample3d, so both paths interpolate alike. Lengths in metres. */
+
+#define PI 3.14159265358979
+
+float safe_sqrt(float a) { return sqrt(max(a, 0.0)); }
+float clamp_cosine(float mu) { return clamp(mu, -1.0, 1.0); }
+float clamp_radius(float r) { return clamp(r, atm.radii.x, atm.radii.y); }
+
+float layer_density(float h, float width_unused, float exp_term, float exp_scale, float lin, float cst)
+{
+  return exp_term * exp(exp_scale * h) + lin * h + cst;
+}
+
+/* Profiles p = 0 (Rayleigh), 1 (Mie), 2 (ozone): vec4 a = (lower.width, lower.exp_term,
+ * lower.exp_scale, lower.linear), b = (lower.constant, upper.exp_term, upper.exp_scale,
+ * upper.linear), c = (upper.constant, ...). */
+float profile_density(int p, float h)
+{
+  vec4 a = atm.profiles[3 * p], b = atm.profiles[3 * p + 1], c = atm.profiles[3 * p + 2];
+  float v = (h < a.x) ? layer_density(h, a.x, a.y, a.z, a.w, b.x) : layer_density(h, 0.0, b.y, b.z, b.w, c.x);
+  return clamp(v, 0.0, 1.0);
+}
+
+float distance_to_top(float r, float mu)
+{
+  return max(-r * mu + safe_sqrt(r * r * (mu * mu - 1.0) + atm.radii.y * atm.radii.y), 0.0);
+}
+float distance_to_bottom(float r, float mu)
+{
+  return max(-r * mu - safe_sqrt(r * r * (mu * mu - 1.0) + atm.radii.x * atm.radii.x), 0.0);
+}
+bool ray_intersects_ground(float r, float mu)
+{
+  return mu < 0.0 && r * r * (mu * mu - 1.0) + atm.radii.x * atm.radii.x >= 0.0;
+}
+float distance_to_nearest(float r, float mu, bool ground)
+{
+  return ground ? distance_to_bottom(r, mu) : distance_to_top(r, mu);
+}
+float coord_from_unit(float x, float n) { return 0.5 / n + x * (1.0 - 1.0 / n); }
+float unit_from_coord(float u, float n) { return (u - 0.5 / n) / (1.0 - 1.0 / n); }
+
+/* ray_nodes: node i of 0..n (n even), clustered towards the ray's lowest point */
+float ray_node(float r, float mu, float d_max, int n, int i)
+{
+  float t_c = clamp(-r * mu, 0.0, d_max);
+  int h = max(n / 2, 1);
+  if (i <= h) {
+    float s = float(i) / float(h);
+    return t_c * (1.0 - (1.0 - s) * (1.0 - s));
+  }
+  float s = float(i - h) / float(h);
+  return t_c + (d_max - t_c) * s * s;
+}
+int ray_node_count(int n) { return 2 * max(n / 2, 1); } /* intervals */
+
+vec4 exp_segment(vec4 fa, vec4 fb, float dt)
+{
+  vec4 e;
+  for (int k = 0; k < 4; k++) {
+    float ratio = fb[k] / fa[k];
+    bool ok = fa[k] > 1e-30 && fb[k] > 1e-30 && abs(ratio - 1.0) > 1e-4;
+    e[k] = ok ? (fb[k] - fa[k]) / log(ratio) : 0.5 * (fa[k] + fb[k]);
+  }
+  return e * dt;
+}
+
+/* ---- lookups with explicit weights (clamp to edge) */
+vec4 sample2d(sampler2D tex, vec2 size, float u, float v)
+{
+  float x = u * size.x - 0.5, y = v * size.y - 0.5;
+  float x0 = floor(x), y0 = floor(y);
+  float fx = x - x0, fy = y - y0;
+  int xa = clamp(int(x0), 0, int(size.x) - 1), xb = clamp(int(x0) + 1, 0, int(size.x) - 1);
+  int ya = clamp(int(y0), 0, int(size.y) - 1), yb = clamp(int(y0) + 1, 0, int(size.y) - 1);
+  return (texelFetch(tex, ivec2(xa, ya), 0) * (1.0 - fx) + texelFetch(tex, ivec2(xb, ya), 0) * fx) * (1.0 - fy) +
+         (texelFetch(tex, ivec2(xa, yb), 0) * (1.0 - fx) + texelFetch(tex, ivec2(xb, yb), 0) * fx) * fy;
+}
+
+vec4 sample3d(sampler3D tex, vec3 size, float u, float v, float w)
+{
+  vec3 p = vec3(u, v, w) * size - 0.5;
+  vec3 p0 = floor(p);
+  vec3 f = p - p0;
+  ivec3 a = clamp(ivec3(p0), ivec3(0), ivec3(size) - 1);
+  ivec3 b = clamp(ivec3(p0) + 1, ivec3(0), ivec3(size) - 1);
+  vec4 c00 = texelFetch(tex, ivec3(a.x, a.y, a.z), 0) * (1.0 - f.x) + texelFetch(tex, ivec3(b.x, a.y, a.z), 0) * f.x;
+  vec4 c10 = texelFetch(tex, ivec3(a.x, b.y, a.z), 0) * (1.0 - f.x) + texelFetch(tex, ivec3(b.x, b.y, a.z), 0) * f.x;
+  vec4 c01 = texelFetch(tex, ivec3(a.x, a.y, b.z), 0) * (1.0 - f.x) + texelFetch(tex, ivec3(b.x, a.y, b.z), 0) * f.x;
+  vec4 c11 = texelFetch(tex, ivec3(a.x, b.y, b.z), 0) * (1.0 - f.x) + texelFetch(tex, ivec3(b.x, b.y, b.z), 0) * f.x;
+  return (c00 * (1.0 - f.y) + c10 * f.y) * (1.0 - f.z) + (c01 * (1.0 - f.y) + c11 * f.y) * f.z;
+}
+
+/* ---- transmittance */
+vec2 transmittance_uv(float r, float mu)
+{
+  float H = atm.radii.z;
+  float rho = safe_sqrt(r * r - atm.radii.x * atm.radii.x);
+  float d = distance_to_top(r, mu);
+  float d_min = atm.radii.y - r, d_max = rho + H;
+  return vec2(coord_from_unit((d - d_min) / (d_max - d_min), atm.sizes0.x), coord_from_unit(rho / H, atm.sizes0.y));
+}
+
+#ifdef USE_TRANSMITTANCE
+vec4 T_top(float r, float mu)
+{
+  vec2 uv = transmittance_uv(r, mu);
+  return sample2d(transmittance_tex, atm.sizes0.xy, uv.x, uv.y);
+}
+vec4 get_transmittance(float r, float mu, float d, bool ground)
+{
+  float r_d = clamp_radius(sqrt(d * d + 2.0 * r * mu * d + r * r));
+  float mu_d = clamp_cosine((r * mu + d) / r_d);
+  vec4 t;
+  if (ground) {
+    t = T_top(r_d, -mu_d) / max(T_top(r, -mu), vec4(1e-30));
+  }
+  else {
+    t = T_top(r, mu) / max(T_top(r_d, mu_d), vec4(1e-30));
+  }
+  return min(t, vec4(1.0));
+}
+vec4 get_transmittance_to_sun(float r, float mu_s)
+{
+  float sin_h = atm.radii.x / r;
+  float cos_h = -safe_sqrt(1.0 - sin_h * sin_h);
+  float a = atm.phase.y * sin_h;
+  float t = clamp((mu_s - cos_h + a) / (2.0 * a), 0.0, 1.0);
+  return T_top(r, mu_s) * (t * t * (3.0 - 2.0 * t));
+}
+#endif
+
+/* ---- scattering parameterisation */
+vec4 scattering_uvwz(float r, float mu, float mu_s, float nu, bool ground)
+{
+  float bottom = atm.radii.x, top = atm.radii.y, H = atm.radii.z;
+  float rho = safe_sqrt(r * r - bottom * bottom);
+  float u_r = coord_from_unit(rho / H, atm.sizes1.x);
+  float r_mu = r * mu;
+  float disc = r_mu * r_mu - r * r + bottom * bottom;
+  float half_mu = atm.sizes1.y / 2.0;
+  float u_mu;
+  if (ground) {
+    float d = -r_mu - safe_sqrt(disc);
+    float d_min = r - bottom, d_max = rho;
+    u_mu = 0.5 - 0.5 * coord_from_unit(d_max == d_min ? 0.0 : (d - d_min) / (d_max - d_min), half_mu);
+  }
+  else {
+    float d = -r_mu + safe_sqrt(disc + H * H);
+    float d_min = top - r, d_max = rho + H;
+    u_mu = 0.5 + 0.5 * coord_from_unit((d - d_min) / (d_max - d_min), half_mu);
+  }
+  float d = distance_to_top(bottom, mu_s);
+  float d_min = top - bottom, d_max = H;
+  float a = (d - d_min) / (d_max - d_min);
+  float A = (distance_to_top(bottom, atm.radii.w) - d_min) / (d_max - d_min);
+  float u_mu_s = coord_from_unit(max(1.0 - a / A, 0.0) / (1.0 + a), atm.sizes1.z);
+  return vec4((nu + 1.0) / 2.0, u_mu_s, u_mu, u_r);
+}
+
+/* (r, mu, mu_s, nu) of the texel at integer coordinates gid; ground flag out */
+vec4 scattering_texel_params(ivec3 gid, out bool ground)
+{
+  float bottom = atm.radii.x, top = atm.radii.y, H = atm.radii.z;
+  vec3 frag = vec3(gid) + 0.5;
+  float frag_nu = floor(frag.x / atm.sizes1.z);
+  float frag_mu_s = mod(frag.x, atm.sizes1.z);
+  float u_nu = frag_nu / (atm.sizes1.w - 1.0);
+  float u_mu_s = frag_mu_s / atm.sizes1.z;
+  float u_mu = frag.y / atm.sizes1.y;
+  float u_r = frag.z / atm.sizes1.x;
+  float rho = H * unit_from_coord(u_r, atm.sizes1.x);
+  float r = sqrt(rho * rho + bottom * bottom);
+  float half_mu = atm.sizes1.y / 2.0;
+  float mu;
+  ground = u_mu < 0.5;
+  if (ground) {
+    float d_min = r - bottom, d_max = rho;
+    float d = d_min + (d_max - d_min) * unit_from_coord(1.0 - 2.0 * u_mu, half_mu);
+    mu = (d == 0.0) ? -1.0 : clamp_cosine(-(rho * rho + d * d) / (2.0 * r * d));
+  }
+  else {
+    float d_min = top - r, d_max = rho + H;
+    float d = d_min + (d_max - d_min) * unit_from_coord(2.0 * u_mu - 1.0, half_mu);
+    mu = (d == 0.0) ? 1.0 : clamp_cosine((H * H - rho * rho - d * d) / (2.0 * r * d));
+  }
+  float x_mu_s = unit_from_coord(u_mu_s, atm.sizes1.z);
+  float d_min = top - bottom, d_max = H;
+  float A = (distance_to_top(bottom, atm.radii.w) - d_min) / (d_max - d_min);
+  float a = (A - x_mu_s * A) / (1.0 + x_mu_s * A);
+  float d = d_min + min(a, A) * (d_max - d_min);
+  float mu_s = (d == 0.0) ? 1.0 : clamp_cosine((H * H - d * d) / (2.0 * bottom * d));
+  float nu = clamp_cosine(u_nu * 2.0 - 1.0);
+  float s = sqrt((1.0 - mu * mu) * (1.0 - mu_s * mu_s));
+  nu = clamp(nu, mu * mu_s - s, mu * mu_s + s);
+  return vec4(r, mu, mu_s, nu);
+}
+
+vec4 get_scattering(sampler3D tex, float r, float mu, float mu_s, float nu, bool ground)
+{
+  vec4 uvwz = scattering_uvwz(r, mu, mu_s, nu, ground);
+  vec3 size = vec3(atm.sizes1.w * atm.sizes1.z, atm.sizes1.y, atm.sizes1.x);
+  float tx = uvwz.x * (atm.sizes1.w - 1.0);
+  float t0 = floor(tx);
+  float f = tx - t0;
+  vec4 a = sample3d(tex, size, (t0 + uvwz.y) / atm.sizes1.w, uvwz.z, uvwz.w);
+  vec4 b = sample3d(tex, size, (t0 + 1.0 + uvwz.y) / atm.sizes1.w, uvwz.z, uvwz.w);
+  return a * (1.0 - f) + b * f;
+}
+
+float rayleigh_phase(float nu) { return 3.0 / (16.0 * PI) * (1.0 + nu * nu); }
+float mie_phase(float g, float nu)
+{
+  float k = 3.0 / (8.0 * PI) * (1.0 - g * g) / (2.0 + g * g);
+  return k * (1.0 + nu * nu) / pow(1.0 + g * g - 2.0 * g * nu, 1.5);
+}
+
+/* ---- irradiance parameterisation */
+vec2 irradiance_uv(float r, float mu_s)
+{
+  float x_r = (r - atm.radii.x) / (atm.radii.y - atm.radii.x);
+  return vec2(coord_from_unit(mu_s * 0.5 + 0.5, atm.sizes0.z), coord_from_unit(x_r, atm.sizes0.w));
+}
+vec2 irradiance_texel_params(ivec2 gid)
+{
+  vec2 frag = vec2(gid) + 0.5;
+  float x_mu_s = unit_from_coord(frag.x / atm.sizes0.z, atm.sizes0.z);
+  float x_r = unit_from_coord(frag.y / atm.sizes0.w, atm.sizes0.w);
+  return vec2(atm.radii.x + x_r * (atm.radii.y - atm.radii.x), clamp_cosine(2.0 * x_mu_s - 1.0));
+}
+
+#if defined(KERNEL_DENSITY) || defined(KERNEL_INDIRECT_IRRADIANCE)
+vec4 scattering_of_order(float r, float mu, float mu_s, float nu, bool ground, int ord)
+{
+  if (ord == 1) {
+    return get_scattering(single_rayleigh_tex, r, mu, mu_s, nu, ground) * rayleigh_phase(nu) +
+           get_scattering(single_mie_tex, r, mu, mu_s, nu, ground) * mie_phase(atm.phase.x, nu);
+  }
+  return get_scattering(multiple_tex, r, mu, mu_s, nu, ground);
+}
+#endif
+
+/* =========================================================================== kernels */
+
+#ifdef KERNEL_TRANSMITTANCE
+void main()
+{
+  ivec2 gid = ivec2(gl_GlobalInvocationID.xy);
+  if (gid.x >= int(atm.sizes0.x) || gid.y >= int(atm.sizes0.y)) {
+    return;
+  }
+  float H = atm.radii.z;
+  float x_mu = unit_from_coord((float(gid.x) + 0.5) / atm.sizes0.x, atm.sizes0.x);
+  float x_r = unit_from_coord((float(gid.y) + 0.5) / atm.sizes0.y, atm.sizes0.y);
+  float rho = H * x_r;
+  float r = sqrt(rho * rho + atm.radii.x * atm.radii.x);
+  float d_min = atm.radii.y - r, d_max = rho + H;
+  float dd = d_min + x_mu * (d_max - d_min);
+  float mu = (dd == 0.0) ? 1.0 : clamp_cosine((H * H - rho * rho - dd * dd) / (2.0 * r * dd));
+  float d_top = distance_to_top(r, mu);
+  int n = ray_node_count(int(atm.samples.x));
+  vec4 f_prev = vec4(0.0), L = vec4(0.0);
+  float d_prev = 0.0;
+  for (int i = 0; i <= n; i++) {
+    float d = ray_node(r, mu, d_top, int(atm.samples.x), i);
+    float ri = sqrt(d * d + 2.0 * r * mu * d + r * r) - atm.radii.x;
+    vec4 f = vec4(profile_density(0, ri), profile_density(1, ri), profile_density(2, ri), 0.0);
+    if (i > 0) {
+      L += exp_segment(f_prev, f, d - d_prev);
+    }
+    f_prev = f;
+    d_prev = d;
+  }
+  vec4 tau = atm.rayleigh * L.x + atm.mie_extinction * L.y + atm.ozone * L.z;
+  imageStore(out_image, gid, exp(-tau));
+}
+#endif
+
+#ifdef KERNEL_DIRECT_IRRADIANCE
+void main()
+{
+  ivec2 gid = ivec2(gl_GlobalInvocationID.xy);
+  if (gid.x >= int(atm.sizes0.z) || gid.y >= int(atm.sizes0.w)) {
+    return;
+  }
+  vec2 rm = irradiance_texel_params(gid);
+  float a = atm.phase.y, mu_s = rm.y;
+  float c = mu_s < -a ? 0.0 : (mu_s > a ? mu_s : (mu_s + a) * (mu_s + a) / (4.0 * a));
+  imageStore(out_image, gid, atm.solar * T_top(rm.x, mu_s) * c);
+}
+#endif
+
+#ifdef KERNEL_SINGLE
+void main()
+{
+  ivec3 gid = ivec3(gl_GlobalInvocationID.xyz);
+  if (gid.x >= int(atm.sizes1.w * atm.sizes1.z) || gid.y >= int(atm.sizes1.y) || gid.z >= int(atm.sizes1.x)) {
+    return;
+  }
+  bool ground;
+  vec4 p = scattering_texel_params(gid, ground);
+  float r = p.x, mu = p.y, mu_s = p.z, nu = p.w;
+  float dmax = distance_to_nearest(r, mu, ground);
+  int ns = int(atm.samples.y);
+  int n = ray_node_count(ns);
+  vec4 sr = vec4(0.0), sm = vec4(0.0), fr_prev = vec4(0.0), fm_prev = vec4(0.0);
+  float d_prev = 0.0;
+  for (int i = 0; i <= n; i++) {
+    float d = ray_node(r, mu, dmax, ns, i);
+    float r_d = clamp_radius(sqrt(d * d + 2.0 * r * mu * d + r * r));
+    float mu_s_d = clamp_cosine((r * mu_s + d * nu) / r_d);
+    vec4 t = get_transmittance(r, mu, d, ground) * get_transmittance_to_sun(r_d, mu_s_d);
+    vec4 fr = t * profile_density(0, r_d - atm.radii.x);
+    vec4 fm = t * profile_density(1, r_d - atm.radii.x);
+    if (i > 0) {
+      sr += exp_segment(fr_prev, fr, d - d_prev);
+      sm += exp_segment(fm_prev, fm, d - d_prev);
+    }
+    fr_prev = fr;
+    fm_prev = fm;
+    d_prev = d;
+  }
+  imageStore(out_image, gid, sr * atm.solar * atm.rayleigh);
+  imageStore(out_image2, gid, sm * atm.solar * atm.mie_scattering);
+}
+#endif
+
+#ifdef KERNEL_DENSITY
+void main()
+{
+  ivec3 gid = ivec3(gl_GlobalInvocationID.xyz);
+  if (gid.x >= int(atm.sizes1.w * atm.sizes1.z) || gid.y >= int(atm.sizes1.y) || gid.z >= int(atm.sizes1.x)) {
+    return;
+  }
+  bool ground_unused;
+  vec4 p = scattering_texel_params(gid, ground_unused);
+  float r = p.x, mu = p.y, mu_s = p.z, nu = p.w;
+  int ns = int(atm.samples.z);
+  float dphi = PI / float(ns), dtheta = PI / float(ns);
+  float wx0 = safe_sqrt(1.0 - mu * mu);
+  float sx = (wx0 == 0.0) ? 0.0 : (nu - mu * mu_s) / wx0;
+  float sy = safe_sqrt(1.0 - sx * sx - mu_s * mu_s);
+  float h = r - atm.radii.x;
+  vec4 beta_r = profile_density(0, h) * atm.rayleigh;
+  vec4 beta_m = profile_density(1, h) * atm.mie_scattering;
+  vec4 acc = vec4(0.0);
+  for (int l = 0; l < ns; l++) {
+    float theta = (float(l) + 0.5) * dtheta;
+    float ct = cos(theta), st = sin(theta);
+    bool ground = ray_intersects_ground(r, ct);
+    float d_g = ground ? distance_to_bottom(r, ct) : 0.0;
+    vec4 T_g = ground ? get_transmittance(r, ct, d_g, true) : vec4(0.0);
+    for (int m = 0; m < 2 * ns; m++) {
+      float phi = (float(m) + 0.5) * dphi;
+      float wix = cos(phi) * st, wiy = sin(phi) * st, wiz = ct;
+      float d_omega = dtheta * dphi * st;
+      float nu1 = sx * wix + sy * wiy + mu_s * wiz;
+      vec4 L = scattering_of_order(r, wiz, mu_s, nu1, ground, order - 1);
+      if (ground) {
+        vec3 g = vec3(d_g * wix, d_g * wiy, r + d_g * wiz);
+        float gn = length(g);
+        float mu_g = clamp_cosine(dot(g, vec3(sx, sy, mu_s)) / (gn > 0.0 ? gn : 1.0));
+        vec2 uv = irradiance_uv(atm.radii.x, mu_g);
+        vec4 E = sample2d(irradiance_tex, atm.sizes0.zw, uv.x, uv.y);
+        L += T_g * atm.albedo * (1.0 / PI) * E;
+      }
+      float nu2 = wx0 * wix + mu * wiz;
+      acc += L * (beta_r * rayleigh_phase(nu2) + beta_m * mie_phase(atm.phase.x, nu2)) * d_omega;
+    }
+  }
+  imageStore(out_image, gid, acc);
+}
+#endif
+
+#ifdef KERNEL_INDIRECT_IRRADIANCE
+void main()
+{
+  ivec2 gid = ivec2(gl_GlobalInvocationID.xy);
+  if (gid.x >= int(atm.sizes0.z) || gid.y >= int(atm.sizes0.w)) {
+    return;
+  }
+  vec2 rm = irradiance_texel_params(gid);
+  float r = rm.x, mu_s = rm.y;
+  int n = int(atm.samples.w);
+  float dphi = PI / float(n), dtheta = PI / float(n);
+  float sx = safe_sqrt(1.0 - mu_s * mu_s);
+  vec4 acc = vec4(0.0);
+  for (int j = 0; j < n / 2; j++) {
+    float theta = (float(j) + 0.5) * dtheta;
+    float ct = cos(theta), st = sin(theta);
+    for (int i = 0; i < 2 * n; i++) {
+      float phi = (float(i) + 0.5) * dphi;
+      float wx = cos(phi) * st, wz = ct;
+      float nu = wx * sx + wz * mu_s;
+      acc += scattering_of_order(r, wz, mu_s, nu, false, order) * (wz * st * dtheta * dphi);
+    }
+  }
+  imageStore(out_image, gid, acc);
+}
+#endif
+
+#ifdef KERNEL_MULTIPLE
+void main()
+{
+  ivec3 gid = ivec3(gl_GlobalInvocationID.xyz);
+  if (gid.x >= int(atm.sizes1.w * atm.sizes1.z) || gid.y >= int(atm.sizes1.y) || gid.z >= int(atm.sizes1.x)) {
+    return;
+  }
+  bool ground;
+  vec4 p = scattering_texel_params(gid, ground);
+  float r = p.x, mu = p.y, mu_s = p.z, nu = p.w;
+  float dmax = distance_to_nearest(r, mu, ground);
+  int ns = int(atm.samples.y);
+  int n = ray_node_count(ns);
+  vec4 acc = vec4(0.0), f_prev = vec4(0.0);
+  float d_prev = 0.0;
+  for (int i = 0; i <= n; i++) {
+    float d = ray_node(r, mu, dmax, ns, i);
+    float r_i = clamp_radius(sqrt(d * d + 2.0 * r * mu * d + r * r));
+    float mu_i = clamp_cosine((r * mu + d) / r_i);
+    float mu_s_i = clamp_cosine((r * mu_s + d * nu) / r_i);
+    vec4 f = get_scattering(density_tex, r_i, mu_i, mu_s_i, nu, ground) * get_transmittance(r, mu, d, ground);
+    if (i > 0) {
+      acc += exp_segment(f_prev, f, d - d_prev);
+    }
+    f_prev = f;
+    d_prev = d;
+  }
+  imageStore(out_image, gid, acc);
+}
+#endif

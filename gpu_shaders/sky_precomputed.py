@@ -1,0 +1,190 @@
+"""GPU family ``sky_precomputed``: Bruneton's table builds as compute shaders
+(gpu_shaders/sky_precomputed.glsl), four wavelengths per pass (one per RGBA channel).
+
+``precompute(atm, sizes, orders)`` returns the same core.sky_precomputed.Tables the numpy
+``precompute`` builds. Per pass the GPU runs transmittance, direct irradiance, single
+scattering and, for each order n = 2..N, scattering density, indirect irradiance and
+multiple scattering; the per-order deltas are read back and summed on the CPU (the
+combined table adds delta / p_R(nu) with nu of each texel, as in numpy). ``render`` gives
+the sky texture: tables from the GPU (or the disk cache), the texture read from them by
+the numpy core (the lookup is cheap; the build is what the GPU is for).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import gpu
+import numpy as np
+
+from ..core import sky_precomputed as core
+from . import runtime
+
+_TYPES = """
+struct AtmosphereData {
+  vec4 radii;      /* bottom, top, H = sqrt(top^2 - bottom^2), mu_s_min (m) */
+  vec4 phase;      /* mie g, sun angular radius */
+  vec4 profiles[9];/* Rayleigh, Mie, ozone: 3 vec4 each (see the GLSL) */
+  vec4 rayleigh;   /* beta_R at the pass's 4 wavelengths (1/m) */
+  vec4 mie_scattering;
+  vec4 mie_extinction;
+  vec4 ozone;
+  vec4 solar;      /* W/(m^2 nm) */
+  vec4 albedo;
+  vec4 sizes0;     /* transmittance w, h; irradiance w, h */
+  vec4 sizes1;     /* R, MU, MU_S, NU */
+  vec4 samples;    /* transmittance, scattering, sphere, irradiance */
+};
+"""
+
+_KERNELS = {
+    # name: (samplers [(slot, type, name)], images [(slot, type, name)], local size, uses order)
+    "TRANSMITTANCE": ([], [(0, "FLOAT_2D", "out_image")], (8, 8, 1), False),
+    "DIRECT_IRRADIANCE": ([(0, "FLOAT_2D", "transmittance_tex")], [(0, "FLOAT_2D", "out_image")], (8, 8, 1), False),
+    "SINGLE": ([(0, "FLOAT_2D", "transmittance_tex")],
+               [(0, "FLOAT_3D", "out_image"), (1, "FLOAT_3D", "out_image2")], (4, 4, 4), False),
+    "DENSITY": ([(0, "FLOAT_2D", "transmittance_tex"), (1, "FLOAT_3D", "single_rayleigh_tex"),
+                 (2, "FLOAT_3D", "single_mie_tex"), (3, "FLOAT_3D", "multiple_tex"), (4, "FLOAT_2D", "irradiance_tex")],
+                [(0, "FLOAT_3D", "out_image")], (4, 4, 4), True),
+    "INDIRECT_IRRADIANCE": ([(1, "FLOAT_3D", "single_rayleigh_tex"), (2, "FLOAT_3D", "single_mie_tex"),
+                             (3, "FLOAT_3D", "multiple_tex")], [(0, "FLOAT_2D", "out_image")], (8, 8, 1), True),
+    "MULTIPLE": ([(0, "FLOAT_2D", "transmittance_tex"), (5, "FLOAT_3D", "density_tex")],
+                 [(0, "FLOAT_3D", "out_image")], (4, 4, 4), False),
+}
+
+
+def _create_info(kernel: str):
+    samplers, images, local, uses_order = _KERNELS[kernel]
+    info = gpu.types.GPUShaderCreateInfo()
+    info.typedef_source(_TYPES)
+    info.uniform_buf(0, "AtmosphereData", "atm")
+    for slot, kind, name in samplers:
+        info.sampler(slot, kind, name)
+    for slot, kind, name in images:
+        info.image(slot, "RGBA32F", kind, name, qualifiers={"WRITE"})
+    if uses_order:
+        info.push_constant("INT", "order")
+    info.define(f"KERNEL_{kernel}")
+    if any(n == "transmittance_tex" for _, _, n in samplers):
+        info.define("USE_TRANSMITTANCE")
+    info.local_group_size(*local)
+    info.compute_source(runtime.glsl("sky_precomputed.glsl"))
+    return info
+
+
+def _shader(kernel: str):
+    return runtime.cached_shader(f"sky_precomputed_{kernel}", lambda: _create_info(kernel))
+
+
+def _profile_vec4s(p) -> list:
+    lo, up = p.lower, p.upper
+    return [(lo.width, lo.exp_term, lo.exp_scale, lo.linear_term),
+            (lo.constant_term, up.exp_term, up.exp_scale, up.linear_term),
+            (up.constant_term, 0.0, 0.0, 0.0)]
+
+
+def uniform_block(atm, sizes, sl: slice) -> np.ndarray:
+    a = atm.atmosphere
+
+    def pad(v):
+        out = np.zeros(4)
+        vals = np.asarray(v, float)[sl]
+        out[: len(vals)] = vals
+        return out
+
+    b = runtime.Std140()
+    b.vec4(a.bottom_radius, a.top_radius, math.sqrt(a.top_radius**2 - a.bottom_radius**2),
+           math.cos(a.max_sun_zenith_angle))
+    b.vec4(a.mie_g, a.sun_angular_radius, 0.0, 0.0)
+    for prof in (a.rayleigh_density, a.mie_density, a.ozone_density):
+        for v in _profile_vec4s(prof):
+            b.vec4(v)
+    for v in (atm.rayleigh_scattering, atm.mie_scattering, atm.mie_extinction, atm.ozone_absorption,
+              atm.solar_irradiance, atm.ground_albedo):
+        b.vec4(pad(v))
+    b.vec4(sizes.transmittance_w, sizes.transmittance_h, sizes.irradiance_w, sizes.irradiance_h)
+    b.vec4(sizes.r, sizes.mu, sizes.mu_s, sizes.nu)
+    b.vec4(sizes.transmittance_samples, sizes.scattering_samples, sizes.sphere_samples, sizes.irradiance_samples)
+    return b.array()
+
+
+def _tex2d(w, h):
+    return gpu.types.GPUTexture((w, h), format="RGBA32F")
+
+
+def _tex3d(nx, ny, nz):
+    return gpu.types.GPUTexture((nx, ny, nz), format="RGBA32F")
+
+
+def _read(tex, shape) -> np.ndarray:
+    return np.asarray(tex.read(), dtype=np.float32).reshape(*shape, 4).copy()
+
+
+def _run(kernel, ubo, size, samplers=None, images=None, order=None):
+    sh = _shader(kernel)
+    sh.bind()
+    sh.uniform_block("atm", ubo)
+    for name, tex in (samplers or {}).items():
+        sh.uniform_sampler(name, tex)
+    for name, tex in (images or {}).items():
+        sh.image(name, tex)
+    if order is not None:
+        sh.uniform_int("order", order)
+    local = _KERNELS[kernel][2]
+    groups = [max((n + l - 1) // l, 1) for n, l in zip(size, local)]
+    gpu.compute.dispatch(sh, *groups)
+
+
+def precompute(atm, sizes, orders: int = 4) -> "core.Tables":
+    """Build the tables on the GPU; same layout and meaning as core.precompute."""
+    runtime.ensure_context()
+    t0 = time.perf_counter()
+    nl = len(atm.wavelengths)
+    R, MU, X = sizes.scattering_shape
+    tw, th, ew, eh = sizes.transmittance_w, sizes.transmittance_h, sizes.irradiance_w, sizes.irradiance_h
+    T_all = np.zeros((th, tw, nl), np.float32)
+    S_all = np.zeros((R, MU, X, nl), np.float32)
+    M_all = np.zeros((R, MU, X, nl), np.float32)
+    E_all = np.zeros((eh, ew, nl), np.float32)
+    nu = core.scattering_texel_params(atm, sizes)[3]
+    inv_phase = (1.0 / core.rayleigh_phase(nu)).astype(np.float32)[..., None]
+    for start in range(0, nl, 4):
+        sl = slice(start, min(start + 4, nl))
+        k = sl.stop - sl.start
+        ubo = runtime.uniform_buffer(uniform_block(atm, sizes, sl))
+        T = _tex2d(tw, th)
+        _run("TRANSMITTANCE", ubo, (tw, th, 1), images={"out_image": T})
+        irr = [_tex2d(ew, eh), _tex2d(ew, eh)]
+        _run("DIRECT_IRRADIANCE", ubo, (ew, eh, 1), {"transmittance_tex": T}, {"out_image": irr[0]})
+        sr, sm = _tex3d(X, MU, R), _tex3d(X, MU, R)
+        _run("SINGLE", ubo, (X, MU, R), {"transmittance_tex": T}, {"out_image": sr, "out_image2": sm})
+        scattering = _read(sr, (R, MU, X)).astype(np.float64)
+        irradiance = np.zeros((eh, ew, 4))
+        density, multiple = _tex3d(X, MU, R), _tex3d(X, MU, R)
+        cur = 0
+        for order in range(2, orders + 1):
+            _run("DENSITY", ubo, (X, MU, R),
+                 {"transmittance_tex": T, "single_rayleigh_tex": sr, "single_mie_tex": sm,
+                  "multiple_tex": multiple, "irradiance_tex": irr[cur]}, {"out_image": density}, order)
+            _run("INDIRECT_IRRADIANCE", ubo, (ew, eh, 1),
+                 {"single_rayleigh_tex": sr, "single_mie_tex": sm, "multiple_tex": multiple},
+                 {"out_image": irr[1 - cur]}, order - 1)
+            cur = 1 - cur
+            irradiance += _read(irr[cur], (eh, ew))
+            _run("MULTIPLE", ubo, (X, MU, R), {"transmittance_tex": T, "density_tex": density},
+                 {"out_image": multiple})
+            scattering += _read(multiple, (R, MU, X)) * inv_phase
+        T_all[..., sl] = _read(T, (th, tw))[..., :k]
+        S_all[..., sl] = scattering[..., :k]
+        M_all[..., sl] = _read(sm, (R, MU, X))[..., :k]
+        E_all[..., sl] = irradiance[..., :k]
+    return core.Tables(T_all, S_all, M_all, E_all, sizes, np.asarray(atm.wavelengths),
+                       time.perf_counter() - t0, "gpu")
+
+
+def render(scene, params):
+    """The sky texture with tables built on the GPU (or loaded from the cache)."""
+    p = dict(params, builder="gpu")
+    image, _ = core.render(scene, p)
+    return image

@@ -1,0 +1,196 @@
+"""Precomputed scattering: the analytic case, the brute-force reference, GPU vs numpy
+tables, the disk cache, aerial perspective, guard rails."""
+
+import math
+
+import numpy as np
+import pytest
+
+from participating_media.core import atmosphere as A
+from participating_media.core import methods, sky_common
+from participating_media.core import sky_precomputed as SP
+from participating_media.core import sky_reference as R
+from participating_media.core.errors import InputError
+from participating_media.operators import pipeline
+
+NO_OZONE = A.Atmosphere(ozone_dobson=0.0)
+
+
+def analytic_zenith(atm):
+    """sky.md: vertical ray from the ground, sun at the zenith, no ozone:
+    L = E_sun exp(-tau_R - tau_M) (tau_R p_R(1) + tau_M,s p_M(1)), tau = beta H (1 - exp(-h_top / H))."""
+    a = atm.atmosphere
+    top = a.top_radius - a.bottom_radius
+    fR = a.rayleigh_scale_height * (1 - math.exp(-top / a.rayleigh_scale_height))
+    fM = a.mie_scale_height * (1 - math.exp(-top / a.mie_scale_height))
+    tR, tMe, tMs = atm.rayleigh_scattering * fR, atm.mie_extinction * fM, atm.mie_scattering * fM
+    return atm.solar_irradiance * np.exp(-tR - tMe) * (tR * A.rayleigh_phase(1.0) + tMs * A.mie_phase(a.mie_g, 1.0))
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    import os
+
+    old = os.environ.get("PM_CACHE")
+    path = tmp_path_factory.mktemp("pm_cache")
+    os.environ["PM_CACHE"] = str(path)
+    yield path
+    if old is None:
+        os.environ.pop("PM_CACHE", None)
+    else:
+        os.environ["PM_CACHE"] = old
+
+
+def test_registered():
+    spec = methods.get("precomputed")
+    assert spec.kind == "sky" and spec.gpu_family == "sky_precomputed" and spec.sweep
+
+
+def test_tables_single_scattering_matches_the_analytic_case():
+    atm = NO_OZONE.spectral(A.WAVELENGTHS_3)
+    tables = SP.precompute(atm, SP.TableSizes.reduced(), orders=1)
+    L = SP.sky_radiance(atm, tables, np.array([0, 0, atm.bottom]), np.array([[0, 0, 1.0]]), np.array([0, 0, 1.0]))
+    assert np.allclose(L[0], analytic_zenith(atm), rtol=1e-4)
+
+
+def test_reference_single_scattering_matches_the_analytic_case():
+    atm = NO_OZONE.spectral(A.WAVELENGTHS_3)
+    sun_T = R.SunTransmittance(atm, n_r=32, n_mu=65, nodes=128)  # the zenith is a grid column
+    ref = R.reference_radiance(atm, 0.0, np.array([[0, 0, 1.0]]), np.array([0, 0, 1.0]), orders=1, sun_T=sun_T)
+    assert np.allclose(ref[0], analytic_zenith(atm), rtol=5e-3)
+
+
+def test_reference_multiple_scattering_adds_light_and_converges_in_orders():
+    atm = NO_OZONE.spectral((440.0,))
+    sun_T = R.SunTransmittance(atm, n_r=32, n_mu=128, nodes=96)
+    dirs = R.reference_directions((10.0, 45.0), 4)
+    sun = sky_common.sun_direction(math.radians(30), 0.0)
+    L1 = R.reference_radiance(atm, 0.0, dirs, sun, orders=1, sun_T=sun_T, nodes=48)
+    L4 = R.reference_radiance(atm, 0.0, dirs, sun, orders=4, paths=64, sun_T=sun_T, nodes=48)
+    ratio = L4 / L1
+    # blue sky: higher orders add roughly 10..60% at 440 nm
+    assert np.all(ratio > 1.05) and np.all(ratio < 2.0), ratio.ravel()
+
+
+def test_tables_multiple_orders_add_light():
+    atm = A.Atmosphere().spectral(A.WAVELENGTHS_3)
+    sz = SP.TableSizes.reduced()
+    t1 = SP.precompute(atm, sz, orders=1)
+    t3 = SP.precompute(atm, sz, orders=3)
+    d = R.reference_directions((10.0, 45.0), 4)
+    sun = sky_common.sun_direction(math.radians(30), 0.0)
+    L1 = SP.view_radiance(atm, t1, 0.0, d, sun)
+    L3 = SP.view_radiance(atm, t3, 0.0, d, sun)
+    assert np.all(L3 > L1) and np.all(t3.irradiance.max() > 0) and t1.irradiance.max() == 0
+
+
+def test_gpu_tables_match_numpy(gpu):
+    from participating_media.gpu_shaders import sky_precomputed as G
+
+    atm = A.Atmosphere().spectral(A.WAVELENGTHS_3 + (500.0, 600.0))  # two passes of 4 channels
+    sz = SP.TableSizes.reduced()
+    g = G.precompute(atm, sz, orders=3)
+    c = SP.precompute(atm, sz, orders=3)
+    for name in ("transmittance", "scattering", "single_mie", "irradiance"):
+        a, b = getattr(g, name), getattr(c, name)
+        rel = float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b**2)))
+        print(f"GPU vs numpy {name}: relative RMSE {rel:.2e}")
+        assert rel < 0.005, (name, rel)
+
+
+def test_cache_round_trip(cache):
+    p = {"tables": "reduced", "wavelengths": 3, "orders": 2, "width": 16}
+    a = pipeline.render(None, "precomputed", "cpu", p)
+    b = pipeline.render(None, "precomputed", "cpu", p)
+    assert a.info["tables_cached"] is False and b.info["tables_cached"] is True
+    assert np.array_equal(a.image, b.image)
+    assert list((cache / "sky_precomputed").glob("*.npz"))
+
+
+def test_sky_texture_units_and_layout(cache):
+    p = {"tables": "reduced", "wavelengths": 3, "orders": 2, "width": 64, "sun_elevation": math.radians(30),
+         "sun_rotation": math.radians(70), "sun_disc": True}
+    res = pipeline.render(None, "precomputed", "cpu", p)
+    img = res.image
+    assert img.shape == (32, 64, 4) and np.all(np.isfinite(img)) and np.all(img >= 0)
+    # the sun's disc (radiance ~ 1e7 W/(m^2 sr) per channel) lands on its pixel only if
+    # a pixel centre is inside it; the sky near the zenith is of order 1..10 W/(m^2 sr)
+    zen = img[0, :, :3].mean()
+    assert 0.3 < zen < 30
+
+
+def test_aerial_perspective_for_a_distant_object():
+    atm = A.Atmosphere().spectral(A.WAVELENGTHS_3)
+    tables = SP.precompute(atm, SP.TableSizes.reduced(), orders=2)
+    cam = np.array([0.0, 0.0, atm.bottom + 100.0])
+    sun = sky_common.sun_direction(math.radians(40), 0.0)
+    pts = cam + np.array([[d, 0.0, 0.0] for d in (100.0, 2e3, 10e3, 40e3)])
+    L, T = SP.aerial_perspective(atm, tables, cam, pts, sun)
+    assert np.all(np.diff(T[:, 1]) < 0) and np.all(np.diff(L[:, 1]) > 0)  # more haze further away
+    assert T[0, 1] > 0.99 and L[0, 1] < 0.05 * L[-1, 1]
+    # transmittance over a 40 km horizontal path near the ground, ~ exp(-sigma_t(h=100 m) d)
+    sig = atm.extinction_from_densities(atm.densities(np.array([100.0])))[0]
+    assert T[-1, 1] == pytest.approx(math.exp(-sig[1] * 40e3), rel=0.1)
+
+
+def test_bad_inputs_raise():
+    for kw in ({"wavelengths": 7}, {"orders": 0}, {"altitude": -5.0}, {"tables": "huge"},
+               {"ground_albedo": 2.0}, {"sun_elevation": 3.0}):
+        with pytest.raises(InputError):
+            SP.check(None, SP.METHOD.params(kw))
+
+
+def test_guard_warnings():
+    w = SP.check(None, SP.METHOD.params({"sun_elevation": math.radians(-15)}))
+    assert any("beyond the tables" in x for x in w)
+    w = SP.check(None, SP.METHOD.params({"altitude": 100e3}))
+    assert any("above the atmosphere" in x for x in w)
+    w = SP.check(None, SP.METHOD.params({"aerosol_density": 500.0}))
+    assert any("orders" in x for x in w)
+
+
+def test_stability_points_are_finite(cache):
+    cases = [c for c in SP.METHOD.stability() if "elevation" in c.label or "altitude" in c.label]
+    assert any(not c.inside_range for c in SP.METHOD.stability())
+    for c in cases:
+        p = dict(c.params, wavelengths=3, orders=2)
+        res = pipeline.render(None, "precomputed", "cpu", p)
+        assert np.all(np.isfinite(res.image)) and np.all(res.image >= 0), c.label
+        if not c.inside_range:
+            assert res.warnings, c.label
+
+
+@pytest.mark.slow
+def test_stability_sweep_all_points(cache):
+    for c in SP.METHOD.stability():
+        res = pipeline.render(None, "precomputed", "cpu", dict(c.params, wavelengths=3))
+        assert np.all(np.isfinite(res.image)) and np.all(res.image >= 0), c.label
+
+
+# ----------------------------------------------------------------------------- vs reference
+
+CASES = [(65.0, 0.0, 0.02), (65.0, 10e3, 0.02), (88.0, 0.0, 0.05), (88.0, 10e3, 0.05)]
+
+
+@pytest.fixture(scope="module")
+def reference_setup():
+    atm = A.Atmosphere().spectral(A.WAVELENGTHS_15)
+    return atm, R.SunTransmittance(atm)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("zenith, altitude, tol", CASES)
+def test_precomputed_matches_brute_force_reference(zenith, altitude, tol, reference_setup, cache):
+    atm15, sun_T = reference_setup
+    dirs = R.reference_directions()
+    sun = np.array([math.sin(math.radians(zenith)), 0.0, math.cos(math.radians(zenith))])
+    ref = A.spectrum_to_rgb(A.WAVELENGTHS_15, R.reference_radiance(atm15, altitude, dirs, sun, orders=20,
+                                                                   paths=128, sun_T=sun_T))
+    sizes = SP.sizes_for({"tables": "medium"})
+    errs = {}
+    for n, wl in ((15, A.WAVELENGTHS_15), (3, A.WAVELENGTHS_3)):
+        tables, _ = SP.load_or_build(A.Atmosphere(), wl, sizes, 8, "numpy")
+        atm = A.Atmosphere().spectral(wl)
+        errs[n] = R.compare(A.spectrum_to_rgb(wl, SP.view_radiance(atm, tables, altitude, dirs, sun)), ref)
+    print(f"sun zenith {zenith} deg, altitude {altitude / 1000:g} km: rel RMSE 15 wl {errs[15]:.4f}, 3 wl {errs[3]:.4f}")
+    assert errs[15] < tol
