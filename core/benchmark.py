@@ -134,7 +134,7 @@ class Record:
 
 
 def curves(records: list[dict]) -> dict:
-    """{scene: {curve label: [(seconds, error), ...] sorted by time}}; the error is
+    """{scene: {curve label: [(seconds, error), ...] in sweep order}}; the error is
     rel_rmse_scored (never below the reference's noise floor). Labels are
     'method (device) vs reference'; peer curves (Cycles) are marked with 'peer: '."""
     out: dict = {}
@@ -144,9 +144,8 @@ def curves(records: list[dict]) -> dict:
             continue
         label = f"{'peer: ' if r.get('peer') else ''}{r['method']} ({r['device']}) vs {r['reference']}"
         out.setdefault(r["scene"], {}).setdefault(label, []).append((float(r["seconds"]), float(err)))
-    for scene in out.values():
-        for pts in scene.values():
-            pts.sort()
+    # points stay in sweep order (cheapest setting first): the line follows the quality knob,
+    # so timing noise on a busy machine shows as a kink, not as a reordered curve
     return out
 
 

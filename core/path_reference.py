@@ -50,19 +50,27 @@ of all the 1/r^2 spikes of point lights seen through fog, which have infinite va
 for a path tracer. ``hybrid=false`` is the plain path tracer.
 
 alpha = 1 - mean T of the camera ray is computed deterministically (a midpoint march with
-about eight samples per voxel), not estimated.
+about four samples per voxel), not estimated.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .absorption import transmittance_image
 from .absorption_reference import start_steps
 from .errors import MethodRangeError
 from .geometry import intersect_aabb
 from .lights import SunLight
-from .marching import fast_density, light_segment, occluded, report, surface_hit
+from .marching import (
+    fast_density,
+    fast_extinction,
+    light_segment,
+    occluded,
+    optical_depth,
+    report,
+    row_chunks,
+    surface_hit,
+)
 from .methods import MethodSpec
 from .phase import henyey_greenstein, sample_henyey_greenstein
 
@@ -410,6 +418,20 @@ def noise_level(mean: np.ndarray, stderr: np.ndarray, mask: np.ndarray) -> float
     return num / den if den > 0 else (0.0 if num == 0 else np.inf)
 
 
+def camera_transmittance(scene, steps: int) -> np.ndarray:
+    """T (H, W, 3) of the camera rays (up to the first opaque surface), midpoint rule with
+    ``steps`` samples (about four per voxel along the box diagonal)."""
+    cam = scene.camera
+    o, d = cam.rays()
+    t_hit, _ = scene.opaque_hit(o, d)
+    t0, t1 = scene.medium_interval(o, d, t_far=t_hit)
+    ext = fast_extinction(scene)
+    T = np.ones((cam.height, cam.width, 3))
+    for rows in row_chunks(cam.height, cam.width, steps):
+        T[rows] = np.exp(-optical_depth(ext, o[rows], d[rows], t0[rows], t1[rows], steps))
+    return T
+
+
 #: the deterministic single-scattering part of recent hybrid renders, by (scene, tol):
 #: two seeds of one reference (core/benchmark.py) compute it once
 _SINGLE_MEMO: dict = {}
@@ -433,7 +455,7 @@ def render(scene, params, progress=None):
     H, W = cam.height, cam.width
     o, d = cam.rays()
     o, d = o.reshape(-1, 3), d.reshape(-1, 3)
-    T = transmittance_image(scene, 4 * start_steps(scene))
+    T = camera_transmittance(scene, 2 * start_steps(scene))
     alpha = 1.0 - T.mean(axis=-1)
     mask = medium_mask(alpha).reshape(-1)
     s1 = np.zeros((H * W, 3))
