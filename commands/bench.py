@@ -66,8 +66,10 @@ def _log(msg: str) -> None:
 
 
 def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto", repeats: int = 1,
-              sweep_points: int | None = None, cycles_spp=None, with_flip: bool = True):
-    """The benchmark loop; returns (records as dicts, notes)."""
+              sweep_points: int | None = None, cycles_spp=None, with_flip: bool = True, progress=None):
+    """The benchmark loop; returns (records as dicts, notes). progress(fraction) is called
+    after every row (a modal operator can raise core.marching.Cancelled from it)."""
+    from ..core.marching import report
     from ..operators import compare, pipeline
 
     pipeline.load_blender_methods()
@@ -88,6 +90,11 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
         else:
             chosen.append(spec)
     records: list[dict] = []
+    k = 3 if quick and sweep_points is None else sweep_points
+    spps = cycles_spp or ((4, 16) if quick else (1, 4, 16, 64, 256))
+    total = max(1, len(scenes) * (sum(len(pick(s.sweep or ({},), k)) for s in chosen)
+                                  + (len(spps) if PEER in registry else 0)))
+    done = 0
     for scene_name in scenes:
         scene = builtin_scenes.build(scene_name, width)
         w, h = scene.camera.width, scene.camera.height
@@ -109,7 +116,9 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
             for msg in ref_info.get("warnings", []):
                 notes.append(f"{scene_name}: reference {ref_name}: {msg}")
             is_ref = spec.name in benchmark.REFERENCE_METHODS
-            for params in pick(points, 3 if quick and sweep_points is None else sweep_points):
+            for params in pick(points, k):
+                done += 1
+                report(progress, done / total)
                 try:
                     result, timing = time_frames(lambda p=params, sc=scene, nm=spec.name: pipeline.render(sc, nm, device, p),
                                                  warmup=0 if is_ref else 1, repeats=1 if is_ref else repeats)
@@ -131,13 +140,14 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
         # the peer curve
         if PEER not in registry:
             continue
-        spps = cycles_spp or ((4, 16) if quick else (1, 4, 16, 64, 256))
         try:
             ref, _, floor, _ = compare.reference_image(scene, PEER_REFERENCE, quality)
         except InputError as exc:
             notes.append(f"{scene_name}: no {PEER_REFERENCE} for the peer curve ({exc})")
             continue
         for spp in spps:
+            done += 1
+            report(progress, done / total)
             try:
                 result, timing = time_frames(lambda s=spp, sc=scene: pipeline.render(sc, PEER, "auto", {"spp": s}),
                                              warmup=0, repeats=1)
@@ -156,6 +166,7 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
         note = f"the '{PEER}' method is not registered: no Cycles peer curve"
         print(f"note: {note}", file=sys.stderr)
         notes.append(note)
+    report(progress, 1.0)
     return records, notes
 
 

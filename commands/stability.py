@@ -104,14 +104,18 @@ def report_text(rows: list[dict], notes: list[str], max_error: float) -> str:
     return "\n".join(lines)
 
 
-def run(args) -> int:
+def run_stability(names=None, device: str = "auto", max_error: float = 0.05, with_path: bool = False,
+                  progress=None):
+    """Every stability case of the named methods (default: all that declare some);
+    returns (rows, notes). progress(fraction) after each case (may raise Cancelled)."""
+    from ..core.marching import report
     from ..operators import pipeline
 
     pipeline.load_blender_methods()
     registry = methods.all_methods()
-    names = args.methods or [n for n, s in registry.items() if s.stability is not None]
+    names = names or [n for n, s in registry.items() if s.stability is not None]
     rows, notes = [], []
-    for n in names:
+    for i, n in enumerate(names):
         spec = methods.get(n)
         if spec.stability is None:
             notes.append(f"{n} declares no stability cases")
@@ -119,11 +123,18 @@ def run(args) -> int:
         if spec.kind != "image":
             notes.append(f"{n}: kind '{spec.kind}' is not swept by this command yet (skipped)")
             continue
-        for case in spec.stability():
-            row = run_case(spec, case, args.device, args.max_error, args.with_path_reference)
+        cases = spec.stability()
+        for j, case in enumerate(cases):
+            row = run_case(spec, case, device, max_error, with_path)
             rows.append(row)
+            report(progress, (i + (j + 1) / len(cases)) / len(names))
             print(f"[stability] {n} {case.label}: {row['status']}, raw {row.get('raw')}, "
                   f"rel RMSE {row.get('rel_rmse')}", file=sys.stderr, flush=True)
+    return rows, notes
+
+
+def run(args) -> int:
+    rows, notes = run_stability(args.methods, args.device, args.max_error, args.with_path_reference)
     guard_failures = [r for r in rows if r.get("guarded") and any(r["guarded"][k] for k in ("nan", "inf", "negative"))]
     for r in guard_failures:
         notes.append(f"GUARD FAILURE: {r['method']} {r['case']} wrote {r['guarded']}")
