@@ -240,3 +240,15 @@ def test_noise_estimate_agrees_with_two_seeds_on_the_cloud():
     two_seed = M.noise_floor(a, b)
     est = 0.5 * (ia["noise"] + ib["noise"])
     assert 0.6 < two_seed / est < 1.6, (two_seed, est)
+
+
+def test_single_reference_agrees_with_the_analytic_airlight_on_fog_point():
+    """Sun et al.'s closed form (the ``analytic`` method) is an independent single-scattering
+    solution for fog_point's setting (homogeneous, isotropic, point lights in the fog)."""
+    if "analytic" not in methods.all_methods():
+        pytest.skip("the analytic method is not registered")
+    scene = builtin_scenes.build("fog_point", 32, 24)
+    ref, info = run("single_reference", scene)
+    ana, _ = run("analytic", scene)
+    assert M.rel_rmse(ana, ref) < max(3e-3, 3 * info["error_estimate"])
+    assert abs(M.bias(ana, ref)) < 2e-3
