@@ -252,3 +252,26 @@ def test_single_reference_agrees_with_the_analytic_airlight_on_fog_point():
     ana, _ = run("analytic", scene)
     assert M.rel_rmse(ana, ref) < max(3e-3, 3 * info["error_estimate"])
     assert abs(M.bias(ana, ref)) < 2e-3
+
+
+@pytest.mark.parametrize("hybrid", [False, True])
+def test_white_furnace(hybrid):
+    """A non-absorbing medium (albedo 1) under a constant sky of radiance B: every path
+    ends in the sky with weight 1, so every pixel is exactly B, however many times light
+    scatters (delta tracking through a heterogeneous ball, HG sampling, escapes)."""
+    from participating_media.core.media import SphereDensity
+
+    B = np.array([1.0, 0.5, 0.25])
+    ball = Medium(SphereDensity((0, 0, 0), 1.0, density=1.0, falloff=1.0), sigma_s=6.0, sigma_a=0.0, g=0.6)
+    cam = Camera.look_at((0, -4, 0), (0, 0, 0), np.radians(35), 10, 10)
+    scene = Scene(cam, (), (ball,), background=B)
+    img, info = path(scene, spp=64 if hybrid else 8, spp_per_pass=64, hybrid=hybrid, single_tol=0.01)
+    assert info["truncated_paths"] == 0
+    assert M.medium_mask(img).sum() > 20 and info["scatter_events_per_path"] > 1
+    if hybrid:
+        # quadrature T B + the tracer's B P(collision): a Bernoulli estimate, B on average;
+        # this checks delta tracking's collision probability against the quadrature's T
+        for c in range(3):
+            mean_within(img[..., c:c + 1], info["stderr"][..., c:c + 1], B[c], np.ones((10, 10), bool))
+    else:  # zero variance: every path returns exactly B
+        np.testing.assert_allclose(img[..., :3], np.broadcast_to(B, img[..., :3].shape), rtol=1e-9)
