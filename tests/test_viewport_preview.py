@@ -100,3 +100,48 @@ def test_operator_toggles_the_draw_handler(preview):
         preview.unregister_extra()
         for cls in reversed(preview.CLASSES):
             bpy.utils.unregister_class(cls)
+
+
+def test_preview_of_a_blender_scene(preview):
+    """The handler's path: the Blender scene -> core scene -> viewport matrices -> drawn."""
+    import bpy
+
+    import participating_media as pm
+    from participating_media.operators import pipeline
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    pm.register()
+    try:
+        sc = bpy.context.scene
+        cam = bpy.data.objects.new("Cam", bpy.data.cameras.new("Cam"))
+        sc.collection.objects.link(cam)
+        sc.camera = cam
+        lamp = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", "POINT"))
+        lamp.data.energy, lamp.data.shadow_soft_size = 200.0, 0.0
+        lamp.location = (0.3, 0.2, 0.4)
+        sc.collection.objects.link(lamp)
+        bpy.ops.mesh.primitive_cube_add(size=3.0, location=(0.0, 0.0, 0.0))
+        fog = bpy.context.active_object
+        mat = bpy.data.materials.new("Fog")
+        if mat.node_tree is None:  # node trees are the default from Blender 5
+            mat.use_nodes = True
+        nodes = mat.node_tree.nodes
+        for n in [n for n in nodes if n.type != "OUTPUT_MATERIAL"]:
+            nodes.remove(n)
+        pv = nodes.new("ShaderNodeVolumePrincipled")
+        pv.inputs["Density"].default_value = 0.4
+        mat.node_tree.links.new(pv.outputs["Volume"], nodes["Material Output"].inputs["Volume"])
+        fog.data.materials.append(mat)
+        scene, warnings = preview._scene_from_context(bpy.context)
+        assert len(scene.media) == 1 and len(scene.lights) == 1
+        view_cam = Camera.look_at((1.0, -6.0, 1.5), (0, 0, 0), np.radians(45), 32, 24)
+        view, proj = view_cam.view_matrix(), view_cam.projection_matrix(0.1, 100.0)
+        for method in ("analytic", "raymarch"):
+            drawn = preview.draw_offscreen(scene, view, proj, 32, 24, method, {"steps": 32, "light_steps": 4})
+            ref = pipeline.render(preview.preview_scene(scene, view, proj, 32, 24), method, "gpu",
+                                  {"steps": 32, "light_steps": 4} if method == "raymarch" else {})
+            assert ref.method == method and ref.image[..., :3].max() > 0
+            mask = np.ones((24, 32), bool)
+            assert rel_rmse(drawn, ref.image, mask) < 1e-5, method
+    finally:
+        pm.unregister()
