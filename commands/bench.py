@@ -12,7 +12,7 @@ samples per pixel is the peer curve, measured against the path tracer ``referenc
 
 --quick: scenes fog_point and smoke, 24 px wide, at most three sweep points per method,
 quick-quality references (path tracer: 256 spp or 5% noise), Cycles at 4 and 16 spp.
-Without it: every scene, 48 px wide, the whole sweep, standard references (2048 spp or 2%
+Without it: every scene, 48 px wide, the whole sweep, standard references (8192 spp or 2%
 noise), Cycles at 1..256 spp. Sky methods (kind "sky") are skipped with a note.
 """
 

@@ -98,8 +98,11 @@ def run(args) -> int:
     line = {**result.summary(), "scene": scene.name, "width": scene.camera.width,
             "height": scene.camera.height, "out": str(out)}
     if args.compare:
-        from ..operators.compare import compare_result
+        from ..operators.compare import compare_result, is_cached, reference_for
 
+        ref_name = reference_for(result.method)
+        if ref_name and not is_cached(scene, ref_name):
+            print(f"compare: computing the {ref_name} image once (it is cached for next time)...", file=sys.stderr)
         line["compare"] = cmp = compare_result(scene, result)
         if cmp.get("reference"):
             print(f"compare: against {cmp['reference']}{' (cached)' if cmp['reference_cached'] else ''}: "

@@ -38,7 +38,8 @@ STOCHASTIC = ("reference",)
 SEEDS = (1000, 1001)
 
 REFERENCE_PARAMS = {
-    "standard": {"reference": {"spp": 2048, "target_noise": 0.02}},
+    # 2% noise or the cap: the dense cloud reaches about 4% at 8192 spp (48x48: ~6 min once)
+    "standard": {"reference": {"spp": 8192, "target_noise": 0.02}},
     "quick": {"reference": {"spp": 256, "target_noise": 0.05}},
 }
 

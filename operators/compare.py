@@ -32,6 +32,11 @@ def reference_params(name: str, quality: str = "standard") -> dict:
     return dict(benchmark.REFERENCE_PARAMS.get(quality, {}).get(name, {}))
 
 
+def is_cached(scene, name: str, quality: str = "standard") -> bool:
+    params = methods.get(name).params(reference_params(name, quality))
+    return benchmark.load_reference(benchmark.cache_key(scene, name, params)) is not None
+
+
 def reference_image(scene, name: str, quality: str = "standard", progress=None, use_cache: bool = True):
     """(image (H, W, 4), info, noise floor, cached?) of reference ``name`` for ``scene``.
 
