@@ -104,7 +104,7 @@ class _Tracer:
     def __init__(self, scene, params, rng):
         self.scene = scene
         self.rng = rng
-        self.mu = majorant(scene)
+        self.mu = max(majorant(scene), 1e-30)  # an empty medium: every flight passes through
         self.lo, self.hi = scene.bounds()
         self.max_bounces = int(params["max_bounces"])
         self.rr_depth = int(params["rr_depth"])
