@@ -107,8 +107,8 @@ def run(args) -> int:
         if cmp.get("reference"):
             print(f"compare: against {cmp['reference']}{' (cached)' if cmp['reference_cached'] else ''}: "
                   f"rel RMSE {cmp['rel_rmse']:.4g} (reference noise {cmp['noise_floor']:.2g}), p95 {cmp['p95']:.4g}, "
-                  f"bias {cmp['bias']:+.3g}, FLIP {cmp['flip'] if cmp['flip'] is None else round(cmp['flip'], 4)}",
-                  file=sys.stderr)
+                  f"bias {cmp['bias']:+.3g}, FLIP {cmp['flip'] if cmp['flip'] is None else round(cmp['flip'], 4)}"
+                  + (f" ({cmp['note']})" if cmp.get("note") else ""), file=sys.stderr)
         else:
             print(f"compare: {cmp['note']}", file=sys.stderr)
     if args.json:
