@@ -34,6 +34,10 @@ void main()
     L = imageLoad(state_l, gid).rgb;
     T = imageLoad(state_t, gid).rgb;
   }
+  MediumRay cam_ray[MAX_MEDIA];
+  for (int m = 0; m < n_media; m++) {
+    cam_ray[m] = medium_ray(m, o, d);
+  }
   if (t.y > t.x) {
     float dt = (t.y - t.x) / float(steps);
     int i = i_begin;
@@ -41,7 +45,8 @@ void main()
       if (max3(T) < threshold) {
         break; /* early termination */
       }
-      vec3 x = o + (t.x + (float(i) + u) * dt) * d;
+      float ti = t.x + (float(i) + u) * dt;
+      vec3 x = o + ti * d;
       if (skip != 0) {
         ivec3 c = macro_cell_of(x);
         if (texelFetch(macro, c, 0).r <= 0.0) {
@@ -54,10 +59,10 @@ void main()
         }
       }
       float dens[MAX_MEDIA];
+      media_densities(cam_ray, ti, dens);
       vec3 sigma_t = vec3(0.0);
       bool any_scatter = false;
       for (int m = 0; m < n_media; m++) {
-        dens[m] = medium_density(m, x);
         sigma_t += dens[m] * (scene.media[m].sigma_s.rgb + scene.media[m].sigma_a.rgb);
         any_scatter = any_scatter || dens[m] > 0.0;
       }

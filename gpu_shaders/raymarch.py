@@ -20,7 +20,52 @@ def add_march_resources(info) -> None:
     info.sampler(FIRST_FREE_SLOT + 2, "FLOAT_2D", "surface_albedo")
 
 
-def _create_info():
+def media_signature(scene) -> tuple:
+    """The media kinds a shader variant is compiled for (DensityField.kind per medium)."""
+    return tuple(m.density.kind for m in scene.media)
+
+
+def specialized_media_glsl(signature) -> str:
+    """GLSL of media_densities and light_transmittance with the media unrolled: grid m reads
+    sampler grid<m> directly along its texture-space ray, box, sphere and noise fields call
+    their own density_<kind> (common/scene.glsl). Same sums as the generic versions in
+    common/march.glsl."""
+    def density(m, kind, t):
+        if kind == "grid":
+            return f"texture(grid{m}, r{m}.o + ({t}) * r{m}.d).r"
+        if kind in ("box", "sphere", "noise"):  # common/scene.glsl density_<kind>
+            return f"density_{kind}({m}, r{m}.o + ({t}) * r{m}.d)"
+        return f"medium_density({m}, r{m}.o + ({t}) * r{m}.d)"
+
+    lines = ["#define MEDIA_SPECIALIZED", "",
+             "void media_densities(MediumRay cam_ray[MAX_MEDIA], float t, out float dens[MAX_MEDIA])", "{"]
+    for m, kind in enumerate(signature):
+        lines.append(f"  {{ MediumRay r{m} = cam_ray[{m}]; dens[{m}] = {density(m, kind, 't')}; }}")
+    lines += ["}", "",
+              "vec3 light_transmittance(vec3 x, vec3 to_light, float dist, int steps, float u)", "{",
+              "  vec2 t = intersect_box(x, to_light, scene.bounds_lo.xyz, scene.bounds_hi.xyz);",
+              "  float ta = max(t.x, 0.0);",
+              "  float tb = min(t.y, dist);",
+              "  if (!(tb > ta)) {", "    return vec3(1.0);", "  }",
+              "  float dt = (tb - ta) / float(steps);",
+              "  vec3 tau = vec3(0.0);"]
+    for m, kind in enumerate(signature):
+        lines += [f"  {{", f"    MediumRay r{m} = medium_ray({m}, x, to_light);", "    float acc = 0.0;",
+                  "    for (int j = 0; j < steps; j++) {",
+                  f"      acc += {density(m, kind, 'ta + (float(j) + u) * dt')};", "    }",
+                  f"    tau += acc * (scene.media[{m}].sigma_s.rgb + scene.media[{m}].sigma_a.rgb);", "  }"]
+    lines += ["  return exp(-tau * dt);", "}", ""]
+    return "\n".join(lines)
+
+
+def _split_march_glsl():
+    """common/march.glsl up to the generic media functions, and the rest after them."""
+    src = runtime.glsl("common/march.glsl")
+    a = src.index("#ifndef MEDIA_SPECIALIZED")
+    return src[:a], src[a:]
+
+
+def _create_info(signature=None):
     info = gpu.types.GPUShaderCreateInfo()
     add_scene_resources(info)
     info.sampler(FIRST_FREE_SLOT, "FLOAT_3D", "macro")
@@ -34,7 +79,13 @@ def _create_info():
     for name in ("macro_lo", "macro_cell", "macro_dims"):
         info.push_constant("VEC4", name)
     info.local_group_size(8, 8)
-    info.compute_source(runtime.glsl("common/scene.glsl", "common/phase.glsl", "common/march.glsl", "raymarch.glsl"))
+    if signature is None:
+        march = runtime.glsl("common/march.glsl")
+    else:
+        head, tail = _split_march_glsl()
+        march = head + specialized_media_glsl(signature) + tail
+    info.compute_source(runtime.glsl("common/scene.glsl", "common/phase.glsl") + "\n" + march + "\n"
+                        + runtime.glsl("raymarch.glsl"))
     return info
 
 
@@ -95,7 +146,8 @@ def samples_per_pass(scene, params) -> int:
 def dispatch(scene, params, out):
     """Run the shader into the RGBA32F texture ``out`` (GL orientation, row 0 at the bottom)."""
     cam = scene.camera
-    shader = runtime.cached_shader("raymarch", _create_info)
+    signature = media_signature(scene)
+    shader = runtime.cached_shader(("raymarch",) + signature, lambda: _create_info(signature))
     res = upload_scene(scene)
     macro_tex, grid = macro_texture(scene)
     albedo = albedo_texture(scene)

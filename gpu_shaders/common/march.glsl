@@ -55,8 +55,53 @@ vec3 step_weight(vec3 sigma_t, float dt)
   return mix(series, exact, greaterThan(x, vec3(1e-2)));
 }
 
+/* A ray in one medium's sampling space, set up once per ray: grids march in texture
+ * coordinates (uvw = o + t d, voxel centres at (index + 0.5) / size, as sample_grid), the
+ * other kinds in world space. density_along(m, r, t) equals medium_density(m, x + t dir)
+ * without reading the medium's transform from the uniform block at every sample (4x
+ * faster light marching on llvmpipe). */
+struct MediumRay {
+  vec3 o;
+  vec3 d;
+  int kind;
+};
+
+MediumRay medium_ray(int m, vec3 x, vec3 dir)
+{
+  MediumRay r;
+  r.kind = int(scene.media[m].kind.x);
+  if (r.kind == KIND_GRID) {
+    mat4 w2i = scene.media[m].world_to_index;
+    vec3 size = scene.media[m].grid_size.xyz;
+    r.o = ((w2i * vec4(x, 1.0)).xyz + 0.5) / size;
+    r.d = (mat3(w2i) * dir) / size;
+  }
+  else {
+    r.o = x;
+    r.d = dir;
+  }
+  return r;
+}
+
+#ifndef MEDIA_SPECIALIZED
+/* The generic versions; gpu_shaders/raymarch.py compiles one variant per list of media
+ * kinds instead (media unrolled, each grid read from its own sampler with no branch): on
+ * llvmpipe every branch of a per-sample if-chain costs as if taken. */
+float density_along(int m, MediumRay r, float t)
+{
+  if (r.kind == KIND_GRID) {
+    vec3 uvw = r.o + t * r.d;
+    if (m == 0) return texture(grid0, uvw).r;
+    if (m == 1) return texture(grid1, uvw).r;
+    if (m == 2) return texture(grid2, uvw).r;
+    return texture(grid3, uvw).r;
+  }
+  return medium_density(m, r.o + t * r.d);
+}
+
 /* core/raymarch.py light_transmittance: midpoint-offset march of `steps` samples on the
- * part of the light ray from x inside the media box, up to `dist` (the light). */
+ * part of the light ray from x inside the media box, up to `dist` (the light). The sum
+ * runs medium by medium (the same sum as extinction() sample by sample). */
 vec3 light_transmittance(vec3 x, vec3 to_light, float dist, int steps, float u)
 {
   vec2 t = intersect_box(x, to_light, scene.bounds_lo.xyz, scene.bounds_hi.xyz);
@@ -67,11 +112,27 @@ vec3 light_transmittance(vec3 x, vec3 to_light, float dist, int steps, float u)
   }
   float dt = (tb - ta) / float(steps);
   vec3 tau = vec3(0.0);
-  for (int j = 0; j < steps; j++) {
-    tau += extinction(x + (ta + (float(j) + u) * dt) * to_light);
+  int n = int(scene.counts.x);
+  for (int m = 0; m < n; m++) {
+    MediumRay r = medium_ray(m, x, to_light);
+    float acc = 0.0;
+    for (int j = 0; j < steps; j++) {
+      acc += density_along(m, r, ta + (float(j) + u) * dt);
+    }
+    tau += acc * (scene.media[m].sigma_s.rgb + scene.media[m].sigma_a.rgb);
   }
   return exp(-tau * dt);
 }
+
+/* dens[m] at distance t along the camera ray (cam_ray from medium_ray(m, o, d)). */
+void media_densities(MediumRay cam_ray[MAX_MEDIA], float t, out float dens[MAX_MEDIA])
+{
+  int n = int(scene.counts.x);
+  for (int m = 0; m < n; m++) {
+    dens[m] = density_along(m, cam_ray[m], t);
+  }
+}
+#endif
 
 /* core/marching.py surface_hit: nearest opaque hit (INF on a miss), its unit normal turned
  * toward the ray's origin and its diffuse albedo. Same test as scene.glsl opaque_hit. */

@@ -117,31 +117,50 @@ float value_noise(vec3 p, int seed, int octaves)
   return total / amp_sum;
 }
 
-/* core/media.py: BoxDensity, SphereDensity, NoiseDensity, VoxelGrid .sample */
+/* core/media.py BoxDensity.sample */
+float density_box(int i, vec3 x)
+{
+  return all(greaterThanEqual(x, scene.media[i].lo.xyz)) && all(lessThanEqual(x, scene.media[i].hi.xyz)) ?
+             scene.media[i].kind.z : 0.0;
+}
+
+/* core/media.py SphereDensity.sample */
+float density_sphere(int i, vec3 x)
+{
+  vec4 sp = scene.media[i].sphere;
+  vec3 r = x - sp.xyz;
+  float q = dot(r, r) / (sp.w * sp.w);
+  float w = scene.media[i].kind.w;
+  if (w > 0.0) {
+    return scene.media[i].kind.z * pow(clamp(1.0 - q, 0.0, 1.0), w);
+  }
+  return q <= 1.0 ? scene.media[i].kind.z : 0.0;
+}
+
+/* core/media.py NoiseDensity.sample */
+float density_noise(int i, vec3 x)
+{
+  if (!(all(greaterThanEqual(x, scene.media[i].lo.xyz)) && all(lessThanEqual(x, scene.media[i].hi.xyz)))) {
+    return 0.0;
+  }
+  vec4 sp = scene.media[i].sphere;
+  float n = value_noise((x - scene.media[i].lo.xyz) / sp.x, int(sp.y), int(sp.z));
+  return scene.media[i].kind.z * clamp((n - sp.w) / (1.0 - sp.w), 0.0, 1.0);
+}
+
+/* core/media.py: BoxDensity, SphereDensity, NoiseDensity, VoxelGrid .sample. Fields are read
+ * in place: copying MediumData (11 vec4) per call halved llvmpipe's speed. */
 float medium_density(int i, vec3 x)
 {
-  /* fields read in place: copying MediumData (11 vec4) per call halved llvmpipe's speed */
   int kind = int(scene.media[i].kind.x);
   if (kind == KIND_BOX) {
-    return all(greaterThanEqual(x, scene.media[i].lo.xyz)) && all(lessThanEqual(x, scene.media[i].hi.xyz)) ? scene.media[i].kind.z : 0.0;
+    return density_box(i, x);
   }
   if (kind == KIND_SPHERE) {
-    vec4 sp = scene.media[i].sphere;
-    vec3 r = x - sp.xyz;
-    float q = dot(r, r) / (sp.w * sp.w);
-    float w = scene.media[i].kind.w;
-    if (w > 0.0) {
-      return scene.media[i].kind.z * pow(clamp(1.0 - q, 0.0, 1.0), w);
-    }
-    return q <= 1.0 ? scene.media[i].kind.z : 0.0;
+    return density_sphere(i, x);
   }
   if (kind == KIND_NOISE) {
-    if (!(all(greaterThanEqual(x, scene.media[i].lo.xyz)) && all(lessThanEqual(x, scene.media[i].hi.xyz)))) {
-      return 0.0;
-    }
-    vec4 sp = scene.media[i].sphere;
-    float n = value_noise((x - scene.media[i].lo.xyz) / sp.x, int(sp.y), int(sp.z));
-    return scene.media[i].kind.z * clamp((n - sp.w) / (1.0 - sp.w), 0.0, 1.0);
+    return density_noise(i, x);
   }
   vec3 p = (scene.media[i].world_to_index * vec4(x, 1.0)).xyz;
   return sample_grid(i, p, scene.media[i].grid_size.xyz);
