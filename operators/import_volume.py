@@ -9,24 +9,15 @@ never modified.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import bpy
 import numpy as np
 from bpy_extras.io_utils import ImportHelper
 
+from ..core.benchmark import cache_dir
 from ..core.errors import InputError
 from .vdb_io import DEFAULT_BUDGET_BYTES, read_vdb, write_vdb
-
-
-def cache_dir() -> Path:
-    """The project's one cache folder (outside the checkout)."""
-    base = os.environ.get("PM_CACHE") or os.path.join(os.environ.get("XDG_CACHE_HOME") or
-                                                      os.path.expanduser("~/.cache"), "participating-media")
-    path = Path(base)
-    path.mkdir(parents=True, exist_ok=True)
-    return path
 
 
 def volume_material(name: str, grid_name: str = "density", density_scale: float = 1.0,
@@ -63,7 +54,9 @@ def import_vdb(context, filepath: str, grid_name: str = "density", density_scale
     path = Path(filepath).resolve()
     if loaded.warnings and any(k in w for w in loaded.warnings for k in ("set to 0", "clamped", "downsampled")):
         # Blender would load the raw file: point it at the repaired grid instead.
-        repaired = cache_dir() / f"{path.stem}_{grid_name}_repaired.vdb"
+        folder = cache_dir() / "volumes"
+        folder.mkdir(parents=True, exist_ok=True)
+        repaired = folder / f"{path.stem}_{grid_name}_repaired.vdb"
         g = loaded.grid
         unpadded = g.data[1:-1, 1:-1, 1:-1]
         shift = np.eye(4)

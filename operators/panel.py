@@ -39,10 +39,11 @@ class PM_PT_main(bpy.types.Panel):
             row.prop(s, "height")
         box.prop(s, "only_selected")
         box.prop(s, "output_path")
+        box.prop(s, "compare")
         op = box.operator("participating_media.render", icon="RENDER_STILL")
         op.method, op.device, op.steps, op.light_steps = s.method, s.device, s.steps, s.light_steps
         op.width, op.height = (0, 0) if s.use_render_size else (s.width, s.height)
-        op.only_selected, op.filepath = s.only_selected, s.output_path
+        op.only_selected, op.filepath, op.compare = s.only_selected, s.output_path, s.compare
         reference = _reference_of(s.method)
         if reference:
             ref = box.operator("participating_media.render_long", text=f"Render Reference ({reference})")

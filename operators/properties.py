@@ -26,6 +26,8 @@ class PM_Settings(bpy.types.PropertyGroup):
     only_selected: bpy.props.BoolProperty(name="Selected Volumes Only", default=True)
     output_path: bpy.props.StringProperty(name="EXR", subtype="FILE_PATH", default="",
                                           description="also write the image here (scene-linear EXR)")
+    compare: bpy.props.BoolProperty(name="Compare with Reference", default=False,
+                                    description="measure the error against the method's reference (slow the first time)")
     budget_mib: bpy.props.FloatProperty(name="Grid Budget (MiB)", default=512, min=1,
                                         description="dense grids above this are downsampled")
     last_report: bpy.props.StringProperty(name="Last Result", default="")

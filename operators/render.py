@@ -35,8 +35,11 @@ def method_params(spec, steps: int, light_steps: int) -> dict:
 
 def render_context(context, method: str, device: str = "auto", steps: int = 128, light_steps: int = 16,
                    width: int | None = None, height: int | None = None, only_selected: bool = False,
-                   filepath: str = "", budget_bytes: int = 512 * 2**20):
-    """Render the context's scene; returns (RenderResult, bpy Image). Raises InputError."""
+                   filepath: str = "", budget_bytes: int = 512 * 2**20, compare: bool = False):
+    """Render the context's scene; returns (RenderResult, bpy Image). Raises InputError.
+
+    compare: also measure the image against its method's reference (computed once on the
+    CPU, then cached); the metrics land in result.info."""
     pipeline.load_blender_methods()
     spec = methods.get(method)
     selected = list(context.selected_objects) if only_selected else None
@@ -46,6 +49,10 @@ def render_context(context, method: str, device: str = "auto", steps: int = 128,
                                          budget_bytes, only_objects=selected)
     result = pipeline.render(scene, method, device, method_params(spec, steps, light_steps))
     result.warnings[:0] = warnings
+    if compare:
+        from .compare import compare_result
+
+        result.info.update(compare_result(scene, result))
     image = to_blender_image(f"PM {method}", result.image)
     if filepath:
         write_exr(bpy.path.abspath(filepath), result.image)
@@ -67,6 +74,8 @@ class PM_OT_render(bpy.types.Operator):
     height: bpy.props.IntProperty(name="Height", default=0, min=0)
     only_selected: bpy.props.BoolProperty(name="Selected Volumes Only", default=False)
     filepath: bpy.props.StringProperty(name="EXR", subtype="FILE_PATH", default="")
+    compare: bpy.props.BoolProperty(name="Compare with Reference", default=False,
+                                    description="measure the error against the method's reference (slow the first time)")
 
     def execute(self, context):
         settings = getattr(context.scene, "participating_media", None)
@@ -74,7 +83,7 @@ class PM_OT_render(bpy.types.Operator):
         try:
             result, image = render_context(context, self.method, self.device, self.steps, self.light_steps,
                                            self.width or None, self.height or None, self.only_selected,
-                                           self.filepath, budget)
+                                           self.filepath, budget, self.compare)
         except InputError as exc:
             self.report({"ERROR"}, str(exc))
             if settings:
@@ -83,8 +92,9 @@ class PM_OT_render(bpy.types.Operator):
         for w in result.warnings:
             self.report({"WARNING"}, w)
         line = f"{result.method} on {result.device}: {result.seconds:.3f} s -> image '{image.name}'"
-        if "rel_rmse" in result.info:
-            line += f", {100 * result.info['rel_rmse']:.2f}% rel. RMSE vs {result.info.get('reference', 'reference')}"
+        if result.info.get("rel_rmse") is not None:
+            line += (f", {100 * result.info['rel_rmse']:.2f}% rel. RMSE, p95 {100 * result.info['p95']:.2f}%"
+                     f" vs {result.info['reference']}")
         self.report({"INFO"}, line)
         if settings:
             settings.last_report = "\n".join([line] + [f"warning: {w}" for w in result.warnings])

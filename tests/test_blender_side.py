@@ -170,3 +170,15 @@ def test_imported_volume_renders_in_cycles(blank, tmp_path):
     assert img[..., :3].max() > 0.05, "the imported volume rendered black in Cycles"
     centre, corner = img[10:14, 10:14, :3].mean(), img[:3, :3, :3].mean()
     assert centre > 5 * corner
+
+
+def test_render_operator_reports_the_error_against_the_reference(blank, tmp_path, monkeypatch):
+    monkeypatch.setenv("PM_CACHE", str(tmp_path / "cache"))
+    make_scene(tmp_path, blank)
+    assert bpy.ops.participating_media.render(method="absorption", device="cpu", width=16, height=8,
+                                              steps=4, compare=True) == {"FINISHED"}
+    report = blank.scene.participating_media.last_report
+    assert "rel. RMSE" in report and "vs absorption_reference" in report
+    # 4 steps through a smooth ball: a measurable, small error
+    value = float(report.split("% rel. RMSE")[0].rsplit(" ", 1)[-1])
+    assert 0.0 < value < 20.0
