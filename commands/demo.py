@@ -25,6 +25,8 @@ def add_parser(sub):
     p.add_argument("--methods", nargs="+", help="methods to run (default: every image method but references)")
     p.add_argument("--size", type=int, default=192, help="image width in pixels (height follows the scene)")
     p.add_argument("--device", choices=["gpu", "cpu", "auto"], default="auto")
+    p.add_argument("--compare", action="store_true",
+                   help="measure each image against its reference (computed once, then cached)")
     p.set_defaults(func=run)
 
 
@@ -57,6 +59,12 @@ def default_methods() -> list[str]:
     return [n for n, s in methods.all_methods().items() if s.kind == "image" and n not in refs]
 
 
+def _error_text(info: dict) -> str:
+    if info.get("rel_rmse") is None:
+        return "-"
+    return f"{100 * info['rel_rmse']:.3g}% rel. RMSE vs {info['reference']}"
+
+
 def run(args) -> int:
     from ..operators import pipeline
     from ..operators.image_io import write_exr
@@ -74,23 +82,30 @@ def run(args) -> int:
                 rows.append({"scene": scene_name, "method": method, "skipped": str(exc)})
                 print(f"{scene_name:10s} {method:18s} skipped: {exc}")
                 continue
+            if args.compare:
+                from ..operators.compare import compare_result
+
+                result.info.update(compare_result(scene, result, with_flip=False))
             stem = f"{scene_name}_{method}"
             write_exr(out / f"{stem}.exr", result.image)
             preview_png(result.image, out / f"{stem}.png")
             row = {"scene": scene_name, **result.summary(), "exr": f"{stem}.exr", "png": f"{stem}.png"}
             rows.append(row)
-            print(f"{scene_name:10s} {method:18s} {result.device:3s} {result.seconds:8.3f} s"
+            error = _error_text(result.info)
+            row["error"] = error
+            print(f"{scene_name:10s} {method:18s} {result.device:3s} {result.seconds:8.3f} s  {error}"
                   + (f"  ({'; '.join(result.warnings)})" if result.warnings else ""))
             sys.stdout.flush()
     (out / "demo.json").write_text(json.dumps(rows, indent=1, default=float))
     lines = ["# Participating Media demo gallery", "",
              "Scene-linear EXRs beside this file; the PNGs are display previews (exposure-normalised, sRGB).", "",
-             "| scene | method | device | seconds | preview | notes |", "|---|---|---|---|---|---|"]
+             "| scene | method | device | seconds | error vs reference | preview | notes |",
+             "|---|---|---|---|---|---|---|"]
     for r in rows:
         if "skipped" in r:
-            lines.append(f"| {r['scene']} | {r['method']} | - | - | - | skipped: {r['skipped']} |")
+            lines.append(f"| {r['scene']} | {r['method']} | - | - | - | - | skipped: {r['skipped']} |")
         else:
-            lines.append(f"| {r['scene']} | {r['method']} | {r['device']} | {r['seconds']:.3f} | "
+            lines.append(f"| {r['scene']} | {r['method']} | {r['device']} | {r['seconds']:.3f} | {r['error']} | "
                          f"![]({r['png']}) | {'; '.join(r['warnings'])} |")
     (out / "index.md").write_text("\n".join(lines) + "\n")
     print(f"gallery: {out / 'index.md'}")
