@@ -194,3 +194,22 @@ def test_cli_warns_on_stderr(tmp_path):
                           timeout=300)
     assert proc.returncode == 0 and "warning: preetham: turbidity 1.5" in proc.stderr
     assert np.all(np.isfinite(read_exr(tmp_path / "x.exr")))
+
+
+def test_generate_sky_precomputed_with_sun_lamp(tmp_path, monkeypatch):
+    monkeypatch.setenv("PM_CACHE", str(tmp_path / "cache"))
+    scene = bpy.data.scenes.new("pm sun lamp")
+    e, r = math.radians(35), math.radians(120)
+    res, world, path = S.generate_sky("precomputed", {"sun_elevation": e, "sun_rotation": r, "width": 32,
+                                                      "tables": "reduced", "wavelengths": 3, "orders": 2},
+                                      device="cpu", scene=scene, sun_lamp=True, out_path=tmp_path / "p.exr")
+    lamp = bpy.data.objects["PM Sun"]
+    from mathutils import Vector
+
+    z = np.array(lamp.rotation_quaternion @ Vector((0.0, 0.0, 1.0)))  # the lamp shines along -z
+    assert np.allclose(z, sky_common.sun_direction(e, r), atol=1e-5)
+    # irradiance of the sun through the atmosphere at 35 deg: several hundred W/m^2 (all channels)
+    assert 100 < lamp.data.energy < 1500
+    assert scene.world is world and np.array_equal(read_exr(path), res.image)
+    bpy.data.objects.remove(lamp)
+    bpy.data.scenes.remove(scene)
