@@ -1,7 +1,8 @@
 /* analytic: Sun et al. 2005 airlight, core/analytic.py line for line (float32).
  * Needs common/scene.glsl, common/march.glsl, the sampler airlight_table (N x N RGBA:
  * F, dF/dv, v node, u node; core/airlight_table.py) and the defines AIRLIGHT_N,
- * AIRLIGHT_U_MAX, and GL_X / GL_W (32-point Gauss-Legendre) prepended by analytic.py. */
+ * AIRLIGHT_U_MAX, and GL_X / GL_W (32-point Gauss-Legendre) prepended by analytic.py;
+ * push constant quad_nodes = 32. */
 #define HALF_PI 1.5707963267948966
 
 /* core/airlight_table.py _hermite: cubic Hermite in v with the exact derivatives. */
@@ -35,7 +36,9 @@ float airlight_F(float u, float v)
 }
 
 /* core/airlight_table.py bracket_quadrature: exp(-tc) [F(u, v1) - F(u, gamma/2)] as one
- * integral over w = ln psi, 32-point Gauss-Legendre, no cancellation. */
+ * integral over w = ln psi, 32-point Gauss-Legendre, no cancellation. The node count comes
+ * from a push constant (always 32): a loop of constant length is unrolled, and llvmpipe then
+ * runs it even where no pixel takes this branch (2.6x slower images). */
 float bracket_quadrature(float tc, float u, float psi0, float psi1)
 {
   psi1 = min(psi1, psi0);
@@ -44,7 +47,7 @@ float bracket_quadrature(float tc, float u, float psi0, float psi1)
   float half_len = 0.5 * (w1 - w0);
   float mid = 0.5 * (w1 + w0);
   float total = 0.0;
-  for (int k = 0; k < 32; k++) {
+  for (int k = 0; k < quad_nodes; k++) {
     float w = mid + half_len * GL_X[k];
     total += GL_W[k] * exp(w - (tc + u / tan(exp(w))));
   }

@@ -26,6 +26,7 @@ def _create_info():
     info.sampler(FIRST_FREE_SLOT, "FLOAT_2D", "airlight_table")
     add_march_resources(info)
     info.image(0, "RGBA32F", "FLOAT_2D", "result", qualifiers={"WRITE"})
+    info.push_constant("INT", "quad_nodes")
     info.local_group_size(8, 8)
     info.compute_source(_constants() + runtime.glsl("common/scene.glsl", "common/march.glsl", "analytic.glsl"))
     return info
@@ -50,6 +51,7 @@ def dispatch(scene, params, out):
     res.bind(shader)
     shader.uniform_sampler("airlight_table", table_texture())
     shader.uniform_sampler("surface_albedo", albedo)
+    shader.uniform_int("quad_nodes", len(airlight_table.GL_NODES))
     shader.image("result", out)
     runtime.dispatch(shader, cam.width, cam.height)
     return (res, albedo)
