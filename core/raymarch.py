@@ -26,7 +26,9 @@ Empty-space skipping (``skip``): samples whose macro-grid cell (core/macrogrid.p
 sigma_t by exactly 0 are not evaluated; their density is 0, so the image is unchanged.
 Opaque meshes do not shadow light rays (check() says so on a scene with meshes).
 
-gpu_shaders/raymarch.glsl runs the same samples in float32.
+gpu_shaders/raymarch.glsl runs the same samples in float32 (one shader variant per list of
+media kinds; long marches split into passes because llvmpipe ends loops after about 65535
+iterations per invocation).
 """
 
 from __future__ import annotations
