@@ -1,5 +1,7 @@
-/* absorption: L = 1 - T per channel, alpha = 1 - mean(T); core/absorption.py.
- * Midpoint samples t0 + (i + 0.5) dt, the same as core/marching.py. */
+/* absorption, one pass: the partial optical depth of midpoint samples [i_begin, i_end) of
+ * `steps` between the medium's entry and exit (core/marching.py: t0 + (i + 0.5) dt).
+ * Passes add up on the CPU, which then forms L = 1 - T (core/absorption.py), so a long
+ * march never exceeds the loop budget of one dispatch. */
 void main()
 {
   ivec2 gid = ivec2(gl_GlobalInvocationID.xy);
@@ -13,10 +15,9 @@ void main()
   float dt = len / float(steps);
   vec3 tau = vec3(0.0);
   if (len > 0.0) {
-    for (int i = 0; i < steps; i++) {
+    for (int i = i_begin; i < i_end; i++) {
       tau += extinction(o + (t.x + (float(i) + 0.5) * dt) * d);
     }
   }
-  vec3 T = exp(-tau * dt);
-  imageStore(result, gid, vec4(1.0 - T, 1.0 - (T.r + T.g + T.b) / 3.0));
+  imageStore(result, gid, vec4(tau * dt, 0.0));
 }

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import gpu
+import numpy as np
 
+from ..core.absorption import image_from_transmittance
 from . import runtime
-from .scene_block import add_scene_resources, upload_scene
+from .scene_block import add_scene_resources, density_cost, upload_scene
 
 
 def _create_info():
@@ -13,6 +15,8 @@ def _create_info():
     add_scene_resources(info)
     info.image(0, "RGBA32F", "FLOAT_2D", "result", qualifiers={"WRITE"})
     info.push_constant("INT", "steps")
+    info.push_constant("INT", "i_begin")
+    info.push_constant("INT", "i_end")
     info.local_group_size(8, 8)
     info.compute_source(runtime.glsl("common/scene.glsl", "absorption.glsl"))
     return info
@@ -21,12 +25,19 @@ def _create_info():
 def render(scene, params):
     """(H, W, 4) float32 image, row 0 at the top."""
     cam = scene.camera
+    steps = int(params["steps"])
+    per_pass = max(1, runtime.LOOP_BUDGET // (1 + density_cost(scene)))
     shader = runtime.cached_shader("absorption", _create_info)
     res = upload_scene(scene)
     out = runtime.output_image(cam.width, cam.height)
     shader.bind()
     res.bind(shader)
-    shader.uniform_int("steps", int(params["steps"]))
+    shader.uniform_int("steps", steps)
     shader.image("result", out)
-    runtime.dispatch(shader, cam.width, cam.height)
-    return runtime.read_image(out, cam.width, cam.height)
+    tau = np.zeros((cam.height, cam.width, 3), np.float64)
+    for begin in range(0, steps, per_pass):
+        shader.uniform_int("i_begin", begin)
+        shader.uniform_int("i_end", min(steps, begin + per_pass))
+        runtime.dispatch(shader, cam.width, cam.height)
+        tau += runtime.read_image(out, cam.width, cam.height)[..., :3]
+    return image_from_transmittance(np.exp(-tau))

@@ -9,7 +9,7 @@ import numpy as np
 from ..core import macrogrid, noise
 from ..core.geometry import scene_triangles
 from . import runtime
-from .scene_block import FIRST_FREE_SLOT, add_scene_resources, upload_scene
+from .scene_block import FIRST_FREE_SLOT, add_scene_resources, density_cost, upload_scene
 
 OFFSET_CODE = {"midpoint": 0, "white": 1, "blue": 2, "ign": 3}
 
@@ -125,22 +125,10 @@ def macro_texture(scene):
     return hit[1], hit[2]
 
 
-#: loop iterations one invocation may run per dispatch (llvmpipe stops loops near 65535,
-#: nested loops counting together; measured failures from about 35000 on)
-LOOP_BUDGET = 12000
-
-
-def density_cost(scene) -> int:
-    """Loop iterations of one extinction() call (noise fields loop over octaves and corners)."""
-    from ..core.media import NoiseDensity
-
-    return len(scene.media) + sum(15 * m.density.octaves for m in scene.media if isinstance(m.density, NoiseDensity))
-
-
 def samples_per_pass(scene, params) -> int:
     f = density_cost(scene)
     per_sample = 2 + f + len(scene.lights) * (1 + int(params["light_steps"]) * (1 + f))
-    return max(1, LOOP_BUDGET // per_sample)
+    return max(1, runtime.LOOP_BUDGET // per_sample)
 
 
 def dispatch(scene, params, out):

@@ -27,6 +27,11 @@ SHADER_DIR = Path(__file__).resolve().parent
 #: Largest 3D texture side and total voxel count the project uploads (bytes = 4 * count).
 MAX_TEXTURE_3D_VOXELS = 512**3 // 2
 
+#: Loop iterations one shader invocation may run per dispatch. llvmpipe silently ends loops
+#: near 65535 iterations (nested loops counting together; failures seen from about 35000),
+#: so long marches are split into several dispatches of at most this many iterations.
+LOOP_BUDGET = 12000
+
 
 @dataclass(frozen=True)
 class GPUStatus:

@@ -121,3 +121,8 @@ def upload_scene(scene) -> SceneResources:
     rows = np.zeros((max(1, 3 * len(tris)), 4), np.float32)
     rows[: 3 * len(tris), :3] = tris.reshape(-1, 3)
     return SceneResources(runtime.uniform_buffer(scene_block(scene)), grids, runtime.texture_1d_rows(rows))
+
+
+def density_cost(scene) -> int:
+    """Loop iterations of one extinction() call (noise fields loop over octaves and corners)."""
+    return len(scene.media) + sum(15 * m.density.octaves for m in scene.media if isinstance(m.density, NoiseDensity))

@@ -119,3 +119,15 @@ def test_gpu_failure_falls_back_with_the_reason(gpu, monkeypatch):
     result = pipeline.render(builtin_scenes.build("smoke", 8, 8), "absorption", "gpu")
     assert result.device == "cpu" and np.isfinite(result.image).all()
     assert any("RuntimeError: shader compile failed" in w for w in result.warnings)
+
+
+def test_long_gpu_march_is_split_into_passes(gpu):
+    """llvmpipe ends loops near 65535 iterations: 40000 steps must still all be summed."""
+    from participating_media.operators import pipeline
+
+    scene = builtin_scenes.build("smoke", 6, 6)
+    cpu = pipeline.render(scene, "absorption", "cpu", {"steps": 40000})
+    g = pipeline.render(scene, "absorption", "gpu", {"steps": 40000})
+    assert g.device == "gpu"
+    mask = cpu.image[..., 3] > 1e-4
+    assert mask.any() and rel_rmse(g.image, cpu.image, mask) < 1e-3
