@@ -135,32 +135,11 @@ void media_densities(MediumRay cam_ray[MAX_MEDIA], float t, out float dens[MAX_M
 #endif
 
 /* core/marching.py surface_hit: nearest opaque hit (INF on a miss), its unit normal turned
- * toward the ray's origin and its diffuse albedo. Same test as scene.glsl opaque_hit. */
+ * toward the ray's origin and its diffuse albedo (scene.glsl opaque_hit_index). */
 float opaque_surface(vec3 o, vec3 d, out vec3 normal, out vec3 albedo)
 {
-  float best = INF;
-  int best_k = -1;
-  int n = int(scene.counts.z);
-  for (int k = 0; k < n; k++) {
-    vec3 a = texelFetch(triangles, ivec2(3 * k, 0), 0).xyz;
-    vec3 e1 = texelFetch(triangles, ivec2(3 * k + 1, 0), 0).xyz - a;
-    vec3 e2 = texelFetch(triangles, ivec2(3 * k + 2, 0), 0).xyz - a;
-    vec3 p = cross(d, e2);
-    float det = dot(p, e1);
-    if (abs(det) <= 1e-12) {
-      continue;
-    }
-    float inv = 1.0 / det;
-    vec3 s = o - a;
-    float u = dot(s, p) * inv;
-    vec3 q = cross(s, e1);
-    float v = dot(d, q) * inv;
-    float t = dot(q, e2) * inv;
-    if (u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t > 1e-7 && t < best) {
-      best = t;
-      best_k = k;
-    }
-  }
+  int best_k;
+  float best = opaque_hit_index(o, d, best_k);
   normal = vec3(0.0);
   albedo = vec3(0.0);
   if (best_k >= 0) {

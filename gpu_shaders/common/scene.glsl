@@ -27,10 +27,12 @@ vec2 intersect_box(vec3 o, vec3 d, vec3 lo, vec3 hi)
   return vec2(max(max(tmin.x, tmin.y), tmin.z), min(min(tmax.x, tmax.y), tmax.z));
 }
 
-/* core/geometry.py intersect_triangles: nearest two-sided hit, INF on a miss. */
-float opaque_hit(vec3 o, vec3 d)
+/* core/geometry.py intersect_triangles: nearest two-sided hit (INF on a miss) and the
+ * index of the triangle hit (-1 on a miss). */
+float opaque_hit_index(vec3 o, vec3 d, out int hit)
 {
   float best = INF;
+  hit = -1;
   int n = int(scene.counts.z);
   for (int k = 0; k < n; k++) {
     vec3 a = texelFetch(triangles, ivec2(3 * k, 0), 0).xyz;
@@ -49,9 +51,16 @@ float opaque_hit(vec3 o, vec3 d)
     float t = dot(q, e2) * inv;
     if (u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t > 1e-7 && t < best) {
       best = t;
+      hit = k;
     }
   }
   return best;
+}
+
+float opaque_hit(vec3 o, vec3 d)
+{
+  int hit;
+  return opaque_hit_index(o, d, hit);
 }
 
 /* core/scene.py Scene.medium_interval. */
