@@ -18,7 +18,7 @@ def add_parser(sub):
                    help="as on Blender's Sky Texture node (default 15)")
     p.add_argument("--sun-rotation", type=float, default=0.0, metavar="DEG",
                    help="as on Blender's Sky Texture node (default 0)")
-    p.add_argument("--turbidity", type=float, default=2.2, help="Preetham's turbidity (default 2.2)")
+    p.add_argument("--turbidity", type=float, help="Preetham's turbidity (default 2.2)")
     p.add_argument("--altitude", type=float, help="viewer altitude in metres (precomputed)")
     p.add_argument("--width", type=int, default=1024, help="texture width; height = width / 2")
     p.add_argument("--out", metavar="FILE.exr", help="the texture to write (required unless --bench)")
@@ -42,6 +42,10 @@ def add_parser(sub):
 def sky_params(args) -> dict:
     from .render import parse_params
 
+    if args.model != "preetham" and args.turbidity is not None:
+        raise InputError(f"--turbidity is Preetham's; {args.model} takes --param aerosol_density=... instead")
+    if args.turbidity is None:
+        args.turbidity = 2.2
     for k in ("sun_elevation", "sun_rotation", "turbidity"):
         if not math.isfinite(getattr(args, k)):
             raise InputError(f"--{k.replace('_', '-')} must be finite")
@@ -70,17 +74,18 @@ def bench(args) -> dict:
     from ..operators.image_io import write_exr
 
     out: dict = {"width": args.width, "height": args.width // 2}
+    turbidity = 2.2 if args.turbidity is None else args.turbidity
     e, r = math.radians(args.sun_elevation), math.radians(args.sun_rotation)
     tmp = Path(tempfile.mkdtemp(prefix="pm_sky_bench_"))
     for device in ("gpu", "cpu"):
         for run_ in ("first", "warm"):  # first: GPU probe, context and shader compile included
             t = time.perf_counter()
             res = pipeline.render(None, "preetham", device, {"sun_elevation": e, "sun_rotation": r,
-                                                             "turbidity": args.turbidity, "width": args.width})
+                                                             "turbidity": turbidity, "width": args.width})
             write_exr(tmp / f"preetham_{device}.exr", res.image)
             out[f"preetham_texture_{res.device}_{run_}_s"] = time.perf_counter() - t
     for sky_type in ("PREETHAM", "MULTIPLE_SCATTERING"):
-        _, sec = S.bake_blender_sky(sky_type, e, r, args.turbidity, args.width, args.width // 2, samples=1)
+        _, sec = S.bake_blender_sky(sky_type, e, r, turbidity, args.width, args.width // 2, samples=1)
         out[f"blender_bake_{sky_type.lower()}_1spp_s"] = sec
     order = ("reduced", "medium", "full")
     for size in [x.strip() for x in args.bench_tables.split(",") if x.strip()]:

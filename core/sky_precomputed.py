@@ -836,6 +836,16 @@ def _validate(params: dict) -> None:
         raise InputError("builder must be 'auto', 'numpy' or 'gpu'")
 
 
+#: Vertical optical depth at 440 nm above which the default orders leave out too much
+#: light: the method suits optically thin atmospheres (about 20 orders for thick haze).
+THICK_OPTICAL_DEPTH = 1.0
+
+
+def vertical_optical_depth_440(atm: Atmosphere) -> float:
+    return (atm.rayleigh_coefficient * 0.44**-4 * atm.rayleigh_scale_height
+            + atm.mie_angstrom_beta * 0.44**-atm.mie_angstrom_alpha)
+
+
 def check(scene, params: dict) -> list[str]:
     _validate(params)
     w = []
@@ -848,9 +858,8 @@ def check(scene, params: dict) -> list[str]:
         w.append("precomputed: the viewer is above the atmosphere; rays are moved to its top boundary")
     # Vertical optical depth at 440 nm: beta_R H_R + beta_M (the Angstrom beta is the
     # Mie optical depth at alpha = 0).
-    dens = (atm.rayleigh_coefficient * 0.44**-4 * atm.rayleigh_scale_height
-            + atm.mie_angstrom_beta * 0.44**-atm.mie_angstrom_alpha)
-    if dens > 2.0 and int(params["orders"]) < 20:
+    dens = vertical_optical_depth_440(atm)
+    if dens > THICK_OPTICAL_DEPTH and int(params["orders"]) < 20:
         w.append(f"precomputed: vertical optical depth {dens:.3g} at 440 nm is thick; "
                  f"{params['orders']} orders leave out multiple scattering (about 20 are needed)")
     if (int(params["wavelengths"]) == 3 and float(params["ozone_density"]) > 0
@@ -921,20 +930,24 @@ def _stability() -> list[StabilityCase]:
         cases.append(StabilityCase(f"altitude={alt / 1000:g}km", None, dict(base, altitude=alt), inside_range=True))
     for o in (1, 2, 4, 10, 20):
         cases.append(StabilityCase(f"orders={o}", None, dict(base, orders=o), inside_range=True))
-    for dens in (1.0, 10.0, 30.0):
-        cases.append(StabilityCase(f"aerosol_density={dens:g}", None, dict(base, aerosol_density=dens, orders=4),
-                                   inside_range=dens <= 10.0))
+    for dens, orders in ((1.0, 4), (30.0, 4), (300.0, 4), (300.0, 20)):
+        tau = vertical_optical_depth_440(atmosphere_from_params(dict(METHOD_DEFAULTS, aerosol_density=dens)))
+        cases.append(StabilityCase(f"aerosol_density={dens:g}, orders={orders}", None,
+                                   dict(base, aerosol_density=dens, orders=orders),
+                                   inside_range=tau <= THICK_OPTICAL_DEPTH or orders >= 20))
     return cases
 
+
+METHOD_DEFAULTS = {"sun_elevation": math.radians(15.0), "sun_rotation": 0.0, "altitude": 0.0, "width": 512,
+                   "height": 0, "wavelengths": 15, "orders": 4, "tables": "full", "air_density": 1.0,
+                   "aerosol_density": 1.0, "ozone_density": 1.0, "ground_albedo": 0.1, "sun_disc": False,
+                   "exposure": 1.0, "builder": "numpy", "cache": True}
 
 METHOD = MethodSpec(
     name="precomputed",
     summary="Bruneton 2017 precomputed scattering, multiple orders, W/(m^2 sr)",
     render=render,
-    defaults={"sun_elevation": math.radians(15.0), "sun_rotation": 0.0, "altitude": 0.0, "width": 512,
-              "height": 0, "wavelengths": 15, "orders": 4, "tables": "full", "air_density": 1.0,
-              "aerosol_density": 1.0, "ozone_density": 1.0, "ground_albedo": 0.1, "sun_disc": False,
-              "exposure": 1.0, "builder": "numpy", "cache": True},
+    defaults=METHOD_DEFAULTS,
     check=check,
     gpu_family="sky_precomputed",
     kind="sky",

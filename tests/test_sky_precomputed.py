@@ -149,6 +149,13 @@ def test_guard_warnings():
     assert any("orders" in x for x in w)
 
 
+def test_stability_marks_agree_with_check():
+    for c in SP.METHOD.stability():
+        warned = bool(SP.check(None, SP.METHOD.params(c.params)))
+        if not c.inside_range:
+            assert warned, c.label
+
+
 def test_stability_points_are_finite(cache):
     cases = [c for c in SP.METHOD.stability() if "elevation" in c.label or "altitude" in c.label]
     assert any(not c.inside_range for c in SP.METHOD.stability())
