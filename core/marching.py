@@ -83,15 +83,16 @@ def surface_hit(scene, o: np.ndarray, d: np.ndarray):
     return t, normal, albedo
 
 
-def light_segment(scene, x: np.ndarray, light):
+def light_segment(scene, x: np.ndarray, light, bounds=None):
     """For points x (N, 3) and one light: (unit direction to the light (N, 3), distance to
     it (N,) (inf for a sun), E (N, 3) W/m^2 before attenuation, and the interval
-    [ta, tb] (N,) of the light ray inside the media's bounding box, tb <= ta when empty)."""
+    [ta, tb] (N,) of the light ray inside the media's bounding box (or ``bounds`` = (lo, hi)),
+    tb <= ta when empty)."""
     from .geometry import intersect_aabb
 
     to_light, dist, e = light.incident(x)
     to_light = np.ascontiguousarray(to_light, float)
-    lo, hi = scene.bounds()
+    lo, hi = scene.bounds() if bounds is None else bounds
     t0, t1 = intersect_aabb(x, to_light, lo, hi)
     return to_light, np.asarray(dist, float), np.asarray(e, float), np.maximum(t0, 0.0), np.minimum(t1, dist)
 
@@ -131,3 +132,31 @@ def fast_extinction(scene):
         return out
 
     return extinction
+
+
+def tight_bounds(scene):
+    """World AABB (lo, hi) outside which every medium's density is exactly 0: for a voxel
+    grid the box of its non-zero voxels grown by one voxel (the reach of trilinear
+    filtering), else the medium's bounds. Free flights outside it would be null collisions
+    only, so the tracer starts and ends its flights there."""
+    from .media import VoxelGrid
+
+    los, his = [], []
+    for m in scene.media:
+        d = m.density
+        if isinstance(d, VoxelGrid):
+            nz = np.argwhere(d.data > 0)  # (k, (z, y, x))
+            if len(nz) == 0:
+                continue
+            i_lo, i_hi = nz.min(axis=0)[::-1] - 1.0, nz.max(axis=0)[::-1] + 1.0
+            corners = np.array(np.meshgrid(*zip(i_lo, i_hi), indexing="ij")).reshape(3, -1).T
+            w = corners @ d.index_to_world[:3, :3].T + d.index_to_world[:3, 3]
+            los.append(w.min(axis=0))
+            his.append(w.max(axis=0))
+        else:
+            lo, hi = m.bounds()
+            los.append(lo)
+            his.append(hi)
+    if not los:
+        return scene.bounds()
+    return np.min(los, axis=0), np.max(his, axis=0)

@@ -70,6 +70,7 @@ from .marching import (
     report,
     row_chunks,
     surface_hit,
+    tight_bounds,
 )
 from .methods import MethodSpec
 from .phase import henyey_greenstein, sample_henyey_greenstein
@@ -105,7 +106,7 @@ class _Tracer:
         self.scene = scene
         self.rng = rng
         self.mu = max(majorant(scene), 1e-30)  # an empty medium: every flight passes through
-        self.lo, self.hi = scene.bounds()
+        self.lo, self.hi = tight_bounds(scene)
         self.max_bounces = int(params["max_bounces"])
         self.rr_depth = int(params["rr_depth"])
         # hybrid: vertex 0's direct light and the depth-0 escape come from the quadrature
@@ -141,11 +142,11 @@ class _Tracer:
     def segment(self, o, d, primary=False):
         """(t start, t end in the medium, t of the opaque surface (inf), normal, albedo)."""
         ts, normal, albedo = surface_hit(self.scene, o, d)
-        if primary:
-            t0, t1 = self.scene.medium_interval(o, d, t_far=ts)
-        else:
-            t0, t1 = intersect_aabb(o, d, self.lo, self.hi)
-            t0, t1 = np.maximum(t0, 0.0), np.minimum(t1, ts)
+        t0, t1 = intersect_aabb(o, d, self.lo, self.hi)
+        t0, t1 = np.maximum(t0, 0.0), np.minimum(t1, ts)
+        if primary:  # the camera's clipping range, as scene.medium_interval applies it
+            cam = self.scene.camera
+            t0, t1 = np.maximum(t0, cam.clip_start), np.minimum(t1, cam.clip_end)
         return np.minimum(t0, t1), t1, ts, normal, albedo
 
     # ---------------------------------------------------------------- shadow rays
@@ -175,7 +176,7 @@ class _Tracer:
         """Queue one shadow ray per light from x (N, 3); lights_weight(to_light, e)
         returns the unshadowed contribution factor (N, 3) multiplying beta_f."""
         for light in self.scene.lights if lights is None else lights:
-            w, dist, e, ta, tb = light_segment(self.scene, x, light)
+            w, dist, e, ta, tb = light_segment(self.scene, x, light, (self.lo, self.hi))
             contrib = beta_f * lights_weight(w, e)
             keep = np.any(contrib > 0, axis=-1) & ~occluded(self.scene, x, w, dist)
             if not keep.any():
@@ -209,7 +210,7 @@ class _Tracer:
             te = np.clip(delta + bb * np.tan(th), a, b_end)
             inv_pdf = (th_b - th_a) * (bb * bb + (te - delta) ** 2) / bb
             xe = o + te[:, None] * d
-            w, dist, e, ta2, tb2 = light_segment(self.scene, xe, light)
+            w, dist, e, ta2, tb2 = light_segment(self.scene, xe, light, (self.lo, self.hi))
             cos = np.sum(w * d, axis=-1)
             scat = np.zeros((idx.size, 3))
             for m, f in zip(self.scene.media, self.dens):

@@ -46,6 +46,7 @@ from .marching import (
     report,
     row_chunks,
     surface_hit,
+    tight_bounds,
 )
 from .methods import MethodSpec
 from .phase import henyey_greenstein
@@ -56,9 +57,10 @@ def _scatter_coefficients(scene, x):
     return [(fast_density(m)(x)[..., None] * m.sigma_s, m.g) for m in scene.media]
 
 
-def _light_transmittance(scene, x, light, steps):
-    """T_l * V_l (N, 3), the direction to the light and E for points x (N, 3)."""
-    to_light, dist, e, ta, tb = light_segment(scene, x, light)
+def _light_transmittance(scene, x, light, steps, bounds=None):
+    """T_l * V_l (N, 3), the direction to the light and E for points x (N, 3); the light
+    ray is marched inside ``bounds`` (default: the media's bounding box)."""
+    to_light, dist, e, ta, tb = light_segment(scene, x, light, bounds)
     # homogeneous boxes in closed form, the rest by the midpoint rule
     tau = np.zeros((len(x), 3))
     het = [med for med in scene.media if not med.homogeneous]
@@ -98,7 +100,7 @@ def _samples(o, d, t0, t1, light, n):
     return t, w
 
 
-def _inscatter(scene, o, d, t0, t1, light, n, m):
+def _inscatter(scene, o, d, t0, t1, light, n, m, bounds=None):
     """integral over [t0, t1] of T(0,t) sigma_s p E T_l V_l dt for one light, (R, 3)."""
     t, w = _samples(o, d, t0, t1, light, n)
     x = o[:, None, :] + t[..., None] * d[:, None, :]
@@ -113,7 +115,7 @@ def _inscatter(scene, o, d, t0, t1, light, n, m):
     live = (sum(c.sum(axis=-1) for c, _ in coeffs) > 0) & (tau.max(axis=-1) < 30.0)
     f = np.zeros((R, n, 3))
     if live.any():
-        tr_l, to_light, e = _light_transmittance(scene, x[live], light, m)
+        tr_l, to_light, e = _light_transmittance(scene, x[live], light, m, bounds)
         cos = np.sum(to_light * np.broadcast_to(d[:, None, :], x.shape)[live], axis=-1)
         scat = np.zeros((len(cos), 3))
         for sigma_s, g in coeffs:
@@ -132,11 +134,15 @@ def radiance(scene, n: int, m: int, progress=None, p0=0.0, p1=1.0):
     L = np.zeros((H * W, 3))
     T = np.ones((H * W, 3))
     per_pixel = max(1, n * (m + 2) * max(1, len(scene.lights)))
+    bounds = tight_bounds(scene)
     for rows in row_chunks(H, W, per_pixel):
         sl = slice(rows.start * W, rows.stop * W)
         o, d = o_all[sl], d_all[sl]
         t_hit, normal, albedo = surface_hit(scene, o, d)
         t0, t1 = scene.medium_interval(o, d, t_far=t_hit)
+        # only where some density is non-zero (marching.tight_bounds): no samples wasted
+        s0, s1 = intersect_aabb(o, d, *bounds)
+        t0, t1 = np.maximum(t0, s0), np.minimum(t1, s1)
         inside = t1 > t0
         t0c, t1c = t0.copy(), np.maximum(t1, t0)
         tau = np.zeros((len(o), 3))
@@ -146,7 +152,7 @@ def radiance(scene, n: int, m: int, progress=None, p0=0.0, p1=1.0):
         acc = np.zeros((len(o), 3))
         if inside.any():
             for light in scene.lights:
-                acc[inside] += _inscatter(scene, o[inside], d[inside], t0c[inside], t1c[inside], light, n, m)
+                acc[inside] += _inscatter(scene, o[inside], d[inside], t0c[inside], t1c[inside], light, n, m, bounds)
         # behind the medium: a diffuse surface lit directly, or the background
         hit = np.isfinite(t_hit)
         behind = np.broadcast_to(scene.background, (len(o), 3)).copy()
@@ -155,7 +161,7 @@ def radiance(scene, n: int, m: int, progress=None, p0=0.0, p1=1.0):
             xs_off = xs + 1e-6 * np.maximum(1.0, np.abs(xs).max()) * normal[hit]
             surf = np.zeros((int(hit.sum()), 3))
             for light in scene.lights:
-                tr_l, to_light, e = _light_transmittance(scene, xs_off, light, m)
+                tr_l, to_light, e = _light_transmittance(scene, xs_off, light, m, bounds)
                 cos = np.maximum(np.sum(normal[hit] * to_light, axis=-1), 0.0)
                 surf += e * tr_l * cos[:, None]
             behind[hit] = albedo[hit] / np.pi * surf

@@ -197,8 +197,9 @@ def test_hybrid_equals_single_reference_plus_multiple_scattering():
     single, _ = run("single_reference", scene, tol=0.005)
     h1, _ = path(scene, spp=16, hybrid=True, max_bounces=1, single_tol=0.005)
     np.testing.assert_allclose(h1[..., :3], single[..., :3], atol=1e-6)
-    hyb, ih = path(scene, spp=128, hybrid=True, single_tol=0.005, spp_per_pass=64)
-    plain, ip = path(scene, spp=128, spp_per_pass=64)
+    # 512 spp: with fewer, the standard error itself is too noisy to test against
+    hyb, ih = path(scene, spp=512, hybrid=True, single_tol=0.005, spp_per_pass=256)
+    plain, ip = path(scene, spp=512, spp_per_pass=256)
     mask = M.medium_mask(single)
     assert hyb[..., :3][mask].mean() > single[..., :3][mask].mean()
     se = np.hypot(ih["stderr"], ip["stderr"])
