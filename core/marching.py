@@ -59,18 +59,42 @@ def report(progress: Progress | None, fraction: float) -> None:
 # with its normal, and the part of a light ray that lies inside the media.
 
 
+def _nearest_triangle(scene, o: np.ndarray, d: np.ndarray):
+    """(t (N,), triangle (N,) or -1, triangles (F, 3, 3), owner (F,)): the nearest opaque hit,
+    testing each mesh's triangles only on the rays that meet its bounding box."""
+    from .geometry import intersect_aabb, intersect_triangles, scene_triangles
+
+    tris, owner = scene_triangles(scene.meshes)
+    n = len(o)
+    t_best = np.full(n, np.inf)
+    k_best = np.full(n, -1, np.int64)
+    start = 0
+    for mesh in scene.meshes:
+        mt = mesh.triangles()
+        count = len(mt)
+        if count:
+            lo, hi = mt.reshape(-1, 3).min(axis=0), mt.reshape(-1, 3).max(axis=0)
+            pad = 1e-9 * max(1.0, float(np.abs(mt).max()))
+            t0, t1 = intersect_aabb(o, d, lo - pad, hi + pad)
+            near = np.flatnonzero((t1 >= np.maximum(t0, 0.0)) & (t0 < t_best))
+            if near.size:
+                t, k = intersect_triangles(o[near], d[near], mt)
+                better = (k >= 0) & (t < t_best[near])
+                t_best[near[better]] = t[better]
+                k_best[near[better]] = k[better] + start
+        start += count
+    return t_best, k_best, tris, owner
+
+
 def surface_hit(scene, o: np.ndarray, d: np.ndarray):
     """Nearest opaque hit of rays (N, 3): (t (N,) inf on a miss, unit geometric normal
     (N, 3) turned toward the ray's origin, diffuse albedo (N, 3))."""
-    from .geometry import intersect_triangles, scene_triangles
-
     n = len(o)
     normal = np.zeros((n, 3))
     albedo = np.zeros((n, 3))
-    tris, owner = scene_triangles(scene.meshes)
-    if len(tris) == 0:
+    if not scene.meshes:
         return np.full(n, np.inf), normal, albedo
-    t, k = intersect_triangles(o, d, tris)
+    t, k, tris, owner = _nearest_triangle(scene, o, d)
     hit = k >= 0
     if hit.any():
         tri = tris[k[hit]]
@@ -101,7 +125,7 @@ def occluded(scene, x: np.ndarray, w: np.ndarray, dist: np.ndarray) -> np.ndarra
     """Whether an opaque mesh blocks the segment from x (N, 3) along w (N, 3) before dist (N,)."""
     if not scene.meshes:
         return np.zeros(len(x), bool)
-    t, _ = scene.opaque_hit(x, w)
+    t, _, _, _ = _nearest_triangle(scene, x, w)
     return t < dist * (1.0 - 1e-9)
 
 
