@@ -18,6 +18,7 @@ noise), Cycles at 1..256 spp. Sky methods (kind "sky") are skipped with a note.
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import time
@@ -31,6 +32,10 @@ from ..core.timing import time_frames
 QUICK_SCENES = ("fog_point", "smoke")
 PEER = "cycles"
 PEER_REFERENCE = "reference"
+#: the equal-error study (issue 4): single-scattering scenes, Cycles spp to match, referee spp
+EQUAL_ERROR_SCENES = ("fog_point", "smoke")
+EQUAL_ERROR_SPP = (16, 64, 256)
+REFEREE_SPP = 4096
 
 
 def add_parser(sub):
@@ -47,6 +52,11 @@ def add_parser(sub):
     p.add_argument("--sweep-points", type=int, help="at most this many sweep points per method (spread over the sweep)")
     p.add_argument("--cycles-spp", type=int, nargs="+", help="samples per pixel of the Cycles peer curve")
     p.add_argument("--no-flip", action="store_true", help="skip HDR-FLIP")
+    p.add_argument("--equal-error", action=argparse.BooleanOptionalAction, default=None,
+                   help="raymarch against Cycles (single scattering) at equal error, one Cycles referee "
+                        "(default: on, off with --quick)")
+    p.add_argument("--equal-error-width", type=int, default=64, help="image width of the equal-error study")
+    p.add_argument("--referee-spp", type=int, default=REFEREE_SPP, help="Cycles samples per pixel of the referee")
     p.set_defaults(func=run)
 
 
@@ -170,6 +180,58 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
     return records, notes
 
 
+def cycles_referee(scene, spp: int):
+    """Cycles, single scattering, mean of two seeds at spp / 2 each; cached. Returns
+    (image, noise floor = rel_rmse(a, b) / 2)."""
+    from ..operators import pipeline
+
+    params = {"spp": spp, "single": True}
+    key = benchmark.cache_key(scene, "cycles_referee", params)
+    hit = benchmark.load_reference(key)
+    if hit is not None:
+        return hit[0], float(hit[1]["noise_floor"])
+    t = time.perf_counter()
+    a, b = (pipeline.render(scene, PEER, "auto", {"spp": spp // 2, "single": True, "seed": s}).image
+            for s in benchmark.SEEDS)
+    image = 0.5 * (a + b)
+    floor = M.rel_rmse(a, b, M.medium_mask(image)) / 2.0
+    benchmark.store_reference(key, image, {"noise_floor": floor, "seconds": time.perf_counter() - t},
+                              {"scene": scene.name, "method": "cycles_referee", "params": params})
+    _log(f"[bench] {scene.name}: Cycles referee at {spp} spp in {time.perf_counter() - t:.1f} s, noise floor {floor:.2g}")
+    return image, floor
+
+
+def equal_error_study(scene_name: str, width: int, peer_spps=EQUAL_ERROR_SPP, referee_spp: int = REFEREE_SPP,
+                      method: str = "raymarch", repeats: int = 3) -> dict:
+    """raymarch (GPU, and numpy for the GPU/numpy ratio) against Cycles with one volume
+    bounce, both measured against the same Cycles referee (core/equal_error.py)."""
+    from ..core import equal_error
+    from ..operators import pipeline
+
+    pipeline.load_blender_methods()
+    scene = builtin_scenes.build(scene_name, width)
+    ref, floor = cycles_referee(scene, referee_spp)
+    mask = M.medium_mask(ref)
+    peer = []
+    for spp in peer_spps:
+        result, timing = time_frames(lambda s=spp: pipeline.render(scene, PEER, "auto", {"spp": s, "single": True, "seed": 7}),
+                                     warmup=0, repeats=1)
+        peer.append((f"{spp}", timing["seconds"], M.rel_rmse(result.image, ref, mask)))
+    points = []
+    for params in methods.get(method).sweep:
+        gpu_result, gpu_t = time_frames(lambda p=params: pipeline.render(scene, method, "gpu", p), warmup=1, repeats=repeats)
+        _, cpu_t = time_frames(lambda p=params: pipeline.render(scene, method, "cpu", p), warmup=0, repeats=1)
+        points.append({**params, "seconds": gpu_t["seconds"], "device": gpu_result.device,
+                       "cpu_seconds": cpu_t["seconds"], "error": M.rel_rmse(gpu_result.image, ref, mask)})
+        _log(f"[bench] equal-error {scene_name} {method} {params}: gpu {gpu_t['seconds']:.3f} s, "
+             f"numpy {cpu_t['seconds']:.3f} s, error {points[-1]['error']:.3g}")
+    return {"scene": scene_name, "width": scene.camera.width, "height": scene.camera.height, "method": method,
+            "referee": f"cycles single, {referee_spp} spp (2 seeds)", "referee_floor": floor,
+            "peer_points": [{"spp": lbl, "seconds": t, "error": e} for lbl, t, e in peer],
+            "method_points": points,
+            "speedups": equal_error.speedups([(p["seconds"], p["error"]) for p in points], peer)}
+
+
 def run(args) -> int:
     from ..operators import pipeline
 
@@ -182,6 +244,14 @@ def run(args) -> int:
     t0 = time.perf_counter()
     records, notes = run_bench(scenes, args.methods, args.quick, width, args.device, args.repeats,
                                args.sweep_points, args.cycles_spp, not args.no_flip)
+    studies = []
+    want_study = (not args.quick) if args.equal_error is None else args.equal_error
+    if want_study:
+        if PEER not in methods.all_methods() or "raymarch" not in methods.all_methods():
+            notes.append("equal-error study skipped: it needs the cycles and raymarch methods")
+        else:
+            for scene_name in EQUAL_ERROR_SCENES:
+                studies.append(equal_error_study(scene_name, args.equal_error_width, referee_spp=args.referee_spp))
     if not args.no_flip and any(r.get("flip") is None for r in records):
         notes.append("HDR-FLIP was unavailable for some rows (see flip_note in the metrics)")
     gpu = pipeline.gpu_status()
@@ -190,12 +260,19 @@ def run(args) -> int:
             "reference_cache": str(benchmark.reference_dir()), "total_seconds": round(time.perf_counter() - t0, 2)}
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"meta": meta, "records": records, "notes": notes}, indent=1, default=float))
+    out.write_text(json.dumps({"meta": meta, "records": records, "notes": notes, "equal_error": studies},
+                              indent=1, default=float))
     chart = benchmark.draw_chart(records, args.chart)
     if args.report:
         rp = Path(args.report)
         rp.parent.mkdir(parents=True, exist_ok=True)
-        rp.write_text(benchmark.report_text(records, notes, {**meta, "chart": str(chart)}))
+        text = benchmark.report_text(records, notes, {**meta, "chart": str(chart)})
+        if studies:
+            from ..core.equal_error import report_rows
+
+            text += "\n## Equal-error speed-up against Cycles (single scattering)\n\n" + "\n".join(
+                line for st in studies for line in report_rows(st))
+        rp.write_text(text)
     for n in notes:
         print(f"note: {n}", file=sys.stderr)
     print(f"bench: {len(records)} rows in {meta['total_seconds']} s -> {out}, {chart}" + (f", {args.report}" if args.report else ""))
