@@ -129,35 +129,6 @@ def occluded(scene, x: np.ndarray, w: np.ndarray, dist: np.ndarray) -> np.ndarra
     return t < dist * (1.0 - 1e-9)
 
 
-def fast_density(medium):
-    """medium.density.sample, with an elementwise index transform for axis-aligned voxel
-    grids: a (N, 3) @ (3, 3) matmul goes through BLAS, which on a busy machine can be 20x
-    slower than the three multiply-adds it stands for."""
-    from .media import VoxelGrid, trilinear
-
-    d = medium.density
-    if isinstance(d, VoxelGrid):
-        m = d.world_to_index
-        lin = m[:3, :3]
-        if np.all(lin == np.diag(np.diag(lin))):
-            scale, offset = np.diag(lin).copy(), m[:3, 3].copy()
-            return lambda x: trilinear(d.data, np.asarray(x, float) * scale + offset)
-    return d.sample
-
-
-def fast_extinction(scene):
-    """scene.extinction with fast_density: sigma_t (..., 3) in 1/m at points x (..., 3)."""
-    parts = [(fast_density(m), m.sigma_t) for m in scene.media]
-
-    def extinction(x):
-        out = np.zeros(np.shape(x)[:-1] + (3,))
-        for f, st in parts:
-            out += f(x)[..., None] * st
-        return out
-
-    return extinction
-
-
 def tight_bounds(scene):
     """World AABB (lo, hi) outside which every medium's density is exactly 0: for a voxel
     grid the box of its non-zero voxels grown by one voxel (the reach of trilinear

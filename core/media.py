@@ -241,9 +241,18 @@ class VoxelGrid:
 
     def sample(self, x: np.ndarray) -> np.ndarray:
         """Trilinear density at world points x (..., 3)."""
-        m = self._world_to_index
-        p = np.asarray(x, float) @ m[:3, :3].T + m[:3, 3]
-        return trilinear(self.data, p)
+        return trilinear(self.data, affine_points(self._world_to_index, x))
+
+
+def affine_points(m: np.ndarray, x) -> np.ndarray:
+    """m (4x4 affine) applied to points x (..., 3) with multiply-adds, not a matmul: a
+    (N, 3) @ (3, 3) product goes through BLAS threads, which on a busy 2-core machine was
+    measured 20x slower than the arithmetic it stands for."""
+    x = np.asarray(x, float)
+    lin = m[:3, :3]
+    if np.all(lin == np.diag(np.diag(lin))):
+        return x * np.diag(lin) + m[:3, 3]
+    return x[..., 0:1] * lin[:, 0] + x[..., 1:2] * lin[:, 1] + x[..., 2:3] * lin[:, 2] + m[:3, 3]
 
 
 def trilinear(data: np.ndarray, p: np.ndarray) -> np.ndarray:

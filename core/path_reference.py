@@ -62,8 +62,6 @@ from .errors import MethodRangeError
 from .geometry import intersect_aabb
 from .lights import SunLight
 from .marching import (
-    fast_density,
-    fast_extinction,
     light_segment,
     occluded,
     optical_depth,
@@ -118,7 +116,7 @@ class _Tracer:
         self.sh = None
         # homogeneous boxes are attenuated in closed form on shadow rays; ratio tracking
         # handles the rest against their own majorant (mu_shadow, 0 when there is none)
-        self.dens = [fast_density(m) for m in scene.media]
+        self.dens = [m.density.sample for m in scene.media]
         self.box_media = [m for m in scene.media if m.homogeneous]
         self.het_media = [m for m in scene.media if not m.homogeneous]
         self.mu_shadow = float(sum(m.density.max_density * float(np.max(m.sigma_t)) for m in self.het_media))
@@ -426,7 +424,7 @@ def camera_transmittance(scene, steps: int) -> np.ndarray:
     o, d = cam.rays()
     t_hit, _ = scene.opaque_hit(o, d)
     t0, t1 = scene.medium_interval(o, d, t_far=t_hit)
-    ext = fast_extinction(scene)
+    ext = scene.extinction
     T = np.ones((cam.height, cam.width, 3))
     for rows in row_chunks(cam.height, cam.width, steps):
         T[rows] = np.exp(-optical_depth(ext, o[rows], d[rows], t0[rows], t1[rows], steps))

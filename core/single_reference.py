@@ -38,8 +38,6 @@ from .errors import MethodRangeError
 from .geometry import intersect_aabb
 from .lights import SunLight
 from .marching import (
-    fast_density,
-    fast_extinction,
     light_segment,
     occluded,
     optical_depth,
@@ -54,7 +52,7 @@ from .phase import henyey_greenstein
 
 def _scatter_coefficients(scene, x):
     """Per medium: (sigma_s (..., 3), g) at points x (..., 3)."""
-    return [(fast_density(m)(x)[..., None] * m.sigma_s, m.g) for m in scene.media]
+    return [(m.density.sample(x)[..., None] * m.sigma_s, m.g) for m in scene.media]
 
 
 def _light_transmittance(scene, x, light, steps, bounds=None):
@@ -70,7 +68,7 @@ def _light_transmittance(scene, x, light, steps, bounds=None):
             length = np.maximum(np.minimum(t1, tb) - np.maximum(t0, ta), 0.0)
             tau += (med.density.density * length)[:, None] * med.sigma_t
     if het:
-        parts = [(fast_density(med), med.sigma_t) for med in het]
+        parts = [(med.density.sample, med.sigma_t) for med in het]
 
         def extinction(p):
             return sum(f(p)[..., None] * st for f, st in parts)
@@ -105,7 +103,7 @@ def _inscatter(scene, o, d, t0, t1, light, n, m, bounds=None):
     t, w = _samples(o, d, t0, t1, light, n)
     x = o[:, None, :] + t[..., None] * d[:, None, :]
     # T(0, t): trapezoid sum of sigma_t over t0 and the sorted samples
-    s_all = fast_extinction(scene)(np.concatenate([(o + t0[:, None] * d)[:, None], x], axis=1))
+    s_all = scene.extinction(np.concatenate([(o + t0[:, None] * d)[:, None], x], axis=1))
     gaps = np.diff(np.concatenate([t0[:, None], t], axis=1), axis=1)
     tau = np.cumsum(0.5 * (s_all[:, 1:] + s_all[:, :-1]) * gaps[..., None], axis=1)
     R = len(o)
@@ -147,7 +145,7 @@ def radiance(scene, n: int, m: int, progress=None, p0=0.0, p1=1.0):
         t0c, t1c = t0.copy(), np.maximum(t1, t0)
         tau = np.zeros((len(o), 3))
         if inside.any():
-            tau[inside] = optical_depth(fast_extinction(scene), o[inside], d[inside], t0c[inside], t1c[inside], 2 * n)
+            tau[inside] = optical_depth(scene.extinction, o[inside], d[inside], t0c[inside], t1c[inside], 2 * n)
         T[sl] = np.exp(-tau)
         acc = np.zeros((len(o), 3))
         if inside.any():
