@@ -108,6 +108,13 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
     for scene_name in scenes:
         scene = builtin_scenes.build(scene_name, width)
         w, h = scene.camera.width, scene.camera.height
+        # Ground truth with every scattering order: what a single-scattering method's image
+        # is also measured against, so the report shows when one bounce is not enough.
+        try:
+            full_ref = compare.reference_image(scene, PEER_REFERENCE, quality)[0]
+        except InputError as exc:
+            full_ref = None
+            notes.append(f"{scene_name}: no {PEER_REFERENCE} ({exc}); no multiple-scattering column")
         for spec in chosen:
             ref_name = compare.reference_for(spec.name)
             if ref_name is None:
@@ -143,18 +150,18 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
                     first_seconds=timing["first_seconds"], one_time_seconds=timing["one_time_seconds"],
                     shaders_compiled=int(timing.get("shaders_compiled", 0)), width=w, height=h,
                     warnings=list(result.warnings),
-                    extra={k: v for k, v in timing.items() if k.endswith("_seconds") and k not in
-                           ("seconds", "first_seconds", "one_time_seconds")})
+                    extra={**{k: v for k, v in timing.items() if k.endswith("_seconds") and k not in
+                              ("seconds", "first_seconds", "one_time_seconds")},
+                           **({"rel_rmse_vs_reference": M.rel_rmse(result.image, full_ref, M.medium_mask(full_ref))}
+                              if full_ref is not None and ref_name == "single_reference" else {})})
                 records.append(rec.to_json())
                 _log(f"[bench] {scene_name} {spec.name} {params}: {timing['seconds']:.3f} s, rel RMSE {m['rel_rmse']:.3g} ({result.device})")
         # the peer curve
         if PEER not in registry:
             continue
-        try:
-            ref, _, floor, _ = compare.reference_image(scene, PEER_REFERENCE, quality)
-        except InputError as exc:
-            notes.append(f"{scene_name}: no {PEER_REFERENCE} for the peer curve ({exc})")
+        if full_ref is None:
             continue
+        ref, _, floor, _ = compare.reference_image(scene, PEER_REFERENCE, quality)
         for spp in spps:
             done += 1
             report(progress, done / total)

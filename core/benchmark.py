@@ -214,7 +214,9 @@ def report_text(records: list[dict], notes: list[str], meta: dict) -> str:
              "the readback); `one-time` is what the first run cost on top (shader compiles, tables). "
              "Errors are against the method's reference over the pixels the medium covers: "
              "`rel RMSE` (scored: never below the reference's own noise floor), `p95` relative "
-             "error, `bias` of the mean luminance, `FLIP` = mean HDR-FLIP. "
+             "error, `bias` of the mean luminance, `FLIP` = mean HDR-FLIP. A single-scattering "
+             "method is measured against `single_reference`; `vs all orders` is its error against the "
+             "multiple-scattering `reference` too, which shows where one bounce is not enough. "
              "In the chart, lower left is better."), ""]
     for k, v in meta.items():
         lines.append(f"- {k}: {v}")
@@ -224,8 +226,8 @@ def report_text(records: list[dict], notes: list[str], meta: dict) -> str:
         by_scene.setdefault(r["scene"], []).append(r)
     for scene, rows in by_scene.items():
         lines += [f"## {scene}", "",
-                  "| method | device | params | seconds | one-time | rel RMSE | p95 | bias | FLIP | reference (noise floor) |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "| method | device | params | seconds | one-time | rel RMSE | p95 | bias | FLIP | reference (noise floor) | vs all orders |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
             params = ", ".join(f"{k}={v}" for k, v in r["params"].items())
             lines.append(
@@ -233,7 +235,8 @@ def report_text(records: list[dict], notes: list[str], meta: dict) -> str:
                 f"{_fmt(r['seconds'])} | {_fmt(r.get('one_time_seconds'))}"
                 f"{' (' + str(r['shaders_compiled']) + ' shaders)' if r.get('shaders_compiled') else ''} | "
                 f"{_fmt(r.get('rel_rmse_scored'))} | {_fmt(r.get('p95'))} | {_fmt(r.get('bias'), '{:+.3g}')} | "
-                f"{_fmt(r.get('flip'))} | {r['reference']} ({_fmt(r.get('noise_floor'))}) |")
+                f"{_fmt(r.get('flip'))} | {r['reference']} ({_fmt(r.get('noise_floor'))}) | "
+                f"{_fmt(r.get('extra', {}).get('rel_rmse_vs_reference'))} |")
         lines.append("")
     if notes:
         lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
