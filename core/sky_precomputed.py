@@ -494,6 +494,24 @@ def compute_indirect_irradiance(atm, single_r, single_m, multiple, r, mu_s, orde
 # --------------------------------------------------------------------------- multiple scattering
 
 
+def sphere_zenith_nodes(atm, r, n: int):
+    """Zenith quadrature for the sphere integral at radius r: Gauss-Legendre in mu = cos
+    theta with n / 2 nodes on each side of the horizon mu_h = -sqrt(1 - (r_b / r)^2).
+    The incident radiance jumps at the horizon (sky above, ground below) and peaks just
+    above it, which a uniform midpoint rule in theta (Bruneton's) misses: with 10 steps it
+    lost about 5% of the second order, with 16 about 2% (measured against the brute-force
+    reference). Returns a list of (mu, weight) pairs, arrays shaped like r; the weights
+    include d mu (so no sin theta factor)."""
+    h = max(n // 2, 1)
+    x, w = np.polynomial.legendre.leggauss(h)
+    mu_h = -safe_sqrt(1.0 - (atm.bottom / r) ** 2)
+    out = []
+    for a, b in ((-1.0, mu_h), (mu_h, 1.0)):
+        half = 0.5 * (b - a)
+        out += [(a + half * (xi + 1.0), half * wi) for xi, wi in zip(x, w)]
+    return out
+
+
 def compute_scattering_density(atm, T, single_r, single_m, multiple, irradiance, r, mu, mu_s, nu, order, sizes):
     """J_n(r, mu, mu_s, nu): radiance scattered once more at r towards omega, from the
     radiance L_{n-1} arriving from every direction omega_i and the ground:
@@ -502,10 +520,10 @@ def compute_scattering_density(atm, T, single_r, single_m, multiple, irradiance,
     where the ground term applies to directions hitting the ground at distance d_g (T_g
     the transmittance to it, a the albedo, E_{n-2} its irradiance of order n - 2 at normal
     n_g). omega = (sqrt(1 - mu^2), 0, mu); omega_s in the x-y-z frame with omega_s.z = mu_s
-    and omega . omega_s = nu. Midpoint rule: sphere_samples zenith, twice as many azimuth."""
+    and omega . omega_s = nu. Zenith: sphere_zenith_nodes (sphere_samples nodes, split at
+    the horizon); azimuth: midpoint rule with 2 sphere_samples steps."""
     ns = sizes.sphere_samples
     dphi = math.pi / ns
-    dtheta = math.pi / ns
     wx0 = safe_sqrt(1.0 - mu * mu)
     with np.errstate(divide="ignore", invalid="ignore"):
         sx = np.where(wx0 == 0.0, 0.0, (nu - mu * mu_s) / wx0)
@@ -515,30 +533,28 @@ def compute_scattering_density(atm, T, single_r, single_m, multiple, irradiance,
     beta_m = rho_m[..., None] * atm.mie_scattering
     albedo = atm.ground_albedo
     out = 0.0
-    for l in range(ns):
-        theta = (l + 0.5) * dtheta
-        ct, st = math.cos(theta), math.sin(theta)
-        ground = ray_intersects_ground(atm, r, np.float64(ct))
-        ground = np.broadcast_to(ground, r.shape)
-        d_g = np.where(ground, distance_to_bottom(atm, r, np.float64(ct)), 0.0)
-        T_g = np.where(ground[..., None], get_transmittance(atm, T, r, np.full_like(r, ct), d_g, ground, sizes), 0.0)
-        # ground normal at the hit point: (r z + d_g omega_i) / r_b; its cosine with the sun
+    for ct, wmu in sphere_zenith_nodes(atm, r, ns):
+        st = safe_sqrt(1.0 - ct * ct)
+        ground = ray_intersects_ground(atm, r, ct)
+        d_g = np.where(ground, distance_to_bottom(atm, r, ct), 0.0)
+        T_g = np.where(ground[..., None], get_transmittance(atm, T, r, ct, d_g, ground, sizes), 0.0)
         for m in range(2 * ns):
             phi = (m + 0.5) * dphi
             wix, wiy, wiz = math.cos(phi) * st, math.sin(phi) * st, ct
-            d_omega = dtheta * dphi * st
+            d_omega = wmu * dphi
             nu1 = sx * wix + sy * wiy + mu_s * wiz
-            L = _scattering_of_order(atm, single_r, single_m, multiple, r, np.full_like(r, wiz), mu_s, nu1,
+            L = _scattering_of_order(atm, single_r, single_m, multiple, r, wiz, mu_s, nu1,
                                      ground, order - 1, sizes)
             if ground.any():
+                # ground normal at the hit point: (r z + d_g omega_i) / |.|; its cosine with the sun
                 gx, gy, gz = d_g * wix, d_g * wiy, r + d_g * wiz
                 gn = np.sqrt(gx * gx + gy * gy + gz * gz)
                 mu_g = clamp_cosine((gx * sx + gy * sy + gz * mu_s) / np.where(gn > 0, gn, 1.0))
                 E = get_irradiance(atm, irradiance, np.full_like(r, atm.bottom), mu_g, sizes)
-                L = L + T_g * albedo * (1.0 / math.pi) * E
+                L = L + np.where(ground[..., None], T_g * albedo * (1.0 / math.pi) * E, 0.0)
             nu2 = wx0 * wix + mu * wiz
             out = out + L * (beta_r * rayleigh_phase(nu2)[..., None]
-                             + beta_m * mie_phase(atm.atmosphere.mie_g, nu2)[..., None]) * d_omega
+                             + beta_m * mie_phase(atm.atmosphere.mie_g, nu2)[..., None]) * d_omega[..., None]
     return out
 
 

@@ -342,7 +342,7 @@ void main()
   vec4 p = scattering_texel_params(gid, ground_unused);
   float r = p.x, mu = p.y, mu_s = p.z, nu = p.w;
   int ns = int(atm.samples.z);
-  float dphi = PI / float(ns), dtheta = PI / float(ns);
+  float dphi = PI / float(ns);
   float wx0 = safe_sqrt(1.0 - mu * mu);
   float sx = (wx0 == 0.0) ? 0.0 : (nu - mu * mu_s) / wx0;
   float sy = safe_sqrt(1.0 - sx * sx - mu_s * mu_s);
@@ -350,16 +350,22 @@ void main()
   vec4 beta_r = profile_density(0, h) * atm.rayleigh;
   vec4 beta_m = profile_density(1, h) * atm.mie_scattering;
   vec4 acc = vec4(0.0);
-  for (int l = 0; l < ns; l++) {
-    float theta = (float(l) + 0.5) * dtheta;
-    float ct = cos(theta), st = sin(theta);
+  /* zenith: Gauss-Legendre in mu on each side of the horizon (sphere_zenith_nodes) */
+  int hn = max(ns / 2, 1);
+  float mu_h = -safe_sqrt(1.0 - (atm.radii.x / r) * (atm.radii.x / r));
+  for (int l = 0; l < 2 * hn; l++) {
+    float lo = (l < hn) ? -1.0 : mu_h, hi = (l < hn) ? mu_h : 1.0;
+    float half_w = 0.5 * (hi - lo);
+    vec4 q = atm.quad[l % hn];
+    float ct = lo + half_w * (q.x + 1.0), wmu = half_w * q.y;
+    float st = safe_sqrt(1.0 - ct * ct);
     bool ground = ray_intersects_ground(r, ct);
     float d_g = ground ? distance_to_bottom(r, ct) : 0.0;
     vec4 T_g = ground ? get_transmittance(r, ct, d_g, true) : vec4(0.0);
     for (int m = 0; m < 2 * ns; m++) {
       float phi = (float(m) + 0.5) * dphi;
       float wix = cos(phi) * st, wiy = sin(phi) * st, wiz = ct;
-      float d_omega = dtheta * dphi * st;
+      float d_omega = wmu * dphi;
       float nu1 = sx * wix + sy * wiy + mu_s * wiz;
       vec4 L = scattering_of_order(r, wiz, mu_s, nu1, ground, order - 1);
       if (ground) {

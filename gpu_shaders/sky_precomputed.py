@@ -35,6 +35,7 @@ struct AtmosphereData {
   vec4 sizes0;     /* transmittance w, h; irradiance w, h */
   vec4 sizes1;     /* R, MU, MU_S, NU */
   vec4 samples;    /* transmittance, scattering, sphere, irradiance */
+  vec4 quad[16];   /* Gauss-Legendre nodes (x) and weights (y) on [-1, 1], sphere / 2 of them */
 };
 """
 
@@ -106,6 +107,12 @@ def uniform_block(atm, sizes, sl: slice) -> np.ndarray:
     b.vec4(sizes.transmittance_w, sizes.transmittance_h, sizes.irradiance_w, sizes.irradiance_h)
     b.vec4(sizes.r, sizes.mu, sizes.mu_s, sizes.nu)
     b.vec4(sizes.transmittance_samples, sizes.scattering_samples, sizes.sphere_samples, sizes.irradiance_samples)
+    h = max(sizes.sphere_samples // 2, 1)
+    if h > 16:
+        raise core.InputError("the GPU build takes at most 32 sphere samples")
+    x, w = np.polynomial.legendre.leggauss(h)
+    for i in range(16):
+        b.vec4((x[i], w[i]) if i < h else (0.0, 0.0))
     return b.array()
 
 
