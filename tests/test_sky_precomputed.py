@@ -188,15 +188,22 @@ def reference_setup():
 @pytest.mark.slow
 @pytest.mark.parametrize("zenith, altitude, tol", CASES)
 def test_precomputed_matches_brute_force_reference(zenith, altitude, tol, reference_setup, cache):
+    """15 wavelengths within 2% (day) / 5% (sunset) relative RMSE of the reference over
+    192 directions above the horizon; the 3-wavelength error is printed beside it. Medium
+    tables, 8 orders (the reference: 20), built on the GPU when there is one (the GPU and
+    numpy tables agree to ~0.2%, test_gpu_tables_match_numpy)."""
+    from participating_media.gpu_shaders import runtime
+
+    builder = "gpu" if runtime.ensure_context().available else "numpy"
     atm15, sun_T = reference_setup
-    dirs = R.reference_directions()
+    dirs = R.reference_directions(n_azimuth=16)
     sun = np.array([math.sin(math.radians(zenith)), 0.0, math.cos(math.radians(zenith))])
     ref = A.spectrum_to_rgb(A.WAVELENGTHS_15, R.reference_radiance(atm15, altitude, dirs, sun, orders=20,
-                                                                   paths=128, sun_T=sun_T))
+                                                                   paths=256, sun_T=sun_T))
     sizes = SP.sizes_for({"tables": "medium"})
     errs = {}
     for n, wl in ((15, A.WAVELENGTHS_15), (3, A.WAVELENGTHS_3)):
-        tables, _ = SP.load_or_build(A.Atmosphere(), wl, sizes, 8, "numpy")
+        tables, _ = SP.load_or_build(A.Atmosphere(), wl, sizes, 8, builder)
         atm = A.Atmosphere().spectral(wl)
         errs[n] = R.compare(A.spectrum_to_rgb(wl, SP.view_radiance(atm, tables, altitude, dirs, sun)), ref)
     print(f"sun zenith {zenith} deg, altitude {altitude / 1000:g} km: rel RMSE 15 wl {errs[15]:.4f}, 3 wl {errs[3]:.4f}")
