@@ -273,6 +273,11 @@ if bpy is not None:
                                        description="haziness (Preetham; valid about 1.7 to 10)"),
             "altitude": FloatProperty(name="Altitude", subtype="DISTANCE", default=0.0, min=0.0, max=100000.0,
                                       description="viewer altitude above the ground (precomputed)"),
+            "tables": EnumProperty(name="Tables", default="medium",
+                                   items=(("reduced", "Reduced", "small tables: seconds, a few % off"),
+                                          ("medium", "Medium", "half Bruneton's sizes: about 2-3% off the reference"),
+                                          ("full", "Full", "Bruneton's sizes: minutes on a software GPU")),
+                                   description="precomputed table sizes (built once, then cached on disk)"),
             "width": IntProperty(name="Width", default=1024, min=16, max=8192,
                                  description="texture width in pixels (height = width / 2)"),
             "replace_world": BoolProperty(name="Replace World", default=False,
@@ -296,6 +301,7 @@ if bpy is not None:
             p["turbidity"] = props.turbidity
         else:
             p["altitude"] = props.altitude
+            p["tables"] = props.tables
         return props.model, p
 
     @_sky_props
@@ -309,7 +315,7 @@ if bpy is not None:
         def invoke(self, context, event):
             settings = getattr(context.scene, "pm_sky", None)
             if settings is not None:
-                for k in ("model", "sun_elevation", "sun_rotation", "turbidity", "altitude", "width",
+                for k in ("model", "sun_elevation", "sun_rotation", "turbidity", "altitude", "tables", "width",
                           "replace_world", "sun_lamp", "device"):
                     setattr(self, k, getattr(settings, k))
             return self.execute(context)
@@ -363,6 +369,7 @@ def draw_panel_section(layout, context) -> None:
             box.label(text="Sun at or below the horizon: outside Preetham's model", icon="ERROR")
     else:
         box.prop(settings, "altitude")
+        box.prop(settings, "tables")
     box.prop(settings, "width")
     row = box.row()
     row.prop(settings, "replace_world")
