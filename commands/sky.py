@@ -194,7 +194,7 @@ def run(args) -> int:
         if not args.blend.lower().endswith(".blend"):
             raise InputError(f"--blend must name a .blend file, got '{args.blend}'")
         bpy.ops.wm.read_homefile(use_empty=False, use_factory_startup=True)
-        result, world, out = generate_sky(args.model, params, device=args.device, out_path=args.out,
+        result, _world, out = generate_sky(args.model, params, device=args.device, out_path=args.out,
                                           replace_world=args.replace_world, sun_lamp=args.sun_lamp)
         bpy.ops.wm.save_as_mainfile(filepath=str(__import__("pathlib").Path(args.blend).resolve()))
     else:

@@ -39,17 +39,25 @@ gpu_shaders/sky_precomputed.py builds the same tables with compute shaders.
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from . import sky_common
-from .atmosphere import (WAVELENGTHS_3, WAVELENGTHS_15, Atmosphere, SpectralAtmosphere, mie_phase,
-                         rayleigh_phase, spectrum_to_rgb)
+from .atmosphere import (
+    WAVELENGTHS_3,
+    WAVELENGTHS_15,
+    Atmosphere,
+    SpectralAtmosphere,
+    mie_phase,
+    rayleigh_phase,
+    spectrum_to_rgb,
+)
 from .errors import InputError
 from .methods import MethodSpec, StabilityCase
 
@@ -74,7 +82,7 @@ class TableSizes:
     irradiance_samples: int = 32     # zenith steps over the sphere (hemisphere: half)
 
     @staticmethod
-    def reduced() -> "TableSizes":
+    def reduced() -> TableSizes:
         """Small tables for tests (minutes -> seconds)."""
         return TableSizes(64, 16, 8, 32, 8, 4, 32, 8, 100, 20, 6, 8)
 
@@ -152,7 +160,7 @@ def _H(atm):
 def sample2d(tex: np.ndarray, u, v) -> np.ndarray:
     """Bilinear lookup with clamp-to-edge, as a GL sampler: tex (H, W, n), u across W,
     v across H, both in [0, 1] with texel centres at (i + 0.5) / size."""
-    h, w, n = tex.shape
+    h, w, _ = tex.shape
     x = np.asarray(u, float) * w - 0.5
     y = np.asarray(v, float) * h - 0.5
     x0 = np.floor(x)
@@ -224,7 +232,7 @@ def integrate_along(nodes: list, integrand) -> np.ndarray:
     f = integrand(d) evaluated once per node."""
     total = 0.0
     f_prev = integrand(nodes[0])
-    for a, b in zip(nodes[:-1], nodes[1:]):
+    for a, b in itertools.pairwise(nodes):
         f = integrand(b)
         dt = b - a
         total = total + exp_segment(f_prev, f, dt[..., None] if np.ndim(f) > np.ndim(dt) else dt)
@@ -483,7 +491,7 @@ def compute_indirect_irradiance(atm, single_r, single_m, multiple, r, mu_s, orde
         ct, st = math.cos(theta), math.sin(theta)
         for i in range(2 * n):
             phi = (i + 0.5) * dphi
-            wx, wy, wz = math.cos(phi) * st, math.sin(phi) * st, ct
+            wx, wz = math.cos(phi) * st, ct
             nu = wx * sx + wz * mu_s
             L = _scattering_of_order(atm, single_r, single_m, multiple, r, np.full_like(r, wz), mu_s, nu,
                                      np.zeros(r.shape, bool), order, sizes)
@@ -620,16 +628,16 @@ def precompute(atm: SpectralAtmosphere, sizes: TableSizes, orders: int = 4, prog
     tick()
     delta_multiple = None
     for order in range(2, orders + 1):
-        J = _chunked(lambda *a: compute_scattering_density(atm, T, single_r, single_m, delta_multiple, delta_irr,
-                                                           *a, order, sizes),
+        J = _chunked(lambda *a, m=delta_multiple, e=delta_irr, o=order:
+                     compute_scattering_density(atm, T, single_r, single_m, m, e, *a, o, sizes),
                      [r, mu, mu_s, nu], 1, 2048)[0]
         tick()
-        delta_irr = _chunked(lambda *a: compute_indirect_irradiance(atm, single_r, single_m, delta_multiple, *a,
-                                                                    order - 1, sizes),
+        delta_irr = _chunked(lambda *a, m=delta_multiple, o=order:
+                             compute_indirect_irradiance(atm, single_r, single_m, m, *a, o - 1, sizes),
                              [r_e, mu_s_e], 1, 4096)[0]
         irradiance += delta_irr
         tick()
-        delta_multiple = _chunked(lambda *a: compute_multiple_scattering(atm, T, J, *a, sizes),
+        delta_multiple = _chunked(lambda *a, j=J: compute_multiple_scattering(atm, T, j, *a, sizes),
                                   [r, mu, mu_s, nu, ground], 1, 8192)[0]
         scattering += delta_multiple / rayleigh_phase(nu)[..., None]
         tick()

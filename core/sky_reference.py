@@ -173,7 +173,7 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
     cam = np.array([0.0, 0.0, atm.bottom + altitude])
     # Order 1 and direct ground light: deterministic, one ray per direction.
     x = np.tile(cam, (nd, 1))
-    t, wt, p, r, dens, tau, t_end, ground = march(atm, x, dirs, nodes)
+    _, wt, p, r, dens, tau, t_end, ground = march(atm, x, dirs, nodes)
     out = _sun_light_along(atm, sun_T, sun, dirs, wt, p, r, dens, tau, t_end, ground)
     if orders <= 1 or paths <= 0:
         return out
@@ -188,7 +188,7 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
         thr = np.ones((n, nl))
         cur = march(atm, x, d, nodes)
         for _ in range(2, orders + 1):
-            t, wt, p, r, dens, tau, t_end, ground = cur
+            _, wt, p, r, dens, tau, t_end, ground = cur
             T = np.exp(-tau)
             rR, rM, _ = dens
             sR = rR[..., None] * atm.rayleigh_scattering

@@ -310,7 +310,7 @@ if bpy is not None:
 
         bl_idname = "pm.generate_sky"
         bl_label = "Generate Sky"
-        bl_options = {"REGISTER", "UNDO"}
+        bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 (Blender reads a set)
 
         def invoke(self, context, event):
             settings = getattr(context.scene, "pm_sky", None)

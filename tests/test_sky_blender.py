@@ -11,11 +11,11 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from participating_media.core import sky_common  # noqa: E402
-from participating_media.core import sky_preetham as P  # noqa: E402
-from participating_media.operators import pipeline  # noqa: E402
-from participating_media.operators import sky as S  # noqa: E402
-from participating_media.operators.image_io import read_exr, write_exr  # noqa: E402
+from participating_media.core import sky_common
+from participating_media.core import sky_preetham as P
+from participating_media.operators import pipeline
+from participating_media.operators import sky as S
+from participating_media.operators.image_io import read_exr, write_exr
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 
@@ -166,7 +166,7 @@ def test_cli_blend_is_wired_like_the_operator(tmp_path):
     out, blend = tmp_path / "sky.exr", tmp_path / "sky.blend"
     proc = subprocess.run([sys.executable, str(ROOT / "cli.py"), "sky", "--width", "64", "--sun-elevation", "20",
                            "--out", str(out), "--blend", str(blend), "--json", "--device", "cpu"],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 0, proc.stderr
     line = json.loads(proc.stdout.strip().splitlines()[-1])
     assert line["width"] == 64 and line["height"] == 32
@@ -177,21 +177,21 @@ def test_cli_blend_is_wired_like_the_operator(tmp_path):
         "n = w.node_tree.nodes['PM Sky Texture']\n"
         "print('PMJSON ' + json.dumps({'cs': n.image.colorspace_settings.name, 'packed': n.image.packed_file is not None,"
         " 'proj': n.projection, 'linked': n.outputs['Color'].is_linked}))\n")
-    chk = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    chk = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False)
     got = json.loads(next(ln for ln in chk.stdout.splitlines() if ln.startswith("PMJSON "))[7:])
     assert got == {"cs": "Non-Color", "packed": True, "proj": "EQUIRECTANGULAR", "linked": True}
 
 
 def test_cli_bad_input_exit_code(tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "cli.py"), "sky", "--turbidity", "0", "--width", "16",
-                           "--out", str(tmp_path / "x.exr")], capture_output=True, text=True, timeout=300)
+                           "--out", str(tmp_path / "x.exr")], capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 2 and "error: turbidity" in proc.stderr
 
 
 def test_cli_warns_on_stderr(tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "cli.py"), "sky", "--turbidity", "1.5", "--width", "16",
                            "--device", "cpu", "--out", str(tmp_path / "x.exr")], capture_output=True, text=True,
-                          timeout=300)
+                          timeout=300, check=False)
     assert proc.returncode == 0 and "warning: preetham: turbidity 1.5" in proc.stderr
     assert np.all(np.isfinite(read_exr(tmp_path / "x.exr")))
 

@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-
 from participating_media.core import methods, sky_common
 from participating_media.core import sky_preetham as P
 from participating_media.core.errors import InputError
@@ -89,7 +88,7 @@ def test_guard_rails_warn_and_output_is_finite_non_negative(kw, expect):
     p = params(width=64, **kw)
     warnings = P.check(None, p)
     assert any(expect in w for w in warnings), warnings
-    img, info = P.render(None, p)
+    img, _ = P.render(None, p)
     assert np.all(np.isfinite(img)) and np.all(img >= 0)
     res = pipeline.render(None, "preetham", "cpu", dict(width=64, **kw))
     assert any(expect in w for w in res.warnings)
