@@ -18,7 +18,7 @@ test-slow: setup
 	bash tools/run_tests.sh -m slow $(PYTEST_ARGS)
 
 bench: setup
-	$(PY) cli.py bench --json out/bench/bench.json --chart out/bench/chart.png --report out/bench/report.md
+	$(PY) cli.py bench --repeats 3 --json out/bench/bench.json --chart out/bench/chart.png --report out/bench/report.md
 
 zip: setup
 	$(PY) tools/build_zip.py --out dist
