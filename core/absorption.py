@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .marching import optical_depth, report, row_chunks
+from .marching import optical_depth, report, resolution_warnings, row_chunks
 from .methods import MethodSpec
 
 
@@ -48,7 +48,7 @@ def check(scene, params):
         from .errors import MethodRangeError
 
         raise MethodRangeError("absorption needs at least 1 step")
-    return []
+    return resolution_warnings(scene, int(params["steps"]), exact_when_homogeneous=True)
 
 
 def stability_cases():
@@ -62,12 +62,14 @@ def stability_cases():
     from .scene import Scene
 
     plume = smoke(32, 32)
-    cases = [StabilityCase(f"smoke, steps={n}", plume, {"steps": n}) for n in (1, 2, 4, 8, 32)]
+    cases = [StabilityCase(f"smoke, steps={n}", plume, {"steps": n}, not resolution_warnings(plume, n, exact_when_homogeneous=True))
+             for n in (1, 2, 4, 8, 32)]
     cam = Camera.look_at((0, 0, 10), (0, 0, 0), np.radians(10), 16, 16, up=(0, 1, 0))
     for tau in (1.0, 10.0, 30.0, 100.0):
         slab = Scene(cam, (), (Medium(BoxDensity((-5, -5, 0), (5, 5, 1)), sigma_s=0.5 * tau, sigma_a=0.5 * tau),),
                      name=f"slab_tau{tau:g}")
-        cases.append(StabilityCase(f"slab, optical depth {tau:g}, steps=8", slab, {"steps": 8}))
+        cases.append(StabilityCase(f"slab, optical depth {tau:g}, steps=8", slab, {"steps": 8},
+                                   not resolution_warnings(slab, 8, exact_when_homogeneous=True)))
     cases.append(StabilityCase("smoke, steps=0", plume, {"steps": 0}, inside_range=False))
     return cases
 

@@ -155,3 +155,31 @@ def tight_bounds(scene):
     if not los:
         return scene.bounds()
     return np.min(los, axis=0), np.max(his, axis=0)
+
+
+#: below this many samples per ray, or above this optical depth per step, a midpoint march
+#: is flagged as under-resolved (stability sweep: 16-130% error at 1-4 steps on smoke,
+#: 6% at optical depth 12 per step; under 5% from 8 steps and 2.7 per step)
+MIN_STEPS = 8
+MAX_STEP_OPTICAL_DEPTH = 4.0
+
+
+def resolution_warnings(scene, steps: int, what: str = "steps", min_steps: int = MIN_STEPS,
+                        path_fraction: float = 1.0, exact_when_homogeneous: bool = False) -> list[str]:
+    """Warnings when ``steps`` samples cannot resolve the media: fewer than ``min_steps``,
+    or more than MAX_STEP_OPTICAL_DEPTH of optical depth per step along ``path_fraction``
+    of the media box's diagonal at the densest extinction.
+
+    exact_when_homogeneous: the quantity marched is exact for constant density (optical
+    depth through boxes), so homogeneous media never warn."""
+    if exact_when_homogeneous and all(m.homogeneous for m in scene.media):
+        return []
+    if steps < min_steps:
+        return [f"{what}={steps} is under-resolved (< {min_steps}): expect errors above 5%"]
+    lo, hi = scene.bounds()
+    peak = max(m.density.max_density * float(np.max(m.sigma_t)) for m in scene.media)
+    per_step = peak * path_fraction * float(np.linalg.norm(hi - lo)) / steps
+    if per_step > MAX_STEP_OPTICAL_DEPTH:
+        return [f"{what}={steps} spans up to optical depth {per_step:.3g} per step "
+                f"(> {MAX_STEP_OPTICAL_DEPTH:g}): under-resolved, use more {what}"]
+    return []

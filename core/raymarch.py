@@ -37,7 +37,8 @@ import numpy as np
 
 from . import macrogrid, noise
 from .errors import MethodRangeError
-from .marching import CHUNK_SAMPLES, light_segment, report, row_chunks, sample_distances, surface_hit
+from .marching import (CHUNK_SAMPLES, light_segment, report, resolution_warnings, row_chunks, sample_distances,
+                       surface_hit)
 from .methods import MethodSpec, StabilityCase
 from .phase import henyey_greenstein
 
@@ -174,9 +175,24 @@ def mesh_shadow_warning(scene, method: str) -> list[str]:
 def check(scene, params):
     validate_params(params)
     warnings = mesh_shadow_warning(scene, "raymarch")
+    warnings += resolution_warnings(scene, int(params["steps"]))
+    if scene.lights:
+        warnings += light_resolution_warnings(scene, int(params["light_steps"]))
     if not scene.lights:
         warnings.append("the scene has no lights: only the attenuated background is drawn")
     return warnings
+
+
+def light_resolution_warnings(scene, light_steps: int) -> list[str]:
+    """Light rays start inside the media (about half the box on average), and through a
+    constant box the midpoint transmittance is exact."""
+    return resolution_warnings(scene, light_steps, "light_steps", min_steps=2, path_fraction=0.5,
+                               exact_when_homogeneous=True)
+
+
+def _resolved(scene, params) -> bool:
+    """Whether check() raises no resolution warning: the range raymarch claims."""
+    return not (resolution_warnings(scene, params["steps"]) or light_resolution_warnings(scene, params["light_steps"]))
 
 
 def _stability():
@@ -185,7 +201,8 @@ def _stability():
     from .scene import Scene
 
     base = builtin_scenes.build("smoke", 24, 24)
-    cases = [StabilityCase(f"steps={n}, light_steps={m}", base, {"steps": n, "light_steps": m})
+    cases = [StabilityCase(f"steps={n}, light_steps={m}", base, {"steps": n, "light_steps": m},
+                           _resolved(base, {"steps": n, "light_steps": m}))
              for n, m in ((1, 1), (2, 1), (4, 2), (16, 4))]
     lo, hi = np.array([-1.0, -1.0, 0.0]), np.array([1.0, 1.0, 2.0])
     for tau in (1.0, 10.0, 100.0):
@@ -193,7 +210,8 @@ def _stability():
         med = Medium(BoxDensity(lo, hi), sigma_s=0.9 * tau / 2.0, sigma_a=0.1 * tau / 2.0, g=0.5)
         sc = Scene(base.camera, base.lights, (med,), name=f"box tau {tau}")
         for n in (1, 8, 64):
-            cases.append(StabilityCase(f"optical depth {tau:g}, steps={n}", sc, {"steps": n, "light_steps": max(1, n // 8)}))
+            p = {"steps": n, "light_steps": max(1, n // 8)}
+            cases.append(StabilityCase(f"optical depth {tau:g}, steps={n}", sc, p, _resolved(sc, p)))
     return cases
 
 

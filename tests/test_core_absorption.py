@@ -131,3 +131,23 @@ def test_long_gpu_march_is_split_into_passes(gpu):
     assert g.device == "gpu"
     mask = cpu.image[..., 3] > 1e-4
     assert mask.any() and rel_rmse(g.image, cpu.image, mask) < 1e-3
+
+
+def test_under_resolved_marches_are_flagged_not_silent():
+    from participating_media.core import raymarch
+    from participating_media.core.marching import resolution_warnings
+
+    smoke = builtin_scenes.build("smoke", 8, 8)
+    assert any("under-resolved" in w for w in methods.get("absorption").check(smoke, {"steps": 4}))
+    assert methods.get("absorption").check(smoke, {"steps": 64}) == []
+    # constant density: the midpoint optical depth is exact, so no warning at any count
+    assert resolution_warnings(slab_scene(), 1, exact_when_homogeneous=True) == []
+    w = raymarch.METHOD.check(smoke, {**raymarch.METHOD.defaults, "steps": 16, "light_steps": 1})
+    assert any("light_steps=1" in x for x in w)
+    # every stability point the methods claim is inside their range agrees with check()
+    for spec in (methods.get("absorption"), raymarch.METHOD):
+        for case in spec.stability():
+            if case.params.get("steps", 1) < 1:
+                continue
+            warned = any("under-resolved" in x for x in spec.check(case.scene, spec.params(case.params)))
+            assert warned == (not case.inside_range), case.label
