@@ -9,7 +9,7 @@ setup:
 	@bash tools/setup.sh
 
 demo: setup
-	$(PY) cli.py demo --out out/demo
+	$(PY) cli.py demo --out out/demo --compare
 
 test: setup
 	bash tools/run_tests.sh -m "not slow" $(PYTEST_ARGS)

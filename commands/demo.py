@@ -23,7 +23,7 @@ def add_parser(sub):
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     p.add_argument("--scenes", nargs="+", default=list(builtin_scenes.BUILTIN))
     p.add_argument("--methods", nargs="+", help="methods to run (default: every image method but references)")
-    p.add_argument("--size", type=int, default=192, help="image width in pixels (height follows the scene)")
+    p.add_argument("--size", type=int, default=128, help="image width in pixels (height follows the scene)")
     p.add_argument("--device", choices=["gpu", "cpu", "auto"], default="auto")
     p.add_argument("--compare", action="store_true",
                    help="measure each image against its reference (computed once, then cached)")
