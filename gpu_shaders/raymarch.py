@@ -169,9 +169,4 @@ def dispatch(scene, params, out):
 
 def render(scene, params):
     """(H, W, 4) float32 image, row 0 at the top."""
-    cam = scene.camera
-    out = runtime.output_image(cam.width, cam.height)
-    keep = dispatch(scene, params, out)
-    image = runtime.read_image(out, cam.width, cam.height)
-    del keep
-    return image
+    return runtime.render_with(dispatch, scene, params)
