@@ -40,9 +40,7 @@ class BoxDensity:
     kind = "box"
 
     def __post_init__(self):
-        lo, hi = np.asarray(self.lo, float), np.asarray(self.hi, float)
-        if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo):
-            raise SceneError(f"box bounds must satisfy lo < hi, got {lo} {hi}")
+        lo, hi = _box_bounds(self.lo, self.hi, "box")
         _check_scalar_density(self.density)
         object.__setattr__(self, "lo", lo)
         object.__setattr__(self, "hi", hi)
@@ -55,9 +53,7 @@ class BoxDensity:
         return float(self.density)
 
     def sample(self, x: np.ndarray) -> np.ndarray:
-        x = np.asarray(x, float)
-        inside = np.all((x >= self.lo) & (x <= self.hi), axis=-1)
-        return np.where(inside, self.density, 0.0)
+        return np.where(_inside_box(np.asarray(x, float), self.lo, self.hi), self.density, 0.0)
 
 
 @dataclass(frozen=True)
@@ -114,9 +110,7 @@ class NoiseDensity:
     kind = "noise"
 
     def __post_init__(self):
-        lo, hi = np.asarray(self.lo, float), np.asarray(self.hi, float)
-        if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo):
-            raise SceneError(f"noise box bounds must satisfy lo < hi, got {lo} {hi}")
+        lo, hi = _box_bounds(self.lo, self.hi, "noise box")
         _check_scalar_density(self.density)
         if not self.cell > 0 or not (1 <= int(self.octaves) <= 6) or not (0.0 <= self.cutoff < 1.0):
             raise SceneError("noise density needs cell > 0, 1 <= octaves <= 6 and 0 <= cutoff < 1")
@@ -138,7 +132,7 @@ class NoiseDensity:
         from .noise import value_noise
 
         x = np.asarray(x, float)
-        inside = np.all((x >= self.lo) & (x <= self.hi), axis=-1)
+        inside = _inside_box(x, self.lo, self.hi)
         n = value_noise((x - self.lo) / self.cell, self.seed, self.octaves)
         shaped = np.clip((n - self.cutoff) / (1.0 - self.cutoff), 0.0, 1.0)
         return np.where(inside, self.density * shaped, 0.0)
@@ -275,6 +269,17 @@ def trilinear(data: np.ndarray, p: np.ndarray) -> np.ndarray:
             row = zi * sz + yi * sy
             out += wz * wy * ((1 - fx) * flat[row + a[:, 0]] + fx * flat[row + b[:, 0]])
     return out.reshape(shape)
+
+
+def _box_bounds(lo, hi, what: str):
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo):
+        raise SceneError(f"{what} bounds must satisfy lo < hi, got {lo} {hi}")
+    return lo, hi
+
+
+def _inside_box(x: np.ndarray, lo, hi) -> np.ndarray:
+    return np.all((x >= lo) & (x <= hi), axis=-1)
 
 
 def _check_scalar_density(v):
