@@ -2,6 +2,8 @@
 # Run the test suite; pytest's exit code 5 (no tests collected) is reported, not hidden.
 set -uo pipefail
 cd "$(dirname "$0")/.."
+# A fresh cache per run: tests must not depend on references or tables a previous run left.
+export PM_CACHE="${PM_TEST_CACHE:-$(mktemp -d -t pm-test-cache.XXXXXX)}"
 .venv/bin/python -m pytest "$@"
 rc=$?
 if [ "$rc" -eq 5 ]; then
