@@ -3,7 +3,13 @@
 set -uo pipefail
 cd "$(dirname "$0")/.."
 # A fresh cache per run: tests must not depend on references or tables a previous run left.
-export PM_CACHE="${PM_TEST_CACHE:-$(mktemp -d -t pm-test-cache.XXXXXX)}"
+if [ -n "${PM_TEST_CACHE:-}" ]; then
+  export PM_CACHE="$PM_TEST_CACHE"
+else
+  PM_CACHE="$(mktemp -d -t pm-test-cache.XXXXXX)"
+  export PM_CACHE
+  trap 'rm -rf "$PM_CACHE"' EXIT
+fi
 .venv/bin/python -m pytest "$@"
 rc=$?
 if [ "$rc" -eq 5 ]; then
