@@ -5,7 +5,6 @@ import math
 
 import numpy as np
 import pytest
-
 from participating_media.core import atmosphere as A
 from participating_media.core import methods, sky_common
 from participating_media.core import sky_precomputed as SP
@@ -189,7 +188,8 @@ def reference_setup():
 @pytest.mark.parametrize("zenith, altitude, tol", CASES)
 def test_precomputed_matches_brute_force_reference(zenith, altitude, tol, reference_setup, cache):
     """15 wavelengths within 2% (day) / 5% (sunset) relative RMSE of the reference over
-    192 directions above the horizon; the 3-wavelength error is printed beside it. Medium
+    192 directions above the horizon (about 10 minutes a case here); the 3-wavelength
+    error is printed beside it. Medium
     tables, 8 orders (the reference: 20), built on the GPU when there is one (the GPU and
     numpy tables agree to ~0.2%, test_gpu_tables_match_numpy)."""
     from participating_media.gpu_shaders import runtime
@@ -198,8 +198,10 @@ def test_precomputed_matches_brute_force_reference(zenith, altitude, tol, refere
     atm15, sun_T = reference_setup
     dirs = R.reference_directions(n_azimuth=16)
     sun = np.array([math.sin(math.radians(zenith)), 0.0, math.cos(math.radians(zenith))])
+    # 768 paths a direction: the reference's own noise is then ~1.1% relative RMSE (at 256
+    # paths it was 1.9%, measured from two independent runs), well under the tolerance.
     ref = A.spectrum_to_rgb(A.WAVELENGTHS_15, R.reference_radiance(atm15, altitude, dirs, sun, orders=20,
-                                                                   paths=256, sun_T=sun_T))
+                                                                   paths=768, sun_T=sun_T))
     sizes = SP.sizes_for({"tables": "medium"})
     errs = {}
     for n, wl in ((15, A.WAVELENGTHS_15), (3, A.WAVELENGTHS_3)):
