@@ -58,11 +58,11 @@ class DensityProfile:
         return np.clip(np.where(h < self.lower.width, layer(self.lower), layer(self.upper)), 0.0, 1.0)
 
     @staticmethod
-    def exponential(scale_height: float) -> "DensityProfile":
+    def exponential(scale_height: float) -> DensityProfile:
         return DensityProfile(upper=DensityLayer(exp_term=1.0, exp_scale=-1.0 / scale_height))
 
     @staticmethod
-    def tent(bottom: float, peak: float, top: float) -> "DensityProfile":
+    def tent(bottom: float, peak: float, top: float) -> DensityProfile:
         """0 below ``bottom``, rising linearly to 1 at ``peak``, back to 0 at ``top``."""
         up = 1.0 / (peak - bottom)
         down = 1.0 / (top - peak)
@@ -98,7 +98,7 @@ class Atmosphere:
     sun_angular_radius: float = 0.004675
     max_sun_zenith_angle: float = math.radians(102.0)
 
-    def validate(self) -> "Atmosphere":
+    def validate(self) -> Atmosphere:
         if not (0 < self.bottom_radius < self.top_radius):
             raise InputError("atmosphere: need 0 < bottom_radius < top_radius")
         for k in ("rayleigh_coefficient", "mie_angstrom_beta", "ozone_dobson", "ground_albedo"):
@@ -128,7 +128,7 @@ class Atmosphere:
     def ozone_density(self) -> DensityProfile:
         return DensityProfile.tent(self.ozone_bottom, self.ozone_peak, self.ozone_top)
 
-    def spectral(self, wavelengths_nm) -> "SpectralAtmosphere":
+    def spectral(self, wavelengths_nm) -> SpectralAtmosphere:
         """The coefficients at these wavelengths (each an array of shape (n,))."""
         wl = np.asarray(wavelengths_nm, float)
         um = wl / 1000.0
@@ -144,7 +144,7 @@ class Atmosphere:
     def key(self) -> str:
         return hashlib.sha1(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:16]
 
-    def with_(self, **kw) -> "Atmosphere":
+    def with_(self, **kw) -> Atmosphere:
         return replace(self, **kw)
 
 

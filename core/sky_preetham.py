@@ -123,7 +123,8 @@ def daylight_XYZ_basis() -> np.ndarray:
     matching functions at 1 nm (colour-science's data, 300-830 nm)."""
     sky_common.colour_science()
     from colour.colorimetry.datasets.illuminants.sds_d_illuminant_series import (
-        SDS_BASIS_FUNCTIONS_CIE_ILLUMINANT_D_SERIES as basis)
+        SDS_BASIS_FUNCTIONS_CIE_ILLUMINANT_D_SERIES as basis,
+    )
 
     wl = np.arange(360.0, 831.0)
     cmf = sky_common.cie_1931_cmfs(wl)

@@ -143,7 +143,7 @@ def _run(kernel, ubo, size, samplers=None, images=None, order=None):
     gpu.compute.dispatch(sh, *groups)
 
 
-def precompute(atm, sizes, orders: int = 4) -> "core.Tables":
+def precompute(atm, sizes, orders: int = 4) -> core.Tables:
     """Build the tables on the GPU; same layout and meaning as core.precompute."""
     runtime.ensure_context()
     t0 = time.perf_counter()

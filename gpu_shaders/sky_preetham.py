@@ -11,7 +11,8 @@ import math
 
 import gpu
 
-from ..core import sky_common, sky_preetham as core
+from ..core import sky_common
+from ..core import sky_preetham as core
 from . import runtime
 
 _TYPES = """
