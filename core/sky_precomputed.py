@@ -962,8 +962,10 @@ def _stability() -> list[StabilityCase]:
     return cases
 
 
+# Medium tables by default: full-size 15-wavelength tables take about 23 minutes to build on
+# a software GPU (medium: about a minute) for a sky within ~2% of the brute-force reference.
 METHOD_DEFAULTS = {"sun_elevation": math.radians(15.0), "sun_rotation": 0.0, "altitude": 0.0, "width": 512,
-                   "height": 0, "wavelengths": 15, "orders": 4, "tables": "full", "air_density": 1.0,
+                   "height": 0, "wavelengths": 15, "orders": 4, "tables": "medium", "air_density": 1.0,
                    "aerosol_density": 1.0, "ozone_density": 1.0, "ground_albedo": 0.1, "sun_disc": False,
                    "exposure": 1.0, "builder": "numpy", "cache": True}
 
