@@ -25,6 +25,8 @@ def add_parser(sub):
     p.add_argument("--methods", nargs="+", help="methods to run (default: every image method but references)")
     p.add_argument("--size", type=int, default=128, help="image width in pixels (height follows the scene)")
     p.add_argument("--device", choices=["gpu", "cpu", "auto"], default="auto")
+    p.add_argument("--skies", nargs="*", default=["preetham", "precomputed"],
+                   help="sky methods to add (default both; none to skip)")
     p.add_argument("--compare", action="store_true",
                    help="measure each image against its reference (computed once, then cached)")
     p.set_defaults(func=run)
@@ -96,6 +98,16 @@ def run(args) -> int:
             print(f"{scene_name:10s} {method:18s} {result.device:3s} {result.seconds:8.3f} s  {error}"
                   + (f"  ({'; '.join(result.warnings)})" if result.warnings else ""))
             sys.stdout.flush()
+    for sky in args.skies:
+        result = pipeline.render(None, sky, args.device, {"width": 2 * args.size})
+        stem = f"sky_{sky}"
+        write_exr(out / f"{stem}.exr", result.image)
+        preview_png(result.image, out / f"{stem}.png")
+        rows.append({"scene": "sky (elevation 15 deg)", **result.summary(), "exr": f"{stem}.exr",
+                     "png": f"{stem}.png", "error": "-"})
+        print(f"{'sky':10s} {sky:18s} {result.device:3s} {result.seconds:8.3f} s"
+              + (f"  ({'; '.join(result.warnings)})" if result.warnings else ""))
+        sys.stdout.flush()
     (out / "demo.json").write_text(json.dumps(rows, indent=1, default=float))
     lines = ["# Participating Media demo gallery", "",
              "Scene-linear EXRs beside this file; the PNGs are display previews (exposure-normalised, sRGB).", "",
