@@ -14,7 +14,9 @@ A point is *trustworthy* when its raw output is clean and its error is at most
 --max-error (default 5%); a method "stops being trustworthy" at the first case of its sweep
 that is not. A case the method refuses (MethodRangeError, no fallback) is recorded as
 refused, which is honest behaviour; a guarded output with any bad value is a bug and makes
-the command exit 1. Sky methods (scene None) are skipped with a note for now.
+the command exit 1. Sky methods (scene None) are swept the same way; they have no cheap
+reference here, so only their output counts and whether the point is inside the model's
+range are recorded (their reference comparisons are in tests/test_sky_*.py).
 """
 
 from __future__ import annotations
@@ -119,9 +121,6 @@ def run_stability(names=None, device: str = "auto", max_error: float = 0.05, wit
         spec = methods.get(n)
         if spec.stability is None:
             notes.append(f"{n} declares no stability cases")
-            continue
-        if spec.kind != "image":
-            notes.append(f"{n}: kind '{spec.kind}' is not swept by this command yet (skipped)")
             continue
         cases = spec.stability()
         for j, case in enumerate(cases):
