@@ -248,6 +248,12 @@ vec4 scattering_of_order(float r, float mu, float mu_s, float nu, bool ground, i
 
 /* =========================================================================== kernels */
 
+/* Whether a 3D invocation lies outside the scattering texture (nu x mu_s, mu, r). */
+bool outside_scattering(ivec3 gid)
+{
+  return gid.x >= int(atm.sizes1.w * atm.sizes1.z) || gid.y >= int(atm.sizes1.y) || gid.z >= int(atm.sizes1.x);
+}
+
 #ifdef KERNEL_TRANSMITTANCE
 void main()
 {
@@ -300,7 +306,7 @@ void main()
 void main()
 {
   ivec3 gid = ivec3(gl_GlobalInvocationID.xyz);
-  if (gid.x >= int(atm.sizes1.w * atm.sizes1.z) || gid.y >= int(atm.sizes1.y) || gid.z >= int(atm.sizes1.x)) {
+  if (outside_scattering(gid)) {
     return;
   }
   bool ground;
@@ -335,7 +341,7 @@ void main()
 void main()
 {
   ivec3 gid = ivec3(gl_GlobalInvocationID.xyz);
-  if (gid.x >= int(atm.sizes1.w * atm.sizes1.z) || gid.y >= int(atm.sizes1.y) || gid.z >= int(atm.sizes1.x)) {
+  if (outside_scattering(gid)) {
     return;
   }
   bool ground_unused;
@@ -415,7 +421,7 @@ void main()
 void main()
 {
   ivec3 gid = ivec3(gl_GlobalInvocationID.xyz);
-  if (gid.x >= int(atm.sizes1.w * atm.sizes1.z) || gid.y >= int(atm.sizes1.y) || gid.z >= int(atm.sizes1.x)) {
+  if (outside_scattering(gid)) {
     return;
   }
   bool ground;
