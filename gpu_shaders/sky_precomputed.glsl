@@ -254,6 +254,18 @@ bool outside_scattering(ivec3 gid)
   return gid.x >= int(atm.sizes1.w * atm.sizes1.z) || gid.y >= int(atm.sizes1.y) || gid.z >= int(atm.sizes1.x);
 }
 
+/* The view ray a scattering texel stands for, and its length to the ground or the top. */
+void scattering_ray(ivec3 gid, out float r, out float mu, out float mu_s, out float nu, out bool ground,
+                    out float dmax)
+{
+  vec4 p = scattering_texel_params(gid, ground);
+  r = p.x;
+  mu = p.y;
+  mu_s = p.z;
+  nu = p.w;
+  dmax = distance_to_nearest(r, mu, ground);
+}
+
 #ifdef KERNEL_TRANSMITTANCE
 void main()
 {
@@ -310,9 +322,8 @@ void main()
     return;
   }
   bool ground;
-  vec4 p = scattering_texel_params(gid, ground);
-  float r = p.x, mu = p.y, mu_s = p.z, nu = p.w;
-  float dmax = distance_to_nearest(r, mu, ground);
+  float r, mu, mu_s, nu, dmax;
+  scattering_ray(gid, r, mu, mu_s, nu, ground, dmax);
   int ns = int(atm.samples.y);
   int n = ray_node_count(ns);
   vec4 sr = vec4(0.0), sm = vec4(0.0), fr_prev = vec4(0.0), fm_prev = vec4(0.0);
@@ -425,9 +436,8 @@ void main()
     return;
   }
   bool ground;
-  vec4 p = scattering_texel_params(gid, ground);
-  float r = p.x, mu = p.y, mu_s = p.z, nu = p.w;
-  float dmax = distance_to_nearest(r, mu, ground);
+  float r, mu, mu_s, nu, dmax;
+  scattering_ray(gid, r, mu, mu_s, nu, ground, dmax);
   int ns = int(atm.samples.y);
   int n = ray_node_count(ns);
   vec4 acc = vec4(0.0), f_prev = vec4(0.0);
