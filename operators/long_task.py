@@ -18,7 +18,7 @@ from ..core.marching import Cancelled
 from . import pipeline
 from .image_io import to_blender_image
 from .render import image_method_items
-from .scene_from_blender import scene_from_blender
+from .scene_from_blender import scene_from_context
 
 
 class Job:
@@ -69,8 +69,7 @@ class PM_OT_render_long(bpy.types.Operator):
     _timer = None
 
     def _work(self, context):
-        scene, warnings = scene_from_blender(context.scene, context.evaluated_depsgraph_get(),
-                                             self.width, self.height)
+        scene, warnings = scene_from_context(context, self.width, self.height, only_selected=False)
         method = self.method
 
         def work(progress):

@@ -13,7 +13,7 @@ from ..core import methods
 from ..core.errors import InputError
 from . import pipeline
 from .image_io import to_blender_image, write_exr
-from .scene_from_blender import scene_from_blender
+from .scene_from_blender import scene_from_context
 
 _ENUM_CACHE: list = []  # Blender needs the enum item strings to stay referenced
 
@@ -42,11 +42,7 @@ def render_context(context, method: str, device: str = "auto", steps: int = 128,
     CPU, then cached); the metrics land in result.info."""
     pipeline.load_blender_methods()
     spec = methods.get(method)
-    selected = list(context.selected_objects) if only_selected else None
-    if selected is not None and not any(o.type in ("VOLUME", "MESH") for o in selected):
-        selected = None  # nothing volumetric selected: use every volume of the scene
-    scene, warnings = scene_from_blender(context.scene, context.evaluated_depsgraph_get(), width, height,
-                                         budget_bytes, only_objects=selected)
+    scene, warnings = scene_from_context(context, width, height, only_selected, budget_bytes)
     result = pipeline.render(scene, method, device, method_params(spec, steps, light_steps))
     result.warnings[:0] = warnings
     if compare:

@@ -188,6 +188,15 @@ def scene_from_blender(bl_scene, depsgraph, width: int | None = None, height: in
     return scene, warnings
 
 
+def scene_from_context(context, width: int | None = None, height: int | None = None, only_selected: bool = True,
+                       budget_bytes: int = DEFAULT_BUDGET_BYTES) -> tuple[Scene, list[str]]:
+    """The context's scene; with only_selected, its volumes are limited to the selected
+    ones when the selection holds any volume or mesh (else every volume is used)."""
+    selected = [o for o in context.selected_objects if o.type in ("VOLUME", "MESH")] if only_selected else []
+    return scene_from_blender(context.scene, context.evaluated_depsgraph_get(), width, height, budget_bytes,
+                              only_objects=selected or None)
+
+
 def mesh_from_blender(obj, depsgraph) -> Mesh:
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()

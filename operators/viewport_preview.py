@@ -123,16 +123,11 @@ def draw_offscreen(scene, view_matrix, window_matrix, width: int, height: int, m
 
 
 def _scene_from_context(context):
-    """The model of the context's scene, volumes limited to the selection when it holds any.
-    Uses the lead's ``scene_from_context`` when it exists, else ``scene_from_blender``."""
-    from . import scene_from_blender as sfb
+    """The model of the context's scene at a small size (the view matrices set the real one),
+    volumes limited to the selection when it holds any."""
+    from .scene_from_blender import scene_from_context
 
-    if hasattr(sfb, "scene_from_context"):
-        out = sfb.scene_from_context(context)
-        return out if isinstance(out, tuple) else (out, [])
-    selected = [o for o in context.selected_objects if o.type in ("VOLUME", "MESH")]
-    return sfb.scene_from_blender(context.scene, context.evaluated_depsgraph_get(), 64, 64,
-                                  only_objects=selected or None)
+    return scene_from_context(context, 64, 64)
 
 
 def _settings(context):
