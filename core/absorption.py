@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import MethodRangeError
 from .marching import optical_depth, report, resolution_warnings, row_chunks
 from .methods import MethodSpec
 
@@ -45,8 +46,6 @@ def render(scene, params, progress=None):
 
 def check(scene, params):
     if int(params["steps"]) < 1:
-        from .errors import MethodRangeError
-
         raise MethodRangeError("absorption needs at least 1 step")
     return resolution_warnings(scene, int(params["steps"]), exact_when_homogeneous=True)
 
