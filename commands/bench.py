@@ -7,8 +7,10 @@ the method's quality sweep (MethodSpec.sweep, cheapest first; the defaults when 
 is rendered through operators/pipeline.render, timed (core/evaluation/timing.py: median wall time per
 frame after one warm-up run; references run once, they have no one-time costs) and
 measured against the method's reference (operators/compare.py; references are cached on
-disk, core/evaluation/benchmark.py). When the ``cycles`` method is registered, Cycles at increasing
-samples per pixel is the peer curve, measured against the path tracer ``reference``.
+disk, core/evaluation/benchmark.py) and, every method, against the full solution (the path
+tracer ``reference``, all orders). When the ``cycles`` method is registered, Cycles at increasing
+samples per pixel gives two peer curves: all bounces against ``reference``, one volume bounce
+against ``single_reference``.
 
 --quick: scenes fog_point and smoke, 24 px wide, at most three sweep points per method,
 quick-quality references (path tracer: 256 spp or 5% noise), Cycles at 4 and 16 spp.
@@ -33,7 +35,8 @@ from ..core.model import builtin_scenes
 
 QUICK_SCENES = ("fog_point", "smoke")
 PEER = "cycles"
-PEER_REFERENCE = "reference"
+PEER_REFERENCE = benchmark.FULL_SOLUTION
+SINGLE_REFERENCE = "single_reference"
 #: the equal-error study (issue 4): single-scattering scenes, Cycles spp to match, referee spp
 EQUAL_ERROR_SCENES = ("fog_point", "smoke")
 EQUAL_ERROR_SPP = (16, 64, 256)
@@ -105,7 +108,7 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
     k = 3 if quick and sweep_points is None else sweep_points
     spps = cycles_spp or ((4, 16) if quick else (1, 4, 16, 64, 256))
     total = max(1, len(scenes) * (sum(len(pick(s.sweep or ({},), k)) for s in chosen)
-                                  + (len(spps) if PEER in registry else 0)))
+                                  + (2 * len(spps) if PEER in registry else 0)))
     done = 0
     for scene_name in scenes:
         scene = builtin_scenes.build(scene_name, width)
@@ -113,10 +116,15 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
         # Ground truth with every scattering order: what a single-scattering method's image
         # is also measured against, so the report shows when one bounce is not enough.
         try:
-            full_ref = compare.reference_image(scene, PEER_REFERENCE, quality)[0]
+            full_ref, _, full_floor, _ = compare.reference_image(scene, PEER_REFERENCE, quality)
         except InputError as exc:
-            full_ref = None
+            full_ref, full_floor = None, 0.0
             notes.append(f"{scene_name}: no {PEER_REFERENCE} ({exc}); no multiple-scattering column")
+
+        def vs_full(image, ref=full_ref, floor=full_floor):
+            """The error against the full solution (the chart's main row), scored like the rest."""
+            return M.compare(image, ref, floor=floor, with_flip=False)["rel_rmse_scored"]
+
         for spec in chosen:
             ref_name = compare.reference_for(spec.name)
             if ref_name is None:
@@ -155,33 +163,40 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
                     warnings=list(result.warnings),
                     extra={**{k: v for k, v in timing.items() if k.endswith("_seconds") and k not in
                               ("seconds", "first_seconds", "one_time_seconds")},
-                           **({"rel_rmse_vs_reference": M.rel_rmse(result.image, full_ref, M.medium_mask(full_ref))}
-                              if full_ref is not None and spec.role == "single" else {})})
+                           **({"rel_rmse_vs_reference": vs_full(result.image)}
+                              if full_ref is not None and ref_name != PEER_REFERENCE else {})})
                 records.append(rec.to_json())
                 _log(f"[bench] {scene_name} {spec.name} {params}: {timing['seconds']:.3f} s, rel RMSE {m['rel_rmse']:.3g} ({result.device})")
-        # the peer curve
-        if PEER not in registry:
+        # the peer curves: Cycles with all bounces against the full solution, and with one
+        # volume bounce against single_reference (the single-scattering methods' referee)
+        if PEER not in registry or full_ref is None:
             continue
-        if full_ref is None:
-            continue
-        ref, _, floor, _ = compare.reference_image(scene, PEER_REFERENCE, quality)
-        for spp in spps:
-            done += 1
-            report(progress, done / total)
-            try:
-                result, timing = time_frames(lambda s=spp, sc=scene: pipeline.render(sc, PEER, "auto", {"spp": s}),
-                                             warmup=0, repeats=1)
-            except InputError as exc:
-                notes.append(f"{scene_name}: {PEER} at {spp} spp refused ({exc})")
-                continue
-            m = M.compare(result.image, ref, floor=floor, with_flip=with_flip)
-            records.append(benchmark.Record(
-                scene=scene_name, method=PEER, device=result.device, params={"spp": spp},
-                seconds=timing["seconds"], rel_rmse=m["rel_rmse"], p95=m["p95"], flip=m["flip"],
-                reference=PEER_REFERENCE, bias=m["bias"], noise_floor=floor, rel_rmse_scored=m["rel_rmse_scored"],
-                first_seconds=timing["first_seconds"], one_time_seconds=None, width=w, height=h, peer=True,
-                warnings=list(result.warnings)).to_json())
-            _log(f"[bench] {scene_name} {PEER} spp={spp}: {timing['seconds']:.2f} s, rel RMSE {m['rel_rmse']:.3g}")
+        peer_refs = {False: (PEER_REFERENCE, full_ref, full_floor)}
+        try:
+            single_ref, _, single_floor, _ = compare.reference_image(scene, SINGLE_REFERENCE, quality)
+            peer_refs[True] = (SINGLE_REFERENCE, single_ref, single_floor)
+        except InputError as exc:
+            notes.append(f"{scene_name}: no {SINGLE_REFERENCE} ({exc}); no one-bounce Cycles curve")
+        for single, (ref_name, ref, floor) in peer_refs.items():
+            for spp in spps:
+                done += 1
+                report(progress, done / total)
+                params = {"spp": spp, **({"single": True} if single else {})}
+                try:
+                    result, timing = time_frames(lambda p=params, sc=scene: pipeline.render(sc, PEER, "auto", p),
+                                                 warmup=0, repeats=1)
+                except InputError as exc:
+                    notes.append(f"{scene_name}: {PEER} {params} refused ({exc})")
+                    continue
+                m = M.compare(result.image, ref, floor=floor, with_flip=with_flip)
+                records.append(benchmark.Record(
+                    scene=scene_name, method=PEER, device=result.device, params=params,
+                    seconds=timing["seconds"], rel_rmse=m["rel_rmse"], p95=m["p95"], flip=m["flip"],
+                    reference=ref_name, bias=m["bias"], noise_floor=floor, rel_rmse_scored=m["rel_rmse_scored"],
+                    first_seconds=timing["first_seconds"], one_time_seconds=None, width=w, height=h, peer=True,
+                    warnings=list(result.warnings),
+                    extra={"rel_rmse_vs_reference": vs_full(result.image)} if single else {}).to_json())
+                _log(f"[bench] {scene_name} {PEER} {params}: {timing['seconds']:.2f} s, rel RMSE {m['rel_rmse']:.3g} vs {ref_name}")
     if PEER not in registry:
         note = f"the '{PEER}' method is not registered: no Cycles peer curve"
         print(f"note: {note}", file=sys.stderr)

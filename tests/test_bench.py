@@ -45,10 +45,17 @@ def test_quick_bench_writes_json_chart_and_report(cache, tmp_path):
     assert len(refs) == 2 and refs[0]["rel_rmse"] > refs[1]["rel_rmse"]  # 4 spp noisier than 64 spp
     assert any(r["method"] == "single_reference" for r in recs)
     if "cycles" in methods.all_methods():
-        assert any(r["peer"] and r["method"] == "cycles" for r in recs)
+        peers = [r for r in recs if r["peer"] and r["method"] == "cycles"]
+        # all bounces against the full solution, one bounce against single_reference
+        assert {(bool(r["params"].get("single")), r["reference"]) for r in peers} == {
+            (False, "reference"), (True, "single_reference")}
     else:
         assert any("cycles" in n for n in data["notes"])
     assert chart.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # every row has its error against the full solution (the chart's main row)
+    full = benchmark.curves(recs, "full")["smoke"]
+    assert any(label.startswith("absorption") for label in full)
+    assert any(label.startswith("single_reference") for label in full)
     text = rep.read_text()
     assert "## smoke" in text and "| absorption |" in text
     # the references are now cached in the one cache folder
@@ -79,3 +86,24 @@ def test_render_compare_adds_the_error_to_the_json_line(cache, tmp_path, capsys)
     cmp = line["compare"]
     assert cmp["reference"] == "absorption_reference" and cmp["rel_rmse"] > 0.01
     assert "rel RMSE" in captured.err
+
+
+def test_chart_rows_measure_against_the_full_solution_and_the_own_reference():
+    """A single-scattering row is on the top row with its error against all orders and on
+    the bottom row with its error against single_reference; a Cycles one-bounce row is
+    labelled apart from the all-bounce one."""
+    rows = [
+        {"scene": "s", "method": "raymarch", "device": "gpu", "params": {"steps": 8}, "seconds": 0.1,
+         "rel_rmse_scored": 0.01, "reference": "single_reference", "extra": {"rel_rmse_vs_reference": 0.4}},
+        {"scene": "s", "method": "cycles", "device": "cpu", "params": {"spp": 4}, "seconds": 2.0, "peer": True,
+         "rel_rmse_scored": 0.2, "reference": "reference", "extra": {}},
+        {"scene": "s", "method": "cycles", "device": "cpu", "params": {"spp": 4, "single": True}, "seconds": 1.0,
+         "peer": True, "rel_rmse_scored": 0.15, "reference": "single_reference",
+         "extra": {"rel_rmse_vs_reference": 0.45}},
+    ]
+    full, own = benchmark.curves(rows, "full")["s"], benchmark.curves(rows, "own")["s"]
+    assert full["raymarch (gpu)"] == [(0.1, 0.4)]
+    assert own["raymarch (gpu) vs single_reference"] == [(0.1, 0.01)]
+    assert full["peer: cycles (cpu)"] == [(2.0, 0.2)]
+    assert full["peer: cycles, 1 bounce (cpu)"] == [(1.0, 0.45)]
+    assert own["peer: cycles, 1 bounce (cpu) vs single_reference"] == [(1.0, 0.15)]

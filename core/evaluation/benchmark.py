@@ -119,17 +119,42 @@ class Record:
         return d
 
 
-def curves(records: list[dict]) -> dict:
-    """{scene: {curve label: [(seconds, error), ...] in sweep order}}; the error is
-    rel_rmse_scored (never below the reference's noise floor). Labels are
-    'method (device) vs reference'; peer curves (Cycles) are marked with 'peer: '."""
+#: the full solution (all orders of scattering): the main row of the chart measures every
+#: method against it, so a single-scattering method's missing orders show as a floor
+FULL_SOLUTION = "reference"
+
+
+def error_against(r: dict, against: str) -> float | None:
+    """A record's error on one row of the chart: ``"full"`` against the full solution
+    (its own scored error when its reference is the full solution, else
+    extra["rel_rmse_vs_reference"]); ``"own"`` against the method's own reference
+    (single_reference for single scattering, the emission-absorption reference, ...)."""
+    own = r.get("rel_rmse_scored", r.get("rel_rmse"))
+    if against == "own":
+        return own
+    if r.get("reference") == FULL_SOLUTION:
+        return own
+    return r.get("extra", {}).get("rel_rmse_vs_reference")
+
+
+def curve_label(r: dict, against: str) -> str:
+    """'method (device)', ', 1 bounce' for Cycles limited to single scattering, 'vs its
+    reference' on the own-reference row; peers (Cycles) start with 'peer: '."""
+    bounce = ", 1 bounce" if r.get("params", {}).get("single") else ""
+    vs = f" vs {r['reference']}" if against == "own" else ""
+    return f"{'peer: ' if r.get('peer') else ''}{r['method']}{bounce} ({r['device']}){vs}"
+
+
+def curves(records: list[dict], against: str = "full") -> dict:
+    """{scene: {curve label: [(seconds, error), ...] in sweep order}} for one chart row
+    (error_against). The full solution itself is not a curve on the full row when it
+    is only the ground truth."""
     out: dict = {}
     for r in records:
-        err = r.get("rel_rmse_scored", r.get("rel_rmse"))
+        err = error_against(r, against)
         if err is None or r.get("seconds") is None:
             continue
-        label = f"{'peer: ' if r.get('peer') else ''}{r['method']} ({r['device']}) vs {r['reference']}"
-        out.setdefault(r["scene"], {}).setdefault(label, []).append((float(r["seconds"]), float(err)))
+        out.setdefault(r["scene"], {}).setdefault(curve_label(r, against), []).append((float(r["seconds"]), float(err)))
     # points stay in sweep order (cheapest setting first): the line follows the quality knob,
     # so timing noise on a busy machine shows as a kink, not as a reordered curve
     return out
@@ -138,47 +163,70 @@ def curves(records: list[dict]) -> dict:
 #: errors are drawn no lower than this on the log axis (an exact match would be -inf)
 CHART_FLOOR = 1e-5
 
+#: the chart's rows: (against, axis label)
+CHART_ROWS = (("full", "relative RMSE vs the full solution (reference, all orders)"),
+              ("own", "relative RMSE vs the method's own reference"))
+#: scenes per pair of rows
+CHART_COLUMNS = 4
+
+
+def _noise_floors(records: list[dict], scene: str, against: str) -> dict:
+    floors: dict = {}
+    for r in records:
+        if r["scene"] != scene or not r.get("noise_floor"):
+            continue
+        if against == "own" or r["reference"] == FULL_SOLUTION:
+            floors[r["reference"]] = r["noise_floor"]
+    return floors
+
 
 def draw_chart(records: list[dict], path) -> Path:
-    """Log-log error (rel_rmse_scored) against wall seconds per frame, one panel per scene,
-    one curve per method; the reference's noise floor is a dotted line."""
+    """Log-log error against wall seconds per frame. Per scene two panels: on top every
+    method against the full solution (where one bounce is not enough, a single-scattering
+    method flattens out at its bias), below each method against its own reference (single-
+    scattering methods and Cycles with one bounce against single_reference). Cycles is
+    dashed; the references' noise floors are dotted."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    data = curves(records)
-    scenes = sorted(data) or ["(no records)"]
-    cols = min(2, len(scenes))
-    rows = math.ceil(len(scenes) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(6.0 * cols, 4.2 * rows), squeeze=False)
-    for ax, scene in zip(axes.flat, scenes):
-        for label, pts in sorted(data.get(scene, {}).items()):
-            x = [p[0] for p in pts]
-            y = [max(p[1], CHART_FLOOR) for p in pts]
-            style = "--" if label.startswith("peer: ") else "-"
-            ax.plot(x, y, style, marker="o", ms=4, label=label)
-        floors = {r["reference"]: r.get("noise_floor", 0.0) for r in records
-                  if r["scene"] == scene and r.get("noise_floor")}
-        for ref, fl in sorted(floors.items()):
-            ax.axhline(max(fl, CHART_FLOOR), ls=":", lw=1, color="grey")
-            ax.annotate(f"{ref} noise", (0.01, max(fl, CHART_FLOOR)), xycoords=("axes fraction", "data"),
-                        fontsize=7, color="grey", va="bottom")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_title(scene)
-        ax.set_xlabel("seconds per frame (wall, after warm-up)")
-        ax.set_ylabel("relative RMSE vs reference")
-        ax.grid(True, which="both", alpha=0.3)
-        if data.get(scene):
-            ax.legend(fontsize=7)
-    for ax in list(axes.flat)[len(scenes):]:
-        ax.axis("off")
-    fig.suptitle("Error against time: lower left is better")
+    data = {against: curves(records, against) for against, _ in CHART_ROWS}
+    scenes = sorted(set(data["full"]) | set(data["own"])) or ["(no records)"]
+    cols = min(CHART_COLUMNS, len(scenes))
+    groups = math.ceil(len(scenes) / cols)
+    fig, axes = plt.subplots(2 * groups, cols, figsize=(5.2 * cols, 3.9 * 2 * groups), squeeze=False)
+    for i, scene in enumerate(scenes):
+        g, c = divmod(i, cols)
+        for row, (against, ylabel) in enumerate(CHART_ROWS):
+            ax = axes[2 * g + row][c]
+            for label, pts in sorted(data[against].get(scene, {}).items()):
+                x = [p[0] for p in pts]
+                y = [max(p[1], CHART_FLOOR) for p in pts]
+                style = "--" if label.startswith("peer: ") else "-"
+                ax.plot(x, y, style, marker="o", ms=3, label=label)
+            for ref, fl in sorted(_noise_floors(records, scene, against).items()):
+                ax.axhline(max(fl, CHART_FLOOR), ls=":", lw=1, color="grey")
+                ax.annotate(f"{ref} noise", (0.01, max(fl, CHART_FLOOR)), xycoords=("axes fraction", "data"),
+                            fontsize=6, color="grey", va="bottom")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_title(f"{scene}: {'all orders' if against == 'full' else 'own reference'}", fontsize=9)
+            ax.set_xlabel("seconds per frame (wall, after warm-up)", fontsize=8)
+            ax.set_ylabel(ylabel, fontsize=7)
+            ax.grid(True, which="both", alpha=0.3)
+            if data[against].get(scene):
+                ax.legend(fontsize=6)
+    for i in range(len(scenes), groups * cols):
+        g, c = divmod(i, cols)
+        axes[2 * g][c].axis("off")
+        axes[2 * g + 1][c].axis("off")
+    fig.suptitle("Error against time (lower left is better): top, against the full solution; "
+                 "bottom, against each method's own reference")
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
 
@@ -200,9 +248,11 @@ def report_text(records: list[dict], notes: list[str], meta: dict) -> str:
              "Errors are against the method's reference over the pixels the medium covers: "
              "`rel RMSE` (scored: never below the reference's own noise floor), `p95` relative "
              "error, `bias` of the mean luminance, `FLIP` = mean HDR-FLIP. A single-scattering "
-             "method is measured against `single_reference`; `vs all orders` is its error against the "
-             "multiple-scattering `reference` too, which shows where one bounce is not enough. "
-             "In the chart, lower left is better."), ""]
+             "method is measured against `single_reference`; `vs all orders` is every method's error "
+             "against the full solution (the multiple-scattering `reference`), which shows where one "
+             "bounce is not enough. The chart draws that on top and the own-reference error below; "
+             "Cycles runs twice, with all bounces and with one volume bounce (`single`). "
+             "Lower left is better."), ""]
     for k, v in meta.items():
         lines.append(f"- {k}: {v}")
     lines.append("")
@@ -221,7 +271,7 @@ def report_text(records: list[dict], notes: list[str], meta: dict) -> str:
                 f"{' (' + str(r['shaders_compiled']) + ' shaders)' if r.get('shaders_compiled') else ''} | "
                 f"{_fmt(r.get('rel_rmse_scored'))} | {_fmt(r.get('p95'))} | {_fmt(r.get('bias'), '{:+.3g}')} | "
                 f"{_fmt(r.get('flip'))} | {r['reference']} ({_fmt(r.get('noise_floor'))}) | "
-                f"{_fmt(r.get('extra', {}).get('rel_rmse_vs_reference'))} |")
+                f"{_fmt(error_against(r, 'full'))} |")
         lines.append("")
     if notes:
         lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
