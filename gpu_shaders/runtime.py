@@ -13,10 +13,12 @@ Set ``PM_DEVICE=cpu`` in the environment to act as if there were no GPU.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import subprocess
 import sys
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -158,6 +160,25 @@ def compiled_shader_count() -> int:
 # --------------------------------------------------------------------------- resources
 
 
+#: Bytes of input textures kept on the GPU between renders (least recently used go first).
+UPLOAD_CACHE_BYTES = 1 << 30
+
+
+@dataclass
+class UploadCounters:
+    """What the texture uploads of this process cost: ``uploads`` textures created from
+    numpy data (``bytes`` in total), ``hits`` served from the cache. Tests and the
+    benchmark read these to show that an unchanged scene uploads nothing twice."""
+
+    uploads: int = 0
+    bytes: int = 0
+    hits: int = 0
+
+
+UPLOADS = UploadCounters()
+_texture_cache: OrderedDict[tuple, tuple] = OrderedDict()
+
+
 def _buffer(array: np.ndarray):
     import gpu
 
@@ -165,25 +186,48 @@ def _buffer(array: np.ndarray):
     return gpu.types.Buffer("FLOAT", a.size, a)
 
 
-def texture_3d(data_zyx: np.ndarray):
-    """R32F 3D texture from a (nz, ny, nx) array: texel (x, y, z) = data[z, y, x]."""
+def _cached_texture(size: tuple, fmt: str, data: np.ndarray):
+    """A read-only GPUTexture of ``data``, created once per content: the key is the
+    texture's size, format and a BLAKE2 digest of the float32 bytes (about 1 GB/s, so a
+    128^3 grid costs ~8 ms against its upload), so a second render of an unchanged scene
+    uploads nothing. Every caller only samples these textures, never writes them."""
     import gpu
 
+    a = np.ascontiguousarray(data, dtype=np.float32)
+    key = (size, fmt, hashlib.blake2b(memoryview(a).cast("B"), digest_size=16).digest())
+    hit = _texture_cache.get(key)
+    if hit is not None:
+        _texture_cache.move_to_end(key)
+        UPLOADS.hits += 1
+        return hit[0]
+    texture = gpu.types.GPUTexture(size, format=fmt, data=_buffer(a))
+    UPLOADS.uploads += 1
+    UPLOADS.bytes += a.nbytes
+    _texture_cache[key] = (texture, a.nbytes)
+    total = sum(n for _, n in _texture_cache.values())
+    while total > UPLOAD_CACHE_BYTES and len(_texture_cache) > 1:
+        _, (_, n) = _texture_cache.popitem(last=False)
+        total -= n
+    return texture
+
+
+def texture_3d(data_zyx: np.ndarray):
+    """R32F 3D texture from a (nz, ny, nx) array: texel (x, y, z) = data[z, y, x] (cached
+    by content, _cached_texture)."""
     nz, ny, nx = data_zyx.shape
     if data_zyx.size > MAX_TEXTURE_3D_VOXELS:
         from ..core.errors import InputError
 
         raise InputError(f"a {nx}x{ny}x{nz} grid exceeds the GPU budget of {MAX_TEXTURE_3D_VOXELS} voxels")
-    return gpu.types.GPUTexture((nx, ny, nz), format="R32F", data=_buffer(data_zyx))
+    return _cached_texture((nx, ny, nz), "R32F", data_zyx)
 
 
 def texture_2d(data_hw4: np.ndarray):
-    """RGBA32F 2D texture from an (h, w, 4) array; row 0 is texel row y = 0."""
-    import gpu
-
+    """RGBA32F 2D texture from an (h, w, 4) array; row 0 is texel row y = 0 (cached by
+    content, _cached_texture)."""
     h, w, c = data_hw4.shape
     assert c == 4
-    return gpu.types.GPUTexture((w, h), format="RGBA32F", data=_buffer(data_hw4))
+    return _cached_texture((w, h), "RGBA32F", data_hw4)
 
 
 def texture_1d_rows(rows: np.ndarray):

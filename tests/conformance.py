@@ -190,3 +190,20 @@ def check_gpu_matches_numpy(spec, case) -> float:
     err = rel_rmse(gpu.image, cpu.image, mask)
     assert err <= spec.gpu_tolerance, (spec.name, case.label, err)
     return err
+
+
+def check_second_render_is_free(spec, case) -> None:
+    """A second GPU render of the unchanged case compiles no shader and uploads no texture
+    (gpu_shaders/runtime.py: shader cache, content-addressed texture cache; the pipeline's
+    prepared-state cache)."""
+    from participating_media.gpu_shaders import runtime
+    from participating_media.operators import pipeline
+
+    scene = small(case)
+    first = pipeline.render(scene, spec.name, "gpu", case.params)
+    assert first.device == "gpu", (spec.name, first.warnings)
+    shaders, uploads = runtime.compiled_shader_count(), runtime.UPLOADS.uploads
+    again = pipeline.render(scene, spec.name, "gpu", case.params)
+    assert again.device == "gpu"
+    assert runtime.compiled_shader_count() == shaders, (spec.name, "compiled a shader again")
+    assert runtime.UPLOADS.uploads == uploads, (spec.name, runtime.UPLOADS.uploads - uploads, "textures uploaded again")

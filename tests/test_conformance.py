@@ -8,6 +8,7 @@ from conformance import (
     check_property_round_trip,
     check_renders_finite,
     check_schema,
+    check_second_render_is_free,
     check_stability_claims,
     check_sweep_ordered,
     first_claimed_case,
@@ -61,7 +62,9 @@ def test_gpu_matches_numpy(name, gpu):
     spec = methods.get(name)
     if gpu_shaders.implementation(name) is None:
         pytest.skip(f"{name} has no GPU family")
-    check_gpu_matches_numpy(spec, first_claimed_case(spec))
+    case = first_claimed_case(spec)
+    check_gpu_matches_numpy(spec, case)
+    check_second_render_is_free(spec, case)
 
 
 @pytest.mark.slow
