@@ -104,7 +104,7 @@ def check_links(spec) -> None:
             assert registry[other].kind == spec.kind, (spec.name, other)
     if spec.reference:
         assert registry[spec.reference].is_reference or spec.reference == spec.name, (spec.name, spec.reference)
-    for quality, qp in spec.quality_params.items():
+    for qp in spec.quality_params.values():
         spec.params(qp)  # raises on an unknown or out-of-range parameter
     if spec.kind == "image" and not spec.is_reference:
         assert methods.reference_of(spec) is not None, f"{spec.name} has no reference to be measured against"
