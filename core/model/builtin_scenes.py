@@ -6,6 +6,7 @@
 | smoke | 64^3 procedural plume, voxel 1/32 m (2 m cube), Principled Color 0.9, density scale 6 (albedo 0.9), g 0.2 | sun, 3 W/m^2, elevation 35 deg | 3.6 m away, 40 deg |
 | shafts | homogeneous box 4 x 4 x 3 m, sigma_s 0.3, sigma_a 0.05, g 0.3, below a slatted plate (5 bars) | sun, 5 W/m^2, 60 deg elevation through the slats | side view, 50 deg |
 | street | homogeneous box 20 x 22 x 10 m around the camera, sigma_s 0.1, sigma_a 0.025 (albedo 0.8), isotropic, over a ground plane (albedo 0.3) and before a wall (albedo 0.6) | 1 isotropic point light (street lamp), (80, 56, 28) W/sr, 3.2 m up, 1.5 m before the wall | inside the fog, 60 deg |
+| smoke_detail | 128^3 plume with the detail of real smoke: fractal noise looked up through a domain warp, ridged wisps and holes; voxel 1/64 m (2 m cube), albedo 0.9, density scale 8, g 0.2 | the smoke's sun | the smoke's camera |
 | cloud | 64^3 puff of overlapping balls with noise, voxel 1/24 m, density scale 12 (peak optical depth about 25), albedo 0.99, g 0.8 | sun, 4 W/m^2 | 5 m away, 35 deg |
 | smoke_occluded | the smoke plume | the smoke's sun, partly blocked by a vertical plate 1.5 m from the plume toward the sun (1.6 x 1.4 m, 5 cm thick, albedo 0.5) | the smoke's camera |
 
@@ -14,9 +15,12 @@ Every builder takes the image size; the rest is fixed so caches and tests can re
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from ..errors import InputError
+from ..numerics import noise
 from .camera import Camera
 from .geometry import Mesh
 from .lights import PointLight, SunLight
@@ -120,6 +124,62 @@ def smoke(width: int = 128, height: int = 128) -> Scene:
     return Scene(cam, (sun,), (med,), name="smoke", description="procedural plume, 64^3, albedo 0.9, sun")
 
 
+def upsample_linear(a: np.ndarray, n: int) -> np.ndarray:
+    """Separable linear resampling of a cell-centred (m, m, m) array to (n, n, n)."""
+    m = a.shape[0]
+    src = np.clip((np.arange(n) + 0.5) * m / n - 0.5, 0, m - 1)
+    i0 = np.floor(src).astype(int)
+    i1 = np.minimum(i0 + 1, m - 1)
+    f = src - i0
+    for axis in range(3):
+        shape = [1, 1, 1]
+        shape[axis] = n
+        fa = f.reshape(shape)
+        a = np.take(a, i0, axis=axis) * (1 - fa) + np.take(a, i1, axis=axis) * fa
+    return a
+
+
+def cell_points(n: int) -> np.ndarray:
+    """(n, n, n, 3) cell centres (x, y, z) of the unit cube, indexed [z, y, x]."""
+    ax = (np.arange(n) + 0.5) / n
+    z, y, x = np.meshgrid(ax, ax, ax, indexing="ij")
+    return np.stack([x, y, z], -1)
+
+
+@lru_cache(maxsize=2)
+def smoke_detail_density(n: int = 128) -> np.ndarray:
+    """The smoke plume's shape with the detail of real smoke on an n^3 grid, about 1 at
+    its dense parts: everything is looked up at q = p + 0.12 w(p), w a smooth random
+    vector field (domain warping: curls and sheared filaments); inside the plume,
+    fractal value noise at 8 cells per side thresholded into holes, times ridged noise
+    (1 - |2 n - 1|)^3 for wisps. ~3 s at 128^3, cached per process (read-only)."""
+    warp = np.stack([upsample_linear(noise.value_noise(cell_points(32) * 3.0, seed=s, octaves=2) - 0.5, n)
+                     for s in (21, 37, 53)], -1)
+    q = cell_points(n) + 0.12 * warp
+    qx, qy, qz = q[..., 0], q[..., 1], q[..., 2]
+    cx = 0.5 + 0.12 * np.sin(4.0 * qz)
+    cy = 0.5 + 0.08 * np.cos(3.0 * qz)
+    r = np.sqrt((qx - cx) ** 2 + (qy - cy) ** 2) / (0.10 + 0.22 * qz)
+    envelope = np.clip(1.0 - r**2, 0.0, 1.0) * np.clip(qz / 0.08, 0, 1) * np.clip((1.0 - qz) / 0.15, 0, 1)
+    live = envelope > 0  # noise only where the plume is: a third of the cost
+    detail = np.zeros(envelope.shape)
+    wisps = np.zeros(envelope.shape)
+    detail[live] = noise.value_noise(q[live] * 8.0, seed=71, octaves=3)
+    wisps[live] = (1.0 - np.abs(2.0 * noise.value_noise(q[live] * 5.0 + 2.0 * warp[live], seed=89, octaves=2) - 1.0)) ** 3
+    d = envelope * np.clip(2.4 * detail - 0.95, 0.0, None) * (0.35 + 0.65 * wisps)
+    d = np.clip(d / np.percentile(d[d > 0], 99.5), 0.0, 1.5).astype(np.float32)
+    d.setflags(write=False)
+    return d
+
+
+def smoke_detail(width: int = 128, height: int = 128) -> Scene:
+    """The smoke plume at 128^3 with the wisps and holes of real smoke (smoke_detail_density)."""
+    base = smoke(width, height)
+    med = grid_medium(smoke_detail_density(128), 2.0, "smoke_detail", color=0.9, density_scale=8.0, anisotropy=0.2)
+    return Scene(base.camera, base.lights, (med,), name="smoke_detail",
+                 description="detailed plume, 128^3 (domain-warped noise, wisps, holes), albedo 0.9, sun")
+
+
 def shafts(width: int = 128, height: int = 96) -> Scene:
     """Fog below a slatted plate: the sun through the slats draws light shafts."""
     fog = Medium(BoxDensity((-2, -2, 0), (2, 2, 3)), sigma_s=0.3, sigma_a=0.05, g=0.3, name="haze")
@@ -181,7 +241,7 @@ def smoke_occluded(width: int = 128, height: int = 128) -> Scene:
 
 
 BUILTIN = {"fog_point": fog_point, "smoke": smoke, "shafts": shafts, "cloud": cloud, "smoke_occluded": smoke_occluded,
-           "street": street}
+           "street": street, "smoke_detail": smoke_detail}
 
 
 def build(name: str, width: int | None = None, height: int | None = None) -> Scene:
