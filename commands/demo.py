@@ -38,9 +38,9 @@ def add_parser(sub):
     p.set_defaults(func=run)
 
 
-def preview_png(image: np.ndarray, path: Path) -> None:
+def preview_png(image: np.ndarray, path: Path) -> np.ndarray:
     """A display-referred PNG of a scene-linear image: scaled so the 99.5th percentile of
-    the radiance maps to 1, then sRGB-encoded."""
+    the radiance maps to 1, then sRGB-encoded. Returns the PNG's (h, w, 3) uint8 pixels."""
     from ..operators.image_io import _oiio
 
     rgb = np.nan_to_num(image[..., :3].astype(np.float64))
@@ -51,8 +51,47 @@ def preview_png(image: np.ndarray, path: Path) -> None:
     out = oiio.ImageOutput.create(str(path))
     spec = oiio.ImageSpec(image.shape[1], image.shape[0], 3, oiio.UINT8)
     out.open(str(path), spec)
-    out.write_image((srgb * 255 + 0.5).astype(np.uint8))
+    pixels = (srgb * 255 + 0.5).astype(np.uint8)
+    out.write_image(pixels)
     out.close()
+    return pixels
+
+
+def contact_sheet(rows: list[dict], previews: dict, path: Path) -> Path:
+    """One PNG of the whole gallery: a row per scene, a column per method, under each
+    image its method, device, seconds and error (``rows`` as in demo.json, ``previews``
+    {png name: uint8 pixels}); skipped cells say why in one line."""
+    import textwrap
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    cols = max(sum(1 for r in rows if r["scene"] == s) for s in scenes)
+    fig, axes = plt.subplots(len(scenes), cols, figsize=(2.4 * cols, 2.5 * len(scenes)), squeeze=False)
+    for ax in axes.flat:
+        ax.axis("off")
+    for i, scene in enumerate(scenes):
+        for j, r in enumerate(r for r in rows if r["scene"] == scene):
+            ax = axes[i][j]
+            if "skipped" in r:
+                ax.text(0.5, 0.5, "\n".join(textwrap.wrap(f"{r['method']}: skipped: {r['skipped']}", 34)[:6]),
+                        ha="center", va="center", fontsize=5, transform=ax.transAxes)
+                continue
+            ax.imshow(previews[r["png"]])
+            error = r.get("error", "-").replace(" rel. RMSE vs ", " vs ")
+            name = r["method"] if r.get("requested", r["method"]) == r["method"] else f"{r['requested']} -> {r['method']}"
+            ax.set_title(f"{name} ({r['device']}) {r['seconds']:.2f} s\n{error}", fontsize=6)
+        axes[i][0].text(-0.06, 0.5, scene, rotation=90, ha="right", va="center", fontsize=8,
+                        transform=axes[i][0].transAxes)
+    fig.suptitle("Participating Media gallery: method (device), seconds per frame, error against its reference",
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def default_methods() -> list[str]:
@@ -92,6 +131,7 @@ def run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     names = args.methods or default_methods()
     rows = []
+    previews: dict = {}
     for scene_name in args.scenes:
         scene = builtin_scenes.build(scene_name, width=args.size)
         for method in names:
@@ -106,8 +146,9 @@ def run(args) -> int:
             stem = f"{scene_name}_{method}"
             film, _ = make_film(scene, result, transparent=False)  # RGB with the world, alpha 1
             write_exr(out / f"{stem}.exr", film.image)
-            preview_png(result.image, out / f"{stem}.png")
-            row = {"scene": scene_name, **result.summary(), "exr": f"{stem}.exr", "png": f"{stem}.png"}
+            previews[f"{stem}.png"] = preview_png(result.image, out / f"{stem}.png")
+            row = {"scene": scene_name, **result.summary(), "requested": method, "exr": f"{stem}.exr",
+                   "png": f"{stem}.png"}
             rows.append(row)
             error = _error_text(result.info)
             row["error"] = error
@@ -117,14 +158,16 @@ def run(args) -> int:
         result = pipeline.render(None, sky, args.device, {"width": 2 * args.size})
         stem = f"sky_{sky}"
         write_exr(out / f"{stem}.exr", result.image)
-        preview_png(result.image, out / f"{stem}.png")
+        previews[f"{stem}.png"] = preview_png(result.image, out / f"{stem}.png")
         rows.append({"scene": "sky (elevation 15 deg)", **result.summary(), "exr": f"{stem}.exr",
                      "png": f"{stem}.png", "error": "-"})
         say(f"{'sky':10s} {sky:18s} {result.device:3s} {result.seconds:8.3f} s"
             + (f"  ({'; '.join(result.warnings)})" if result.warnings else ""))
     (out / "demo.json").write_text(json.dumps(rows, indent=1, default=float))
+    sheet = contact_sheet(rows, previews, out / "contact_sheet.png")
     lines = ["# Participating Media demo gallery", "",
              "Scene-linear EXRs beside this file; the PNGs are display previews (exposure-normalised, sRGB).",
+             f"The whole gallery on one page: [{sheet.name}]({sheet.name}).",
              *([(f"The errors are measured at {min(args.compare_size, args.size)} pixels wide (method and reference "
                  "with the gallery's settings on a smaller camera), so that the converged references take seconds.")]
                if args.compare else []), "",
@@ -138,7 +181,8 @@ def run(args) -> int:
                          f"![]({r['png']}) | {'; '.join(r['warnings'])} |")
     (out / "index.md").write_text("\n".join(lines) + "\n")
     if args.json:
-        print(json.dumps({"out": str(out), "index": str(out / "index.md"), "rows": rows}, default=float))
+        print(json.dumps({"out": str(out), "index": str(out / "index.md"), "contact_sheet": str(sheet), "rows": rows},
+                         default=float))
     else:
         print(f"gallery: {out / 'index.md'}")
     return 0

@@ -110,3 +110,6 @@ def test_demo_gallery(tmp_path):
     assert (tmp_path / "sky_preetham.exr").is_file()
     assert "| smoke | absorption |" in (tmp_path / "index.md").read_text()
     np.testing.assert_equal(len(json.loads((tmp_path / "demo.json").read_text())), len(builtin_scenes.BUILTIN) + 1)
+    # one page of the whole gallery, linked from the index
+    assert (tmp_path / "contact_sheet.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "(contact_sheet.png)" in (tmp_path / "index.md").read_text()
