@@ -171,14 +171,17 @@ def _run(device: str, spec, impl, scene, params: dict, progress):
 
 
 def _gpu_run(spec, impl, scene, params, progress):
-    from ..gpu_shaders import runtime
+    """(image, info, one_time, seconds, warnings) on the GPU; grids beyond the GPU budget
+    are rendered from their coarsest level that fits (gpu_shaders/grid_budget.py)."""
+    from ..gpu_shaders import grid_budget, runtime
 
+    scene, warnings = grid_budget.fit_scene(scene)
     before = runtime.compiled_shader_count()
     image, info, one_time, seconds = _run("gpu", spec, impl, scene, params, progress)
     compiled = runtime.compiled_shader_count() - before
     if compiled:
         one_time["shaders_compiled"] = compiled
-    return image, info, one_time, seconds
+    return image, info, one_time, seconds, warnings
 
 
 # --------------------------------------------------------------------------- rendering
@@ -214,7 +217,8 @@ def render(scene, method: str, device: str = "auto", params: dict | None = None,
                 warnings.append(f"{why}; used the numpy core")
         else:
             try:
-                image, info, one_time, seconds = _gpu_run(spec, impl, scene, p, progress)
+                image, info, one_time, seconds, coarsened = _gpu_run(spec, impl, scene, p, progress)
+                warnings += coarsened
                 used = "gpu"
             except Exception as exc:  # a driver or shader failure must not cost the user the image
                 what = (f"the GPU path refused the scene ({exc})" if isinstance(exc, InputError)
@@ -241,6 +245,9 @@ def dispatch_preview(scene, method: str, params: dict, out):
     impl, why = gpu_implementation(spec)
     if impl is None or impl.dispatch is None:
         raise DeviceError(f"the viewport preview needs {spec.name} on the GPU ({why or 'it cannot draw there'})")
+    from ..gpu_shaders import grid_budget
+
+    scene, _ = grid_budget.fit_scene(scene)  # the preview draws the coarser level of a grid too large
     state = STATES.get("gpu", spec, _prepare_for("gpu", spec, impl), scene, p)[0] if impl.prepare is not None else None
     keep = impl.dispatch(scene, p, out, state)
     return (keep, state), (warnings[0] if requested else "")

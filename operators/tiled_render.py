@@ -100,6 +100,10 @@ class TiledRender:
             if impl is None or not impl.tiles:
                 raise pipeline.DeviceError(f"{self.spec.name} cannot render tiles on the GPU: "
                                            f"{why or 'its GPU family does not take cropped cameras'}")
+            from ..gpu_shaders import grid_budget
+
+            scene, coarsened = grid_budget.fit_scene(scene)
+            self.warnings += coarsened
         else:
             impl = self.spec
         self._impl = impl

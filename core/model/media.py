@@ -376,6 +376,25 @@ class VoxelGrid:
     def packed(self) -> PackedDensity:
         return PackedDensity(world_to_index=self._world_to_index, grid_shape=self.shape_xyz)
 
+    def block_averaged(self, k: int) -> VoxelGrid:
+        """The grid k times coarser per axis: each new voxel the mean of a k^3 block of the
+        unpadded voxels (the coarser mip level a renderer uses when the full one does not
+        fit), same world placement: new index i sits at old index k i + (k - 1) / 2."""
+        k = int(k)
+        if k < 1:
+            raise InputError(f"a block size must be at least 1, got {k}")
+        inner = self.data[1:-1, 1:-1, 1:-1] if min(self.data.shape) > 2 else self.data
+        nz, ny, nx = (-(-n // k) * k for n in inner.shape)
+        full = np.zeros((nz, ny, nx), np.float32)
+        full[: inner.shape[0], : inner.shape[1], : inner.shape[2]] = inner
+        coarse = full.reshape(nz // k, k, ny // k, k, nx // k, k).mean(axis=(1, 3, 5), dtype=np.float64)
+        # padded index 1 is the first inner voxel; the block of k starting there is centred at 1 + (k - 1) / 2
+        start = 1.0 if inner is not self.data else 0.0
+        m = np.eye(4)
+        m[:3, :3] *= k
+        m[:3, 3] = start + (k - 1) / 2.0
+        return VoxelGrid.from_array(coarse.astype(np.float32), self.index_to_world @ m)
+
     def bounds(self):
         """World AABB of the grid's domain: index box [-0.5, n - 0.5] on each axis."""
         n = np.array(self.shape_xyz, float)
