@@ -62,6 +62,9 @@ def add_parser(sub):
                         "(default: on, off with --quick)")
     p.add_argument("--equal-error-width", type=int, default=64, help="image width of the equal-error study")
     p.add_argument("--referee-spp", type=int, default=REFEREE_SPP, help="Cycles samples per pixel of the referee")
+    p.add_argument("--scaling", action="store_true",
+                   help="instead of error against time: frame time against pixels, cost parameters, grid size "
+                        "and lights, with fitted exponents and the fetch rate against the probe's peak")
     p.set_defaults(func=run)
 
 
@@ -260,6 +263,10 @@ def equal_error_study(scene_name: str, width: int, peer_spps=EQUAL_ERROR_SPP, re
 def run(args) -> int:
     from ..operators import pipeline
 
+    if args.scaling:
+        from .bench_scaling import run as run_scaling
+
+        return run_scaling(args)
     if args.width is not None and args.width < 4:
         raise InputError("--width must be at least 4")
     if args.repeats < 1:

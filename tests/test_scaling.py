@@ -1,0 +1,38 @@
+"""Scaling studies (core/evaluation/scaling.py, ``cli.py bench --scaling``)."""
+
+import json
+
+import numpy as np
+import pytest
+from participating_media.commands import main
+from participating_media.core.evaluation import scaling
+
+
+def test_the_fitted_exponent_of_a_power_law_is_its_exponent():
+    xs = [64**2, 128**2, 256**2, 512**2]
+    pts = [(x, 1e-5 * x + 0.01) for x in xs]  # linear with a fixed cost
+    # the fixed cost flattens the small sizes; fitted from 128^2 the exponent is near 1
+    assert scaling.fit_exponent(pts, 128**2) == pytest.approx(1.0, abs=0.12)
+    assert scaling.fit_exponent(pts) < scaling.fit_exponent(pts, 128**2)
+    assert scaling.fit_exponent([(x, 2.0 * x**1.5) for x in xs]) == pytest.approx(1.5)
+    assert scaling.fit_exponent([(4, 1.0)]) is None
+
+
+def test_march_fetches_counts_every_density_fetch():
+    assert scaling.march_fetches(100, 128, 1, 16) == 100 * 128 * 17
+    assert scaling.march_fetches(100, 128, 0, 0) == 100 * 128
+
+
+def test_bench_scaling_quick_writes_studies_chart_and_report(tmp_path):
+    js, chart, rep = tmp_path / "s.json", tmp_path / "s.png", tmp_path / "s.md"
+    assert main(["bench", "--scaling", "--quick", "--methods", "absorption", "--device", "cpu",
+                 "--json", str(js), "--chart", str(chart), "--report", str(rep)]) == 0
+    doc = json.loads(js.read_text())
+    by_quantity = {s["quantity"]: s for s in doc["studies"]}
+    assert {"pixels", "steps", "grid voxels", "lights"} <= set(by_quantity)
+    px = by_quantity["pixels"]
+    assert [p[0] for p in px["points"]] == sorted(p[0] for p in px["points"]) and len(px["points"]) == 3
+    assert all(np.isfinite(p[1]) and p[1] > 0 for p in px["points"])
+    assert px["device"] == "cpu" and px["exponent"] is not None
+    assert chart.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "| absorption | pixels |" in rep.read_text()
