@@ -17,7 +17,7 @@ def test_block_averaging_keeps_the_mass_and_the_placement():
     coarse = fine.block_averaged(2)
     assert coarse.shape_xyz == (11 + 2, 9 + 2, 10 + 2)
     # the mass (density x voxel volume) is the same
-    vol = lambda g: abs(np.linalg.det(g.index_to_world[:3, :3]))  # noqa: E731
+    vol = lambda g: abs(np.linalg.det(g.index_to_world[:3, :3]))
     assert np.isclose(coarse.data.sum() * vol(coarse), fine.data.sum() * vol(fine), rtol=1e-5)
     # coarse voxel 0 (padded index 1) sits at the centre of fine voxels 0 and 1
     centre = coarse.index_to_world @ np.array([1.0, 1.0, 1.0, 1.0])
