@@ -49,7 +49,7 @@ def add_parser(sub):
     p.add_argument("--methods", nargs="+", help="methods to run (default: every image method)")
     p.add_argument("--quick", action="store_true", help="small images, few sweep points, quick references")
     p.add_argument("--json", required=True, metavar="FILE", help="write the records here ('-': one JSON line on stdout)")
-    p.add_argument("--chart", required=True, metavar="FILE.png", help="log-log error against time")
+    p.add_argument("--chart", metavar="FILE.png", help="log-log error against time (required but with --latency)")
     p.add_argument("--report", metavar="FILE.md", help="a Markdown report with one table per scene")
     p.add_argument("--width", type=int, help="image width (default 48, --quick 24); height keeps the scene's aspect")
     p.add_argument("--device", choices=["auto", "gpu", "cpu"], default="auto")
@@ -62,6 +62,9 @@ def add_parser(sub):
                         "(default: on, off with --quick)")
     p.add_argument("--equal-error-width", type=int, default=64, help="image width of the equal-error study")
     p.add_argument("--referee-spp", type=int, default=REFEREE_SPP, help="Cycles samples per pixel of the referee")
+    p.add_argument("--latency", action="store_true",
+                   help="instead of error against time: the first frame's one-time costs and the viewport "
+                        "preview's frames per second (writes --json only)")
     p.add_argument("--scaling", action="store_true",
                    help="instead of error against time: frame time against pixels, cost parameters, grid size "
                         "and lights, with fitted exponents and the fetch rate against the probe's peak")
@@ -267,6 +270,12 @@ def run(args) -> int:
         from .bench_scaling import run as run_scaling
 
         return run_scaling(args)
+    if args.latency:
+        from .bench_latency import run as run_latency
+
+        return run_latency(args)
+    if not args.chart:
+        raise InputError("--chart FILE.png is required (but with --latency)")
     if args.width is not None and args.width < 4:
         raise InputError("--width must be at least 4")
     if args.repeats < 1:

@@ -36,3 +36,13 @@ def test_bench_scaling_quick_writes_studies_chart_and_report(tmp_path):
     assert px["device"] == "cpu" and px["exponent"] is not None
     assert chart.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| absorption | pixels |" in rep.read_text()
+
+
+def test_latency_figures_split_the_first_frame_and_time_the_moving_viewport(gpu):
+    from participating_media.commands import bench_latency
+
+    ff = bench_latency.first_frame("smoke", "raymarch", 24, frames=1)
+    assert ff["later_shaders_compiled"] == 0 and ff["later_textures_uploaded"] == 0
+    assert ff["first_frame_seconds"] >= ff["frame_seconds"] > 0
+    v = bench_latency.viewport_rate("smoke", 64, 36, 0.5, frames=2)
+    assert v["rendered"] == "32x18" and v["frames_per_second"] > 0
