@@ -37,8 +37,7 @@ QUICK_SCENES = ("fog_point", "smoke")
 PEER = "cycles"
 PEER_REFERENCE = benchmark.FULL_SOLUTION
 SINGLE_REFERENCE = "single_reference"
-#: the equal-error study (issue 4): single-scattering scenes, Cycles spp to match, referee spp
-EQUAL_ERROR_SCENES = ("fog_point", "smoke")
+#: the equal-error study: Cycles spp to match, Cycles referee spp (with --equal-error-referee cycles)
 EQUAL_ERROR_SPP = (16, 64, 256)
 REFEREE_SPP = 4096
 
@@ -58,9 +57,14 @@ def add_parser(sub):
     p.add_argument("--cycles-spp", type=int, nargs="+", help="samples per pixel of the Cycles peer curve")
     p.add_argument("--no-flip", action="store_true", help="skip HDR-FLIP")
     p.add_argument("--equal-error", action=argparse.BooleanOptionalAction, default=None,
-                   help="raymarch against Cycles (single scattering) at equal error, one Cycles referee "
-                        "(default: on, off with --quick)")
-    p.add_argument("--equal-error-width", type=int, default=64, help="image width of the equal-error study")
+                   help="every single-scattering method against Cycles with one bounce at equal error, one "
+                        "referee (default: on, off with --quick)")
+    p.add_argument("--equal-error-width", type=int, default=256, help="image width of the equal-error study")
+    p.add_argument("--equal-error-scenes", nargs="+", choices=sorted(builtin_scenes.BUILTIN),
+                   help="scenes of the equal-error study (default: the benchmark's)")
+    p.add_argument("--equal-error-referee", choices=["single_reference", "cycles"], default="single_reference",
+                   help="what both sides are measured against: the converged single_reference (default) or "
+                        "Cycles with one bounce at --referee-spp")
     p.add_argument("--referee-spp", type=int, default=REFEREE_SPP, help="Cycles samples per pixel of the referee")
     p.add_argument("--latency", action="store_true",
                    help="instead of error against time: the first frame's one-time costs and the viewport "
@@ -232,35 +236,60 @@ def cycles_referee(scene, spp: int):
     return image, floor
 
 
-def equal_error_study(scene_name: str, width: int, peer_spps=EQUAL_ERROR_SPP, referee_spp: int = REFEREE_SPP,
-                      method: str = "raymarch", repeats: int = 3) -> dict:
-    """raymarch (GPU, and numpy for the GPU/numpy ratio) against Cycles with one volume
-    bounce, both measured against the same Cycles referee (core/evaluation/equal_error.py)."""
-    from ..core.evaluation import equal_error
+def equal_error_methods(scene) -> list[str]:
+    """The single-scattering rendering methods that take ``scene`` without a fallback."""
     from ..operators import pipeline
+
+    return [n for n in methods.rendering_methods("image")
+            if methods.get(n).role == "single" and pipeline.resolve(scene, n)[3] is None]
+
+
+def equal_error_study(scene_name: str, width: int, peer_spps=EQUAL_ERROR_SPP, referee: str = "single_reference",
+                      referee_spp: int = REFEREE_SPP, method_names=None, repeats: int = 3, quality: str = "standard") -> dict:
+    """Every single-scattering method that takes the scene (those of ``method_names``) against
+    Cycles with one volume bounce, all measured against ONE referee: the converged
+    ``single_reference`` (default; at a user's size Cycles' own 4096-spp referee is not
+    needed) or Cycles at ``referee_spp`` (core/evaluation/equal_error.py). Each method runs
+    its quality sweep on the GPU (numpy timed too, for the GPU/numpy ratio)."""
+    from ..core.evaluation import equal_error
+    from ..operators import compare, pipeline
 
     pipeline.load_blender_methods()
     scene = builtin_scenes.build(scene_name, width)
-    ref, floor = cycles_referee(scene, referee_spp)
+    if referee == "cycles":
+        ref, floor = cycles_referee(scene, referee_spp)
+        referee_text = f"cycles single, {referee_spp} spp (2 seeds)"
+    else:
+        ref, _, floor, _ = compare.reference_image(scene, SINGLE_REFERENCE, quality)
+        referee_text = f"{SINGLE_REFERENCE} ({quality})"
     mask = M.medium_mask(ref)
     peer = []
     for spp in peer_spps:
         result, timing = time_frames(lambda s=spp: pipeline.render(scene, PEER, "auto", {"spp": s, "single": True, "seed": 7}),
                                      warmup=0, repeats=1)
         peer.append((f"{spp}", timing["seconds"], M.rel_rmse(result.image, ref, mask)))
-    points = []
-    for params in methods.get(method).sweep:
-        gpu_result, gpu_t = time_frames(lambda p=params: pipeline.render(scene, method, "gpu", p), warmup=1, repeats=repeats)
-        _, cpu_t = time_frames(lambda p=params: pipeline.render(scene, method, "cpu", p), warmup=0, repeats=1)
-        points.append({**params, "seconds": gpu_t["seconds"], "device": gpu_result.device,
-                       "cpu_seconds": cpu_t["seconds"], "error": M.rel_rmse(gpu_result.image, ref, mask)})
-        _log(f"[bench] equal-error {scene_name} {method} {params}: gpu {gpu_t['seconds']:.3f} s, "
-             f"numpy {cpu_t['seconds']:.3f} s, error {points[-1]['error']:.3g}")
-    return {"scene": scene_name, "width": scene.camera.width, "height": scene.camera.height, "method": method,
-            "referee": f"cycles single, {referee_spp} spp (2 seeds)", "referee_floor": floor,
-            "peer_points": [{"spp": lbl, "seconds": t, "error": e} for lbl, t, e in peer],
-            "method_points": points,
-            "speedups": equal_error.speedups([(p["seconds"], p["error"]) for p in points], peer)}
+        _log(f"[bench] equal-error {scene_name} cycles {spp} spp: {timing['seconds']:.2f} s, error {peer[-1][2]:.3g}")
+    rows = []
+    chosen = equal_error_methods(scene)
+    for method in [m for m in chosen if m in method_names] if method_names else chosen:
+        points = []
+        for params in methods.get(method).sweep or ({},):
+            gpu_result, gpu_t = time_frames(lambda p=params, m=method: pipeline.render(scene, m, "auto", p), warmup=1,
+                                            repeats=repeats)
+            cpu_t = None
+            if gpu_result.device == "gpu":
+                _, cpu_t = time_frames(lambda p=params, m=method: pipeline.render(scene, m, "cpu", p), warmup=0,
+                                       repeats=1)
+            points.append({"params": dict(params), "seconds": gpu_t["seconds"], "device": gpu_result.device,
+                           "cpu_seconds": cpu_t["seconds"] if cpu_t else None,
+                           "error": M.rel_rmse(gpu_result.image, ref, mask)})
+            _log(f"[bench] equal-error {scene_name} {method} {params}: {gpu_result.device} {gpu_t['seconds']:.3f} s, "
+                 f"error {points[-1]['error']:.3g}")
+        rows.append({"method": method, "points": points,
+                     "speedups": equal_error.speedups([(p["seconds"], p["error"]) for p in points], peer)})
+    return {"scene": scene_name, "width": scene.camera.width, "height": scene.camera.height,
+            "referee": referee_text, "referee_floor": floor,
+            "peer_points": [{"spp": lbl, "seconds": t, "error": e} for lbl, t, e in peer], "methods": rows}
 
 
 def run(args) -> int:
@@ -288,11 +317,13 @@ def run(args) -> int:
     studies = []
     want_study = (not args.quick) if args.equal_error is None else args.equal_error
     if want_study:
-        if PEER not in methods.all_methods() or "raymarch" not in methods.all_methods():
-            notes.append("equal-error study skipped: it needs the cycles and raymarch methods")
+        if PEER not in methods.all_methods():
+            notes.append("equal-error study skipped: it needs the cycles method")
         else:
-            for scene_name in EQUAL_ERROR_SCENES:
-                studies.append(equal_error_study(scene_name, args.equal_error_width, referee_spp=args.referee_spp))
+            for scene_name in args.equal_error_scenes or scenes:
+                studies.append(equal_error_study(scene_name, args.equal_error_width, referee=args.equal_error_referee,
+                                                 referee_spp=args.referee_spp, method_names=args.methods,
+                                                 quality="quick" if args.quick else "standard"))
     if not args.no_flip and any(r.get("flip") is None for r in records):
         notes.append("HDR-FLIP was unavailable for some rows (see flip_note in the metrics)")
     gpu = pipeline.gpu_status()

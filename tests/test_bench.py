@@ -107,3 +107,22 @@ def test_chart_rows_measure_against_the_full_solution_and_the_own_reference():
     assert full["peer: cycles (cpu)"] == [(2.0, 0.2)]
     assert full["peer: cycles, 1 bounce (cpu)"] == [(1.0, 0.45)]
     assert own["peer: cycles, 1 bounce (cpu) vs single_reference"] == [(1.0, 0.15)]
+
+
+def test_equal_error_study_measures_methods_and_cycles_against_one_referee(cache):
+    from participating_media.commands.bench import equal_error_study
+    from participating_media.core.evaluation.equal_error import report_rows
+
+    if "cycles" not in methods.all_methods():
+        pytest.skip("no cycles method here")
+    study = equal_error_study("fog_point", 16, peer_spps=(4,), method_names=["raymarch", "analytic"], repeats=1,
+                              quality="quick")
+    assert [r["method"] for r in study["methods"]] == ["raymarch", "analytic"]
+    assert study["referee"].startswith("single_reference")
+    raymarch = study["methods"][0]
+    errors = [p["error"] for p in raymarch["points"]]
+    assert errors[0] > min(errors) and all(np.isfinite(errors))  # the sweep converges toward the referee
+    assert study["peer_points"][0]["error"] > min(errors)  # 4 spp Cycles is noisier than the converged sweep
+    assert raymarch["speedups"][0]["method_seconds"] is not None
+    text = "\n".join(report_rows(study))
+    assert "| raymarch |" in text and "speed-up at Cycles 4 spp" in text

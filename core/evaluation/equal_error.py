@@ -49,21 +49,24 @@ def speedups(method_points, peer_points) -> list[dict]:
 
 
 def report_rows(study: dict) -> list[str]:
-    """Markdown lines for one scene's study (see commands/bench.py equal_error_study)."""
-    lines = [f"### {study['scene']} ({study['width']}x{study['height']}), referee: {study['referee']} "
-             f"(noise floor {study['referee_floor']:.2g})", "",
-             "| Cycles spp | Cycles s | Cycles error | raymarch GPU s at that error | speed-up |",
-             "|---|---|---|---|---|"]
-    for r in study["speedups"]:
-        t = f"{r['method_seconds']:.3g}" if r["method_seconds"] else "not reached"
-        s = f"{r['speedup']:.0f}x" if r["speedup"] else "-"
-        lines.append(f"| {r['peer']} | {r['peer_seconds']:.3g} | {r['peer_error']:.3g} | {t} | {s} |")
-    lines += ["", "| raymarch steps/light steps | GPU s | numpy s | GPU/numpy speed-up | error vs referee |",
-              "|---|---|---|---|---|"]
-    for p in study["method_points"]:
-        cpu = p.get("cpu_seconds")
-        ratio = f"{cpu / p['seconds']:.1f}x" if cpu else "-"
-        lines.append(f"| {p['steps']}/{p['light_steps']} | {p['seconds']:.3g} | "
-                     f"{cpu:.3g} | {ratio} | {p['error']:.3g} |" if cpu else
-                     f"| {p['steps']}/{p['light_steps']} | {p['seconds']:.3g} | - | - | {p['error']:.3g} |")
+    """Markdown lines for one scene's study (see commands/bench.py equal_error_study): per
+    method, its time to each Cycles point's error and the speed-up; then every sweep point."""
+    peers = study["peer_points"]
+    lines = [(f"### {study['scene']} ({study['width']}x{study['height']}), referee: {study['referee']} "
+              f"(noise floor {study['referee_floor']:.2g})"), "",
+             "Cycles with one volume bounce: " + ", ".join(
+                 f"{p['spp']} spp {p['seconds']:.3g} s, error {p['error']:.3g}" for p in peers) + ".", "",
+             "| method | best error | " + " | ".join(f"speed-up at Cycles {p['spp']} spp" for p in peers) + " |",
+             "|---|---|" + "---|" * len(peers)]
+    for row in study["methods"]:
+        best = min((p["error"] for p in row["points"]), default=float("nan"))
+        cells = [f"{r['speedup']:.0f}x ({r['method_seconds']:.3g} s)" if r["speedup"] else "not reached"
+                 for r in row["speedups"]]
+        lines.append(f"| {row['method']} | {best:.3g} | " + " | ".join(cells) + " |")
+    lines += ["", "| method | params | device | s | numpy s | error vs referee |", "|---|---|---|---|---|---|"]
+    for row in study["methods"]:
+        for p in row["points"]:
+            params = ", ".join(f"{k}={v}" for k, v in p["params"].items())
+            cpu = f"{p['cpu_seconds']:.3g}" if p.get("cpu_seconds") else "-"
+            lines.append(f"| {row['method']} | {params} | {p['device']} | {p['seconds']:.3g} | {cpu} | {p['error']:.3g} |")
     return lines + [""]
