@@ -183,22 +183,14 @@ def test_core_imports_without_blender():
     assert int(proc.stdout.split()[-1]) >= 10
 
 
-def _block_average_loss(d: np.ndarray, k: int) -> float:
-    """Relative RMS (over the non-empty voxels) of what averaging k^3 blocks loses."""
-    n = d.shape[0] // k * k
-    d = d[:n, :n, :n].astype(float)
-    coarse = d.reshape(n // k, k, n // k, k, n // k, k).mean((1, 3, 5))
-    up = np.repeat(np.repeat(np.repeat(coarse, k, 0), k, 1), k, 2)
-    m = d > 0
-    return float(np.sqrt(((d - up) ** 2)[m].mean() / (d[m] ** 2).mean()))
-
-
 def test_smoke_detail_has_detail_that_block_averaging_loses():
     """smoke_detail (128^3) against smoke (64^3) at the same physical block sizes
     (1/32, 1/16, 1/8 m): its wisps and holes make block averaging lose at least 1.5x more."""
     scene = builtin_scenes.build("smoke_detail")
     assert scene.media[0].density.data.shape == (130, 130, 130)  # 128^3 with the zero border
+    from participating_media.core.analysis.scene_features import block_average_loss
+
     smoke, detail = builtin_scenes.smoke_density(64), builtin_scenes.smoke_detail_density(128)
     for k in (2, 4, 8):
-        assert _block_average_loss(detail, 2 * k) > 1.5 * _block_average_loss(smoke, k), k
+        assert block_average_loss(detail, 2 * k) > 1.5 * block_average_loss(smoke, k), k
     assert np.isfinite(detail).all() and detail.min() == 0.0 and 1.0 <= detail.max() <= 1.5

@@ -1,0 +1,145 @@
+"""Scene analysis: the features that decide how much model a scene needs.
+
+Every feature is measured on the scene itself, cheaply (a camera of at most ``PROBE_WIDTH``
+pixels, ``PROBE_STEPS`` midpoint samples per ray), in SI units:
+
+- ``homogeneous``: every medium has a constant density (closed-form transmittance works);
+- ``camera_tau``: optical depth tau = integral of sigma_t ds along the camera rays that
+  see medium (tau > 1e-4; mean of the RGB channels), as (median, 90th percentile, max);
+- ``light_tau``: optical depth from points inside the medium (half way along each camera
+  ray's segment in it) toward each light, inside the media's box (median, p90): how much
+  self-shadowing the light march must resolve;
+- ``albedo``, ``g``: the extinction-weighted single-scattering albedo and mean cosine of
+  the media (``g`` of the phase function, Medium.g);
+- ``multiple_scattering``: a predictor of how much multiple scattering adds, the expected
+  number of further scatterings of a photon after its first, a / (1 - a) capped by the
+  optical depth it can cross: s = a tau_s / (1 + (1 - a) tau_s) with tau_s = (1 - g)
+  (camera median + light median) / 2 the transport optical depth (forward scattering lets
+  light through, so (1 - g) scales it); about 0 for thin or dark media, large for clouds;
+- ``lights_inside``: point and spot lights inside the media's box with density there;
+- ``occluded_lights``: lights that an opaque mesh hides from part of the medium;
+- ``grid_detail``: for voxel grids, the relative RMS lost by averaging k^3 blocks,
+  k = 2, 4, 8 (block_average_loss): how coarse a grid the image can take;
+- ``screen_pixels``: the pixels whose rays cross the media at the scene's resolution, and
+  ``voxels_per_pixel``: the finest grid's voxel count along a pixel's footprint at the
+  medium's distance (> 1: the grid is finer than the image shows).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ..model.lights import PointLight
+from ..numerics import marching
+
+PROBE_WIDTH = 24
+PROBE_STEPS = 48
+BLOCKS = (2, 4, 8)
+
+
+def block_average_loss(d: np.ndarray, k: int) -> float:
+    """Relative RMS, over the non-empty voxels, of d minus its k^3 block averages (what a
+    k times coarser grid loses); 0 for a constant grid."""
+    n = [s // k * k for s in d.shape]
+    if min(n) == 0:
+        return 0.0
+    d = np.asarray(d[: n[0], : n[1], : n[2]], float)
+    coarse = d.reshape(n[0] // k, k, n[1] // k, k, n[2] // k, k).mean(axis=(1, 3, 5))
+    up = np.repeat(np.repeat(np.repeat(coarse, k, 0), k, 1), k, 2)
+    m = d > 0
+    if not m.any():
+        return 0.0
+    return float(np.sqrt(((d - up) ** 2)[m].mean() / (d[m] ** 2).mean()))
+
+
+@dataclass
+class SceneFeatures:
+    homogeneous: bool
+    camera_tau: tuple
+    light_tau: tuple
+    albedo: float
+    g: float
+    multiple_scattering: float
+    lights_inside: list = field(default_factory=list)
+    occluded_lights: list = field(default_factory=list)
+    grid_detail: dict = field(default_factory=dict)
+    screen_pixels: int = 0
+    voxels_per_pixel: float = 0.0
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    def describe(self) -> str:
+        """One line for a *why*."""
+        parts = ["homogeneous" if self.homogeneous else "heterogeneous",
+                 f"view tau {self.camera_tau[0]:.2g} (p90 {self.camera_tau[1]:.2g})",
+                 f"light tau {self.light_tau[0]:.2g}", f"albedo {self.albedo:.2f}", f"g {self.g:.2f}",
+                 f"multiple scattering {self.multiple_scattering:.2g}"]
+        if self.lights_inside:
+            parts.append(f"lights {self.lights_inside} inside the medium")
+        if self.occluded_lights:
+            parts.append(f"lights {self.occluded_lights} shadowed by meshes")
+        if self.grid_detail:
+            parts.append("grid loses " + ", ".join(f"{100 * v:.0f}% at /{k}" for k, v in self.grid_detail.items()))
+        parts.append(f"{self.screen_pixels} px on screen, {self.voxels_per_pixel:.2g} voxels per pixel")
+        return "; ".join(parts)
+
+
+def _stats(v: np.ndarray) -> tuple:
+    if v.size == 0:
+        return (0.0, 0.0, 0.0)
+    return (float(np.median(v)), float(np.percentile(v, 90)), float(v.max()))
+
+
+def analyse(scene) -> SceneFeatures:
+    """The features of ``scene`` (see the module docstring)."""
+    cam = scene.camera
+    probe = scene.with_resolution(min(cam.width, PROBE_WIDTH), max(1, round(cam.height * min(cam.width, PROBE_WIDTH) / cam.width)))
+    o, d = probe.camera.rays()
+    o, d = o.reshape(-1, 3), d.reshape(-1, 3)
+    t_hit = scene.opaque_hit(o, d)[0] if scene.meshes else None
+    t0, t1 = scene.medium_interval(o, d, t_far=t_hit)
+    crossing = t1 > t0
+    tau_all = marching.optical_depth(scene.extinction, o[crossing], d[crossing], t0[crossing], t1[crossing],
+                                     PROBE_STEPS).mean(axis=-1)
+    tau_cam = tau_all[tau_all > 1e-4]  # the rays that see medium, not the empty corners of its box
+    mid = o[crossing] + (0.5 * (t0 + t1))[crossing, None] * d[crossing]
+    inside = scene.extinction(mid).mean(axis=-1) > 0 if len(mid) else np.zeros(0, bool)
+    mid = mid[inside]
+    light_taus, occluded = [], []
+    for i, light in enumerate(scene.lights):
+        if len(mid) == 0:
+            break
+        w, dist, _, ta, tb = marching.light_segment(scene, mid, light)
+        light_taus.append(marching.optical_depth(scene.extinction, mid, w, ta, np.maximum(tb, ta), PROBE_STEPS).mean(axis=-1))
+        if scene.meshes and marching.occluded(scene, mid, w, np.where(np.isfinite(dist), dist, 1e6)).any():
+            occluded.append(i)
+    tau_light = np.concatenate(light_taus) if light_taus else np.zeros(0)
+    # extinction-weighted albedo and g over the media (weights: mean sigma_t x max density)
+    weights = np.array([m.sigma_t.mean() * getattr(m.density, "max_density", 1.0) for m in scene.media])
+    weights = weights / weights.sum() if weights.sum() > 0 else np.full(len(weights), 1.0 / max(1, len(weights)))
+    albedo = float(sum(w * m.albedo.mean() for w, m in zip(weights, scene.media)))
+    g = float(sum(w * m.g for w, m in zip(weights, scene.media)))
+    cam_stats, light_stats = _stats(tau_cam), _stats(tau_light)
+    tau_s = (1.0 - g) * 0.5 * (cam_stats[0] + light_stats[0])
+    ms = albedo * tau_s / (1.0 + (1.0 - albedo) * tau_s)
+    lo, hi = scene.bounds()
+    lights_inside = [i for i, light in enumerate(scene.lights)
+                     if isinstance(light, PointLight) and np.all(light.position >= lo) and np.all(light.position <= hi)
+                     and scene.extinction(np.asarray(light.position, float)[None]).max() > 0]
+    detail, vpp = {}, 0.0
+    grids = [m.density for m in scene.media if getattr(m.density, "voxels", None) is not None]
+    if grids:
+        finest = min(grids, key=lambda gr: gr.voxel_size)
+        detail = {k: block_average_loss(finest.voxels, k) for k in BLOCKS}
+        centre = 0.5 * (np.asarray(finest.bounds()[0]) + np.asarray(finest.bounds()[1]))
+        distance = float(np.linalg.norm(centre - cam.to_world[:3, 3]))
+        pixel_footprint = 2.0 * distance * np.tan(0.5 * cam.fov_x) / cam.width  # metres per pixel there
+        vpp = pixel_footprint / finest.voxel_size
+    screen = int(round(crossing.mean() * cam.width * cam.height))
+    return SceneFeatures(homogeneous=all(m.density.constant for m in scene.media), camera_tau=cam_stats,
+                         light_tau=light_stats, albedo=albedo, g=g, multiple_scattering=float(ms),
+                         lights_inside=lights_inside, occluded_lights=occluded, grid_detail=detail,
+                         screen_pixels=screen, voxels_per_pixel=float(vpp))
