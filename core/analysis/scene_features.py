@@ -138,7 +138,7 @@ def analyse(scene) -> SceneFeatures:
         distance = float(np.linalg.norm(centre - cam.to_world[:3, 3]))
         pixel_footprint = 2.0 * distance * np.tan(0.5 * cam.fov_x) / cam.width  # metres per pixel there
         vpp = pixel_footprint / finest.voxel_size
-    screen = int(round(crossing.mean() * cam.width * cam.height))
+    screen = round(float(crossing.mean()) * cam.width * cam.height)
     return SceneFeatures(homogeneous=all(m.density.constant for m in scene.media), camera_tau=cam_stats,
                          light_tau=light_stats, albedo=albedo, g=g, multiple_scattering=float(ms),
                          lights_inside=lights_inside, occluded_lights=occluded, grid_detail=detail,
