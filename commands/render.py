@@ -192,7 +192,8 @@ def run(args) -> int:
     if args.compare:
         from ..operators.compare import compare_result, is_cached, reference_for
 
-        ref_name = reference_for(result.method)
+        requested = result.info.get("requested_method", result.method)
+        ref_name = reference_for(requested if requested == "auto" else result.method)
         if ref_name and not is_cached(scene, ref_name):
             print(f"compare: computing the {ref_name} image once (it is cached for next time)...", file=sys.stderr)
         line["compare"] = cmp = compare_result(scene, result)

@@ -106,7 +106,9 @@ def compare_result(scene, result, quality: str = "standard", progress=None, with
     """Metrics of a RenderResult against its method's reference, as a JSON-ready dict
     with the reference's name, its noise floor and whether it came from the cache."""
     method = result.info.get("requested_method", result.method)
-    name = reference_for(result.method) or reference_for(method)
+    # auto's budget is against its own reference (the full solution), not the chosen method's
+    name = reference_for(method) if methods.get(method).choose is not None else (
+        reference_for(result.method) or reference_for(method))
     if name is None:
         return {"reference": None, "note": f"method '{result.method}' has no reference to compare with"}
     extra = measuring_params(result.method, scene) if reference_for(result.method) == name else {}

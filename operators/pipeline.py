@@ -64,6 +64,10 @@ def resolve(scene, method: str, params: dict | None = None):
     p = spec.params(params)
     if spec.kind != "sky":  # sky methods take no scene (scene is None)
         scene.validate(need_lights=spec.needs_lights)
+    if spec.choose is not None:  # auto: the chosen method renders, with its own range and fallback
+        choice = spec.choose(scene, p)
+        c_spec, c_p, c_warnings, _ = resolve(scene, choice.method, choice.params)
+        return c_spec, c_p, c_warnings, method
     try:
         warnings = list(spec.check(scene, p)) if spec.check is not None else []
         return spec, p, warnings, None
@@ -234,6 +238,9 @@ def render(scene, method: str, device: str = "auto", params: dict | None = None,
     image = guard_image(image, warnings)
     if requested:
         info["requested_method"] = requested
+        chooser = methods.get(requested)
+        if chooser.choose is not None:
+            info.update(chooser.choose(scene, chooser.params(params)).info())
     return RenderResult(image, spec.name, used, seconds, p, warnings, info, one_time)
 
 

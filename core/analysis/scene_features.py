@@ -20,6 +20,7 @@ pixels, ``PROBE_STEPS`` midpoint samples per ray), in SI units:
 - ``occluded_lights``: lights that an opaque mesh hides from part of the medium;
 - ``grid_detail``: for voxel grids, the relative RMS lost by averaging k^3 blocks,
   k = 2, 4, 8 (block_average_loss): how coarse a grid the image can take;
+- ``lights``: how many lights (a light march per light);
 - ``screen_pixels``: the pixels whose rays cross the media at the scene's resolution, and
   ``voxels_per_pixel``: the finest grid's voxel count along a pixel's footprint at the
   medium's distance (> 1: the grid is finer than the image shows).
@@ -67,6 +68,7 @@ class SceneFeatures:
     grid_detail: dict = field(default_factory=dict)
     screen_pixels: int = 0
     voxels_per_pixel: float = 0.0
+    lights: int = 0
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -142,4 +144,4 @@ def analyse(scene) -> SceneFeatures:
     return SceneFeatures(homogeneous=all(m.density.constant for m in scene.media), camera_tau=cam_stats,
                          light_tau=light_stats, albedo=albedo, g=g, multiple_scattering=float(ms),
                          lights_inside=lights_inside, occluded_lights=occluded, grid_detail=detail,
-                         screen_pixels=screen, voxels_per_pixel=float(vpp))
+                         screen_pixels=screen, voxels_per_pixel=float(vpp), lights=len(scene.lights))

@@ -146,7 +146,7 @@ class Param:
 
 
 #: What a method computes (MethodSpec.role).
-ROLES = ("emission", "single", "multiple", "sky")
+ROLES = ("emission", "single", "multiple", "sky", "choice")
 
 
 @dataclass(frozen=True)
@@ -181,6 +181,9 @@ class MethodSpec:
     state_params: the parameters ``prepare`` reads.
     gpu_tolerance: the relative RMSE within which the GPU family must match the numpy
         core (conformance test).
+    choose: for a method that picks another (``auto``, role "choice"): (scene, params) ->
+        a choice with ``method``, ``params`` and ``info()``; the pipeline renders the chosen
+        method and reports the choice.
     """
 
     name: str
@@ -203,6 +206,7 @@ class MethodSpec:
     prepare: Callable[..., Any] | None = None
     state_params: tuple[str, ...] = ()
     gpu_tolerance: float = 1e-3
+    choose: Callable[..., Any] | None = None
 
     def __post_init__(self):
         names = [p.name for p in self.parameters]

@@ -1,0 +1,126 @@
+"""``auto``: the cheapest method and settings predicted to meet an error budget.
+
+The budget is a relative RMSE against the full solution (the path tracer ``reference``,
+all orders of scattering), so a single-scattering method is only chosen where the orders
+it leaves out cost less than the budget. For a scene, ``choose``:
+
+1. measures its features (core/analysis/scene_features.py);
+2. predicts, for every rendering method and quality setting with benchmark rows in the
+   fitted model (core/analysis/auto_model.py), its error and frame time at this view size;
+3. keeps the candidates inside their own valid range (their ``check``) whose predicted
+   error is within ``SAFETY`` x budget, and picks the fastest; when none is predicted to
+   meet the budget it picks the most accurate and says that the budget is not met.
+
+The pipeline then renders the chosen method (GPU or numpy, with its own fallbacks), and
+reports ``chosen``, ``predicted`` and ``why``. Not yet: simplifications of the medium
+(coarser grids, homogeneous stand-ins) as candidates, and the held-out validation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from ..errors import InputError, MethodRangeError
+from .contract import MethodSpec, Param, run_numpy
+
+#: a candidate must be predicted within this fraction of the budget (the model's own error)
+SAFETY = 0.8
+
+BUDGET = Param("budget", 0.05, "relative RMSE against the full solution (reference, all orders) the image may have",
+               min=1e-4, max=1.0, unit="1", cost=-1)
+
+
+@dataclass(frozen=True)
+class Choice:
+    method: str
+    params: dict
+    predicted_error: float
+    predicted_seconds: float
+    met: bool
+    why: str
+    rejected: list = field(default_factory=list)
+
+    def info(self) -> dict:
+        """What a render reports: chosen, predicted, why."""
+        return {"chosen": {"method": self.method, "params": self.params},
+                "predicted": {"error": self.predicted_error, "seconds": self.predicted_seconds,
+                              "budget_met": self.met},
+                "why": self.why}
+
+
+def _in_range(spec, scene, params) -> bool:
+    if spec.check is None:
+        return True
+    try:
+        spec.check(scene, spec.params(params))
+        return True
+    except (MethodRangeError, InputError):
+        return False
+
+
+_CHOICES: dict = {}  # (scene fingerprint, budget) -> Choice, the last few
+
+
+def _choose(scene, budget: float) -> Choice:
+    from ..analysis import auto_model
+    from ..analysis.scene_features import analyse
+    from . import all_methods
+
+    model = auto_model.load()
+    if model is None or not model["rows"]:
+        raise InputError("auto has no fitted model (core/analysis/auto_model.json); run cli.py auto-fit BENCH.json")
+    registry = all_methods()
+    allowed = {n for n, s in registry.items() if s.kind == "image" and not s.is_reference and s.choose is None}
+    features = analyse(scene)
+    preds = auto_model.predict(model, features, scene.camera.width * scene.camera.height, len(scene.lights), allowed)
+    preds = [p for p in preds if _in_range(registry[p.method], scene, p.params)]
+    if not preds:
+        raise InputError("auto: no method with benchmark rows takes this scene")
+    feasible = sorted((p for p in preds if p.error <= SAFETY * budget), key=lambda p: p.seconds)
+    met = bool(feasible)
+    pick = feasible[0] if met else min(preds, key=lambda p: p.error)
+    faster = sorted((p for p in preds if p.seconds < pick.seconds), key=lambda p: p.seconds)[:3]
+    best_other = {}
+    for p in sorted(preds, key=lambda p: p.seconds):
+        if p.method != pick.method:
+            best_other.setdefault(p.method, p)
+    rejected = [f"{p.method} {p.params} ({100 * p.error:.2g}%, {p.seconds:.3g} s)" for p in faster]
+    params = ", ".join(f"{k}={v}" for k, v in pick.params.items())
+    why = (f"{features.describe()}. Chose {pick.method}{f' ({params})' if params else ''}: predicted "
+           f"{100 * pick.error:.2g}% from the full solution in {pick.seconds:.3g} s "
+           f"(nearest training scene {pick.nearest}, feature distance {pick.distance:.2g})"
+           + ("" if met else f"; no candidate is predicted within the {100 * budget:.2g}% budget: this is the closest")
+           + (f". Faster but predicted over {100 * SAFETY * budget:.2g}%: " + "; ".join(rejected) if rejected else "")
+           + ". Other methods at their fastest: "
+           + "; ".join(f"{p.method} {100 * p.error:.2g}% in {p.seconds:.3g} s" for p in best_other.values()))
+    return Choice(pick.method, pick.params, pick.error, pick.seconds, met, why, rejected)
+
+
+def choose(scene, params: dict) -> Choice:
+    """The Choice for ``scene`` under ``params['budget']`` (cached per scene and budget)."""
+    key = (scene.fingerprint(), float(params["budget"]))
+    if key not in _CHOICES:
+        if len(_CHOICES) >= 16:
+            _CHOICES.pop(next(iter(_CHOICES)))
+        _CHOICES[key] = _choose(scene, key[1])
+    return _CHOICES[key]
+
+
+def render(scene, params, progress=None):
+    """numpy: the chosen method's numpy core (the pipeline resolves auto itself, so that the
+    chosen method's GPU family runs there)."""
+    from . import get
+
+    c = choose(scene, params)
+    image, info = run_numpy(get(c.method), scene, get(c.method).params(c.params), progress)
+    return image, {**info, **c.info()}
+
+
+METHOD = MethodSpec(
+    name="auto",
+    summary="the cheapest method and settings predicted to meet a relative RMSE budget against all orders",
+    render=render,
+    parameters=(BUDGET,),
+    role="choice",
+    reference="reference",
+    choose=choose,
+)
