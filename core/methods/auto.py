@@ -19,6 +19,7 @@ reports ``chosen``, ``predicted`` and ``why``. Not yet: simplifications of the m
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
 from ..errors import InputError, MethodRangeError
 from .contract import MethodSpec, Param, run_numpy
 
