@@ -4,6 +4,9 @@
  * AIRLIGHT_U_MAX, and GL_X / GL_W (32-point Gauss-Legendre) prepended by analytic.py;
  * the sampler g0_table (G0_NT x G0_NTHETA, R: ln(G0 e^T); core/numerics/surface_table.py)
  * with the defines G0_NT, G0_NTHETA, G0_T_MAX;
+ * the sampler gn_table (G_n tables stacked, GN_NT rows each x GN_NTHETA, R: ln(G_n e^T);
+ * core/numerics/specular_table.py) with the defines GN_NT, GN_NTHETA, GN_T_MAX, and
+ * surface_material (1 x triangles, RGBA: k_s, n_exp, table index, 0);
  * push constants quad_nodes = 32, surface_scattering (0 or 1). */
 #define HALF_PI 1.5707963267948966
 
@@ -74,6 +77,45 @@ float surface_g0(float t_sp, float theta_s)
   return exp(low * (1.0 - fy) + high * fy - t_sp);
 }
 
+/* core/numerics/specular_table.py lookup: G_n(T, theta_r) from table ``idx``, bilinear in
+ * (sqrt(T / T_MAX), sqrt(theta_r / pi)) on ln(G_n e^T), the shape held at T_MAX beyond it. */
+float surface_gn(float t_sp, float theta_r, int idx)
+{
+  float tc = clamp(t_sp, 0.0, GN_T_MAX);
+  float th = clamp(theta_r, 0.0, PI);
+  float x = sqrt(tc / GN_T_MAX) * float(GN_NT - 1);
+  float y = sqrt(th / PI) * float(GN_NTHETA - 1);
+  int i = clamp(int(floor(x)), 0, GN_NT - 2);
+  int j = clamp(int(floor(y)), 0, GN_NTHETA - 2);
+  float fx = x - float(i);
+  float fy = y - float(j);
+  int row = idx * GN_NT + i;
+  float low = texelFetch(gn_table, ivec2(j, row), 0).r * (1.0 - fx) + texelFetch(gn_table, ivec2(j, row + 1), 0).r * fx;
+  float high = texelFetch(gn_table, ivec2(j + 1, row), 0).r * (1.0 - fx) +
+               texelFetch(gn_table, ivec2(j + 1, row + 1), 0).r * fx;
+  return exp(low * (1.0 - fy) + high * fy - t_sp);
+}
+
+/* core/methods/analytic.py specular_radiance: the Phong lobe's radiance per unit k_s. */
+vec3 specular_radiance(int l, vec3 p, vec3 normal, vec3 d, vec3 sigma_s, vec3 sigma_t, float r_in, float n_exp,
+                       int idx)
+{
+  vec3 to_light;
+  float dist;
+  vec3 E = light_incident(l, p, to_light, dist);
+  vec3 refl = d - 2.0 * dot(d, normal) * normal;
+  float cos_r = clamp(dot(refl, to_light), -1.0, 1.0);
+  vec3 t_sp = sigma_t * r_in;
+  float lobe = dot(normal, to_light) > 0.0 ? pow(max(cos_r, 0.0), n_exp) : 0.0;
+  vec3 out_l = E * exp(-t_sp) * lobe;
+  if (surface_scattering != 0) {
+    float theta = acos(cos_r);
+    vec3 gn = vec3(surface_gn(t_sp.r, theta, idx), surface_gn(t_sp.g, theta, idx), surface_gn(t_sp.b, theta, idx));
+    out_l += sigma_s * scene.lights[l].radiance.rgb / (2.0 * PI * max(dist, 1e-6)) * gn;
+  }
+  return (n_exp + 2.0) / (2.0 * PI) * out_l;
+}
+
 /* core/methods/analytic.py surface_irradiance: direct and (surface_scattering) single-scattered. */
 vec3 surface_irradiance(int l, vec3 p, vec3 normal, vec3 sigma_s, vec3 sigma_t, float r_in)
 {
@@ -139,7 +181,8 @@ void main()
   vec3 o, d;
   camera_ray(vec2(pix) + 0.5, o, d);
   vec3 normal, albedo;
-  float t_hit = opaque_surface(o, d, normal, albedo);
+  int tri;
+  float t_hit = opaque_surface_k(o, d, normal, albedo, tri);
   vec2 t = medium_interval(o, d, t_hit);
   float d_vp = max(t.y - t.x, 0.0);
   vec3 v = o + max(t.x, 0.0) * d;
@@ -156,6 +199,7 @@ void main()
   if (t_hit < INF) {
     vec3 p = o + t_hit * d;
     behind = vec3(0.0);
+    vec4 material = texelFetch(surface_material, ivec2(tri, 0), 0);
     for (int l = 0; l < n_lights; l++) {
       vec3 to_light;
       float dist;
@@ -163,6 +207,10 @@ void main()
       vec2 tl = intersect_box(p, to_light, scene.bounds_lo.xyz, scene.bounds_hi.xyz);
       float inside = max(min(tl.y, dist) - max(tl.x, 0.0), 0.0);
       behind += albedo / PI * surface_irradiance(l, p, normal, sigma_s, sigma_t, inside);
+      if (material.x > 0.0) {
+        behind += material.x * specular_radiance(l, p, normal, d, sigma_s, sigma_t, inside, material.y,
+                                                 int(material.z + 0.5));
+      }
     }
   }
   imageStore(result, gid, vec4(L + T * behind, 1.0 - (T.r + T.g + T.b) / 3.0));

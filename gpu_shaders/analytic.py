@@ -9,7 +9,8 @@ from dataclasses import dataclass
 import gpu
 import numpy as np
 
-from ..core.numerics import airlight_table, surface_table
+from ..core.model.geometry import scene_triangles
+from ..core.numerics import airlight_table, specular_table, surface_table
 from . import runtime
 from .family import GPUImplementation
 from .raymarch import add_march_resources, albedo_texture
@@ -22,6 +23,8 @@ def _constants() -> str:
     return (f"#define AIRLIGHT_N {airlight_table.N}\n#define AIRLIGHT_U_MAX {airlight_table.U_MAX:.17g}\n"
             f"#define G0_NT {surface_table.N_T}\n#define G0_NTHETA {surface_table.N_THETA}\n"
             f"#define G0_T_MAX {surface_table.T_MAX:.17g}\n"
+            f"#define GN_NT {specular_table.N_T}\n#define GN_NTHETA {specular_table.N_THETA}\n"
+            f"#define GN_T_MAX {specular_table.T_MAX:.17g}\n"
             f"const float GL_X[32] = float[32]({x});\nconst float GL_W[32] = float[32]({w});\n")
 
 
@@ -31,6 +34,8 @@ def _create_info():
     info.sampler(FIRST_FREE_SLOT, "FLOAT_2D", "airlight_table")
     add_march_resources(info)
     info.sampler(FIRST_FREE_SLOT + 3, "FLOAT_2D", "g0_table")
+    info.sampler(FIRST_FREE_SLOT + 4, "FLOAT_2D", "gn_table")
+    info.sampler(FIRST_FREE_SLOT + 5, "FLOAT_2D", "surface_material")
     info.image(0, "RGBA32F", "FLOAT_2D", "result", qualifiers={"WRITE"})
     info.push_constant("INT", "quad_nodes")
     info.push_constant("INT", "surface_scattering")
@@ -42,12 +47,15 @@ def _create_info():
 @dataclass
 class AnalyticUploads:
     """What an analytic frame reuses: the scene's textures, the meshes' albedo, the F
-    table and the G0 table (core/numerics/surface_table.py, R channel)."""
+    table, the G0 table (core/numerics/surface_table.py, R channel), the G_n tables of the
+    scene's specular exponents (stacked, R channel) and the per-triangle specular material."""
 
     scene: SceneUploads
     albedo: object
     table: object
     g0: object
+    gn: object
+    material: object
 
 
 def g0_texture():
@@ -57,10 +65,31 @@ def g0_texture():
     return runtime.texture_2d(rgba)
 
 
+def specular_textures(scene):
+    """(G_n tables stacked by exponent, one N_T-row block each; per-triangle (k_s, n_exp,
+    block index, 0)): the textures of analytic.glsl's specular term (one dummy block when no
+    mesh is specular)."""
+    keys = sorted({specular_table.table_key(specular_table.exponent(m.roughness))
+                   for m in scene.meshes if m.specular > 0.0})
+    blocks = [specular_table.build(k) for k in keys] or [np.zeros((specular_table.N_T, specular_table.N_THETA),
+                                                                  np.float32)]
+    rgba = np.zeros((len(blocks) * specular_table.N_T, specular_table.N_THETA, 4), np.float32)
+    rgba[..., 0] = np.concatenate(blocks)
+    tris, owner = scene_triangles(scene.meshes)
+    rows = np.zeros((max(1, len(tris)), 4), np.float32)
+    for k, i in enumerate(owner):
+        m = scene.meshes[i]
+        if m.specular > 0.0:
+            n_exp = specular_table.table_key(specular_table.exponent(m.roughness))
+            rows[k, :3] = (m.specular, n_exp, keys.index(n_exp))
+    return runtime.texture_2d(rgba), runtime.texture_1d_rows(rows)
+
+
 def prepare(scene, params, progress=None):
     """(AnalyticUploads, info): everything but the camera, uploaded once."""
     table = runtime.texture_2d(np.ascontiguousarray(airlight_table.build()))
-    return AnalyticUploads(upload_static(scene), albedo_texture(scene), table, g0_texture()), {}
+    gn, material = specular_textures(scene)
+    return AnalyticUploads(upload_static(scene), albedo_texture(scene), table, g0_texture(), gn, material), {}
 
 
 def dispatch(scene, params, out, state=None):
@@ -74,6 +103,8 @@ def dispatch(scene, params, out, state=None):
     shader.uniform_sampler("airlight_table", state.table)
     shader.uniform_sampler("surface_albedo", state.albedo)
     shader.uniform_sampler("g0_table", state.g0)
+    shader.uniform_sampler("gn_table", state.gn)
+    shader.uniform_sampler("surface_material", state.material)
     shader.uniform_int("quad_nodes", len(airlight_table.GL_NODES))
     shader.uniform_int("surface_scattering", 1 if params.get("surface_scattering", True) else 0)
     shader.image("result", out)

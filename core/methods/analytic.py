@@ -31,6 +31,13 @@ paper's diffuse surface term (core/numerics/surface_table.py, the G0 table):
     albedo / pi sum_l [I / r^2 exp(-T_sp) max(0, n . l) + sigma_s I / (2 pi r) G0(T_sp, theta_s)],
 
 T_sp = sigma_t r_in (r_in: the part of the light ray inside the box), theta_s = acos(n . l).
+A mesh with ``specular`` k_s > 0 adds the paper's specular term, a Phong lobe of exponent
+n_exp (from the mesh's roughness, specular_table.exponent) around the mirror direction r of
+the view ray (core/numerics/specular_table.py, one G_n table per exponent):
+
+    k_s (n_exp + 2) / (2 pi) sum_l [I / r^2 exp(-T_sp) max(0, r . l)^n_exp [n . l > 0]
+                                    + sigma_s I / (2 pi r) G_n(T_sp, acos(r . l))].
+
 G0 assumes the surface point sees fog to infinity in every direction of its hemisphere;
 other surfaces and the box's faces cut those rays short (near corners, and where the box
 ends close by, the term is an overestimate).
@@ -47,7 +54,7 @@ from ..errors import MethodRangeError
 from ..model.lights import PointLight
 from ..model.media import BoxDensity
 from ..numerics import airlight_table as table
-from ..numerics import surface_table
+from ..numerics import specular_table, surface_table
 from ..numerics.marching import light_segment, report, row_chunks, surface_hit
 from .contract import MethodSpec, Param, StabilityCase
 from .raymarch import LIGHT_STEPS, STEPS, mesh_shadow_warning
@@ -130,12 +137,29 @@ def surface_irradiance(p, normal, light, sigma_s, sigma_t, r_in, scattered: bool
     return out
 
 
+def specular_radiance(p, normal, d, light, sigma_s, sigma_t, r_in, n_exp: float, scattered: bool):
+    """Phong-lobe radiance (K, 3) W/(m^2 sr) per unit k_s reflected toward the camera at
+    surface points p (K, 3) seen along unit d (K, 3): the direct light and (``scattered``) the
+    fog's, k_s (n + 2) / (2 pi) [E exp(-T_sp) max(0, r . l)^n + sigma_s I / (2 pi r) G_n]."""
+    to_light, dist, e = light.incident(p)
+    refl = d - 2.0 * np.sum(d * normal, axis=-1, keepdims=True) * normal
+    cos_r = np.clip(np.sum(refl * to_light, axis=-1), -1.0, 1.0)
+    lit = np.sum(normal * to_light, axis=-1) > 0.0
+    t_sp = sigma_t[None, :] * r_in[:, None]
+    out = e * np.exp(-t_sp) * np.where(lit, np.maximum(cos_r, 0.0) ** n_exp, 0.0)[:, None]
+    if scattered:
+        theta = np.broadcast_to(np.arccos(cos_r)[:, None], t_sp.shape)
+        gn = specular_table.lookup(t_sp, theta, n_exp).astype(float)
+        out += sigma_s[None, :] * light.intensity[None, :] / (2.0 * np.pi * np.maximum(dist, 1e-6)[:, None]) * gn
+    return (n_exp + 2.0) / (2.0 * np.pi) * out
+
+
 def shade_rays(scene, o, d, scattered: bool = True):
     """(radiance (N, 3), transmittance (N, 3)) of rays (N, 3)."""
     med = scene.media[0]
     sigma_t = med.density.density * med.sigma_t
     sigma_s = med.density.density * med.sigma_s
-    t_hit, normal, albedo = surface_hit(scene, o, d)
+    t_hit, normal, albedo, mesh = surface_hit(scene, o, d, with_mesh=True)
     t0, t1 = scene.medium_interval(o, d, t_far=t_hit)
     d_vp = np.maximum(t1 - t0, 0.0)
     v = o + np.maximum(t0, 0.0)[:, None] * d
@@ -148,10 +172,18 @@ def shade_rays(scene, o, d, scattered: bool = True):
     if hit.any():
         p = o[hit] + t_hit[hit, None] * d[hit]
         s = np.zeros(p.shape)
+        spec = np.zeros(p.shape)
         for light in scene.lights:
             _, _, _, ta, tb = light_segment(scene, p, light)
-            s += surface_irradiance(p, normal[hit], light, sigma_s, sigma_t, np.maximum(tb - ta, 0.0), scattered)
-        behind[hit] = albedo[hit] / np.pi * s
+            r_in = np.maximum(tb - ta, 0.0)
+            s += surface_irradiance(p, normal[hit], light, sigma_s, sigma_t, r_in, scattered)
+            for k, m in enumerate(scene.meshes):
+                on = mesh[hit] == k
+                if m.specular > 0.0 and on.any():
+                    n_exp = specular_table.table_key(specular_table.exponent(m.roughness))
+                    spec[on] += m.specular * specular_radiance(p[on], normal[hit][on], d[hit][on], light, sigma_s,
+                                                               sigma_t, r_in[on], n_exp, scattered)
+        behind[hit] = albedo[hit] / np.pi * s + spec
     return L + T * behind, T
 
 
@@ -179,6 +211,9 @@ def check(scene, params):
     if scene.meshes and params.get("surface_scattering", True):
         warnings.append("analytic's surface term assumes fog to infinity over each surface's hemisphere: "
                         "near corners and close to the fog box's faces it overestimates")
+        if any(m.specular > 0.0 for m in scene.meshes):
+            warnings.append("analytic's specular term integrates the Phong lobe over the whole sphere: where "
+                            "the lobe dips below the horizon (grazing views, rough surfaces) it overestimates")
     return warnings
 
 
@@ -197,6 +232,19 @@ def behind_camera_scene(t_sv: float, gamma_deg: float, width: int = 16, height: 
     light = PointLight((0.0, dist * np.cos(g), dist * np.sin(g)), 50.0)
     cam = Camera.look_at((0, 0, 0), (0, 1, 0), np.radians(30), width, height)
     return Scene(cam, (light,), (fog,), name=f"fog T_sv={t_sv:g} gamma={gamma_deg:g}")
+
+
+def wet_street(width: int = 128, height: int = 96, specular: float = 0.3, roughness: float = 0.4):
+    """``street`` with a wet ground: a Phong lobe of reflectance ``specular`` and the exponent
+    of ``roughness`` (0.4: n_exp = 19, the paper's G20) over its diffuse albedo."""
+    from ..model import builtin_scenes
+    from ..model.scene import Scene
+
+    base = builtin_scenes.build("street", width, height)
+    meshes = tuple(replace(m, specular=specular, roughness=roughness) if m.name == "ground" else m
+                   for m in base.meshes)
+    return Scene(base.camera, base.lights, base.media, meshes, name="wet_street",
+                 description="street with a specular (wet) ground")
 
 
 def replace_media(scene, media):

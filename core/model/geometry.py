@@ -25,13 +25,17 @@ def intersect_aabb(o: np.ndarray, d: np.ndarray, lo, hi):
 class Mesh:
     """Opaque triangle mesh with a diffuse RGB albedo.
 
-    vertices: (V, 3) world metres. faces: (F, 3) vertex indices.
+    vertices: (V, 3) world metres. faces: (F, 3) vertex indices. ``specular`` (k_s, 0..1)
+    and ``roughness`` (Blender's, 0..1) add a Phong lobe that only ``analytic`` and
+    ``single_reference`` shade (core/numerics/specular_table.py); the default is diffuse only.
     """
 
     vertices: np.ndarray = field(repr=False)
     faces: np.ndarray = field(repr=False)
     albedo: np.ndarray = (0.5, 0.5, 0.5)
     name: str = "mesh"
+    specular: float = field(default=0.0, metadata={"fingerprint_omit_default": True})
+    roughness: float = field(default=0.5, metadata={"fingerprint_omit_default": True})
 
     def __post_init__(self):
         v = np.asarray(self.vertices, float)
@@ -43,6 +47,11 @@ class Mesh:
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "faces", f)
         object.__setattr__(self, "albedo", np.broadcast_to(np.asarray(self.albedo, float), (3,)).copy())
+        if not (0.0 <= float(self.specular) <= 1.0 and 0.0 <= float(self.roughness) <= 1.0):
+            raise SceneError(f"mesh {self.name}: specular and roughness must lie in [0, 1] "
+                             f"(got {self.specular}, {self.roughness})")
+        object.__setattr__(self, "specular", float(self.specular))
+        object.__setattr__(self, "roughness", float(self.roughness))
 
     @classmethod
     def box(cls, lo, hi, albedo=(0.5, 0.5, 0.5), name="box") -> "Mesh":

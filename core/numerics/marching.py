@@ -106,14 +106,16 @@ def _nearest_triangle(scene, o: np.ndarray, d: np.ndarray):
     return t_best, k_best, tris, owner
 
 
-def surface_hit(scene, o: np.ndarray, d: np.ndarray):
+def surface_hit(scene, o: np.ndarray, d: np.ndarray, with_mesh: bool = False):
     """Nearest opaque hit of rays (N, 3): (t (N,) inf on a miss, unit geometric normal
-    (N, 3) turned toward the ray's origin, diffuse albedo (N, 3))."""
+    (N, 3) turned toward the ray's origin, diffuse albedo (N, 3)), and with ``with_mesh``
+    the index (N,) of the mesh hit in scene.meshes (-1 on a miss)."""
     n = len(o)
     normal = np.zeros((n, 3))
     albedo = np.zeros((n, 3))
+    mesh = np.full(n, -1, np.int64)
     if not scene.meshes:
-        return np.full(n, np.inf), normal, albedo
+        return (np.full(n, np.inf), normal, albedo) + ((mesh,) if with_mesh else ())
     t, k, tris, owner = _nearest_triangle(scene, o, d)
     hit = k >= 0
     if hit.any():
@@ -123,8 +125,9 @@ def surface_hit(scene, o: np.ndarray, d: np.ndarray):
         # two-sided surfaces: the normal faces the side the ray comes from
         nn *= -np.sign(np.sum(nn * d[hit], axis=-1, keepdims=True) + 1e-300)
         normal[hit] = nn
-        albedo[hit] = np.stack([scene.meshes[i].albedo for i in owner[k[hit]]])
-    return t, normal, albedo
+        mesh[hit] = owner[k[hit]]
+        albedo[hit] = np.stack([scene.meshes[i].albedo for i in mesh[hit]])
+    return (t, normal, albedo) + ((mesh,) if with_mesh else ())
 
 
 def light_segment(scene, x: np.ndarray, light, bounds=None):

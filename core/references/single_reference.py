@@ -44,6 +44,13 @@ radiance toward a point light is cancelled), by the midpoint rule on n_gamma x 2
 nodes, each ray integrated with SURFACE_RAY_STEPS equiangular samples; n_gamma doubles from
 8 until the surface term changes by less than ``surface_tol`` (relative L2 over the surface
 pixels); the last change is ``surface_change`` in ``info``.
+
+Specular meshes (``Mesh.specular`` k_s > 0): the BRDF times the cosine is the diffuse
+albedo / pi (n . w) plus the normalised Phong lobe k_s (n_exp + 2) / (2 pi) max(0, r . w)^n_exp
+for n . w > 0 (r the mirror direction of the camera ray, n_exp from the roughness by
+core/numerics/specular_table.py exponent), the BRDF of analytic's specular term: the lights
+are reflected through it always, and with ``surface_scattering`` the same hemisphere rays
+carry the lobe's weight beside the cosine (the hemisphere clipped, unlike analytic's G_n).
 """
 
 from __future__ import annotations
@@ -140,11 +147,14 @@ def _light_direction(light, x):
     return np.ascontiguousarray(to_light, float)
 
 
-def surface_scattered(scene, x, normal, n_gamma: int, m: int, bounds=None):
+def surface_scattered(scene, x, normal, n_gamma: int, m: int, bounds=None, lobe=None):
     """E_s (K, 3) W/m^2 at surface points x (K, 3) with unit normals (K, 3): the light the
-    medium scatters once toward them, over the hemisphere (see the module docstring)."""
+    medium scatters once toward them, over the hemisphere (see the module docstring). With
+    ``lobe`` = (mirror directions r (K, 3), exponents (K,)): (E_s, P), P (K, 3) the same
+    radiance weighted by max(0, r . w)^n_exp instead of n . w."""
     K = len(x)
     out = np.zeros((K, 3))
+    spec = np.zeros((K, 3))
     n_psi = 2 * n_gamma
     g = (np.arange(n_gamma) + 0.5) * np.pi / n_gamma
     p = (np.arange(n_psi) + 0.5) * 2.0 * np.pi / n_psi
@@ -172,7 +182,24 @@ def surface_scattered(scene, x, normal, n_gamma: int, m: int, bounds=None):
             t1 = np.maximum(t1, t0)
             L = _inscatter(scene, o, d, t0, t1, light, SURFACE_RAY_STEPS, m, bounds)
             np.add.at(out, k, L * (cos_n[k, j] * dw[j])[:, None])
-    return out
+            if lobe is not None:
+                weight = np.maximum(np.sum(d * lobe[0][k], axis=-1), 0.0) ** lobe[1][k]
+                np.add.at(spec, k, L * (weight * dw[j])[:, None])
+    return out if lobe is None else (out, spec)
+
+
+def specular_lobe(scene, d, normal, mesh):
+    """(k_s (K,), mirror directions (K, 3), exponents (K,)) of surface hits of rays d (K, 3)
+    on meshes ``mesh`` (K,) (indices into scene.meshes); None when no mesh is specular."""
+    from ..numerics import specular_table
+
+    if not any(mm.specular > 0.0 for mm in scene.meshes):
+        return None
+    k_s = np.array([scene.meshes[i].specular for i in mesh])
+    rough = np.array([scene.meshes[i].roughness for i in mesh])
+    n_exp = np.array([specular_table.table_key(specular_table.exponent(r)) for r in rough])
+    refl = d - 2.0 * np.sum(d * normal, axis=-1, keepdims=True) * normal
+    return k_s, refl, n_exp
 
 
 def radiance(scene, n: int, m: int, progress=None, p0=0.0, p1=1.0):
@@ -189,7 +216,7 @@ def radiance(scene, n: int, m: int, progress=None, p0=0.0, p1=1.0):
     for rows in row_chunks(H, W, per_pixel):
         sl = slice(rows.start * W, rows.stop * W)
         o, d = o_all[sl], d_all[sl]
-        t_hit, normal, albedo = surface_hit(scene, o, d)
+        t_hit, normal, albedo, mesh = surface_hit(scene, o, d, with_mesh=True)
         t0, t1 = scene.medium_interval(o, d, t_far=t_hit)
         # only where some density is non-zero (marching.tight_bounds): no samples wasted
         s0, s1 = intersect_aabb(o, d, *bounds)
@@ -211,11 +238,17 @@ def radiance(scene, n: int, m: int, progress=None, p0=0.0, p1=1.0):
             xs = o[hit] + t_hit[hit, None] * d[hit]
             xs_off = xs + 1e-6 * np.maximum(1.0, np.abs(xs).max()) * normal[hit]
             surf = np.zeros((int(hit.sum()), 3))
+            spec = np.zeros((int(hit.sum()), 3))
+            lobe = specular_lobe(scene, d[hit], normal[hit], mesh[hit])
             for light in scene.lights:
                 tr_l, to_light, e = _light_transmittance(scene, xs_off, light, m, bounds)
                 cos = np.maximum(np.sum(normal[hit] * to_light, axis=-1), 0.0)
                 surf += e * tr_l * cos[:, None]
-            behind[hit] = albedo[hit] / np.pi * surf
+                if lobe is not None:
+                    k_s, refl, n_exp = lobe
+                    weight = np.where(cos > 0, np.maximum(np.sum(refl * to_light, axis=-1), 0.0) ** n_exp, 0.0)
+                    spec += e * tr_l * (k_s * (n_exp + 2.0) / (2.0 * np.pi) * weight)[:, None]
+            behind[hit] = albedo[hit] / np.pi * surf + spec
         L[sl] = acc + T[sl] * behind
         report(progress, p0 + (p1 - p0) * rows.stop / H)
     return L.reshape(H, W, 3), T.reshape(H, W, 3)
@@ -273,14 +306,14 @@ def render(scene, params, progress=None):
 
 
 def surface_term(scene, m: int, tol: float, max_gamma: int):
-    """(H, W, 3) albedo / pi E_s at the camera rays' first surfaces (0 elsewhere), not yet
-    attenuated toward the camera, and its convergence info: n_gamma doubles from 8 until the
+    """(H, W, 3) albedo / pi E_s (plus the specular lobe's share, specular_lobe) at the
+    camera rays' first surfaces (0 elsewhere), not yet attenuated toward the camera, and its convergence info: n_gamma doubles from 8 until the
     term changes by less than ``tol`` (relative L2 over the image)."""
     cam = scene.camera
     H, W = cam.height, cam.width
     o, d = cam.rays()
     o, d = o.reshape(-1, 3), d.reshape(-1, 3)
-    t_hit, normal, albedo = surface_hit(scene, o, d)
+    t_hit, normal, albedo, mesh = surface_hit(scene, o, d, with_mesh=True)
     hit = np.isfinite(t_hit)
     out = np.zeros((H * W, 3))
     if not hit.any():
@@ -288,12 +321,21 @@ def surface_term(scene, m: int, tol: float, max_gamma: int):
     xs = o[hit] + t_hit[hit, None] * d[hit]
     xs = xs + 1e-6 * np.maximum(1.0, np.abs(xs).max()) * normal[hit]
     bounds = tight_bounds(scene)
+    lobe = specular_lobe(scene, d[hit], normal[hit], mesh[hit])
+
+    def term(n_gamma):
+        if lobe is None:
+            return albedo[hit] / np.pi * surface_scattered(scene, xs, normal[hit], n_gamma, m, bounds)
+        k_s, refl, n_exp = lobe
+        e_s, p_s = surface_scattered(scene, xs, normal[hit], n_gamma, m, bounds, (refl, n_exp))
+        return albedo[hit] / np.pi * e_s + (k_s * (n_exp + 2.0) / (2.0 * np.pi))[:, None] * p_s
+
     n_gamma = 8
-    prev = surface_scattered(scene, xs, normal[hit], n_gamma, m, bounds)
+    prev = term(n_gamma)
     change = np.inf
     while 2 * n_gamma <= max_gamma:
         n_gamma *= 2
-        cur = surface_scattered(scene, xs, normal[hit], n_gamma, m, bounds)
+        cur = term(n_gamma)
         change = rel_change(prev, cur)
         prev = cur
         if change < tol:
@@ -301,7 +343,7 @@ def surface_term(scene, m: int, tol: float, max_gamma: int):
     if not change < tol:
         raise MethodRangeError(f"single_reference: the surface scattering did not converge to {tol} within "
                                f"{max_gamma} hemisphere rings (last change {change:.2e})")
-    out[hit] = albedo[hit] / np.pi * prev
+    out[hit] = prev
     return out.reshape(H, W, 3), {"surface_gamma": n_gamma, "surface_change": change}
 
 

@@ -247,10 +247,10 @@ void media_densities(MediumRay cam_ray[MAX_MEDIA], float t, out float dens[MAX_M
 #endif
 
 /* core/numerics/marching.py surface_hit: nearest opaque hit (INF on a miss), its unit normal turned
- * toward the ray's origin and its diffuse albedo (scene.glsl opaque_hit_index). */
-float opaque_surface(vec3 o, vec3 d, out vec3 normal, out vec3 albedo)
+ * toward the ray's origin, its diffuse albedo and the triangle's index best_k (-1 on a miss;
+ * scene.glsl opaque_hit_index). */
+float opaque_surface_k(vec3 o, vec3 d, out vec3 normal, out vec3 albedo, out int best_k)
 {
-  int best_k;
   float best = opaque_hit_index(o, d, best_k);
   normal = vec3(0.0);
   albedo = vec3(0.0);
@@ -263,6 +263,12 @@ float opaque_surface(vec3 o, vec3 d, out vec3 normal, out vec3 albedo)
     albedo = texelFetch(surface_albedo, ivec2(best_k, 0), 0).rgb;
   }
   return best;
+}
+
+float opaque_surface(vec3 o, vec3 d, out vec3 normal, out vec3 albedo)
+{
+  int best_k;
+  return opaque_surface_k(o, d, normal, albedo, best_k);
 }
 
 float max3(vec3 v)
