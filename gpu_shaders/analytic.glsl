@@ -111,7 +111,7 @@ vec3 specular_radiance(int l, vec3 p, vec3 normal, vec3 d, vec3 sigma_s, vec3 si
   if (surface_scattering != 0) {
     float theta = acos(cos_r);
     vec3 gn = vec3(surface_gn(t_sp.r, theta, idx), surface_gn(t_sp.g, theta, idx), surface_gn(t_sp.b, theta, idx));
-    out_l += sigma_s * scene.lights[l].radiance.rgb / (2.0 * PI * max(dist, 1e-6)) * gn;
+    out_l += sigma_s * scene.lights[l].radiance.rgb * light_falloff(l, to_light) / (2.0 * PI * max(dist, 1e-6)) * gn;
   }
   return (n_exp + 2.0) / (2.0 * PI) * out_l;
 }
@@ -128,7 +128,7 @@ vec3 surface_irradiance(int l, vec3 p, vec3 normal, vec3 sigma_s, vec3 sigma_t, 
   if (surface_scattering != 0) {
     float theta = acos(clamp(c, -1.0, 1.0));
     vec3 g0 = vec3(surface_g0(t_sp.r, theta), surface_g0(t_sp.g, theta), surface_g0(t_sp.b, theta));
-    out_e += sigma_s * scene.lights[l].radiance.rgb / (2.0 * PI * max(dist, 1e-6)) * g0;
+    out_e += sigma_s * scene.lights[l].radiance.rgb * light_falloff(l, to_light) / (2.0 * PI * max(dist, 1e-6)) * g0;
   }
   return out_e;
 }
@@ -139,8 +139,50 @@ bool uses_table(float cos_gamma, float u)
   return cos_gamma >= 0.0 && u <= AIRLIGHT_U_MAX;
 }
 
-/* core/methods/analytic.py airlight, one light, RGB. */
-vec3 airlight(vec3 v, vec3 d, float d_vp, vec3 light_pos, vec3 intensity, vec3 sigma_s, vec3 sigma_t)
+/* core/methods/analytic.py cone_span: the part [a, b] of w + s d, s in [s0, s1] (w from the apex),
+ * inside the convex cone (axis, cos_m); b <= a on a miss. */
+vec2 cone_span(vec3 w, vec3 d, float s0, float s1, vec3 axis, float cos_m)
+{
+  float c2 = cos_m * cos_m;
+  float da = dot(d, axis);
+  float wa = dot(w, axis);
+  float A = da * da - c2;
+  float B = 2.0 * (wa * da - c2 * dot(w, d));
+  float C = wa * wa - c2 * dot(w, w);
+  float root = sqrt(max(B * B - 4.0 * A * C, 0.0));
+  float r1, r2;
+  if (abs(A) < 1e-12) {
+    r1 = B != 0.0 ? -C / B : s0;
+    r2 = r1;
+  }
+  else {
+    r1 = (-B - root) / (2.0 * A);
+    r2 = (-B + root) / (2.0 * A);
+  }
+  r1 = clamp(r1, s0, s1);
+  r2 = clamp(r2, s0, s1);
+  float e[4] = float[4](s0, min(r1, r2), max(r1, r2), s1);
+  float a = INF;
+  float b = -INF;
+  for (int k = 0; k < 3; k++) {
+    vec3 x = w + 0.5 * (e[k] + e[k + 1]) * d;
+    if (e[k + 1] > e[k] && dot(x, axis) >= cos_m * length(x)) {
+      a = min(a, e[k]);
+      b = max(b, e[k + 1]);
+    }
+  }
+  return b > a ? vec2(a, b) : vec2(s0);
+}
+
+/* core/methods/analytic.py mask_cosine: the hard cone where the spot's falloff is 1/2. */
+float mask_cosine(int l)
+{
+  return scene.lights[l].kind.y + 0.5 * scene.lights[l].kind.z;
+}
+
+/* core/methods/analytic.py airlight, one light, RGB; a spot's cone (spot != 0) masks the ray. */
+vec3 airlight(vec3 v, vec3 d, float d_vp, vec3 light_pos, vec3 intensity, vec3 sigma_s, vec3 sigma_t, int spot,
+              vec3 axis, float cos_m)
 {
   if (!(d_vp > 0.0)) {
     return vec3(0.0);
@@ -151,9 +193,20 @@ vec3 airlight(vec3 v, vec3 d, float d_vp, vec3 light_pos, vec3 intensity, vec3 s
   float sin_g = max(length(cross(d, w)) / dist, 1e-7);
   float h = dist * sin_g;
   float gamma = atan(sin_g, cos_g);
-  float q = (d_vp - dist * cos_g) / h;
+  float s0 = -dist * cos_g;
+  vec2 span = vec2(s0, d_vp - dist * cos_g);
+  if (spot != 0) {
+    span = cone_span(d * (dist * cos_g) - w, d, span.x, span.y, axis, cos_m);
+    if (!(span.y > span.x)) {
+      return vec3(0.0);
+    }
+  }
+  bool start = span.x > s0;
+  float q = span.y / h;
   float v1 = 0.25 * PI + 0.5 * atan(q);
-  float psi0 = 0.5 * atan(sin_g, -cos_g);
+  float q_a = span.x / h;
+  float v0 = start ? 0.25 * PI + 0.5 * atan(q_a) : 0.5 * gamma;
+  float psi0 = start ? 0.5 * atan(1.0, q_a) : 0.5 * atan(sin_g, -cos_g);
   float psi1 = 0.5 * atan(1.0, q);
   vec3 result;
   for (int c = 0; c < 3; c++) {
@@ -161,7 +214,7 @@ vec3 airlight(vec3 v, vec3 d, float d_vp, vec3 light_pos, vec3 intensity, vec3 s
     float tc = sigma_t[c] * dist * cos_g;
     float bracket;
     if (uses_table(cos_g, u)) {
-      bracket = exp(-tc) * max(airlight_F(u, v1) - airlight_F(u, 0.5 * gamma), 0.0);
+      bracket = exp(-tc) * max(airlight_F(u, v1) - airlight_F(u, v0), 0.0);
     }
     else {
       bracket = bracket_quadrature(tc, u, psi0, psi1);
@@ -192,7 +245,9 @@ void main()
   int n_lights = int(scene.counts.y);
   vec3 L = vec3(0.0);
   for (int l = 0; l < n_lights; l++) {
-    L += airlight(v, d, d_vp, scene.lights[l].position.xyz, scene.lights[l].radiance.rgb, sigma_s, sigma_t);
+    LightData ld = scene.lights[l];
+    int spot = int(ld.kind.x) == LIGHT_SPOT ? 1 : 0;
+    L += airlight(v, d, d_vp, ld.position.xyz, ld.radiance.rgb, sigma_s, sigma_t, spot, ld.direction.xyz, mask_cosine(l));
   }
   vec3 T = exp(-sigma_t * d_vp);
   vec3 behind = scene.background.rgb;

@@ -12,10 +12,19 @@ which is the paper's A0 [F(A1, v1) - F(A1, gamma/2)] with A0 = sigma_s sigma_t I
 exp(-T_sv cos gamma) / (2 pi T_sv sin gamma), written with distances so that sigma_t -> 0
 stays finite. F comes from the warped 128^2 table (core/numerics/airlight_table.py).
 
+Spot lights: the cone masks the airlight integral. The smooth edge is replaced by the hard
+cone where Blender's falloff is one half (cos of the half angle + blend (1 - cos) / 2: exact
+for blend = 0); the ray meets that convex cone over one interval [t_a, t_b] of [0, D_vp]
+(``cone_span``), and the bracket runs between its angles, F(u, v(t_b)) - F(u, v(t_a)),
+v(t) = pi/4 + atan((t - D cos gamma) / h) / 2 (v(0) = gamma / 2), the crossings found as
+distances s = t - D cos gamma from the ray's closest point to the light (accurate relative
+to h, the ray's distance to the apex, where the 1/h peak magnifies any error).
+
 The validity rule, shared by numpy and GLSL (both call ``check`` first; the pixel rule is
 ``uses_table`` here and in gpu_shaders/analytic.glsl):
 - anisotropic phase (g != 0), a heterogeneous medium (anything but one BoxDensity), several
-  media, sun or spot lights, or a point light outside the medium box -> MethodRangeError,
+  media, sun (or other non-point) lights, or a point or spot light outside the medium box
+  -> MethodRangeError,
   and the pipeline renders ``raymarch`` instead and says so;
 - per pixel and light: the table serves when cos gamma >= 0 and u <= U_MAX. Otherwise
   (gamma > 90 degrees, where the bracket cancels and exp(T_sv |cos gamma|) magnifies the
@@ -30,7 +39,10 @@ paper's diffuse surface term (core/numerics/surface_table.py, the G0 table):
 
     albedo / pi sum_l [I / r^2 exp(-T_sp) max(0, n . l) + sigma_s I / (2 pi r) G0(T_sp, theta_s)],
 
-T_sp = sigma_t r_in (r_in: the part of the light ray inside the box), theta_s = acos(n . l).
+T_sp = sigma_t r_in (r_in: the part of the light ray inside the box), theta_s = acos(n . l);
+for a spot light both terms carry its falloff at the surface point (the scattered light is
+the isotropic light's inside the cone and none outside: near the cone's edge the glow is
+too bright inside and missing outside).
 A mesh with ``specular`` k_s > 0 adds the paper's specular term, a Phong lobe of exponent
 n_exp (from the mesh's roughness, specular_table.exponent) around the mirror direction r of
 the view ray (core/numerics/specular_table.py, one G_n table per exponent):
@@ -51,7 +63,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..errors import MethodRangeError
-from ..model.lights import PointLight
+from ..model.lights import PointLight, SpotLight
 from ..model.media import BoxDensity
 from ..numerics import airlight_table as table
 from ..numerics import specular_table, surface_table
@@ -82,10 +94,10 @@ def out_of_range(scene) -> list[str]:
         why.append(f"the phase function is anisotropic (g = {med.g:g})")
     lo, hi = med.bounds()
     for k, light in enumerate(scene.lights):
-        if type(light) is not PointLight:
-            why.append(f"light {k} is a {light.kind} light (only isotropic point lights)")
+        if type(light) not in (PointLight, SpotLight):
+            why.append(f"light {k} is a {light.kind} light (only point and spot lights)")
         elif np.any(light.position < lo) or np.any(light.position > hi):
-            why.append(f"point light {k} is outside the medium box")
+            why.append(f"{light.kind} light {k} is outside the medium box")
     return why
 
 
@@ -95,30 +107,80 @@ def uses_table(cos_gamma, u):
     return (cos_gamma >= 0.0) & (u <= table.U_MAX)
 
 
-def airlight(v, d, d_vp, light_pos, intensity, sigma_s, sigma_t):
+def mask_cosine(light) -> float:
+    """cos of the hard cone that stands for a spot's smooth edge: where the falloff is 1/2."""
+    cos_half = float(np.cos(0.5 * light.spot_size))
+    return cos_half + 0.5 * (1.0 - cos_half) * float(light.blend)
+
+
+def cone_span(w, d, s0, s1, axis, cos_m):
+    """(a, b) (N,): the part of each ray segment f + s d, s in [s0, s1], inside the cone
+    {x : (x - apex) . axis >= cos_m |x - apex|} (cos_m >= 0: convex, so one interval), with
+    w = f - apex (N, 3); b <= a when the segment misses it. The crossings solve
+    ((w + s d) . a)^2 = cos_m^2 |w + s d|^2; the sub-intervals between them are tested at
+    their midpoints. ``airlight`` puts f at the foot of the perpendicular from the light
+    (w . d = 0, |w| = h), where the roots are accurate relative to h even in float32."""
+    c2 = cos_m * cos_m
+    da, wa = d @ axis, w @ axis
+    A = da * da - c2
+    B = 2.0 * (wa * da - c2 * np.sum(w * d, axis=-1))
+    C = wa * wa - c2 * np.sum(w * w, axis=-1)
+    root = np.sqrt(np.maximum(B * B - 4.0 * A * C, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        flat = np.abs(A) < 1e-12
+        r1 = np.where(flat, -C / np.where(B != 0, B, 1.0), (-B - root) / np.where(flat, 1.0, 2.0 * A))
+        r2 = np.where(flat, r1, (-B + root) / np.where(flat, 1.0, 2.0 * A))
+    r1 = np.clip(np.nan_to_num(r1, nan=s0), s0, s1)
+    r2 = np.clip(np.nan_to_num(r2, nan=s0), s0, s1)
+    edges = np.sort(np.stack([s0, r1, r2, s1], axis=-1), axis=-1)
+    mid = 0.5 * (edges[:, 1:] + edges[:, :-1])
+    x = w[:, None, :] + mid[..., None] * d[:, None, :]
+    inside = (x @ axis) >= cos_m * np.linalg.norm(x, axis=-1)
+    inside &= edges[:, 1:] > edges[:, :-1]
+    a = np.min(np.where(inside, edges[:, :-1], np.inf), axis=-1)
+    b = np.max(np.where(inside, edges[:, 1:], -np.inf), axis=-1)
+    none = ~inside.any(axis=-1)
+    return np.where(none, s0, a), np.where(none, s0, b)
+
+
+def airlight(v, d, d_vp, light_pos, intensity, sigma_s, sigma_t, cone=None):
     """Single-scattered radiance (N, 3) W/(m^2 sr) of one point light along rays from v
-    (N, 3) in unit directions d (N, 3) over d_vp (N,) metres of medium."""
+    (N, 3) in unit directions d (N, 3) over d_vp (N,) metres of medium; with ``cone`` =
+    (axis, cos_m) (a spot's) only over the part inside that cone (cone_span)."""
     w = light_pos - v
     dist = np.maximum(np.linalg.norm(w, axis=-1), 1e-6)
     cos_g = np.sum(w * d, axis=-1) / dist
     sin_g = np.maximum(np.linalg.norm(np.cross(d, w), axis=-1) / dist, 1e-7)
     h = dist * sin_g
     gamma = np.arctan2(sin_g, cos_g)
-    q = (d_vp - dist * cos_g) / h
+    # s = t - D cos gamma: distance along the ray from the foot of the perpendicular
+    s0, s1 = -dist * cos_g, d_vp - dist * cos_g
+    s_a, s_b = (s0, s1) if cone is None else cone_span(d * (dist * cos_g)[:, None] - w, d, s0, s1, *cone)
+    start = s_a > s0  # a spot's cone cuts the start of the ray
+    q = s_b / h
     v1 = 0.25 * np.pi + 0.5 * np.arctan(q)
+    q_a = s_a / h
+    v0 = np.where(start, 0.25 * np.pi + 0.5 * np.arctan(q_a), 0.5 * gamma)
     u = sigma_t[None, :] * h[:, None]  # (N, 3)
     tc = sigma_t[None, :] * (dist * cos_g)[:, None]
     from_table = np.exp(-tc) * np.maximum(
-        table.lookup(u, v1[:, None]).astype(float) - table.lookup(u, (0.5 * gamma)[:, None]).astype(float), 0.0)
+        table.lookup(u, v1[:, None]).astype(float) - table.lookup(u, v0[:, None]).astype(float), 0.0)
     use = uses_table(cos_g[:, None], u)
     bracket = from_table
     if not use.all():
-        psi0 = 0.5 * np.arctan2(sin_g, -cos_g)
+        psi0 = np.where(start, 0.5 * np.arctan2(1.0, q_a), 0.5 * np.arctan2(sin_g, -cos_g))
         psi1 = 0.5 * np.arctan2(1.0, q)
         quad = table.bracket_quadrature(tc, u, psi0[:, None], psi1[:, None])
         bracket = np.where(use, from_table, quad)
-    bracket = np.where((d_vp > 0)[:, None], bracket, 0.0)
+    live = d_vp > 0 if cone is None else (d_vp > 0) & (s_b > s_a)
+    bracket = np.where(live[:, None], bracket, 0.0)
     return sigma_s[None, :] * intensity[None, :] / (2.0 * np.pi * h[:, None]) * bracket
+
+
+def light_airlight(v, d, d_vp, light, sigma_s, sigma_t):
+    """``airlight`` of a point light, or of a spot light masked by its cone."""
+    cone = (light.direction, mask_cosine(light)) if isinstance(light, SpotLight) else None
+    return airlight(v, d, d_vp, light.position, light.intensity, sigma_s, sigma_t, cone)
 
 
 def surface_irradiance(p, normal, light, sigma_s, sigma_t, r_in, scattered: bool):
@@ -133,7 +195,7 @@ def surface_irradiance(p, normal, light, sigma_s, sigma_t, r_in, scattered: bool
         theta = np.arccos(np.clip(cos, -1.0, 1.0))
         g0 = surface_table.lookup(t_sp, np.broadcast_to(theta[:, None], t_sp.shape)).astype(float)
         r = np.maximum(dist, 1e-6)
-        out += sigma_s[None, :] * light.intensity[None, :] / (2.0 * np.pi * r[:, None]) * g0
+        out += sigma_s[None, :] * (light.intensity * light._falloff(to_light)[:, None]) / (2.0 * np.pi * r[:, None]) * g0
     return out
 
 
@@ -150,7 +212,8 @@ def specular_radiance(p, normal, d, light, sigma_s, sigma_t, r_in, n_exp: float,
     if scattered:
         theta = np.broadcast_to(np.arccos(cos_r)[:, None], t_sp.shape)
         gn = specular_table.lookup(t_sp, theta, n_exp).astype(float)
-        out += sigma_s[None, :] * light.intensity[None, :] / (2.0 * np.pi * np.maximum(dist, 1e-6)[:, None]) * gn
+        i_eff = light.intensity * light._falloff(to_light)[:, None]  # a spot's cone at the surface point
+        out += sigma_s[None, :] * i_eff / (2.0 * np.pi * np.maximum(dist, 1e-6)[:, None]) * gn
     return (n_exp + 2.0) / (2.0 * np.pi) * out
 
 
@@ -165,7 +228,7 @@ def shade_rays(scene, o, d, scattered: bool = True):
     v = o + np.maximum(t0, 0.0)[:, None] * d
     L = np.zeros(o.shape)
     for light in scene.lights:
-        L += airlight(v, d, d_vp, light.position, light.intensity, sigma_s, sigma_t)
+        L += light_airlight(v, d, d_vp, light, sigma_s, sigma_t)
     T = np.exp(-sigma_t[None, :] * d_vp[:, None])
     behind = np.broadcast_to(scene.background, o.shape).copy()
     hit = np.isfinite(t_hit)
@@ -208,9 +271,16 @@ def check(scene, params):
     if why:
         raise MethodRangeError("; ".join(why))
     warnings = mesh_shadow_warning(scene, "analytic")
+    if any(isinstance(lt, SpotLight) and lt.blend > 0 for lt in scene.lights):
+        warnings.append("analytic masks the airlight with a hard cone where the spot's falloff is 1/2: "
+                        "its smooth edge (blend > 0) becomes a hard one")
     if scene.meshes and params.get("surface_scattering", True):
         warnings.append("analytic's surface term assumes fog to infinity over each surface's hemisphere: "
                         "near corners and close to the fog box's faces it overestimates")
+        if any(isinstance(lt, SpotLight) for lt in scene.lights):
+            warnings.append("analytic's surface terms light the fog around a spot light as if isotropic, "
+                            "times the cone's falloff at the surface point: near the cone's edge the glow "
+                            "is too bright inside and missing outside")
         if any(m.specular > 0.0 for m in scene.meshes):
             warnings.append("analytic's specular term integrates the Phong lobe over the whole sphere: where "
                             "the lobe dips below the horizon (grazing views, rough surfaces) it overestimates")

@@ -188,6 +188,24 @@ vec3 extinction(vec3 x)
   return s;
 }
 
+/* core/model/lights.py ._falloff: a spot's cone (Cycles' smoothstep edge), 1 for other lights. */
+float light_falloff(int i, vec3 to_light)
+{
+  LightData l = scene.lights[i];
+  float falloff = 1.0;
+  if (int(l.kind.x) == LIGHT_SPOT) {
+    float t = dot(-to_light, l.direction.xyz) - l.kind.y;
+    if (l.kind.z > 0.0) {
+      float s = clamp(t / l.kind.z, 0.0, 1.0);
+      falloff = t > 0.0 ? s * s * (3.0 - 2.0 * s) : 0.0;
+    }
+    else {
+      falloff = t > 0.0 ? 1.0 : 0.0;
+    }
+  }
+  return falloff;
+}
+
 /* core/model/lights.py .incident: irradiance at x before attenuation; to_light is unit. */
 vec3 light_incident(int i, vec3 x, out vec3 to_light, out float dist)
 {
@@ -202,16 +220,5 @@ vec3 light_incident(int i, vec3 x, out vec3 to_light, out float dist)
   dist = length(v);
   float safe = max(dist, 1e-12);
   to_light = v / safe;
-  float falloff = 1.0;
-  if (kind == LIGHT_SPOT) {
-    float t = dot(-to_light, l.direction.xyz) - l.kind.y;
-    if (l.kind.z > 0.0) {
-      float s = clamp(t / l.kind.z, 0.0, 1.0);
-      falloff = t > 0.0 ? s * s * (3.0 - 2.0 * s) : 0.0;
-    }
-    else {
-      falloff = t > 0.0 ? 1.0 : 0.0;
-    }
-  }
-  return l.radiance.rgb * (falloff / (safe * safe));
+  return l.radiance.rgb * (light_falloff(i, to_light) / (safe * safe));
 }
