@@ -356,6 +356,28 @@ def _stability():
                        ("lamp behind the wall", (0.0, 9.0, 3.2))):
         sc = Scene(street.camera, (PointLight(pos, lamp.intensity),), street.media, street.meshes, name=label)
         cases.append(StabilityCase(f"street, {label}", sc, {}, inside_range=False))
+    # the specular term's exponents: roughness 0.8 -> 1 (the lowest), 0.4 -> 19, 0.2236 -> 200
+    # (the highest), 0.05 -> clamped to 200 (beyond the range the table is claimed for)
+    for rough, label in ((0.8, "exponent 1"), (0.4, "exponent 19"), (0.2236, "exponent 200"),
+                         (0.05, "roughness 0.05, exponent clamped to 200")):
+        cases.append(StabilityCase(f"wet street, {label}", wet_street(16, 12, roughness=rough), {},
+                                   inside_range=False))
+    wet = wet_street(16, 12)
+    grazing = Scene(wet.camera, (PointLight((0.0, 3.0, 0.01), lamp.intensity),), wet.media, wet.meshes,
+                    name="wet street, lamp 1 cm above the ground")
+    cases.append(StabilityCase("wet street, lamp 1 cm above the wet ground (grazing)", grazing, {},
+                               inside_range=False))
+    # spot cones (no meshes: inside the range with a hard cone; a smooth edge is approximated)
+    first = base.lights[0]
+    for blend, size in ((0.0, 2.5), (0.15, 1.0), (0.0, np.pi)):
+        spot = SpotLight(first.position, first.intensity, direction=(1.0, 0.0, 0.0), spot_size=size, blend=blend)
+        cases.append(StabilityCase(f"spot, cone {np.degrees(size):.0f} deg, blend {blend:g}",
+                                   Scene(base.camera, (spot, base.lights[1]), base.media), {},
+                                   inside_range=blend == 0.0))
+    at_eye = SpotLight(base.camera.position + [0.0, 0.006, 0.008], 30.0, direction=(0.0, 1.0, 0.0), spot_size=1.0,
+                       blend=0.0)
+    cases.append(StabilityCase("spot 1 cm from the camera, pointing along the view", Scene(base.camera, (at_eye,),
+                                                                                          base.media), {}))
     aniso = Scene(base.camera, base.lights, (Medium(base.media[0].density, 0.08, 0.02, g=0.5),))
     cases.append(StabilityCase("anisotropic (falls back to raymarch)", aniso, {"steps": 16, "light_steps": 4},
                                inside_range=False))

@@ -94,23 +94,32 @@ def lobe_ring(gam, theta_r, n_exp: float, segments: int = 2) -> np.ndarray:
     return 2.0 * np.sum(w * c**n_exp, axis=-1)
 
 
-def _gamma_edges(theta_r: float, n_exp: float) -> list[float]:
+def _gamma_edges(theta_r, n_exp: float) -> np.ndarray:
+    """(..., 4) sorted gamma limits of the lobe's support around theta_r (...), with the cuts
+    at theta_r and at beta_max - theta_r inside it (clamped to the support when outside:
+    those pieces have zero length)."""
+    theta_r = np.asarray(theta_r, float)
     beta = float(np.arccos(EPS ** (1.0 / n_exp)))
-    lo, hi = max(0.0, theta_r - beta), min(np.pi, theta_r + beta)
-    cuts = {lo, hi}
-    cuts.update(c for c in (theta_r, beta - theta_r) if lo < c < hi)
-    return sorted(cuts)
+    lo, hi = np.maximum(0.0, theta_r - beta), np.minimum(np.pi, theta_r + beta)
+    cuts = [np.clip(c, lo, hi) for c in (theta_r, beta - theta_r)]
+    return np.sort(np.stack([lo, *cuts, hi], axis=-1), axis=-1)
+
+
+def g_n_row(t_sp: float, theta_r, n_exp: float, segments: int = 4) -> np.ndarray:
+    """G_n(T_sp, theta_r) (...) for many theta_r at one T_sp by direct quadrature (float64)."""
+    theta_r = np.asarray(theta_r, float)
+    edges = _gamma_edges(theta_r, float(n_exp))
+    total = np.zeros(theta_r.shape)
+    for a, b in itertools.pairwise(np.moveaxis(edges, -1, 0)):
+        gam, wg = _gauss(a, b, segments)
+        ring = lobe_ring(gam, theta_r[..., None], float(n_exp))
+        total += np.sum(wg * ring * _bracket(float(t_sp), gam, segments), axis=-1)
+    return total
 
 
 def g_n(t_sp: float, theta_r: float, n_exp: float, segments: int = 4) -> float:
     """G_n(T_sp, theta_r) by direct quadrature (float64); see the module docstring."""
-    t_sp, theta_r, n_exp = float(t_sp), float(theta_r), float(n_exp)
-    edges = _gamma_edges(theta_r, n_exp)
-    total = 0.0
-    for a, b in itertools.pairwise(edges):
-        gam, wg = _gauss(a, b, segments)
-        total += float(np.sum(wg * lobe_ring(gam, theta_r, n_exp) * _bracket(t_sp, gam, segments)))
-    return total
+    return float(g_n_row(t_sp, np.array([float(theta_r)]), n_exp, segments)[0])
 
 
 def node_t(s):
@@ -122,17 +131,16 @@ def node_theta(t):
 
 
 @functools.lru_cache(maxsize=8)
-def build(n_exp: float, segments: int = 4) -> np.ndarray:
+def build(n_exp: float, segments: int = 2) -> np.ndarray:
     """float32 (N_T, N_THETA): ln(G_n exp(T)) for exponent ``table_key(n_exp)``; row i = T node,
-    column j = theta_r node."""
+    column j = theta_r node. Two Gauss-Legendre segments per piece (the nodes agree with four
+    to 9e-5 relative at n = 1, 1e-5 at n = 20: well below the interpolation's error) keep a
+    table at about 3 s on an idle core."""
     n = table_key(n_exp)
     ts = node_t(np.arange(N_T) / (N_T - 1))
     th = node_theta(np.arange(N_THETA) / (N_THETA - 1))
-    tab = np.empty((N_T, N_THETA))
-    for i, t in enumerate(ts):
-        for j, a in enumerate(th):
-            # G_n > 0 everywhere (the lobe's support always meets gamma < pi, where S > 0)
-            tab[i, j] = np.log(max(g_n(t, a, n, segments), 1e-300)) + t
+    # G_n > 0 everywhere (the lobe's support always meets gamma < pi, where S > 0)
+    tab = np.array([np.log(np.maximum(g_n_row(t, th, n, segments), 1e-300)) + t for t in ts])
     return tab.astype(np.float32)
 
 
