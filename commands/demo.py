@@ -38,13 +38,18 @@ def add_parser(sub):
     p.set_defaults(func=run)
 
 
-def preview_png(image: np.ndarray, path: Path) -> None:
-    """A display-referred PNG of a scene-linear image: scaled so the 99.5th percentile of
-    the radiance maps to 1, then sRGB-encoded."""
+def preview_scale(image: np.ndarray) -> float:
+    """The exposure of a preview: the 99.5th percentile of the radiance."""
+    return float(np.percentile(np.nan_to_num(image[..., :3].astype(np.float64)), 99.5))
+
+
+def preview_png(image: np.ndarray, path: Path, scale: float | None = None) -> None:
+    """A display-referred PNG of a scene-linear image: scaled so ``scale`` (default: the
+    99.5th percentile of the radiance) maps to 1, then sRGB-encoded."""
     from ..operators.image_io import _oiio
 
     rgb = np.nan_to_num(image[..., :3].astype(np.float64))
-    scale = np.percentile(rgb, 99.5)
+    scale = preview_scale(image) if scale is None else scale
     rgb = np.clip(rgb / scale if scale > 0 else rgb, 0.0, 1.0)
     srgb = np.where(rgb <= 0.0031308, 12.92 * rgb, 1.055 * rgb ** (1 / 2.4) - 0.055)
     oiio = _oiio()
@@ -94,6 +99,9 @@ def run(args) -> int:
     rows = []
     for scene_name in args.scenes:
         scene = builtin_scenes.build(scene_name, width=args.size)
+        # one exposure per scene (its first image's), so that the methods' previews compare by
+        # brightness: street's glow on the wall and the ground, which raymarch lacks
+        scene_scale = None
         for method in names:
             try:
                 result = pipeline.render(scene, method, args.device)
@@ -106,7 +114,8 @@ def run(args) -> int:
             stem = f"{scene_name}_{method}"
             film, _ = make_film(scene, result, transparent=False)  # RGB with the world, alpha 1
             write_exr(out / f"{stem}.exr", film.image)
-            preview_png(result.image, out / f"{stem}.png")
+            scene_scale = preview_scale(result.image) if scene_scale is None else scene_scale
+            preview_png(result.image, out / f"{stem}.png", scene_scale)
             row = {"scene": scene_name, **result.summary(), "exr": f"{stem}.exr", "png": f"{stem}.png"}
             rows.append(row)
             error = _error_text(result.info)
@@ -124,7 +133,8 @@ def run(args) -> int:
             + (f"  ({'; '.join(result.warnings)})" if result.warnings else ""))
     (out / "demo.json").write_text(json.dumps(rows, indent=1, default=float))
     lines = ["# Participating Media demo gallery", "",
-             "Scene-linear EXRs beside this file; the PNGs are display previews (exposure-normalised, sRGB).",
+             ("Scene-linear EXRs beside this file; the PNGs are display previews (sRGB, one exposure per scene: "
+              "its first image's 99.5th percentile maps to white)."),
              *([(f"The errors are measured at {min(args.compare_size, args.size)} pixels wide (method and reference "
                  "with the gallery's settings on a smaller camera), so that the converged references take seconds.")]
                if args.compare else []), "",
