@@ -108,10 +108,11 @@ vec3 specular_radiance(int l, vec3 p, vec3 normal, vec3 d, vec3 sigma_s, vec3 si
   vec3 t_sp = sigma_t * r_in;
   float lobe = dot(normal, to_light) > 0.0 ? pow(max(cos_r, 0.0), n_exp) : 0.0;
   vec3 out_l = E * exp(-t_sp) * lobe;
-  if (surface_scattering != 0) {
+  /* G0 and G_n are the isotropic light's: a spot reflects only directly (analytic.py) */
+  if (surface_scattering != 0 && int(scene.lights[l].kind.x) != LIGHT_SPOT) {
     float theta = acos(cos_r);
     vec3 gn = vec3(surface_gn(t_sp.r, theta, idx), surface_gn(t_sp.g, theta, idx), surface_gn(t_sp.b, theta, idx));
-    out_l += sigma_s * scene.lights[l].radiance.rgb * light_falloff(l, to_light) / (2.0 * PI * max(dist, 1e-6)) * gn;
+    out_l += sigma_s * scene.lights[l].radiance.rgb / (2.0 * PI * max(dist, 1e-6)) * gn;
   }
   return (n_exp + 2.0) / (2.0 * PI) * out_l;
 }
@@ -125,10 +126,11 @@ vec3 surface_irradiance(int l, vec3 p, vec3 normal, vec3 sigma_s, vec3 sigma_t, 
   float c = dot(normal, to_light);
   vec3 t_sp = sigma_t * r_in;
   vec3 out_e = E * exp(-t_sp) * max(c, 0.0);
-  if (surface_scattering != 0) {
+  /* G0 and G_n are the isotropic light's: a spot reflects only directly (analytic.py) */
+  if (surface_scattering != 0 && int(scene.lights[l].kind.x) != LIGHT_SPOT) {
     float theta = acos(clamp(c, -1.0, 1.0));
     vec3 g0 = vec3(surface_g0(t_sp.r, theta), surface_g0(t_sp.g, theta), surface_g0(t_sp.b, theta));
-    out_e += sigma_s * scene.lights[l].radiance.rgb * light_falloff(l, to_light) / (2.0 * PI * max(dist, 1e-6)) * g0;
+    out_e += sigma_s * scene.lights[l].radiance.rgb / (2.0 * PI * max(dist, 1e-6)) * g0;
   }
   return out_e;
 }

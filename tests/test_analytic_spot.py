@@ -75,6 +75,15 @@ def test_spot_runs_analytic_and_says_what_it_approximates():
     assert result.method == "analytic"
     assert any("hard cone" in w for w in result.warnings)
     assert not analytic.out_of_range(spot_fog(0.0, w=8, h=6))
+    # a spot over surfaces: reflected directly only, and said so
+    street = builtin_scenes.build("street", 8, 6)
+    lamp = street.lights[0]
+    spot = SpotLight(lamp.position, lamp.intensity, direction=(0, 0.3, -1), spot_size=1.4, blend=0.0)
+    scene = Scene(street.camera, (spot,), street.media, street.meshes)
+    result = pipeline.render(scene, "analytic", "cpu")
+    assert any("no surface term for spot lights" in w for w in result.warnings)
+    plain = pipeline.render(scene, "analytic", "cpu", {"surface_scattering": False})
+    np.testing.assert_array_equal(result.image, plain.image)
 
 
 def test_gpu_matches_numpy_with_spot_lights(gpu):

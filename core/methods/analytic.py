@@ -39,10 +39,12 @@ paper's diffuse surface term (core/numerics/surface_table.py, the G0 table):
 
     albedo / pi sum_l [I / r^2 exp(-T_sp) max(0, n . l) + sigma_s I / (2 pi r) G0(T_sp, theta_s)],
 
-T_sp = sigma_t r_in (r_in: the part of the light ray inside the box), theta_s = acos(n . l);
-for a spot light both terms carry its falloff at the surface point (the scattered light is
-the isotropic light's inside the cone and none outside: near the cone's edge the glow is
-too bright inside and missing outside).
+T_sp = sigma_t r_in (r_in: the part of the light ray inside the box), theta_s = acos(n . l).
+A spot light reflects only directly (its falloff at the surface point): G0 and G_n are built
+for an isotropic light, and weighting them by the falloff at the surface point was further
+from single_reference than leaving them out (street with the lamp a 80 deg spot pointing
+down, 12x9: 15.2% against 10.2%), so the fog's light from a spot onto surfaces is missing
+(check() says so).
 A mesh with ``specular`` k_s > 0 adds the paper's specular term, a Phong lobe of exponent
 n_exp (from the mesh's roughness, specular_table.exponent) around the mirror direction r of
 the view ray (core/numerics/specular_table.py, one G_n table per exponent):
@@ -191,11 +193,11 @@ def surface_irradiance(p, normal, light, sigma_s, sigma_t, r_in, scattered: bool
     cos = np.sum(normal * to_light, axis=-1)
     t_sp = sigma_t[None, :] * r_in[:, None]
     out = e * np.exp(-t_sp) * np.maximum(cos, 0.0)[:, None]
-    if scattered:
+    if scattered and not isinstance(light, SpotLight):  # G0 is the isotropic light's
         theta = np.arccos(np.clip(cos, -1.0, 1.0))
         g0 = surface_table.lookup(t_sp, np.broadcast_to(theta[:, None], t_sp.shape)).astype(float)
         r = np.maximum(dist, 1e-6)
-        out += sigma_s[None, :] * (light.intensity * light._falloff(to_light)[:, None]) / (2.0 * np.pi * r[:, None]) * g0
+        out += sigma_s[None, :] * light.intensity[None, :] / (2.0 * np.pi * r[:, None]) * g0
     return out
 
 
@@ -209,11 +211,10 @@ def specular_radiance(p, normal, d, light, sigma_s, sigma_t, r_in, n_exp: float,
     lit = np.sum(normal * to_light, axis=-1) > 0.0
     t_sp = sigma_t[None, :] * r_in[:, None]
     out = e * np.exp(-t_sp) * np.where(lit, np.maximum(cos_r, 0.0) ** n_exp, 0.0)[:, None]
-    if scattered:
+    if scattered and not isinstance(light, SpotLight):  # G_n is the isotropic light's
         theta = np.broadcast_to(np.arccos(cos_r)[:, None], t_sp.shape)
         gn = specular_table.lookup(t_sp, theta, n_exp).astype(float)
-        i_eff = light.intensity * light._falloff(to_light)[:, None]  # a spot's cone at the surface point
-        out += sigma_s[None, :] * i_eff / (2.0 * np.pi * np.maximum(dist, 1e-6)[:, None]) * gn
+        out += sigma_s[None, :] * light.intensity[None, :] / (2.0 * np.pi * np.maximum(dist, 1e-6)[:, None]) * gn
     return (n_exp + 2.0) / (2.0 * np.pi) * out
 
 
@@ -278,9 +279,9 @@ def check(scene, params):
         warnings.append("analytic's surface term assumes fog to infinity over each surface's hemisphere: "
                         "near corners and close to the fog box's faces it overestimates")
         if any(isinstance(lt, SpotLight) for lt in scene.lights):
-            warnings.append("analytic's surface terms light the fog around a spot light as if isotropic, "
-                            "times the cone's falloff at the surface point: near the cone's edge the glow "
-                            "is too bright inside and missing outside")
+            warnings.append("analytic has no surface term for spot lights: the light the fog scatters from a "
+                            "spot's cone onto surfaces is missing (street with a spot pointing down: 10% from "
+                            "single_reference)")
         if any(m.specular > 0.0 for m in scene.meshes):
             warnings.append("analytic's specular term integrates the Phong lobe over the whole sphere: where "
                             "the lobe dips below the horizon (grazing views, rough surfaces) it overestimates")
