@@ -26,7 +26,8 @@ objects are never touched) holding:
   node's own Density Attribute renders black in Cycles: ../shared/docs/blender.md).
   Volume precision is FULL (float32, not the default half floats) and clipping 0 (the
   default 0.001 would zero thin wisps the model keeps).
-- opaque meshes with a Diffuse BSDF of the mesh albedo (roughness 0, Lambertian).
+- opaque meshes with a Diffuse BSDF of the mesh albedo (roughness 0, Lambertian); a mesh with
+  ``specular`` > 0 (analytic's Phong lobe, which Cycles does not have) is refused.
 
 Cycles settings (``configure_cycles``): CPU, Standard view transform, look None, exposure 0,
 gamma 1, film exposure 1, the pixel filter: ``center`` (default: a Gaussian of width
@@ -371,6 +372,10 @@ class _Builder:
     # ---------------------------------------------------------------- meshes
 
     def opaque(self, i: int, mesh: Mesh):
+        if mesh.specular > 0.0:
+            # Cycles has no Phong lobe: a glossy BSDF would be another BRDF, not the same scene
+            raise InputError(f"mesh {mesh.name}: specular meshes (analytic's Phong lobe) are not exported to "
+                             "Blender; only diffuse meshes are")
         name = f"pm_mesh{i}_{mesh.name}"
         mat = self._new(self.bpy.data.materials, name)
         if mat.node_tree is None:  # 5.x makes node trees up front

@@ -103,3 +103,15 @@ def test_gpu_matches_numpy_with_the_specular_term(gpu):
             assert g.device == "gpu" and g.method == "analytic", g.warnings
             mask = np.ones(cpu.image.shape[:2], bool)
             assert rel_rmse(g.image[..., :3], cpu.image[..., :3], mask) < 5e-3, (sc.name, p)
+
+
+def test_specular_meshes_are_not_exported_to_cycles():
+    """Cycles has no Phong lobe: exporting the wet street would render another scene."""
+    import bpy
+    from participating_media.core.errors import InputError
+    from participating_media.operators.scene_to_blender import build_blender_scene
+
+    before = len(bpy.data.scenes)
+    with pytest.raises(InputError, match="specular meshes"):
+        build_blender_scene(analytic.wet_street(8, 6))
+    assert len(bpy.data.scenes) == before  # what was made before the refusal is removed
