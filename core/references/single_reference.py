@@ -307,8 +307,9 @@ def render(scene, params, progress=None):
 
 def surface_term(scene, m: int, tol: float, max_gamma: int):
     """(H, W, 3) albedo / pi E_s (plus the specular lobe's share, specular_lobe) at the
-    camera rays' first surfaces (0 elsewhere), not yet attenuated toward the camera, and its convergence info: n_gamma doubles from 8 until the
-    term changes by less than ``tol`` (relative L2 over the image)."""
+    camera rays' first surfaces (0 elsewhere), not yet attenuated toward the camera, and its
+    convergence info: n_gamma doubles from 8 until the term changes by less than ``tol``
+    (relative L2 over the image)."""
     cam = scene.camera
     H, W = cam.height, cam.width
     o, d = cam.rays()
