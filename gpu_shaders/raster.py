@@ -55,13 +55,16 @@ class RenderTarget:
                 self.framebuffer.clear(color=tuple(color))
 
     def draw(self, shader, batch, *, blend: str = "NONE", depth_test: str = "LESS",
-             depth_write: bool = True, instances: int = 0, viewport=None, uniforms=None) -> None:
+             depth_write: bool = True, instances: int = 0, viewport=None, uniforms=None,
+             elements=None) -> None:
         """Draw ``batch`` with ``shader`` into this target.
 
         blend: a key of BLEND; depth_test: one of DEPTH_TESTS ('NONE' without a depth
         attachment); instances: 0 for one plain draw, n > 0 for n instances
         (gl_InstanceID = 0..n-1); viewport: (x, y, w, h) in texels, default the whole
-        target; uniforms: a callable(shader) that sets uniforms after binding."""
+        target; uniforms: a callable(shader) that sets uniforms after binding; elements:
+        (first, count) to draw only those vertices of a non-indexed batch (one primitive
+        range of a batch holding many, e.g. one slice of a stack), None for all."""
         if blend not in BLEND:
             raise ValueError(f"blend must be one of {', '.join(BLEND)}, got '{blend}'")
         if depth_test not in DEPTH_TESTS:
@@ -76,7 +79,9 @@ class RenderTarget:
                 shader.bind()
                 if uniforms is not None:
                     uniforms(shader)
-                if instances > 0:
+                if elements is not None:
+                    batch.draw_range(shader, elem_start=int(elements[0]), elem_count=int(elements[1]))
+                elif instances > 0:
                     batch.draw_instanced(shader, instance_start=0, instance_count=int(instances))
                 else:
                     batch.draw(shader)
