@@ -23,10 +23,11 @@ def _load() -> dict:
         from .raymarch import GPU as raymarch
         from .shadowmap import GPU as shadowmap
         from .sky_precomputed import GPU as sky_precomputed
+        from .slicing import GPU as slicing
         from .sky_preetham import GPU as sky_preetham
         from .tfm import GPU as tfm
 
-        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, sky_preetham, sky_precomputed):
+        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, slicing, sky_preetham, sky_precomputed):
             _IMPLEMENTATIONS[impl.method] = impl
     return _IMPLEMENTATIONS
 

@@ -34,12 +34,13 @@ def _load() -> dict[str, MethodSpec]:
         from .dsm import METHOD as dsm
         from .raymarch import METHOD as raymarch
         from .shadowmap import METHOD as shadowmap
+        from .slicing import METHOD as slicing
         from .sky_precomputed import METHOD as sky_precomputed
         from .sky_preetham import METHOD as sky_preetham
         from .tfm import METHOD as tfm
 
         for spec in (absorption, absorption_reference, single_reference, path_reference, raymarch, analytic,
-                     shadowmap, dsm, tfm, sky_preetham, sky_precomputed):
+                     shadowmap, dsm, tfm, slicing, sky_preetham, sky_precomputed):
             _REGISTRY[spec.name] = spec
     return _REGISTRY
 
