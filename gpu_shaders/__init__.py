@@ -20,6 +20,7 @@ def _load() -> dict:
         from .absorption import GPU as absorption
         from .analytic import GPU as analytic
         from .dsm import GPU as dsm
+        from .halfangle import GPU as halfangle
         from .raymarch import GPU as raymarch
         from .shadowmap import GPU as shadowmap
         from .sky_precomputed import GPU as sky_precomputed
@@ -27,7 +28,7 @@ def _load() -> dict:
         from .sky_preetham import GPU as sky_preetham
         from .tfm import GPU as tfm
 
-        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, slicing, sky_preetham, sky_precomputed):
+        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, slicing, halfangle, sky_preetham, sky_precomputed):
             _IMPLEMENTATIONS[impl.method] = impl
     return _IMPLEMENTATIONS
 

@@ -6,7 +6,8 @@
  *
  * PASS_BEHIND: out_radiance = (radiance behind the medium, first opaque hit distance).
  * otherwise, per slice, pass_mode 0 (MULTIPLY blend): out = exp(-sigma_t D) in both targets;
- * pass_mode 1 (ADD blend): out_radiance = premultiplied source, out_transmittance = 0. */
+ * pass_mode 1 (ADD blend): out_radiance = premultiplied source, out_transmittance = 0;
+ * pass_mode 2 (HALFANGLE, ADD blend, front to back): out_radiance = T x source. */
 
 #ifdef PASS_BEHIND
 void main()
@@ -43,7 +44,7 @@ bool slice_point(out vec3 x, out vec3 r, out float cos_r)
   float t = (slice.x - dot(o - axis_origin.xyz, axis.xyz)) / cos_r;
   float t_hit = texelFetch(behind_tex, ivec2(gl_FragCoord.xy), 0).a;
   x = o + t * r;
-  return cos_r > 0.0 && t >= scene.resolution.z && t <= scene.resolution.w && t < t_hit &&
+  return abs(cos_r) > 1e-9 && t >= scene.resolution.z && t <= scene.resolution.w && t < t_hit &&
          all(greaterThanEqual(x, scene.bounds_lo.xyz)) && all(lessThanEqual(x, scene.bounds_hi.xyz));
 }
 
@@ -67,7 +68,7 @@ void main()
     sigma_t += dens[m] * (scene.media[m].sigma_s.rgb + scene.media[m].sigma_a.rgb);
     total += dens[m];
   }
-  float step_len = correct != 0 ? slice.y / cos_r : slice.z;
+  float step_len = correct != 0 ? slice.y / abs(cos_r) : slice.z;
   if (pass_mode == 0) {
     vec3 keep = exp(-sigma_t * step_len); /* 1 - a */
     out_radiance = vec4(keep, 1.0);
@@ -94,6 +95,11 @@ void main()
     }
     s *= w;
   }
+#ifdef HALFANGLE
+  if (pass_mode == 2) { /* front to back: C += T s, T read from the eye buffer's transmittance */
+    s *= texelFetch(eye_t_tex, ivec2(gl_FragCoord.xy), 0).rgb;
+  }
+#endif
   out_radiance = vec4(s, 0.0);
   out_transmittance = vec4(0.0);
 }

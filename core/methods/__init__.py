@@ -32,6 +32,7 @@ def _load() -> dict[str, MethodSpec]:
         from .absorption import METHOD as absorption
         from .analytic import METHOD as analytic
         from .dsm import METHOD as dsm
+        from .halfangle import METHOD as halfangle
         from .raymarch import METHOD as raymarch
         from .shadowmap import METHOD as shadowmap
         from .slicing import METHOD as slicing
@@ -40,7 +41,7 @@ def _load() -> dict[str, MethodSpec]:
         from .tfm import METHOD as tfm
 
         for spec in (absorption, absorption_reference, single_reference, path_reference, raymarch, analytic,
-                     shadowmap, dsm, tfm, slicing, sky_preetham, sky_precomputed):
+                     shadowmap, dsm, tfm, slicing, halfangle, sky_preetham, sky_precomputed):
             _REGISTRY[spec.name] = spec
     return _REGISTRY
 

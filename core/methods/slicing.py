@@ -38,7 +38,7 @@ from ..numerics.marching import report, resolution_warnings, surface_hit
 from .contract import MethodSpec, Param, StabilityCase
 from .raymarch import in_scattering, step_weight, surface_radiance
 
-SLICES = Param("slices", 256, "number of view-aligned slices through the media box", min=1, max=8192, cost=+1)
+SLICES = Param("slices", 128, "number of view-aligned slices through the media box", min=1, max=8192, cost=+1)
 LIGHT_STEPS = Param("light_steps", 32, "samples of the light march from each slice sample", min=1, max=100_000,
                     cost=+1)
 CORRECTION = Param("opacity_correction", True, "correct each slice's opacity for the spacing the ray crosses, "
