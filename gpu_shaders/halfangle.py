@@ -18,6 +18,7 @@ import numpy as np
 
 from ..core.methods import halfangle as core
 from ..core.methods import slicing as slicing_core
+from ..core.model.lights import SunLight
 from ..core.numerics import slices
 from . import raster, runtime
 from .family import GPUImplementation
@@ -144,7 +145,7 @@ def render(scene, params, progress=None, state=None):
     info = {}
     keep = []
     for i, light in enumerate(scene.lights):
-        if light not in core.suns(scene):
+        if not isinstance(light, SunLight):
             continue
         target = raster.render_target(cam.width, cam.height, ("RGBA32F", "RGBA32F"), depth=False)
         with target.framebuffer.bind():

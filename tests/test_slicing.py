@@ -3,6 +3,7 @@ core/numerics/slices.py: polygons, opacity correction, the orbit ratio, converge
 single_reference, the GPU against numpy."""
 
 import dataclasses
+import itertools
 
 import numpy as np
 import pytest
@@ -89,7 +90,7 @@ def test_slicing_converges_to_single_reference_on_smoke():
     sl = methods.get("slicing")
     errs = [rel_rmse(run_numpy(sl, sc, sl.params({"slices": n}))[0], ref) for n in (8, 16, 32, 64, 256)]
     print("slicing error against single_reference at 8..256 slices:", np.round(errs, 5))
-    assert all(b < a for a, b in zip(errs, errs[1:]))
+    assert all(b < a for a, b in itertools.pairwise(errs))
     assert errs[-1] <= 0.02
 
 
