@@ -33,14 +33,16 @@ def _load() -> dict[str, MethodSpec]:
         from .analytic import METHOD as analytic
         from .auto import METHOD as auto
         from .dsm import METHOD as dsm
+        from .halfangle import METHOD as halfangle
         from .raymarch import METHOD as raymarch
         from .shadowmap import METHOD as shadowmap
+        from .slicing import METHOD as slicing
         from .sky_precomputed import METHOD as sky_precomputed
         from .sky_preetham import METHOD as sky_preetham
         from .tfm import METHOD as tfm
 
         for spec in (absorption, absorption_reference, single_reference, path_reference, raymarch, analytic,
-                     shadowmap, dsm, tfm, auto, sky_preetham, sky_precomputed):
+                     shadowmap, dsm, tfm, slicing, halfangle, auto, sky_preetham, sky_precomputed):
             _REGISTRY[spec.name] = spec
     return _REGISTRY
 
