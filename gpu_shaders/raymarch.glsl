@@ -8,7 +8,15 @@
  * state_t, and the equiangular march's optical depth in state_e (llvmpipe ends a loop after
  * about 65535 iterations per invocation, counting nested loops, so long marches are split
  * into passes; gpu_shaders/raymarch.py sizes them).
- * The pass with last_pass != 0 adds the background or the shaded surface into `result`. */
+ * The pass with last_pass != 0 adds the background or the shaded surface into `result`.
+ * With LIGHT_VOLUME defined (light_transmittance = dsm | tfm) the light's transmittance is
+ * light_volume.glsl's lookup (lights without a volume keep the light march). */
+
+#ifdef LIGHT_VOLUME
+#  define LIGHT_T(L, X, TO_LIGHT, DIST, U, NORMAL) light_volume_transmittance(L, X, TO_LIGHT, DIST, U, NORMAL)
+#else
+#  define LIGHT_T(L, X, TO_LIGHT, DIST, U, NORMAL) light_transmittance(X, TO_LIGHT, DIST, light_steps, U)
+#endif
 
 ivec3 macro_cell_of(vec3 x)
 {
@@ -71,7 +79,7 @@ vec3 equiangular_march(vec3 o, vec3 d, vec2 t, float u, int l, MediumRay cam_ray
       }
       float s = tk - delta;
       float w = dth * (b * b + s * s) / b;
-      L += Tk * coef * E * light_transmittance(x, to_light, dist, light_steps, u) * w;
+      L += Tk * coef * E * LIGHT_T(l, x, to_light, dist, u, vec3(0.0)) * w;
     }
   }
   return L;
@@ -151,7 +159,7 @@ void main()
           for (int m = 0; m < n_media; m++) {
             coef += dens[m] * henyey_greenstein(cos_theta, scene.media[m].kind.y) * scene.media[m].sigma_s.rgb;
           }
-          S += coef * E * light_transmittance(x, to_light, dist, light_steps, u);
+          S += coef * E * LIGHT_T(l, x, to_light, dist, u, vec3(0.0));
         }
         L += T * S * step_weight(sigma_t, dt);
         T *= exp(-sigma_t * dt);
@@ -175,7 +183,7 @@ void main()
       vec3 E = light_incident(l, p, to_light, dist);
       float c = max(dot(normal, to_light), 0.0);
       if (c > 0.0) {
-        behind += albedo / PI * E * c * light_transmittance(p, to_light, dist, light_steps, u);
+        behind += albedo / PI * E * c * LIGHT_T(l, p, to_light, dist, u, normal);
       }
     }
   }

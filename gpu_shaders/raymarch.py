@@ -8,9 +8,10 @@ from dataclasses import dataclass
 import gpu
 import numpy as np
 
+from ..core.methods.raymarch import light_volumes
 from ..core.model.geometry import scene_triangles
 from ..core.numerics import equiangular, macrogrid, noise
-from . import runtime
+from . import light_volume, runtime
 from .family import GPUImplementation
 from .scene_block import (
     FIRST_FREE_SLOT,
@@ -44,7 +45,7 @@ def define_media(info, signature) -> None:
         info.define(f"MEDIUM{m}_KIND", str(KIND_CODES[kind]))
 
 
-def _create_info(signature=None):
+def _create_info(signature=None, volume: bool = False):
     info = gpu.types.GPUShaderCreateInfo()
     add_scene_resources(info)
     info.sampler(FIRST_FREE_SLOT, "FLOAT_3D", "macro")
@@ -62,7 +63,11 @@ def _create_info(signature=None):
     info.local_group_size(8, 8)
     if signature is not None:
         define_media(info, signature)
-    info.compute_source(runtime.glsl("common/scene.glsl", "common/phase.glsl", "common/march.glsl", "raymarch.glsl"))
+    provider = ("light_volume.glsl",) if volume else ()
+    if volume:
+        light_volume.add_resources(info)
+    info.compute_source(runtime.glsl("common/scene.glsl", "common/phase.glsl", "common/march.glsl", *provider,
+                                     "raymarch.glsl"))
     return info
 
 
@@ -92,38 +97,53 @@ class MarchUploads:
     macro: macrogrid.MacroGrid
     albedo: object
     blue: object
+    volumes: object = None  # light_volume.VolumeUploads (light_transmittance dsm / tfm)
+    mapped: tuple = ()  # per light: whether its transmittance is looked up
 
 
 def prepare(scene, params, progress=None):
     """(MarchUploads, info): everything but the camera, uploaded once. The macro grid is
-    built whether or not ``skip`` is on (the shader reads it only when it is)."""
+    built whether or not ``skip`` is on (the shader reads it only when it is); the light
+    volumes of ``light_transmittance`` by the numpy core (the same grids), uploaded."""
+    import time
+
     grid = macrogrid.build(scene)
+    t = time.perf_counter()
+    vols = light_volumes(scene, params)
+    info = {}
+    ups = None
+    if params["light_transmittance"] != "march":
+        ups = light_volume.upload(vols)
+        info["map_seconds"] = round(time.perf_counter() - t, 6)
     return MarchUploads(upload_static(scene), runtime.texture_3d(grid.data), grid, albedo_texture(scene),
-                        blue_texture()), {}
+                        blue_texture(), ups, tuple(v is not None for v in vols)), info
 
 
-def samples_per_pass(scene, params, lights: int | None = None, equiangular_phase: bool = False) -> int:
+def samples_per_pass(scene, params, lights: int | None = None, equiangular_phase: bool = False,
+                     mapped: tuple = ()) -> int:
     """Samples of one pass within the loop budget: an evenly spaced sample costs a density
     read and a light march per light it serves (``lights``, default all); an equiangular
     sample up to SUB_CAP + 1 density reads (the gap's midpoints and the sample) and one
     light march."""
     f = density_cost(scene)
     n = len(scene.lights) if lights is None else lights
+    # a light looked up in its volume costs one fetch instead of a light march
+    light_cost = 2 if mapped and all(mapped) else int(params["light_steps"]) * (1 + f)
     if equiangular_phase:
-        per_sample = 3 + (equiangular.SUB_CAP + 1) * (1 + f) + int(params["light_steps"]) * (1 + f)
+        per_sample = 3 + (equiangular.SUB_CAP + 1) * (1 + f) + light_cost
     else:
-        per_sample = 2 + f + n * (1 + int(params["light_steps"]) * (1 + f))
+        per_sample = 2 + f + n * (1 + light_cost)
     return max(1, runtime.LOOP_BUDGET // per_sample)
 
 
-def pass_plan(scene, params) -> list[tuple[int, int, int]]:
+def pass_plan(scene, params, mapped: tuple = ()) -> list[tuple[int, int, int]]:
     """(phase_light, i_begin, i_end) of every dispatch: the evenly spaced march (-1), then
     the equiangular samples of each light that has them (core/numerics/equiangular.py)."""
     steps = int(params["steps"])
     equi = equiangular.equiangular_lights(scene, params["light_sampling"])
-    even = samples_per_pass(scene, params, lights=len(equi) - sum(equi))
+    even = samples_per_pass(scene, params, lights=len(equi) - sum(equi), mapped=mapped)
     plan = [(-1, b, min(steps, b + even)) for b in range(0, steps, even)]
-    per = samples_per_pass(scene, params, equiangular_phase=True)
+    per = samples_per_pass(scene, params, equiangular_phase=True, mapped=mapped)
     for light, e in enumerate(equi):
         if e:
             plan += [(light, b, min(steps, b + per)) for b in range(0, steps, per)]
@@ -139,11 +159,12 @@ def dispatch(scene, params, out, state=None):
     state = state or prepare(scene, params)[0]
     cam = scene.camera
     signature = media_signature(scene)
-    shader = runtime.cached_shader(("raymarch",) + signature, lambda: _create_info(signature))
+    volume = state.volumes is not None
+    shader = runtime.cached_shader(("raymarch", volume) + signature, lambda: _create_info(signature, volume))
     res = scene_resources(scene, state.scene)
     grid = state.macro
     steps = int(params["steps"])
-    plan = pass_plan(scene, params)
+    plan = pass_plan(scene, params, state.mapped if volume else ())
     passes = tuple(runtime.output_image(cam.width, cam.height) for _ in range(3)) if len(plan) > 1 \
         else (out, out, out)
     shader.bind()
@@ -151,6 +172,8 @@ def dispatch(scene, params, out, state=None):
     shader.uniform_sampler("macro", state.macro_texture)
     shader.uniform_sampler("blue_tile", state.blue)
     shader.uniform_sampler("surface_albedo", state.albedo)
+    if volume:
+        light_volume.bind(shader, state.volumes)
     shader.uniform_int("steps", steps)
     shader.uniform_int("light_steps", int(params["light_steps"]))
     shader.uniform_int("offset_mode", OFFSET_CODE[params["offset"]])

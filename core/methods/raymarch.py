@@ -37,7 +37,12 @@ Early termination: the march stops before a sample where max_c T < ``threshold``
 then stays as it was, so the background still shows through at that T.
 Empty-space skipping (``skip``): samples whose macro-grid cell (core/numerics/macrogrid.py) bounds
 sigma_t by exactly 0 are not evaluated; their density is 0, so the image is unchanged.
-Opaque meshes do not shadow light rays (check() says so on a scene with meshes).
+Light transmittance (``light_transmittance``): "march" as above (opaque meshes do not
+shadow light rays; check() says so on a scene with meshes); "dsm" / "tfm": for suns and
+spots T_l (mesh shadows included) is one trilinear lookup in the light's deep shadow map
+or transmittance function map resampled to a light-space grid of ``light_map_size``^2 x
+``light_slices`` (core/numerics/light_volume.py), built once in ``prepare`` (its time
+``map_seconds``, apart from the frame); point lights keep the light march.
 
 gpu_shaders/raymarch.glsl runs the same samples in float32 (one shader variant per list of
 media kinds; long marches split into passes because llvmpipe ends loops after about 65535
@@ -46,9 +51,12 @@ iterations per invocation).
 
 from __future__ import annotations
 
+import time
+from dataclasses import dataclass
+
 import numpy as np
 
-from ..numerics import equiangular, macrogrid, noise
+from ..numerics import equiangular, light_volume, macrogrid, noise
 from ..numerics.marching import (
     CHUNK_SAMPLES,
     light_segment,
@@ -76,7 +84,16 @@ PARAMETERS = (
     Param("light_sampling", "auto", "in-scattering of point and spot lights: 'equiangular' places `steps` "
           "samples per light by angle (Kulla and Fajardo 2012), 'even' uses the evenly spaced samples, "
           "'auto' is equiangular for the lights inside the media box", choices=equiangular.MODES),
+    Param("light_transmittance", "march", "light transmittance of suns and spots: their own light march, or one "
+          "lookup in a deep shadow map or transmittance function map resampled to a light-space grid (mesh "
+          "shadows included)", choices=light_volume.PROVIDERS),
+    Param("light_map_size", 128, "light-space grid texels per side (dsm, tfm)", min=16, max=1024, cost=+1),
+    Param("light_slices", 96, "light-space grid depth slices (dsm, tfm)", min=2, max=512, cost=+1),
+    Param("light_map_samples", 128, "extinction samples per texel ray of the map build (dsm, tfm)", min=8,
+          max=4096, cost=+1),
 )
+#: the parameters the prepared state depends on
+STATE_PARAMS = ("skip", "light_transmittance", "light_map_size", "light_slices", "light_map_samples")
 
 
 def step_weight(sigma_t: np.ndarray, dt: np.ndarray) -> np.ndarray:
@@ -87,9 +104,16 @@ def step_weight(sigma_t: np.ndarray, dt: np.ndarray) -> np.ndarray:
     return w
 
 
-def light_transmittance(scene, x: np.ndarray, light, light_steps: int, off: np.ndarray):
+def light_transmittance(scene, x: np.ndarray, light, light_steps: int, off: np.ndarray, volume=None, normal=None):
     """For points x (K, 3): (to_light (K, 3), E (K, 3) W/m^2, T_l (K, 3)), the light march
-    of ``light_steps`` midpoint-offset samples on the light ray's part inside the media box."""
+    of ``light_steps`` midpoint-offset samples on the light ray's part inside the media box;
+    with a ``volume`` (core/numerics/light_volume.py) its lookup instead (surface points,
+    with their ``normal``, lifted off the opaque step)."""
+    if volume is not None:
+        to_light, _, e = light.incident(x)
+        to_light, e = np.asarray(to_light, float), np.asarray(e, float)
+        q = x if normal is None else light_volume.lift(volume, x, normal, to_light)
+        return to_light, e, np.repeat(light_volume.lookup(volume, q)[:, None], 3, axis=1)
     to_light, _, e, ta, tb = light_segment(scene, x, light)
     tau = np.zeros(x.shape)
     per = max(1, CHUNK_SAMPLES // max(1, light_steps))
@@ -101,12 +125,13 @@ def light_transmittance(scene, x: np.ndarray, light, light_steps: int, off: np.n
     return to_light, e, np.exp(-tau)
 
 
-def in_scattering(scene, x, d, dens, light_steps, off, lights=None):
+def in_scattering(scene, x, d, dens, light_steps, off, lights=None, volumes=None):
     """S (K, 3) at points x (K, 3) seen along unit directions d (K, 3); dens (M, K) the
-    media's densities at x; from ``lights`` (default: all the scene's)."""
+    media's densities at x; from ``lights`` (default: all the scene's); volumes: {id(light):
+    LightVolume} of the lights whose transmittance is looked up, not marched."""
     s = np.zeros(x.shape)
     for light in scene.lights if lights is None else lights:
-        to_light, e, tl = light_transmittance(scene, x, light, light_steps, off)
+        to_light, e, tl = light_transmittance(scene, x, light, light_steps, off, (volumes or {}).get(id(light)))
         cos = np.sum(to_light * d, axis=-1)
         coef = np.zeros(x.shape)
         for m, med in enumerate(scene.media):
@@ -115,18 +140,20 @@ def in_scattering(scene, x, d, dens, light_steps, off, lights=None):
     return s
 
 
-def surface_radiance(scene, p, normal, albedo, light_steps, off):
+def surface_radiance(scene, p, normal, albedo, light_steps, off, volumes=None):
     """Diffuse radiance (K, 3) leaving surface points p toward the camera."""
     out = np.zeros(p.shape)
     for light in scene.lights:
-        to_light, e, tl = light_transmittance(scene, p, light, light_steps, off)
+        to_light, e, tl = light_transmittance(scene, p, light, light_steps, off, (volumes or {}).get(id(light)),
+                                              normal)
         cos = np.maximum(np.sum(normal * to_light, axis=-1), 0.0)
         out += albedo / np.pi * e * tl * cos[:, None]
     return out
 
 
-def march_rays(scene, o, d, off, params, macro=None):
-    """Radiance (N, 3) and transmittance (N, 3) of rays (N, 3) with offsets off (N,)."""
+def march_rays(scene, o, d, off, params, macro=None, volumes=None):
+    """Radiance (N, 3) and transmittance (N, 3) of rays (N, 3) with offsets off (N,);
+    volumes: see in_scattering."""
     steps, light_steps = int(params["steps"]), int(params["light_steps"])
     thr = float(params["threshold"])
     t_hit, normal, albedo = surface_hit(scene, o, d)
@@ -153,22 +180,22 @@ def march_rays(scene, o, d, off, params, macro=None):
     scat = run & live & (dens.sum(axis=0) > 0)
     if scat.any() and even_lights:
         ri, si = np.nonzero(scat)
-        S = in_scattering(scene, x[ri, si], d[ri], dens[:, ri, si], light_steps, off[ri], even_lights)
+        S = in_scattering(scene, x[ri, si], d[ri], dens[:, ri, si], light_steps, off[ri], even_lights, volumes)
         contrib = np.zeros(t.shape + (3,))
         contrib[ri, si] = T_before[ri, si] * S * step_weight(sig_t[ri, si], dt[ri][:, None])
         L = contrib.sum(axis=1)
     for light, e in zip(scene.lights, equi):
         if e:
-            L = L + equiangular_in_scattering(scene, o, d, t0, t1, off, light, steps, light_steps, thr)
+            L = L + equiangular_in_scattering(scene, o, d, t0, t1, off, light, steps, light_steps, thr, volumes)
     behind = np.broadcast_to(scene.background, o.shape).copy()
     hit = np.isfinite(t_hit)
     if hit.any():
         p = o[hit] + t_hit[hit, None] * d[hit]
-        behind[hit] = surface_radiance(scene, p, normal[hit], albedo[hit], light_steps, off[hit])
+        behind[hit] = surface_radiance(scene, p, normal[hit], albedo[hit], light_steps, off[hit], volumes)
     return L + T * behind, T
 
 
-def equiangular_in_scattering(scene, o, d, t0, t1, off, light, steps, light_steps, thr):
+def equiangular_in_scattering(scene, o, d, t0, t1, off, light, steps, light_steps, thr, volumes=None):
     """Radiance (N, 3) scattered from one point or spot light into rays (N, 3) on
     [t0, t1], from ``steps`` equiangular samples (core/numerics/equiangular.py):
 
@@ -187,23 +214,48 @@ def equiangular_in_scattering(scene, o, d, t0, t1, off, light, steps, light_step
     scat = (T.max(axis=-1) >= thr) & (dens.sum(axis=0) > 0)
     if scat.any():
         ri, si = np.nonzero(scat)
-        S = in_scattering(scene, x[ri, si], dd[ri], dens[:, ri, si], light_steps, u[ri], [light])
+        S = in_scattering(scene, x[ri, si], dd[ri], dens[:, ri, si], light_steps, u[ri], [light], volumes)
         contrib = np.zeros(t.shape + (3,))
         contrib[ri, si] = T[ri, si] * S * w[ri, si][:, None]
         L[live] = contrib.sum(axis=1)
     return L
 
 
+@dataclass(frozen=True)
+class MarchState:
+    """What a frame reuses: the macro grid (None without ``skip``) and per light its
+    LightVolume (None: marched)."""
+
+    macro: object
+    volumes: tuple
+
+
+def light_volumes(scene, params) -> tuple:
+    """Per light the light-transmittance volume of ``light_transmittance`` (None for
+    "march" and for point lights: marched)."""
+    provider = params["light_transmittance"]
+    if provider == "march":
+        return tuple(None for _ in scene.lights)
+    return tuple(light_volume.build(scene, light, provider, int(params["light_map_size"]),
+                                    int(params["light_slices"]), int(params["light_map_samples"]))
+                 for light in scene.lights)
+
+
 def prepare(scene, params, progress=None):
-    """(state, info): the macro grid of the media for empty-space skipping (None without
-    ``skip``). It depends on the media only, not on the camera."""
-    return (macrogrid.build(scene) if params["skip"] else None), {}
+    """(MarchState, info): the macro grid of the media for empty-space skipping and the
+    light volumes; they depend on the media, meshes and lights, not on the camera."""
+    t = time.perf_counter()
+    volumes = light_volumes(scene, params)
+    info = {"map_seconds": round(time.perf_counter() - t, 6)} if any(v is not None for v in volumes) else {}
+    return MarchState(macrogrid.build(scene) if params["skip"] else None, volumes), info
 
 
 def render(scene, params, progress=None, state=None):
+    state = state if state is not None else prepare(scene, params)[0]
+    vols = {id(light): v for light, v in zip(scene.lights, state.volumes) if v is not None}
     per_pixel = int(params["steps"]) * (1 + len(scene.lights))
     return march_camera(scene.camera, params, per_pixel,
-                        lambda o, d, off: march_rays(scene, o, d, off, params, state), progress)
+                        lambda o, d, off: march_rays(scene, o, d, off, params, state.macro, vols), progress)
 
 
 def mesh_shadow_warning(scene, method: str) -> list[str]:
@@ -214,10 +266,26 @@ def mesh_shadow_warning(scene, method: str) -> list[str]:
 
 
 def check(scene, params):
-    warnings = mesh_shadow_warning(scene, "raymarch")
+    mapped = params["light_transmittance"] != "march"
+    points = [k for k, light in enumerate(scene.lights) if light.kind == "point"]
+    warnings = []
+    if not mapped:
+        warnings += mesh_shadow_warning(scene, "raymarch")
+    elif points and scene.meshes:
+        warnings.append(f"raymarch light_transmittance={params['light_transmittance']} has no map for point lights "
+                        f"(light(s) {', '.join(map(str, points))}): their light is marched and not shadowed by meshes")
+    if mapped and int(params["light_map_size"]) < 64:
+        warnings.append(f"raymarch light_map_size={params['light_map_size']} is coarse (< 64 texels): "
+                        "expect errors above 5% at shadow edges")
+    if mapped and int(params["light_slices"]) < 16:
+        warnings.append(f"raymarch light_slices={params['light_slices']} is coarse (< 16): the light's "
+                        "transmittance is interpolated over long depths")
     warnings += resolution_warnings(scene, int(params["steps"]))
-    if scene.lights:
+    if scene.lights and (not mapped or points):
         warnings += light_resolution_warnings(scene, int(params["light_steps"]))
+    if mapped and not all(m.homogeneous for m in scene.media):
+        warnings += resolution_warnings(scene, int(params["light_map_samples"]), "light_map_samples",
+                                        path_fraction=1.0)
     if not scene.lights:
         warnings.append("the scene has no lights: only the attenuated background is drawn")
     return warnings
@@ -265,7 +333,7 @@ METHOD = MethodSpec(
     previewable=True,
     reference="single_reference",
     prepare=prepare,
-    state_params=("skip",),
+    state_params=STATE_PARAMS,
     sweep=tuple({"steps": n, "light_steps": m} for n, m in
                 ((8, 2), (16, 4), (32, 8), (64, 8), (128, 16), (256, 32), (512, 64))),
     stability=_stability,

@@ -1,0 +1,40 @@
+/* Light-transmittance volumes for raymarch.glsl (compiled before it with LIGHT_VOLUME defined):
+ * core/numerics/light_volume.py lookup, one hardware-filtered fetch per sample.
+ * Samplers: light_volume (R32F 3D, linear, clamp to edge: light slot s holds slices
+ * [s S, (s + 1) S) along z, S = light_slices; texel (i, j) of the light's map in x, y),
+ * light_volume_rows (RGBA32F, 7 texels per light: the 4 columns of its view-projection,
+ * its depth row (z = row.xyz . x + row.w), (slot or -1, z0, z1, S) and (texel size,
+ * 1 for a perspective map, slice width in metres, number of slots stacked in z)); no push
+ * constants (raymarch.glsl's already fill the 128 bytes every GPU guarantees). */
+
+/* T toward light l at x (lifted off the opaque step along `normal` when it is non-zero);
+ * the light march of common/march.glsl for a light without a volume. */
+vec3 light_volume_transmittance(int l, vec3 x, vec3 to_light, float dist, float u, vec3 normal)
+{
+  vec4 info = texelFetch(light_volume_rows, ivec2(7 * l + 5, 0), 0);
+  if (info.x < 0.0) {
+    return light_transmittance(x, to_light, dist, light_steps, u);
+  }
+  vec4 row = texelFetch(light_volume_rows, ivec2(7 * l + 4, 0), 0);
+  vec4 lift = texelFetch(light_volume_rows, ivec2(7 * l + 6, 0), 0);
+  vec3 q = x;
+  if (dot(normal, normal) > 0.0) {
+    float texel_at_x = lift.x * (lift.y > 0.5 ? max(dot(row.xyz, x) + row.w, 0.0) : 1.0);
+    q = x + normal * texel_at_x + to_light * lift.z;
+  }
+  mat4 vp = mat4(texelFetch(light_volume_rows, ivec2(7 * l, 0), 0), texelFetch(light_volume_rows, ivec2(7 * l + 1, 0), 0),
+                 texelFetch(light_volume_rows, ivec2(7 * l + 2, 0), 0),
+                 texelFetch(light_volume_rows, ivec2(7 * l + 3, 0), 0));
+  vec4 c = vp * vec4(q, 1.0);
+  if (!(c.w > 1e-9)) {
+    return vec3(1.0); /* behind a spot light: outside the map */
+  }
+  vec2 st = c.xy / c.w * 0.5 + 0.5;
+  if (any(lessThan(st, vec2(0.0))) || any(greaterThan(st, vec2(1.0)))) {
+    return vec3(1.0);
+  }
+  float slices = info.w;
+  float fz = clamp((dot(row.xyz, q) + row.w - info.y) / (info.z - info.y) * (slices - 1.0), 0.0, slices - 1.0);
+  float w = (info.x * slices + 0.5 + fz) / (lift.w * slices);
+  return vec3(texture(light_volume, vec3(st, w)).r);
+}
