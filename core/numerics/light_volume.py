@@ -162,4 +162,4 @@ def lookup(vol: LightVolume, x: np.ndarray) -> np.ndarray:
             for di, wi in ((0, 1.0 - f[:, 0]), (1, f[:, 0])):
                 i = np.clip(i0[:, 0] + di, 0, n - 1)
                 out += wk * wj * wi * flat[(k * n + j) * n + i]
-    return np.where(inside, out, 1.0)
+    return np.where(inside, np.clip(out, 0.0, 1.0), 1.0)  # clip: the weights' rounding

@@ -1,0 +1,118 @@
+"""raymarch's light-transmittance providers (light_transmittance = dsm | tfm): the resampled
+light volume against the deep shadow map it comes from, mesh shadows on shafts against
+single_reference, point lights marched, the prepared state, GPU against numpy, bad input."""
+
+import numpy as np
+import pytest
+from helpers import rel_rmse
+from participating_media.core import methods
+from participating_media.core.errors import InputError
+from participating_media.core.model import builtin_scenes
+from participating_media.core.model.lights import PointLight
+from participating_media.core.model.scene import Scene
+from participating_media.core.numerics import deep_shadow, light_volume, shadow_maps
+from test_raymarch import mixed_scene
+
+
+def test_volume_equals_the_deep_shadow_map_at_its_slices():
+    """At a slice depth the grid holds the compressed visibility itself, and in x, y both are
+    bilinear over the same texels: the lookups agree there (away from the map's border,
+    where the grid clamps and the map reads outside texels as lit)."""
+    scene = builtin_scenes.build("shafts", 8, 8)
+    lp = shadow_maps.light_projection(scene, scene.lights[0], 32)
+    dsm = deep_shadow.build_map(scene, lp, 64, 2, 0.01, 16)
+    vol = light_volume.from_dsm(dsm, 24)
+    rng = np.random.default_rng(3)
+    n = 4000
+    win = rng.uniform(1.0, lp.size - 1.0, (n, 2))
+    k = rng.integers(0, vol.slices, n)
+    z = light_volume.slice_depths(vol.z0, vol.z1, vol.slices)[k]
+    # world points at those windows and depths (orthographic: affine)
+    inv = np.linalg.inv(lp.view_proj)
+    ndc = np.concatenate([win / lp.size * 2 - 1, np.zeros((n, 1)), np.ones((n, 1))], axis=1) @ inv.T
+    p = ndc[:, :3] / ndc[:, 3:]
+    forward = -lp.view[2, :3]  # depth grows along it
+    x = p + (z - lp.depth(p))[:, None] * forward[None, :]
+    got = light_volume.lookup(vol, x)
+    want = deep_shadow.lookup(dsm, x, bilinear=True)
+    assert np.ptp(want) > 0.5  # the plate's shadow and the lit gaps are both in the sample
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    assert got.min() >= 0 and got.max() <= 1
+
+
+@pytest.mark.parametrize("provider", ["dsm", "tfm"])
+def test_shafts_mesh_shadows_against_the_reference(provider):
+    from participating_media.operators import pipeline
+
+    scene = builtin_scenes.build("shafts", 48, 36)
+    ref_spec = methods.get("single_reference")
+    ref, _ = methods.run_numpy(ref_spec, scene, ref_spec.params())
+    marched = pipeline.render(scene, "raymarch", "cpu", {})
+    assert any("ignores shadows" in w for w in marched.warnings)
+    r = pipeline.render(scene, "raymarch", "cpu", {"light_transmittance": provider, "light_map_size": 384})
+    assert not any("ignores shadows" in w for w in r.warnings), r.warnings
+    err, err_march = rel_rmse(r.image[..., :3], ref[..., :3]), rel_rmse(marched.image[..., :3], ref[..., :3])
+    print(f"shafts 48x36 raymarch light_transmittance={provider} map 384: {err:.4f} (march: {err_march:.4f})")
+    assert err < 0.03 and err_march > 0.5, (err, err_march)
+    assert r.one_time["map_seconds"] > 0
+
+
+def test_point_lights_keep_the_light_march_and_are_warned():
+    from participating_media.operators import pipeline
+
+    base = builtin_scenes.build("shafts", 12, 9)
+    only_point = Scene(base.camera, (PointLight((0.0, 0.0, 1.5), 30.0),), base.media, base.meshes, name="point")
+    a = pipeline.render(only_point, "raymarch", "cpu", {"steps": 16})
+    b = pipeline.render(only_point, "raymarch", "cpu", {"steps": 16, "light_transmittance": "dsm"})
+    np.testing.assert_array_equal(a.image, b.image)
+    assert any("no map for point lights" in w for w in b.warnings), b.warnings
+
+
+def test_maps_are_prepared_once_and_rebuilt_when_their_parameters_change():
+    from participating_media.operators import pipeline
+
+    scene = builtin_scenes.build("smoke", 8, 8)
+    p = {"steps": 8, "light_transmittance": "dsm", "light_map_size": 16, "light_slices": 8, "light_map_samples": 16}
+    pipeline.STATES.clear()
+    first = pipeline.render(scene, "raymarch", "cpu", p).one_time
+    again = pipeline.render(scene.with_resolution(10, 6), "raymarch", "cpu", p).one_time  # another camera
+    other = pipeline.render(scene, "raymarch", "cpu", {**p, "light_slices": 9}).one_time
+    assert not first["state_reused"] and first["map_seconds"] > 0
+    assert again == {"state_reused": True}
+    assert not other["state_reused"]
+
+
+def test_bad_parameters():
+    from participating_media.operators import pipeline
+
+    scene = builtin_scenes.build("smoke", 4, 4)
+    for k, v in (("light_transmittance", "shadowmap"), ("light_map_size", 8), ("light_slices", 1),
+                 ("light_map_samples", 2)):
+        with pytest.raises(InputError, match=k):
+            pipeline.render(scene, "raymarch", "cpu", {k: v})
+    coarse = pipeline.render(scene, "raymarch", "cpu", {"steps": 4, "light_transmittance": "tfm",
+                                                        "light_map_size": 16, "light_slices": 4,
+                                                        "light_map_samples": 16})
+    assert any("light_map_size=16 is coarse" in w for w in coarse.warnings)
+    assert any("light_slices=4 is coarse" in w for w in coarse.warnings)
+
+
+def test_gpu_matches_numpy(gpu):
+    from participating_media.operators import pipeline
+
+    cases = [(builtin_scenes.build("shafts", 32, 24), {"light_transmittance": "dsm", "light_map_size": 128}),
+             (builtin_scenes.build("shafts", 32, 24), {"light_transmittance": "tfm", "light_map_size": 128,
+                                                       "offset": "ign"}),
+             (builtin_scenes.build("cloud", 24, 24), {"light_transmittance": "dsm", "light_map_size": 64}),
+             # sun + spot (a perspective map, equiangular samples) + point (marched)
+             (mixed_scene(24, 24), {"light_transmittance": "tfm", "light_map_size": 64, "light_slices": 32,
+                                    "steps": 48})]
+    for scene, p in cases:
+        cpu = pipeline.render(scene, "raymarch", "cpu", p)
+        g = pipeline.render(scene, "raymarch", "gpu", p)
+        assert g.device == "gpu", g.warnings
+        mask = cpu.image[..., 3] > 1e-4
+        assert mask.sum() > 50 and cpu.image[..., :3].mean() > 0, scene.name
+        err = rel_rmse(g.image, cpu.image, mask)
+        print(f"{scene.name} {p}: GPU vs numpy {err:.2e}")
+        assert err < 5e-3, (scene.name, p, err)
