@@ -286,9 +286,29 @@ def check(scene, params):
     if mapped and not all(m.homogeneous for m in scene.media):
         warnings += resolution_warnings(scene, int(params["light_map_samples"]), "light_map_samples",
                                         path_fraction=1.0)
+    if mapped:
+        warnings += thin_layer_warnings(scene, params)
     if not scene.lights:
         warnings.append("the scene has no lights: only the attenuated background is drawn")
     return warnings
+
+
+def thin_layer_warnings(scene, params) -> list[str]:
+    """A homogeneous box of optical depth > 2 thinner than two depth slices of the light
+    volume (taking the media's diagonal as the depth range) is smeared over them; with
+    ``tfm`` one thinner than 1/16 of the diagonal also rings (core/methods/tfm.py)."""
+    lo, hi = scene.bounds()
+    diag = float(np.linalg.norm(hi - lo))
+    limit = 2.0 * diag / max(int(params["light_slices"]) - 1, 1)
+    if params["light_transmittance"] == "tfm":
+        limit = max(limit, diag / 16)
+    thin = [m.name for m in scene.media if m.homogeneous
+            and float((m.density.hi - m.density.lo).min()) < limit
+            and m.density.density * float(m.sigma_t.mean()) * float((m.density.hi - m.density.lo).min()) > 2]
+    if not thin:
+        return []
+    return [f"raymarch light_transmittance={params['light_transmittance']}: medium {', '.join(thin)} is a thin dense "
+            f"layer (thinner than {limit:.3g} m): the light volume smears or rings its shadow"]
 
 
 def light_resolution_warnings(scene, light_steps: int) -> list[str]:
@@ -301,6 +321,16 @@ def light_resolution_warnings(scene, light_steps: int) -> list[str]:
 def _resolved(scene, params) -> bool:
     """Whether check() raises no resolution warning: the range raymarch claims."""
     return not (resolution_warnings(scene, params["steps"]) or light_resolution_warnings(scene, params["light_steps"]))
+
+
+#: the hard-edged cloud inside the claimed range (measured, see _provider_stability)
+HARD_EDGES = {"dsm": True, "tfm": True}
+
+
+def builtin_scenes_build(name, w, h):
+    from ..model import builtin_scenes
+
+    return builtin_scenes.build(name, w, h)
 
 
 def _stability():
@@ -320,6 +350,30 @@ def _stability():
         for n in (1, 8, 64):
             p = {"steps": n, "light_steps": max(1, n // 8)}
             cases.append(StabilityCase(f"optical depth {tau:g}, steps={n}", sc, p, _resolved(sc, p)))
+    return cases + _provider_stability()
+
+
+def _provider_stability():
+    """Issue 9's cases for the light-transmittance providers (core/methods/shadow_stability.py):
+    inside where check() is silent (grazing sun: 1.3% / 0.7% from single_reference with
+    dsm / tfm at 24x18, map 128), outside where it warns."""
+    from . import shadow_stability as ss
+
+    shafts = builtin_scenes_build("shafts", 24, 18)
+    grazing, layer, hard = ss.grazing_shafts(), ss.thin_layer_over_smoke(), ss.hard_edged_cloud()
+    small = {"light_map_size": 64, "light_map_samples": 64, "steps": 64}
+    cases = []
+    for prov in ("dsm", "tfm"):
+        cases += [StabilityCase(f"{prov}: sun grazing the plate ({ss.GRAZING_DEG:g} deg)", grazing,
+                                {"light_transmittance": prov}, True),
+                  StabilityCase(f"{prov}: light_map_size=16", shafts, {"light_transmittance": prov,
+                                                                       "light_map_size": 16}, False),
+                  StabilityCase(f"{prov}: light_slices=4", shafts, {"light_transmittance": prov, "light_slices": 4},
+                                False),
+                  StabilityCase(f"{prov}: steps=4", shafts, {"light_transmittance": prov, "steps": 4}, False),
+                  StabilityCase(f"{prov}: thin dense layer", layer, {"light_transmittance": prov, **small}, False),
+                  StabilityCase(f"{prov}: hard cloud edges", hard, {"light_transmittance": prov, **small,
+                                                                    "light_map_samples": 128}, HARD_EDGES[prov])]
     return cases
 
 
