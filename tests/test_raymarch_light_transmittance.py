@@ -90,6 +90,9 @@ def test_bad_parameters():
                  ("light_map_samples", 2)):
         with pytest.raises(InputError, match=k):
             pipeline.render(scene, "raymarch", "cpu", {k: v})
+    with pytest.raises(InputError, match="exceeds"):  # refused before anything is allocated
+        pipeline.render(scene, "raymarch", "cpu", {"light_transmittance": "dsm", "light_map_size": 1024,
+                                                   "light_slices": 512})
     coarse = pipeline.render(scene, "raymarch", "cpu", {"steps": 4, "light_transmittance": "tfm",
                                                         "light_map_size": 16, "light_slices": 4,
                                                         "light_map_samples": 16})

@@ -56,6 +56,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
 from ..numerics import equiangular, light_volume, macrogrid, noise
 from ..numerics.marching import (
     CHUNK_SAMPLES,
@@ -236,6 +237,10 @@ def light_volumes(scene, params) -> tuple:
     provider = params["light_transmittance"]
     if provider == "march":
         return tuple(None for _ in scene.lights)
+    voxels = int(params["light_map_size"]) ** 2 * int(params["light_slices"])
+    if voxels > light_volume.MAX_VOXELS:
+        raise InputError(f"raymarch.light_map_size^2 x light_slices = {voxels} voxels per light exceeds "
+                         f"{light_volume.MAX_VOXELS} (a {4 * voxels / 2**20:.0f} MiB grid); lower either")
     return tuple(light_volume.build(scene, light, provider, int(params["light_map_size"]),
                                     int(params["light_slices"]), int(params["light_map_samples"]))
                  for light in scene.lights)

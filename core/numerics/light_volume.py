@@ -35,6 +35,8 @@ from ..model.geometry import scene_triangles
 from . import deep_shadow, shadow_maps, transmittance_functions
 
 PROVIDERS = ("march", "dsm", "tfm")
+#: voxels of one light's grid at most (float32: 256 MiB; the GPU's 3D-texture budget is 64 Mi voxels)
+MAX_VOXELS = 2**26
 #: the deep shadow map's compression for the provider (the ``dsm`` method's defaults)
 DSM_EPSILON, DSM_NODES, DSM_SUB = 0.01, 16, 2
 
