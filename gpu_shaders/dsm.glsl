@@ -47,25 +47,15 @@ float dsm_texel(int slot, ivec2 ij, float z)
 /* core/numerics/deep_shadow.py lookup at x lifted `lift` texels along lift_dir (surfaces). */
 float dsm_visibility(int l, vec3 x, vec3 lift_dir, float lift)
 {
-  vec4 info = texelFetch(shadow_lights, ivec2(6 * l + 5, 0), 0);
-  int slot = int(info.x);
-  vec4 row = texelFetch(shadow_lights, ivec2(6 * l + 4, 0), 0);
-  float texel_at_x = info.y * (info.z > 0.5 ? max(dot(row.xyz, x) + row.w, 0.0) : 1.0);
-  vec3 q = x + lift_dir * (lift * texel_at_x);
-  mat4 vp = mat4(texelFetch(shadow_lights, ivec2(6 * l, 0), 0), texelFetch(shadow_lights, ivec2(6 * l + 1, 0), 0),
-                 texelFetch(shadow_lights, ivec2(6 * l + 2, 0), 0), texelFetch(shadow_lights, ivec2(6 * l + 3, 0), 0));
-  vec4 c = vp * vec4(q, 1.0);
-  vec2 win = (c.xy / c.w * 0.5 + 0.5) * float(map_size);
-  float z = dot(row.xyz, q) + row.w;
+  int slot = int(texelFetch(shadow_lights, ivec2(6 * l + 5, 0), 0).x);
+  float z;
+  vec2 win = light_window(l, light_lift(l, x, lift_dir, lift), map_size, z);
   if (bilinear == 0) {
     return dsm_texel(slot, ivec2(floor(win)), z);
   }
-  vec2 p = win - 0.5;
-  vec2 base = floor(p);
-  vec2 f = p - base;
-  ivec2 ij = ivec2(base);
-  return (1.0 - f.x) * (1.0 - f.y) * dsm_texel(slot, ij, z) + f.x * (1.0 - f.y) * dsm_texel(slot, ij + ivec2(1, 0), z) +
-         (1.0 - f.x) * f.y * dsm_texel(slot, ij + ivec2(0, 1), z) + f.x * f.y * dsm_texel(slot, ij + ivec2(1, 1), z);
+  float v;
+  TEXEL_BILINEAR(dsm_texel, slot, win, z, v)
+  return v;
 }
 
 vec3 light_arrival(int l, vec3 x, float u, vec3 lift_dir, float lift, out vec3 to_light)

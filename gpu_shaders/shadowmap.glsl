@@ -26,14 +26,8 @@ float shadow_visibility(int l, vec3 x, vec3 lift_dir, float lift)
     return 1.0;
   }
   int slot = int(info.x);
-  vec4 row = texelFetch(shadow_lights, ivec2(6 * l + 4, 0), 0);
-  float texel_at_x = info.y * (info.z > 0.5 ? max(dot(row.xyz, x) + row.w, 0.0) : 1.0);
-  vec3 q = x + lift_dir * (lift * texel_at_x);
-  mat4 vp = mat4(texelFetch(shadow_lights, ivec2(6 * l, 0), 0), texelFetch(shadow_lights, ivec2(6 * l + 1, 0), 0),
-                 texelFetch(shadow_lights, ivec2(6 * l + 2, 0), 0), texelFetch(shadow_lights, ivec2(6 * l + 3, 0), 0));
-  vec4 c = vp * vec4(q, 1.0);
-  vec2 win = (c.xy / c.w * 0.5 + 0.5) * float(map_size);
-  float zq = dot(row.xyz, q) + row.w;
+  float zq;
+  vec2 win = light_window(l, light_lift(l, x, lift_dir, lift), map_size, zq);
   float z = zq - bias * info.y * (info.z > 0.5 ? max(zq, 0.0) : 1.0);
   if (pcf <= 0) {
     return shadow_texel_lit(slot, ivec2(floor(win)), z);

@@ -56,8 +56,8 @@ def _create_info(provider: str = "shadowmap", signature=None):
     if signature is not None:
         define_media(info, signature)
     info.local_group_size(8, 8)
-    info.compute_source(runtime.glsl("common/scene.glsl", "common/phase.glsl", "common/march.glsl") + "\n"
-                        + provider_glsl + "\n" + runtime.glsl("shadowmap.glsl"))
+    info.compute_source(runtime.glsl("common/scene.glsl", "common/phase.glsl", "common/march.glsl",
+                                     "shadow_lights.glsl") + "\n" + provider_glsl + "\n" + runtime.glsl("shadowmap.glsl"))
     return info
 
 

@@ -42,21 +42,14 @@ float tfm_texel(int slot, ivec2 ij, float z)
 float tfm_visibility(int l, vec3 x)
 {
   int slot = int(texelFetch(shadow_lights, ivec2(6 * l + 5, 0), 0).x);
-  vec4 row = texelFetch(shadow_lights, ivec2(6 * l + 4, 0), 0);
-  mat4 vp = mat4(texelFetch(shadow_lights, ivec2(6 * l, 0), 0), texelFetch(shadow_lights, ivec2(6 * l + 1, 0), 0),
-                 texelFetch(shadow_lights, ivec2(6 * l + 2, 0), 0), texelFetch(shadow_lights, ivec2(6 * l + 3, 0), 0));
-  vec4 c = vp * vec4(x, 1.0);
-  vec2 win = (c.xy / c.w * 0.5 + 0.5) * float(tfm_size);
-  float z = dot(row.xyz, x) + row.w;
+  float z;
+  vec2 win = light_window(l, x, tfm_size, z);
   if (bilinear == 0) {
     return tfm_texel(slot, ivec2(floor(win)), z);
   }
-  vec2 p = win - 0.5;
-  vec2 base = floor(p);
-  vec2 f = p - base;
-  ivec2 ij = ivec2(base);
-  return (1.0 - f.x) * (1.0 - f.y) * tfm_texel(slot, ij, z) + f.x * (1.0 - f.y) * tfm_texel(slot, ij + ivec2(1, 0), z) +
-         (1.0 - f.x) * f.y * tfm_texel(slot, ij + ivec2(0, 1), z) + f.x * f.y * tfm_texel(slot, ij + ivec2(1, 1), z);
+  float t;
+  TEXEL_BILINEAR(tfm_texel, slot, win, z, t)
+  return t;
 }
 
 vec3 light_arrival(int l, vec3 x, float u, vec3 lift_dir, float lift, out vec3 to_light)
