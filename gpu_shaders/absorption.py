@@ -5,7 +5,7 @@ from __future__ import annotations
 import gpu
 import numpy as np
 
-from ..core.methods.absorption import image_from_transmittance
+from ..core.methods.absorption import emits, image_from_transmittance
 from . import runtime
 from .family import GPUImplementation
 from .scene_block import add_scene_resources, density_cost, scene_resources, upload_static
@@ -15,7 +15,9 @@ def _create_info():
     info = gpu.types.GPUShaderCreateInfo()
     add_scene_resources(info)
     info.image(0, "RGBA32F", "FLOAT_2D", "result", qualifiers={"WRITE"})
+    info.image(1, "RGBA32F", "FLOAT_2D", "emitted", qualifiers={"WRITE"})
     info.push_constant("INT", "steps")
+    info.push_constant("INT", "emits")
     info.push_constant("INT", "i_begin")
     info.push_constant("INT", "i_end")
     info.local_group_size(8, 8)
@@ -38,15 +40,28 @@ def render(scene, params, progress=None, state=None):
     out = runtime.output_image(cam.width, cam.height)
     shader.bind()
     res.bind(shader)
+    emitting = emits(scene)
+    out_e = runtime.output_image(cam.width, cam.height) if emitting else out
     shader.uniform_int("steps", steps)
+    shader.uniform_int("emits", int(emitting))
     shader.image("result", out)
+    shader.image("emitted", out_e)
     tau = np.zeros((cam.height, cam.width, 3), np.float64)
+    L = np.zeros((cam.height, cam.width, 3), np.float64)
     for begin in range(0, steps, per_pass):
         shader.uniform_int("i_begin", begin)
         shader.uniform_int("i_end", min(steps, begin + per_pass))
         runtime.dispatch(shader, cam.width, cam.height)
+        if emitting:  # this pass's emission, attenuated by the passes before it
+            L += np.exp(-tau) * runtime.read_image(out_e, cam.width, cam.height)[..., :3]
         tau += runtime.read_image(out, cam.width, cam.height)[..., :3]
-    return image_from_transmittance(np.exp(-tau))
+    if not emitting:
+        return image_from_transmittance(np.exp(-tau))
+    T = np.exp(-tau)
+    img = np.empty((cam.height, cam.width, 4), np.float32)
+    img[..., :3] = L + T * np.asarray(scene.background, float)[:3]
+    img[..., 3] = 1.0 - T.mean(axis=-1)
+    return img
 
 
 GPU = GPUImplementation("absorption", render=render, prepare=prepare, tiles=True)

@@ -138,7 +138,10 @@ void main()
         any_scatter = any_scatter || dens[m] > 0.0;
       }
       if (any_scatter) {
-        vec3 S = vec3(0.0);
+        vec3 S = vec3(0.0); /* in-scattering plus emission (core/numerics/marching.py emitted) */
+        for (int m = 0; m < n_media; m++) {
+          S += dens[m] * scene.media[m].emission.rgb;
+        }
         for (int l = 0; l < n_lights; l++) {
           if ((equi_mask & (1 << l)) != 0) {
             continue; /* its own equiangular samples (phase_light == l) */

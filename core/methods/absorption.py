@@ -5,7 +5,17 @@ The medium emits 1 per unit of extinction in every channel and nothing is scatte
     L = integral_0^s T(0, t) sigma_t(t) dt = 1 - T(0, s),   T = exp(-tau),
 
 so each channel of the image is 1 - T for that channel's sigma_t, and alpha = 1 - mean T.
-The camera ray ends at the first opaque surface. The optical depth tau is a midpoint sum
+The camera ray ends at the first opaque surface.
+
+When a medium has an emission of its own (core/model/media.py Medium.emission, e.g. an
+emissive Principled Volume read from Blender), that emission replaces the unit one and
+what lies behind is seen through the medium, as Cycles renders an emitting, absorbing
+volume:
+
+    L = sum_i T(0, t_i) e(t_i) (1 - exp(-sigma_t,i dt)) / sigma_t,i + T(0, s) B,
+
+e = sum_m d_m e_m (W/(m^3 sr)), B the background, the energy-conserving step of
+``raymarch`` on the same midpoint samples (core/numerics/marching.py emitted). The optical depth tau is a midpoint sum
 of ``steps`` samples between the medium's entry and exit (core/numerics/marching.py), the same
 samples the GLSL version takes (gpu_shaders/absorption.glsl).
 """
@@ -14,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..numerics.marching import optical_depth, report, resolution_warnings, row_chunks
+from ..numerics.marching import emitted, optical_depth, report, resolution_warnings, row_chunks, sample_distances
 from .contract import MethodSpec, Param
 
 
@@ -39,7 +49,40 @@ def image_from_transmittance(T: np.ndarray) -> np.ndarray:
     return img
 
 
+def emits(scene) -> bool:
+    return any(m.emits for m in scene.media)
+
+
+def emission_image(scene, steps: int, progress=None) -> np.ndarray:
+    """(H, W, 4): the media's own emission seen through them plus T times the background
+    (the module's second equation), ``steps`` midpoint samples per camera ray."""
+    from .raymarch import step_weight
+
+    cam = scene.camera
+    o, d = cam.rays()
+    t_hit, _ = scene.opaque_hit(o, d)
+    t0, t1 = scene.medium_interval(o, d, t_far=t_hit)
+    img = np.zeros((cam.height, cam.width, 4), np.float32)
+    behind = np.broadcast_to(np.asarray(scene.background, float)[:3], (3,))
+    for rows in row_chunks(cam.height, cam.width, steps * max(1, len(scene.media))):
+        t, dt = sample_distances(t0[rows], t1[rows], steps)
+        x = o[rows][..., None, :] + t[..., None] * d[rows][..., None, :]
+        dens = np.stack([m.density.sample(x) for m in scene.media])
+        sig_t = sum(dens[i][..., None] * m.sigma_t for i, m in enumerate(scene.media))
+        tau_step = sig_t * dt[..., None, None]
+        tau_before = np.cumsum(tau_step, axis=-2) - tau_step
+        e = emitted(scene.media, dens)
+        L = np.sum(np.exp(-tau_before) * e * step_weight(sig_t, dt[..., None, None]), axis=-2)
+        T = np.exp(-tau_step.sum(axis=-2))
+        img[rows, :, :3] = L + T * behind
+        img[rows, :, 3] = 1.0 - T.mean(axis=-1)
+        report(progress, rows.stop / cam.height)
+    return img
+
+
 def render(scene, params, progress=None):
+    if emits(scene):
+        return emission_image(scene, int(params["steps"]), progress)
     return image_from_transmittance(transmittance_image(scene, int(params["steps"]), progress))
 
 

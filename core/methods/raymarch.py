@@ -15,7 +15,9 @@ offset u. The energy-conserving step (Hillaire 2015) accumulates
 
     L += T S (1 - exp(-sigma_t dt)) / sigma_t,    T *= exp(-sigma_t dt)
 
-per RGB channel (the factor tends to dt as sigma_t dt -> 0). Behind the medium: the
+per RGB channel (the factor tends to dt as sigma_t dt -> 0), S including the media's
+emission sum_m d_m(x) e_m (core/numerics/marching.py emitted; Cycles' volume emission).
+Behind the medium: the
 background radiance, or an opaque surface shaded diffusely, albedo / pi sum_l E_l
 max(0, n . l) T_l (light-marched like a volume sample; the world background does not light
 surfaces or the medium), both times the camera ray's T.
@@ -51,6 +53,7 @@ import numpy as np
 from ..numerics import equiangular, macrogrid, noise
 from ..numerics.marching import (
     CHUNK_SAMPLES,
+    emitted,
     light_segment,
     march_camera,
     resolution_warnings,
@@ -151,9 +154,12 @@ def march_rays(scene, o, d, off, params, macro=None):
     equi = equiangular.equiangular_lights(scene, params["light_sampling"])
     even_lights = [light for light, e in zip(scene.lights, equi) if not e]
     scat = run & live & (dens.sum(axis=0) > 0)
-    if scat.any() and even_lights:
+    emission = emitted(scene.media, dens)
+    if scat.any() and (even_lights or emission is not None):
         ri, si = np.nonzero(scat)
         S = in_scattering(scene, x[ri, si], d[ri], dens[:, ri, si], light_steps, off[ri], even_lights)
+        if emission is not None:
+            S = S + emission[ri, si]
         contrib = np.zeros(t.shape + (3,))
         contrib[ri, si] = T_before[ri, si] * S * step_weight(sig_t[ri, si], dt[ri][:, None])
         L = contrib.sum(axis=1)
@@ -219,7 +225,9 @@ def check(scene, params):
     if scene.lights:
         warnings += light_resolution_warnings(scene, int(params["light_steps"]))
     if not scene.lights:
-        warnings.append("the scene has no lights: only the attenuated background is drawn")
+        warnings.append("the scene has no lights: only the attenuated background"
+                        + (" and the media's emission are" if any(m.emits for m in scene.media) else " is")
+                        + " drawn")
     return warnings
 
 

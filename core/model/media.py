@@ -446,28 +446,38 @@ def _check_scalar_density(v):
 # --------------------------------------------------------------------------- media
 
 
-def _rgb_coefficient(value, what: str) -> np.ndarray:
+def _rgb_coefficient(value, what: str, unit: str = "1/m") -> np.ndarray:
     a = np.broadcast_to(np.asarray(value, dtype=np.float64), (3,)).copy()
     if not np.all(np.isfinite(a)):
         raise InputError(f"{what} must be finite, got {a.tolist()}")
     if np.any(a < 0):
-        raise InputError(f"{what} must be >= 0 (1/m), got {a.tolist()}")
+        raise InputError(f"{what} must be >= 0 ({unit}), got {a.tolist()}")
     return a
 
 
 @dataclass(frozen=True)
 class Medium:
-    """A density field with RGB coefficients per unit density (1/m) and HG asymmetry g."""
+    """A density field with RGB coefficients per unit density (1/m) and HG asymmetry g.
+
+    emission: RGB radiance emitted per unit length per unit density, W/(m^3 sr) (Cycles'
+    volume emission: a ray gains integral T(t) d(t) emission dt); None (the default, and
+    what an all-zero emission becomes) for a medium that does not emit, so the cache keys
+    of the media without emission stay what they were.
+    """
 
     density: DensityField
     sigma_s: np.ndarray
     sigma_a: np.ndarray
     g: float = 0.0
     name: str = "medium"
+    emission: np.ndarray | None = field(default=None, metadata={"fingerprint_omit_default": True})
 
     def __post_init__(self):
         object.__setattr__(self, "sigma_s", _rgb_coefficient(self.sigma_s, "sigma_s"))
         object.__setattr__(self, "sigma_a", _rgb_coefficient(self.sigma_a, "sigma_a"))
+        if self.emission is not None:
+            e = _rgb_coefficient(self.emission, "emission", "W/(m^3 sr)")
+            object.__setattr__(self, "emission", e if np.any(e > 0) else None)
         if not (-1.0 < float(self.g) < 1.0):
             raise InputError(f"Henyey-Greenstein g must be in (-1, 1), got {self.g}")
 
@@ -483,6 +493,15 @@ class Medium:
     @property
     def sigma_t(self) -> np.ndarray:
         return self.sigma_s + self.sigma_a
+
+    @property
+    def emits(self) -> bool:
+        return self.emission is not None
+
+    @property
+    def emission_rgb(self) -> np.ndarray:
+        """The emission (3,) in W/(m^3 sr) per unit density, zeros when it does not emit."""
+        return np.zeros(3) if self.emission is None else self.emission
 
     @property
     def phase(self):

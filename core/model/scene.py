@@ -115,7 +115,8 @@ class Scene:
                 h.update(type(v).__name__.encode())
                 for k, f in v.__dataclass_fields__.items():
                     value = getattr(v, k)
-                    if f.metadata.get("fingerprint_omit_default") and value == f.default:
+                    if f.metadata.get("fingerprint_omit_default") and not isinstance(value, np.ndarray) \
+                            and value == f.default:
                         continue  # a field added later: old keys stay valid while it is unset
                     feed(value)
             elif isinstance(v, (list, tuple)):

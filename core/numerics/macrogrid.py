@@ -65,6 +65,7 @@ def build(scene, cell_voxels: int = 4, max_cells: int = 32) -> MacroGrid:
     glo, ghi = clo - 1e-4 * cell, chi + 1e-4 * cell
     bound = np.zeros(clo.shape[:-1], np.float32)
     for med in scene.media:
-        st = float(np.max(med.sigma_t))
+        # an emitting medium is occupied even where it does not extinguish
+        st = max(float(np.max(med.sigma_t)), float(np.max(med.emission_rgb)))
         bound += (med.density.cell_bound(glo, ghi) * st).astype(np.float32)
     return MacroGrid(bound, lo, cell)

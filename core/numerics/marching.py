@@ -69,6 +69,15 @@ def optical_depth(extinction: Callable[[np.ndarray], np.ndarray], o, d, t0, t1, 
     return extinction(x).sum(axis=-2) * dt[..., None]
 
 
+def emitted(media, dens: np.ndarray) -> np.ndarray | None:
+    """The media's emission at the samples, sum_m d_m(x) e_m (..., 3) in W/(m^3 sr), from
+    their densities dens (M, ...); None when no medium emits. A march adds it to the
+    in-scattered radiance: L += T (S + e) (1 - exp(-sigma_t dt)) / sigma_t."""
+    if not any(m.emits for m in media):
+        return None
+    return sum(dens[i][..., None] * m.emission_rgb for i, m in enumerate(media) if m.emits)
+
+
 def report(progress: Progress | None, fraction: float) -> None:
     if progress is not None:
         progress(min(1.0, max(0.0, fraction)))

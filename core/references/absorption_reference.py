@@ -4,7 +4,9 @@
 Midpoint quadrature whose step is halved until the largest pixel change is below ``tol``
 (absolute, on L = 1 - T in [0, 1]). The midpoint rule converges as h^2, so the change
 between the last two passes, divided by 3 (Richardson), estimates the remaining error;
-it is reported as ``error_estimate``.
+it is reported as ``error_estimate``. A scene whose media emit (core/methods/absorption.py
+emission_image) converges the same way on its whole image, the change taken relative to
+its brightest pixel (at least 1).
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import MethodRangeError
-from ..methods.absorption import image_from_transmittance, transmittance_image
+from ..methods.absorption import emission_image, emits, image_from_transmittance, transmittance_image
 from ..methods.contract import MethodSpec, Param
 from ..numerics.marching import report
 
@@ -26,12 +28,14 @@ def start_steps(scene) -> int:
 def render(scene, params, progress=None):
     tol, max_steps = float(params["tol"]), int(params["max_steps"])
     steps = min(start_steps(scene), max_steps)
-    prev = transmittance_image(scene, steps)
+    # an emitting scene: the whole image, its change relative to its brightest pixel (>= 1)
+    image = (lambda n: emission_image(scene, n)) if emits(scene) else (lambda n: transmittance_image(scene, n))
+    prev = image(steps)
     change = np.inf
     while steps * 2 <= max_steps:
         steps *= 2
-        cur = transmittance_image(scene, steps)
-        change = float(np.abs(cur - prev).max())
+        cur = image(steps)
+        change = float(np.abs(cur - prev).max()) / max(1.0, float(np.abs(cur[..., :3]).max()))
         prev = cur
         report(progress, steps / max_steps)
         if change < tol:
@@ -39,7 +43,8 @@ def render(scene, params, progress=None):
     if not change < tol:
         raise MethodRangeError(
             f"absorption reference did not converge to {tol} within {max_steps} steps (last change {change:.2e})")
-    return image_from_transmittance(prev), {"steps": steps, "error_estimate": change / 3.0}
+    img = prev if emits(scene) else image_from_transmittance(prev)
+    return img, {"steps": steps, "error_estimate": change / 3.0}
 
 
 METHOD = MethodSpec(

@@ -19,6 +19,7 @@ struct MediumData {
   vec4 sphere;   /* sphere: centre xyz, radius w; noise: cell, seed, octaves, cutoff */
   mat4 world_to_index;
   vec4 grid_size; /* nx, ny, nz (padded) */
+  vec4 emission; /* rgb, W/(m^3 sr) per unit density (core/model/media.py Medium.emission) */
 };
 
 struct LightData {
