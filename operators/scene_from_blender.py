@@ -268,10 +268,11 @@ def _mesh_volume(obj, material, matrix, name, warnings):
     lin = matrix[:3, :3]
     if len(obj.data.vertices) != 8 or np.abs(lin - np.diag(np.diag(lin))).max() > 1e-9:
         warnings.append(f"{where} is not an axis-aligned box; its bounding box is used")
-    if not np.any(coeff.sigma_s + coeff.sigma_a > 0):
-        warnings.append(f"{where}: its material gives no scattering or absorption; skipped")
+    if not np.any(coeff.sigma_s + coeff.sigma_a + coeff.emission > 0):
+        warnings.append(f"{where}: its material gives no scattering, absorption or emission; skipped")
         return []
-    return [Medium(BoxDensity(corners.min(0), corners.max(0)), coeff.sigma_s, coeff.sigma_a, coeff.g, name)]
+    return [Medium(BoxDensity(corners.min(0), corners.max(0)), coeff.sigma_s, coeff.sigma_a, coeff.g, name,
+                   emission=coeff.emission)]
 
 
 def scene_from_context(context, width: int | None = None, height: int | None = None, only_selected: bool = True,

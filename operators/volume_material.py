@@ -17,8 +17,11 @@ The closures follow Cycles (svm_node_closure_volume, svm_node_principled_volume)
   Color x (Color Attribute's grid), then core/model/media.py principled_coefficients:
   sigma_s = Color D, sigma_a = (1 - Color)(1 - sqrt(Absorption Color)) D.
 - Add Shader sums closures; Mix Shader weighs them by (1 - Fac) and Fac.
-- Emission (the node, Principled Volume's Emission Strength and Blackbody Intensity) is
-  reported: the core's media do not emit.
+- Emission (W/(m^3 sr), not multiplied by any density): the Emission node's Color x
+  Strength, Volume Coefficients' Emission Coefficients, Principled Volume's Emission
+  Strength x Emission Color plus its blackbody, Tint x 5.670373e-8 x 1e-6 / pi x
+  mix(1, T^4, Blackbody Intensity) x blackbody_rgb(T) with T = Temperature x the
+  Temperature Attribute's grid (svm_node_principled_volume).
 - Densities are clamped at 0 as Cycles does (fmaxf(density, 0)).
 
 Colour to float conversions use Cycles' Rec.709 luminance (0.2126, 0.7152, 0.0722).
@@ -35,6 +38,8 @@ import numpy as np
 
 #: Rec.709 luminance, Cycles' colour -> float conversion
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+#: W/(m^2 K^4), the constant of Cycles' blackbody emission (5.670373e-8)
+STEFAN_BOLTZMANN = 5.670373e-8
 
 
 @dataclass
@@ -332,21 +337,18 @@ class _Evaluator:
             self._phase_check(node)
             s = np.maximum(self.color(node.inputs["Scatter Coefficients"]), 0.0)
             a = np.maximum(self.color(node.inputs["Absorption Coefficients"]), 0.0)
-            if np.any(self.color(node.inputs["Emission Coefficients"]) > 0):
-                self.warn(f"Volume Coefficients '{node.name}': emission is not modelled by the methods; ignored")
+            e = np.maximum(self.color(node.inputs["Emission Coefficients"]), 0.0)
             g = float(np.mean(self.float(node.inputs["Anisotropy"])))
-            return _Closure(s, a, self.zeros3(), [(s @ LUMINANCE, g)])
+            return _Closure(s, a, e, [(s @ LUMINANCE, g)])
         if kind == "VOLUME_ABSORPTION":
             dens = np.maximum(self.float(node.inputs["Density"]), 0.0)
             a = (1.0 - self.color(node.inputs["Color"])) * dens[..., None]
             if np.any(a < 0):
                 self.warn(f"Volume Absorption '{node.name}': colour above 1 gives negative absorption; clamped to 0")
             return _Closure(self.zeros3(), np.maximum(a, 0.0), self.zeros3(), [])
-        if kind == "EMISSION":
+        if kind == "EMISSION":  # on a volume: emitted radiance per unit length, W/(m^3 sr)
             e = self.color(node.inputs["Color"]) * self.float(node.inputs["Strength"])[..., None]
-            if np.any(e > 0):
-                self.warn(f"Emission '{node.name}': volume emission is not modelled by the methods; ignored")
-            return empty
+            return _Closure(self.zeros3(), self.zeros3(), np.maximum(e, 0.0), [])
         self.warn(f"node '{node.name}' ({node.bl_idname}) on the volume socket is not understood; "
                   "it adds no medium")
         return empty
@@ -381,10 +383,32 @@ class _Evaluator:
         absorption = np.clip(absorption, 0.0, None)
         s = color * dens[..., None]
         a = np.maximum(1.0 - color, 0.0) * np.maximum(1.0 - np.sqrt(absorption), 0.0) * dens[..., None]
-        for label in ("Emission Strength", "Blackbody Intensity"):
-            if label in inp and np.any(self.float(inp[label]) > 0):
-                self.warn(f"Principled Volume '{node.name}': {label.lower()} is not modelled by the methods; ignored")
-        return _Closure(s, a, self.zeros3(), [(s @ LUMINANCE, g)])
+        return _Closure(s, a, self._principled_emission(node), [(s @ LUMINANCE, g)])
+
+    def _principled_emission(self, node):
+        """Cycles' svm_node_principled_volume: Emission Strength x Emission Color, plus
+        blackbody Tint x sigma_SB 1e-6 / pi x mix(1, T^4, Intensity) x blackbody_rgb(T),
+        T = Temperature x (Temperature Attribute's grid, when present); W/(m^3 sr), not
+        multiplied by the density."""
+        inp = node.inputs
+        e = self.color(inp["Emission Color"]) * np.maximum(self.float(inp["Emission Strength"]), 0.0)[..., None]
+        intensity = self.float(inp["Blackbody Intensity"])
+        if np.any(intensity > 0):
+            from .blender_units import blackbody_rgb
+
+            temp = self.float(inp["Temperature"])
+            name = inp["Temperature Attribute"].default_value if "Temperature Attribute" in inp else ""
+            grid = self.attributes.get(name) if name else None
+            if grid is not None:
+                temp = temp * np.maximum(np.asarray(grid, float), 0.0)
+            elif name and self.attributes:
+                self.warn(f"Principled Volume '{node.name}': Temperature Attribute '{name}' names no float grid "
+                          "here; the Temperature alone is used (Cycles finds no such attribute)")
+            temp = np.maximum(temp, 0.0)
+            bb = STEFAN_BOLTZMANN * 1e-6 / np.pi * ((1.0 - intensity) + intensity * temp**4)
+            bb = np.where(intensity > 0, bb, 0.0)
+            e = e + self.color(inp["Blackbody Tint"]) * bb[..., None] * blackbody_rgb(temp)
+        return np.maximum(e, 0.0)
 
 
 def volume_coefficients(material, attributes: dict, shape, where: str, warnings: list[str]):

@@ -165,13 +165,15 @@ def _separable(x: np.ndarray):
 
 
 def media_from_coefficients(sigma_s, sigma_a, g: float, index_to_world, name: str,
-                            grids: dict | None = None) -> list[Medium]:
+                            grids: dict | None = None, emission=None) -> list[Medium]:
     """Per-voxel sigma_s, sigma_a (nz, ny, nx, 3) on a padded lattice -> media whose sum is
     exactly them: one medium when both are one field times one colour each and the fields
     are proportional, else a scattering and an absorbing medium, else one medium per
     channel and kind (at most 6). A field proportional to one of ``grids`` (name -> array)
     is that grid itself, its factor moved into the coefficients (Density = grid x 4 reads as
-    the grid with sigma 4, not as a grid of 4s)."""
+    the grid with sigma 4, not as a grid of 4s). ``emission`` (nz, ny, nx, 3), W/(m^3 sr):
+    carried by that one medium when it is one colour times a field proportional to its
+    density, else by emitting media of its own (no extinction), one or one per channel."""
     shape = sigma_s.shape[:3]
     s = sigma_s.reshape(-1, 3)
     a = sigma_a.reshape(-1, 3)
@@ -194,18 +196,29 @@ def media_from_coefficients(sigma_s, sigma_a, g: float, index_to_world, name: st
                 if np.any(arr[:, c] > 0):
                     e = np.eye(3)[c]
                     parts.append((arr[:, c], e, np.zeros(3)) if is_scatter else (arr[:, c], np.zeros(3), e))
+    parts = [(f, ss, sa, np.zeros(3)) for f, ss, sa in parts if np.any(f > 0)]
+    e = None if emission is None else np.asarray(emission, float).reshape(-1, 3)
+    if e is not None and np.any(e > 0):
+        fe = _separable(e)
+        ratio = _proportional(parts[0][0], fe[0]) if fe is not None and len(parts) == 1 else None
+        if ratio is not None:
+            parts[0] = (*parts[0][:3], fe[1] * ratio)
+        elif fe is not None:
+            parts.append((fe[0], np.zeros(3), np.zeros(3), fe[1]))
+        else:
+            parts += [(e[:, c], np.zeros(3), np.zeros(3), np.eye(3)[c]) for c in range(3) if np.any(e[:, c] > 0)]
     media = []
-    for n, (field, ss, sa) in enumerate(parts):
+    for n, (field, ss, sa, em) in enumerate(parts):
         if not np.any(field > 0):
             continue
         for base in (grids or {}).values():
             k = _proportional(np.asarray(base, float).reshape(-1), field)
             if k is not None and k > 0 and np.all(np.asarray(base) >= 0):
-                field, ss, sa = np.asarray(base, float).reshape(-1), ss * k, sa * k
+                field, ss, sa, em = np.asarray(base, float).reshape(-1), ss * k, sa * k, em * k
                 break
         grid = VoxelGrid(np.maximum(field, 0.0).reshape(shape).astype(np.float32), index_to_world)
         suffix = "" if len(parts) == 1 else f"#{n}"
-        media.append(Medium(grid, ss, sa, g, name + suffix))
+        media.append(Medium(grid, ss, sa, g, name + suffix, emission=em))
     return media
 
 
@@ -262,12 +275,31 @@ def volume_media(volume_data, material, matrix_world, name: str, budget_bytes: i
         scale = object_space_density_scale(m)
     sigma_s = np.array(coeff.sigma_s, float) * scale
     sigma_a = np.array(coeff.sigma_a, float) * scale
-    for arr in (sigma_s, sigma_a):  # the padding stays empty: the medium ends with the data
+    # Cycles scales emission by the same object density (svm_node_principled_volume's weight)
+    emission = np.broadcast_to(np.asarray(coeff.emission, float) * scale, sigma_s.shape).copy()
+    if np.any(emission > 0):
+        emission = _emission_inside_data(emission, arrays, where, warnings)
+    for arr in (sigma_s, sigma_a, emission):  # the padding stays empty: the medium ends with the data
         arr[0], arr[-1], arr[:, 0], arr[:, -1], arr[:, :, 0], arr[:, :, -1] = 0, 0, 0, 0, 0, 0
-    media = media_from_coefficients(sigma_s, sigma_a, coeff.g, m @ lattice.index_to_world, name, arrays)
+    media = media_from_coefficients(sigma_s, sigma_a, coeff.g, m @ lattice.index_to_world, name, arrays,
+                                    emission)
     if len(media) > 1:
-        warnings.append(f"{where}: its colour varies per voxel, so it is read as {len(media)} media on one lattice "
+        warnings.append(f"{where}: its colour or emission varies per voxel, so it is read as {len(media)} media on one lattice "
                         "(exact; slower, and the GPU path takes at most 4 media)")
     if not media:
-        warnings.append(f"{where}: its material gives no scattering or absorption anywhere; skipped")
+        warnings.append(f"{where}: its material gives no scattering, absorption or emission anywhere; skipped")
     return media
+
+
+def _emission_inside_data(emission, arrays: dict, where: str, warnings: list[str]):
+    """Emission only where some grid is non-zero: Cycles shades a Volume object inside the
+    mesh it builds around the grids' active voxels, which a dense array no longer knows;
+    an emission that does not vanish where every grid does is cut there, with a note."""
+    inside = np.zeros(emission.shape[:3], bool)
+    for grid in arrays.values():
+        inside |= np.asarray(grid) != 0
+    if np.any(emission[~inside] > 0):
+        warnings.append(f"{where}: its emission does not vanish outside the grids' data; it is kept only where "
+                        "some grid is non-zero (Cycles emits inside the grids' active voxels)")
+        emission = np.where(inside[..., None], emission, 0.0)
+    return emission

@@ -22,27 +22,47 @@ import numpy as np
 RAYMARCH = {"steps": 384, "light_steps": 64}
 
 
-def extension_image(bl_scene, params=None):
+#: fine settings of the other methods compared with Cycles
+FINE = {"raymarch": RAYMARCH, "absorption": {"steps": 384}}
+
+
+def extension_image(bl_scene, params=None, method: str = "raymarch"):
     import bpy
     from participating_media.operators import pipeline
     from participating_media.operators.scene_from_blender import scene_from_blender
 
     scene, warnings = scene_from_blender(bl_scene, bpy.context.evaluated_depsgraph_get(), world_lighting=True)
-    result = pipeline.render(scene, "raymarch", "cpu", {**RAYMARCH, **(params or {})})
+    result = pipeline.render(scene, method, "cpu", {**FINE[method], **(params or {})})
     return result.image, scene, warnings + list(result.warnings)
 
 
 def agreement(bl_scene, spp: int = 1024, label: str = "", params=None) -> dict:
-    from participating_media.core.evaluation import metrics
+    return agreements(bl_scene, spp, label, params)[0]
+
+
+def agreements(bl_scene, spp: int = 1024, label: str = "", params=None, methods=("raymarch",)) -> list[dict]:
+    """One dict per method (``method`` among them), against one pair of Cycles renders."""
     from participating_media.operators.cycles_blend import render_blender_scene
 
-    t = time.perf_counter()
-    ours, scene, warnings = extension_image(bl_scene, params)
-    t_ours = time.perf_counter() - t
-    t = time.perf_counter()
-    shots = [render_blender_scene(bl_scene, spp=spp, seed=s, single=True, background=scene.background)
-             for s in (0, 1)]
-    t_cycles = (time.perf_counter() - t) / 2
+    shots = None
+    outs = []
+    for method in methods:
+        t = time.perf_counter()
+        ours, scene, warnings = extension_image(bl_scene, params, method)
+        t_ours = time.perf_counter() - t
+        if shots is None:
+            t = time.perf_counter()
+            shots = [render_blender_scene(bl_scene, spp=spp, seed=s, single=True, background=scene.background)
+                     for s in (0, 1)]
+            t_cycles = (time.perf_counter() - t) / 2
+        outs.append(_compare(ours, shots, scene, warnings, f"{label} {method}".strip(), t_ours, t_cycles, spp))
+        outs[-1]["method"] = method
+    return outs
+
+
+def _compare(ours, shots, scene, warnings, label, t_ours, t_cycles, spp) -> dict:
+    from participating_media.core.evaluation import metrics
+
     mask = metrics.medium_mask(ours)
     mean = 0.5 * (shots[0] + shots[1])
     err = metrics.rel_rmse(mean, ours, mask)

@@ -185,3 +185,19 @@ def mesh_to_volume(obj, density: float = 1.0, voxel: float = 0.08, material=None
     ng.links.new(last, go.inputs[0])
     obj.modifiers.new("Mesh to Volume", "NODES").node_group = ng
     return ng
+
+
+def emissive_fire(tmp_path, color=(0.0, 0.0, 0.0), scale=1.3):
+    """A VDB fire: Principled Volume, Density = density x 4, Emission Strength = density x 3
+    (colour (1, 0.5, 0.2)) plus blackbody at Temperature 1500 K x the 'temperature' grid,
+    scattering ``color`` (black: an emitting, absorbing medium), Object space at ``scale``."""
+    path = write_grids(tmp_path / "fire.vdb", {"density": blob(), "temperature": blob(width=40.0)})
+    mat, nt, pv = principled("fire", scale=4.0, color=color)
+    nt.links.new(attribute(nt, "density", 3.0), pv.inputs["Emission Strength"])
+    pv.inputs["Emission Color"].default_value = (1.0, 0.5, 0.2, 1.0)
+    pv.inputs["Blackbody Intensity"].default_value = 1.0
+    pv.inputs["Temperature"].default_value = 1500.0
+    pv.inputs["Temperature Attribute"].default_value = "temperature"
+    obj = volume_object("fire", path, mat)
+    obj.scale = (scale, scale, scale)
+    return obj

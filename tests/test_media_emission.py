@@ -123,3 +123,10 @@ def test_gpu_matches_numpy_with_emission(gpu, method):
     plain = pipeline.render(builtin_scenes.build("smoke", 48, 48), method, "cpu")
     assert rel_rmse(plain.image, cpu.image, mask) > 0.1
     assert rel_rmse(gpu_result.image, cpu.image, mask) < 1e-3
+
+
+def test_raymarch_says_emission_is_not_scattered():
+    spec = methods.get("raymarch")
+    assert not any("emit" in w for w in spec.check(slab_scene(), spec.params()))
+    warnings = spec.check(slab_scene(sigma_s=0.4), spec.params())
+    assert any("emit and scatter" in w for w in warnings), warnings

@@ -178,24 +178,75 @@ def test_other_phase_functions_are_named(phase):
     assert any("'My Scatter'" in w and label in w and "not modelled" in w for w in warnings), warnings
 
 
-@pytest.mark.parametrize("what", ["Emission Strength", "Blackbody Intensity", "emission node", "muted", "group"])
-def test_emission_muted_and_groups_are_named(what):
+def test_emission_is_read_as_cycles_computes_it():
+    """Principled Volume's Emission Strength x Color plus its blackbody (sigma_SB 1e-6 / pi
+    x mix(1, T^4, Intensity) x Tint x blackbody colour) plus an Emission node through an Add
+    Shader: one emission (W/(m^3 sr)), not multiplied by the density."""
+    from participating_media.operators.blender_units import blackbody_rgb
+
+    bs.base_scene()
+    mat, nt, out = bs.new_material("glow")
+    pv = nt.nodes.new("ShaderNodeVolumePrincipled")
+    pv.inputs["Density"].default_value = 3.0
+    pv.inputs["Emission Strength"].default_value = 2.0
+    pv.inputs["Emission Color"].default_value = (1.0, 0.5, 0.25, 1.0)
+    pv.inputs["Blackbody Intensity"].default_value = 0.5
+    pv.inputs["Blackbody Tint"].default_value = (1.0, 0.8, 0.6, 1.0)
+    pv.inputs["Temperature"].default_value = 1800.0
+    em = nt.nodes.new("ShaderNodeEmission")
+    em.inputs["Color"].default_value = (0.2, 0.4, 0.6, 1.0)
+    em.inputs["Strength"].default_value = 0.5
+    add = nt.nodes.new("ShaderNodeAddShader")
+    nt.links.new(pv.outputs["Volume"], add.inputs[0])
+    nt.links.new(em.outputs[0], add.inputs[1])
+    nt.links.new(add.outputs[0], out.inputs["Volume"])
+    bs.cube_with(mat)
+    scene, warnings = read()
+    bb = 5.670373e-8 * 1e-6 / math.pi * (0.5 + 0.5 * 1800.0**4) * np.array([1.0, 0.8, 0.6]) * blackbody_rgb(1800.0)
+    expected = 2.0 * np.array([1.0, 0.5, 0.25]) + bb + 0.5 * np.array([0.2, 0.4, 0.6])
+    assert len(scene.media) == 1
+    np.testing.assert_allclose(scene.media[0].emission, expected, rtol=1e-6)
+    np.testing.assert_allclose(scene.media[0].sigma_t, 3.0 * np.ones(3))
+    assert not any("emission" in w.lower() for w in warnings), warnings
+
+
+def test_emission_from_grids_follows_the_voxels(tmp_path):
+    """Emission Strength from a grid, blackbody from the Temperature Attribute: per voxel,
+    and Object space scales the emission as it scales the density."""
+    from participating_media.operators.blender_units import blackbody_rgb
+
+    bs.base_scene()
+    dens, temp = bs.blob(), bs.blob(width=40.0)
+    path = bs.write_grids(tmp_path / "fire.vdb", {"density": dens, "temperature": temp})
+    mat, nt, pv = bs.principled("fire", scale=4.0, color=(0.0, 0.0, 0.0))
+    nt.links.new(bs.attribute(nt, "density", 3.0), pv.inputs["Emission Strength"])
+    pv.inputs["Emission Color"].default_value = (1.0, 0.5, 0.2, 1.0)
+    pv.inputs["Blackbody Intensity"].default_value = 1.0
+    pv.inputs["Temperature"].default_value = 1500.0
+    pv.inputs["Temperature Attribute"].default_value = "temperature"
+    obj = bs.volume_object("fire", path, mat)
+    obj.scale = (2.0, 2.0, 2.0)
+    scene, _ = read()
+    k = 0.5  # Object space, scale 2: 1 / |M (1, 1, 1) / sqrt 3|
+    t = 1500.0 * temp[10, 10, 10]
+    bb = 5.670373e-8 * 1e-6 / math.pi * t**4 * blackbody_rgb(t)
+    # at the centre of voxel 10 (padded index 11) trilinear sampling returns the voxel itself
+    x = scene.media[0].density.index_to_world @ np.array([11.0, 11.0, 11.0, 1.0])
+    sigma_t = sum(m.density.sample(x[None, :3])[0] * m.sigma_t for m in scene.media)
+    e = sum(m.density.sample(x[None, :3])[0] * m.emission_rgb for m in scene.media)
+    np.testing.assert_allclose(sigma_t, 4.0 * k * dens[10, 10, 10], rtol=1e-4)
+    np.testing.assert_allclose(e, k * (3.0 * dens[10, 10, 10] * np.array([1.0, 0.5, 0.2]) + bb), rtol=1e-4)
+
+
+@pytest.mark.parametrize("what", ["muted", "group"])
+def test_muted_and_groups_are_named(what):
     bs.base_scene()
     mat, nt, out = bs.new_material("glow")
     pv = nt.nodes.new("ShaderNodeVolumePrincipled")
     pv.name = "Glow"
     target = "'Glow'"
     nt.links.new(pv.outputs["Volume"], out.inputs["Volume"])
-    if what in ("Emission Strength", "Blackbody Intensity"):
-        pv.inputs[what].default_value = 2.0
-    elif what == "emission node":
-        em = nt.nodes.new("ShaderNodeEmission")
-        em.name, target = "Lamp", "'Lamp'"
-        add = nt.nodes.new("ShaderNodeAddShader")
-        nt.links.new(pv.outputs["Volume"], add.inputs[0])
-        nt.links.new(em.outputs[0], add.inputs[1])
-        nt.links.new(add.outputs[0], out.inputs["Volume"])
-    elif what == "muted":
+    if what == "muted":
         m = nt.nodes.new("ShaderNodeMath")
         m.name, m.mute, target = "Quiet", True, "'Quiet'"
         nt.links.new(m.outputs[0], pv.inputs["Density"])

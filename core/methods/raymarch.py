@@ -152,7 +152,12 @@ def march_rays(scene, o, d, off, params, macro=None):
     T = np.exp(-np.sum(np.where(run[..., None], tau_step, 0.0), axis=1))
     L = np.zeros(o.shape)
     equi = equiangular.equiangular_lights(scene, params["light_sampling"])
-    even_lights = [light for light, e in zip(scene.lights, equi) if not e]
+    # media that scatter nothing (emitting, absorbing ones) need no light marches
+    if not any(np.any(med.sigma_s > 0) for med in scene.media):
+        equi = [False] * len(scene.lights)
+        even_lights = []
+    else:
+        even_lights = [light for light, e in zip(scene.lights, equi) if not e]
     scat = run & live & (dens.sum(axis=0) > 0)
     emission = emitted(scene.media, dens)
     if scat.any() and (even_lights or emission is not None):
@@ -224,6 +229,9 @@ def check(scene, params):
     warnings += resolution_warnings(scene, int(params["steps"]))
     if scene.lights:
         warnings += light_resolution_warnings(scene, int(params["light_steps"]))
+    if any(m.emits for m in scene.media) and any(np.any(m.sigma_s > 0) for m in scene.media):
+        warnings.append("the media emit and scatter: their own emitted light scattered by the media (the glow "
+                        "a fire casts into its smoke) is not modelled, only lights are")
     if not scene.lights:
         warnings.append("the scene has no lights: only the attenuated background"
                         + (" and the media's emission are" if any(m.emits for m in scene.media) else " is")
