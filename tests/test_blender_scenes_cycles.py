@@ -19,7 +19,7 @@ bpy = pytest.importorskip("bpy")
 sys.path.insert(0, str(Path(__file__).parent))  # the scene scripts beside this file
 
 import blend_scenes as bs
-from blend_compare import agreement
+from blend_compare import agreement, agreements
 
 pytestmark = pytest.mark.slow
 
@@ -90,6 +90,19 @@ def test_attribute_driven_colour(tmp_path):
     result = agreement(bpy.context.scene, SPP, "ColorRamp colour")
     check(result)
     assert result["media"] > 1  # the colour varies per voxel: several media on one lattice
+
+
+def test_emissive_principled_volume(tmp_path):
+    """A VDB fire that emits (Emission Strength from the density grid, blackbody from the
+    temperature grid) and absorbs, in Object space at scale 1.3: ``raymarch`` and
+    ``absorption`` against the same Cycles renders. (A fire that also scatters is not
+    in this list: Cycles' one volume bounce scatters the fire's own light, which neither
+    method models; raymarch's check says so.)"""
+    bs.base_scene()
+    bs.emissive_fire(tmp_path)
+    results = agreements(bpy.context.scene, SPP, "emissive fire", methods=("raymarch", "absorption"))
+    for result in results:
+        check(result)
 
 
 @pytest.mark.parametrize("set_material", [True, False], ids=["set-material", "no-material"])
