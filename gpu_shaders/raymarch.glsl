@@ -67,7 +67,7 @@ vec3 equiangular_march(vec3 o, vec3 d, vec2 t, float u, int l, MediumRay cam_ray
       float cos_theta = dot(to_light, d);
       vec3 coef = vec3(0.0);
       for (int m = 0; m < n_media; m++) {
-        coef += dens[m] * henyey_greenstein(cos_theta, scene.media[m].kind.y) * scene.media[m].sigma_s.rgb;
+        coef += dens[m] * phase_eval(scene.media[m].phase, scene.media[m].kind.y, cos_theta) * scene.media[m].sigma_s.rgb;
       }
       float s = tk - delta;
       float w = dth * (b * b + s * s) / b;
@@ -152,7 +152,7 @@ void main()
           float cos_theta = dot(to_light, d);
           vec3 coef = vec3(0.0);
           for (int m = 0; m < n_media; m++) {
-            coef += dens[m] * henyey_greenstein(cos_theta, scene.media[m].kind.y) * scene.media[m].sigma_s.rgb;
+            coef += dens[m] * phase_eval(scene.media[m].phase, scene.media[m].kind.y, cos_theta) * scene.media[m].sigma_s.rgb;
           }
           S += coef * E * light_transmittance(x, to_light, dist, light_steps, u);
         }

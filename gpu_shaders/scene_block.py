@@ -57,8 +57,8 @@ def scene_block(scene) -> np.ndarray:
         b.vec4(KIND_CODES[dens.kind], med.g, rec.value, rec.falloff).vec4(med.sigma_s).vec4(med.sigma_a)
         mlo, mhi = dens.bounds()
         b.vec4(mlo).vec4(mhi).vec4(*rec.extra)
-        b.mat4(rec.world_to_index).vec4(*rec.grid_shape).vec4(med.emission_rgb)
-    b.zeros(12 * (MAX_MEDIA - len(scene.media)))  # MediumData is 12 vec4s
+        b.mat4(rec.world_to_index).vec4(*rec.grid_shape).vec4(med.emission_rgb).vec4(*med.phase.code)
+    b.zeros(13 * (MAX_MEDIA - len(scene.media)))  # MediumData is 13 vec4s
     for light in scene.lights:
         if isinstance(light, SunLight):
             b.vec4(0).vec4().vec4(light.direction).vec4(light.irradiance)

@@ -471,6 +471,10 @@ class Medium:
     g: float = 0.0
     name: str = "medium"
     emission: np.ndarray | None = field(default=None, metadata={"fingerprint_omit_default": True})
+    #: a phase function other than HG(g) (core/numerics/phase.py: Rayleigh, Draine, Mie,
+    #: FournierForand); None is HG(g). With one set, g is its mean cosine, the HG lobe the
+    #: methods that take only HG use in its place.
+    phase_function: object = field(default=None, metadata={"fingerprint_omit_default": True})
 
     def __post_init__(self):
         object.__setattr__(self, "sigma_s", _rgb_coefficient(self.sigma_s, "sigma_s"))
@@ -478,6 +482,8 @@ class Medium:
         if self.emission is not None:
             e = _rgb_coefficient(self.emission, "emission", "W/(m^3 sr)")
             object.__setattr__(self, "emission", e if np.any(e > 0) else None)
+        if self.phase_function is not None:
+            object.__setattr__(self, "g", float(self.phase_function.g))
         if not (-1.0 < float(self.g) < 1.0):
             raise InputError(f"Henyey-Greenstein g must be in (-1, 1), got {self.g}")
 
@@ -508,7 +514,7 @@ class Medium:
         """The medium's phase function (core/numerics/phase.py PhaseFunction)."""
         from ..numerics.phase import HenyeyGreenstein
 
-        return HenyeyGreenstein(self.g)
+        return HenyeyGreenstein(self.g) if self.phase_function is None else self.phase_function
 
     @property
     def albedo(self) -> np.ndarray:

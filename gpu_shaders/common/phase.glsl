@@ -12,3 +12,51 @@ float henyey_greenstein(float cos_theta, float g)
   float denom = 1.0 + g * g - 2.0 * g * cos_theta;
   return (1.0 - g * g) / (12.566370614359172 * denom * sqrt(denom));
 }
+
+/* core/numerics/phase.py's other phases, by their code (x: PHASE_*, yzw: parameters;
+ * Mie's x is 3 + w_D): Rayleigh 3/(16 pi)(1 + c^2); Draine HG(g)(1 + a c^2)/(1 + a(1 + 2g^2)/3);
+ * Mie (1 - w_D) HG(g_HG) + w_D Draine(g_D, alpha); Fournier-Forand with (n, v, k). */
+float draine_phase(float c, float g, float alpha)
+{
+  return henyey_greenstein(c, g) * (1.0 + alpha * c * c) / (1.0 + alpha * (1.0 + 2.0 * g * g) / 3.0);
+}
+
+float fournier_forand_phase(float c, float n, float v, float k)
+{
+  if (abs(c) >= 1.0) {
+    return 0.0;
+  }
+  float s2 = max(0.5 * (1.0 - c), 1e-12);
+  float delta = 4.0 * s2 / (3.0 * (n - 1.0) * (n - 1.0));
+  float dv = pow(delta, v);
+  float md = 1.0 - delta;
+  float mdv = 1.0 - dv;
+  float p;
+  if (abs(md) < 1e-3) {
+    p = v * ((v - 1.0) - (v + 1.0) / s2) / 25.132741228718345
+        + v * (v + 1.0) * md * (2.0 * (v - 1.0) - (2.0 * v + 1.0) / s2) / 75.39822368615503;
+  }
+  else {
+    p = (v * md - mdv + (delta * mdv - v * md) / s2) / (12.566370614359172 * md * md * dv);
+  }
+  return p + k / 50.26548245743669 * (3.0 * c * c - 1.0);
+}
+
+float phase_eval(vec4 code, float g, float c)
+{
+  int kind = int(floor(code.x));
+  if (kind == 1) {
+    return 0.05968310365946075 * (1.0 + c * c);
+  }
+  if (kind == 2) {
+    return draine_phase(c, code.y, code.z);
+  }
+  if (kind == 3) {
+    float w = fract(code.x);
+    return (1.0 - w) * henyey_greenstein(c, code.y) + w * draine_phase(c, code.z, code.w);
+  }
+  if (kind == 4) {
+    return fournier_forand_phase(c, code.y, code.z, code.w);
+  }
+  return henyey_greenstein(c, g);
+}

@@ -20,6 +20,7 @@ struct MediumData {
   mat4 world_to_index;
   vec4 grid_size; /* nx, ny, nz (padded) */
   vec4 emission; /* rgb, W/(m^3 sr) per unit density (core/model/media.py Medium.emission) */
+  vec4 phase;    /* x: PHASE_* (core/numerics/phase.py code), yzw: its parameters */
 };
 
 struct LightData {
