@@ -272,7 +272,7 @@ def _mesh_volume(obj, material, matrix, name, warnings):
         warnings.append(f"{where}: its material gives no scattering, absorption or emission; skipped")
         return []
     return [Medium(BoxDensity(corners.min(0), corners.max(0)), coeff.sigma_s, coeff.sigma_a, coeff.g, name,
-                   emission=coeff.emission)]
+                   emission=coeff.emission, phase_function=coeff.phase_function)]
 
 
 def scene_from_context(context, width: int | None = None, height: int | None = None, only_selected: bool = True,

@@ -25,8 +25,9 @@ The closures follow Cycles (svm_node_closure_volume, svm_node_principled_volume)
 - Densities are clamped at 0 as Cycles does (fmaxf(density, 0)).
 
 Colour to float conversions use Cycles' Rec.709 luminance (0.2126, 0.7152, 0.0722).
-Anything this module does not understand (a node type, a Math operation, a phase function
-other than Henyey-Greenstein, a group, a muted node) is named in a warning with the
+Volume Scatter's and Volume Coefficients' phase functions (Henyey-Greenstein, Rayleigh,
+Draine, Mie, Fournier-Forand) are read into core/numerics/phase.py's.
+Anything this module does not understand (a node type, a Math operation, a group, a muted node) is named in a warning with the
 node's name, and the socket's own unlinked value is used in its place.
 """
 
@@ -52,6 +53,8 @@ class VolumeCoefficients:
     emission: np.ndarray
     g: float
     reads_attributes: bool
+    #: a phase other than HG(g) (core/numerics/phase.py), None for HG
+    phase_function: object = None
 
 
 @dataclass
@@ -59,7 +62,7 @@ class _Closure:
     sigma_s: np.ndarray
     sigma_a: np.ndarray
     emission: np.ndarray
-    phase: list  # (weight array, g) per scattering closure
+    phase: list  # (weight array, HG g or a core/numerics/phase.py phase) per scattering closure
 
     def scaled(self, w):
         w3 = np.asarray(w)[..., None]
@@ -328,18 +331,14 @@ class _Evaluator:
         if kind == "PRINCIPLED_VOLUME":
             return self._principled(node)
         if kind == "VOLUME_SCATTER":
-            self._phase_check(node)
             dens = np.maximum(self.float(node.inputs["Density"]), 0.0)
             s = self.color(node.inputs["Color"]) * dens[..., None]
-            g = float(np.mean(self.float(node.inputs["Anisotropy"]))) if "Anisotropy" in node.inputs else 0.0
-            return _Closure(s, self.zeros3(), self.zeros3(), [(s @ LUMINANCE, g)])
+            return _Closure(s, self.zeros3(), self.zeros3(), [(s @ LUMINANCE, self._node_phase(node))])
         if kind == "VOLUME_COEFFICIENTS":  # Blender 5: the coefficients themselves, in 1/m
-            self._phase_check(node)
             s = np.maximum(self.color(node.inputs["Scatter Coefficients"]), 0.0)
             a = np.maximum(self.color(node.inputs["Absorption Coefficients"]), 0.0)
             e = np.maximum(self.color(node.inputs["Emission Coefficients"]), 0.0)
-            g = float(np.mean(self.float(node.inputs["Anisotropy"])))
-            return _Closure(s, a, e, [(s @ LUMINANCE, g)])
+            return _Closure(s, a, e, [(s @ LUMINANCE, self._node_phase(node))])
         if kind == "VOLUME_ABSORPTION":
             dens = np.maximum(self.float(node.inputs["Density"]), 0.0)
             a = (1.0 - self.color(node.inputs["Color"])) * dens[..., None]
@@ -353,11 +352,31 @@ class _Evaluator:
                   "it adds no medium")
         return empty
 
-    def _phase_check(self, node) -> None:
-        phase = getattr(node, "phase", "HENYEY_GREENSTEIN")
-        if phase != "HENYEY_GREENSTEIN":
-            self.warn(f"{node.bl_label} '{node.name}': the {phase.replace('_', '-').title()} phase function "
-                      "is not modelled; Henyey-Greenstein with its Anisotropy is used")
+    def _node_phase(self, node):
+        """The phase of a Volume Scatter / Volume Coefficients node: its HG g (a float), or
+        a core/numerics/phase.py phase for Rayleigh, Draine (Anisotropy, Alpha), Mie
+        (Diameter, micrometres) and Fournier-Forand (Backscatter, IOR), as Cycles sets
+        them up (svm_node_closure_volume). A linked parameter is read as its mean."""
+        from ..core.numerics import phase as ph
+
+        kind = getattr(node, "phase", "HENYEY_GREENSTEIN")
+
+        def mean(name):
+            return float(np.mean(self.float(node.inputs[name])))
+
+        if kind == "HENYEY_GREENSTEIN":
+            return mean("Anisotropy") if "Anisotropy" in node.inputs else 0.0
+        if kind == "RAYLEIGH":
+            return ph.Rayleigh()
+        if kind == "DRAINE":
+            return ph.Draine(min(max(mean("Anisotropy"), -0.999), 0.999), max(mean("Alpha"), 0.0))
+        if kind == "MIE":
+            return ph.Mie(max(mean("Diameter"), 0.0))
+        if kind == "FOURNIER_FORAND":
+            return ph.FournierForand(min(max(mean("Backscatter"), 1e-4), 0.5), max(mean("IOR"), 1.0 + 1e-3))
+        self.warn(f"{node.bl_label} '{node.name}': the {kind.replace('_', '-').title()} phase function "
+                  "is not modelled; Henyey-Greenstein with its Anisotropy is used")
+        return mean("Anisotropy") if "Anisotropy" in node.inputs else 0.0
 
     def _principled(self, node) -> _Closure:
         inp = node.inputs
@@ -418,9 +437,26 @@ def volume_coefficients(material, attributes: dict, shape, where: str, warnings:
         return None
     ev = _Evaluator(attributes, shape, where, warnings)
     c = ev.closure(socket)
+    others = [(pw, p) for pw, p in c.phase if not isinstance(p, float)]
+    if others:
+        return _other_phase(c, others, ev)
     g = _combined_g(c.phase, ev)
     g = min(max(g, -0.999), 0.999)
     return VolumeCoefficients(c.sigma_s, c.sigma_a, c.emission, g, ev.reads_attributes)
+
+
+def _other_phase(c, others, ev):
+    """One medium's phase when a closure has a phase other than HG: that phase when every
+    scattering closure has it; else the one that scatters most, with a warning."""
+    weight = [float(np.sum(pw)) for pw, _ in c.phase]
+    main = c.phase[int(np.argmax(weight))][1]
+    if any(p != main for _, p in c.phase):
+        ev.warn("scattering closures with different phase functions are read as the one that scatters most "
+                f"({type(main).__name__ if not isinstance(main, float) else 'Henyey-Greenstein'})")
+    if isinstance(main, float):
+        return VolumeCoefficients(c.sigma_s, c.sigma_a, c.emission, min(max(main, -0.999), 0.999),
+                                  ev.reads_attributes)
+    return VolumeCoefficients(c.sigma_s, c.sigma_a, c.emission, main.g, ev.reads_attributes, main)
 
 
 def _combined_g(phase, ev) -> float:

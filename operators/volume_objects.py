@@ -165,7 +165,7 @@ def _separable(x: np.ndarray):
 
 
 def media_from_coefficients(sigma_s, sigma_a, g: float, index_to_world, name: str,
-                            grids: dict | None = None, emission=None) -> list[Medium]:
+                            grids: dict | None = None, emission=None, phase_function=None) -> list[Medium]:
     """Per-voxel sigma_s, sigma_a (nz, ny, nx, 3) on a padded lattice -> media whose sum is
     exactly them: one medium when both are one field times one colour each and the fields
     are proportional, else a scattering and an absorbing medium, else one medium per
@@ -218,7 +218,7 @@ def media_from_coefficients(sigma_s, sigma_a, g: float, index_to_world, name: st
                 break
         grid = VoxelGrid(np.maximum(field, 0.0).reshape(shape).astype(np.float32), index_to_world)
         suffix = "" if len(parts) == 1 else f"#{n}"
-        media.append(Medium(grid, ss, sa, g, name + suffix, emission=em))
+        media.append(Medium(grid, ss, sa, g, name + suffix, emission=em, phase_function=phase_function))
     return media
 
 
@@ -282,7 +282,7 @@ def volume_media(volume_data, material, matrix_world, name: str, budget_bytes: i
     for arr in (sigma_s, sigma_a, emission):  # the padding stays empty: the medium ends with the data
         arr[0], arr[-1], arr[:, 0], arr[:, -1], arr[:, :, 0], arr[:, :, -1] = 0, 0, 0, 0, 0, 0
     media = media_from_coefficients(sigma_s, sigma_a, coeff.g, m @ lattice.index_to_world, name, arrays,
-                                    emission)
+                                    emission, coeff.phase_function)
     if len(media) > 1:
         warnings.append(f"{where}: its colour or emission varies per voxel, so it is read as {len(media)} media on one lattice "
                         "(exact; slower, and the GPU path takes at most 4 media)")

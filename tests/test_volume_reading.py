@@ -165,17 +165,30 @@ def test_unsupported_nodes_are_named(case):
     assert any("'Odd One'" in w and ("not understood" in w or "not modelled" in w) for w in warnings), warnings
 
 
+@pytest.mark.parametrize("node_type", ["ShaderNodeVolumeScatter", "ShaderNodeVolumeCoefficients"])
 @pytest.mark.parametrize("phase", ["FOURNIER_FORAND", "DRAINE", "RAYLEIGH", "MIE"])
-def test_other_phase_functions_are_named(phase):
+def test_other_phase_functions_are_read(phase, node_type):
+    from participating_media.core.numerics import phase as ph
+
     bs.base_scene()
     mat, nt, out = bs.new_material("phase")
-    sc = nt.nodes.new("ShaderNodeVolumeScatter")
+    sc = nt.nodes.new(node_type)
     sc.name, sc.phase = "My Scatter", phase
+    inp = {sock.identifier: sock for sock in sc.inputs}  # by name, Blender finds only the enabled ones
+    inp["Anisotropy"].default_value, inp["Alpha"].default_value = 0.3, 0.7
+    inp["Diameter"].default_value, inp["Backscatter"].default_value, inp["IOR"].default_value = 8.0, 0.05, 1.2
+    if node_type == "ShaderNodeVolumeCoefficients":
+        inp["Scatter Coefficients"].default_value = (0.5, 0.5, 0.5)
     nt.links.new(sc.outputs[0], out.inputs["Volume"])
     bs.cube_with(mat)
-    _, warnings = read()
-    label = phase.replace("_", "-").title()
-    assert any("'My Scatter'" in w and label in w and "not modelled" in w for w in warnings), warnings
+    scene, warnings = read()
+    expected = {"RAYLEIGH": ph.Rayleigh(), "DRAINE": ph.Draine(0.3, 0.7), "MIE": ph.Mie(8.0),
+                "FOURNIER_FORAND": ph.FournierForand(0.05, 1.2)}[phase]
+    got = scene.media[0].phase
+    assert type(got) is type(expected)
+    np.testing.assert_allclose(got.code, expected.code, rtol=1e-6)  # float32 sockets
+    assert scene.media[0].g == pytest.approx(expected.g, abs=1e-5)
+    assert not any("phase" in w for w in warnings), warnings
 
 
 def test_emission_is_read_as_cycles_computes_it():
@@ -432,8 +445,8 @@ def test_volume_coefficients_node_is_read():
     np.testing.assert_allclose(med.sigma_a, [0.1, 0.2, 0.3], rtol=1e-6)
     assert med.g == pytest.approx(0.3)
     vc.phase = "RAYLEIGH"
-    _, warnings = read()
-    assert any("Volume Coefficients 'Volume Coefficients': the Rayleigh phase" in w for w in warnings), warnings
+    scene, warnings = read()
+    assert type(scene.media[0].phase).__name__ == "Rayleigh" and scene.media[0].g == 0.0
 
 
 def test_lens_shift_moves_the_window():
