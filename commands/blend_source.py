@@ -8,7 +8,7 @@ scene (or the file Blender already has open) with one method, frame by frame.
 set with ``scene.frame_set`` (animation, drivers, Geometry Nodes and VDB sequences follow
 it), read with ``scene_from_blender`` exactly as the Render operator reads it, and rendered;
 ``--world-lighting`` scatters the world into the medium (operators/world_light.py; numpy
-only), as Cycles does. ``--method cycles`` renders the Blender scene itself with Cycles under
+and GPU), as Cycles does. ``--method cycles`` renders the Blender scene itself with Cycles under
 the referee settings
 (operators/cycles_blend.py). ``--width/--height`` override the scene's render size.
 
@@ -38,7 +38,7 @@ def add_arguments(p) -> None:
     p.add_argument("--blend-scene", metavar="NAME", help="with --blend: the scene to render (default: the active one)")
     p.add_argument("--world-lighting", action="store_true",
                    help="with --blend: the world lights the medium through directional samples, as in Cycles "
-                        "(the numpy core draws them; GPU families take at most 8 lights)")
+                        "(the numpy core and every GPU family draw them, up to 160 lights on the GPU)")
 
 
 def frame_list(args, current: int) -> list[int]:

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import gpu
 import numpy as np
 
+from ..core.errors import InputError
 from ..core.model.geometry import scene_triangles
 from ..core.numerics import equiangular, macrogrid, noise
 from . import runtime
@@ -131,7 +132,11 @@ def pass_plan(scene, params) -> list[tuple[int, int, int]]:
 
 
 def equi_mask(scene, params) -> int:
-    return sum(1 << k for k, e in enumerate(equiangular.equiangular_lights(scene, params["light_sampling"])) if e)
+    equi = equiangular.equiangular_lights(scene, params["light_sampling"])
+    if any(e for e in equi[31:]):  # the mask is a 32-bit int
+        raise InputError("the GPU raymarch samples only the first 31 lights equiangularly; "
+                         "use light_sampling=even or the numpy core")
+    return sum(1 << k for k, e in enumerate(equi) if e)
 
 
 def dispatch(scene, params, out, state=None):
@@ -140,7 +145,7 @@ def dispatch(scene, params, out, state=None):
     cam = scene.camera
     signature = media_signature(scene)
     shader = runtime.cached_shader(("raymarch",) + signature, lambda: _create_info(signature))
-    res = scene_resources(scene, state.scene)
+    res = scene_resources(scene, state.scene, area_points=True)
     grid = state.macro
     steps = int(params["steps"])
     plan = pass_plan(scene, params)

@@ -18,7 +18,9 @@ from ..core.model.lights import SpotLight, SunLight
 from . import runtime
 
 MAX_MEDIA = 4
-MAX_LIGHTS = 8
+#: a world's directional samples (core/model/world_light.py: up to 128) and area lights
+#: cells (core/model/area_lights.py) fit: 160 x 64 bytes keeps the block under GL's 16 KiB
+MAX_LIGHTS = 160
 FIRST_FREE_SLOT = 5
 #: DensityField.kind -> the KIND_* codes of common/scene_types.glsl
 KIND_CODES = {"box": 0, "sphere": 1, "grid": 2, "noise": 3}
@@ -33,11 +35,13 @@ def add_scene_resources(info) -> None:
     info.sampler(4, "FLOAT_2D", "triangles")
 
 
-def scene_block(scene) -> np.ndarray:
-    """The SceneData block as float32 (std140)."""
+def scene_block(scene, area_points: bool = False) -> np.ndarray:
+    """The SceneData block as float32 (std140). area_points: the family draws
+    core/model/area_lights.py's cosine points (LIGHT_AREA_POINT, the normal in ``direction``);
+    the others refuse them."""
     if len(scene.media) > MAX_MEDIA:
         raise InputError(f"the GPU path takes at most {MAX_MEDIA} media, the scene has {len(scene.media)}")
-    drawn = ("sun", "point", "spot", "world_sample")
+    drawn = ("sun", "point", "spot", "world_sample") + (("area_point",) if area_points else ())
     odd = [light.kind for light in scene.lights if getattr(light, "kind", "") not in drawn]
     if odd:  # e.g. core/model/area_lights.py's cosine points: the numpy core draws them
         raise InputError(f"the GPU path draws sun, point and spot lights only, not {odd[0]} lights")
@@ -66,6 +70,8 @@ def scene_block(scene) -> np.ndarray:
             cos_half = np.cos(0.5 * light.spot_size)
             b.vec4(2, cos_half, (1 - cos_half) * light.blend).vec4(light.position)
             b.vec4(light.direction).vec4(light.intensity)
+        elif getattr(light, "kind", "") == "area_point":
+            b.vec4(3).vec4(light.position).vec4(light.normal).vec4(light.intensity)
         else:
             b.vec4(1).vec4(light.position).vec4().vec4(light.intensity)
     b.zeros(4 * (MAX_LIGHTS - len(scene.lights)))
@@ -115,9 +121,9 @@ class SceneResources:
         shader.uniform_sampler("triangles", self.uploads.triangles)
 
 
-def scene_resources(scene, uploads: SceneUploads | None = None) -> SceneResources:
+def scene_resources(scene, uploads: SceneUploads | None = None, area_points: bool = False) -> SceneResources:
     """This frame's block over ``uploads`` (uploaded now when None)."""
-    return SceneResources(runtime.uniform_buffer(scene_block(scene)), uploads or upload_static(scene))
+    return SceneResources(runtime.uniform_buffer(scene_block(scene, area_points)), uploads or upload_static(scene))
 
 
 def density_cost(scene) -> int:

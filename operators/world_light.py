@@ -125,7 +125,7 @@ def _constant_lights(color, max_abs_g: float, warnings: list[str], lighting: boo
     if not lighting:
         warnings.append("the world is seen behind the medium but not scattered into it (Cycles scatters it; "
                         "scene_from_blender(world_lighting=True) or cli.py render --blend --world-lighting "
-                        "scatters it through directional samples, on the numpy core)")
+                        "scatters it through directional samples, on the numpy core and the GPU raymarch)")
         return []
     k = directions_for(max_abs_g)
     err = phase_quadrature_error(k, max_abs_g)

@@ -92,6 +92,23 @@ def test_attribute_driven_colour(tmp_path):
     assert result["media"] > 1  # the colour varies per voxel: several media on one lattice
 
 
+@pytest.mark.parametrize("phase, settings", [("RAYLEIGH", {}), ("DRAINE", {"Anisotropy": 0.4, "Alpha": 0.8}),
+                                             ("MIE", {"Diameter": 2.0}),
+                                             ("FOURNIER_FORAND", {"Backscatter": 0.1, "IOR": 1.33})],
+                         ids=["rayleigh", "draine", "mie", "fournier-forand"])
+def test_volume_scatter_phase_functions(phase, settings):
+    """A Volume Scatter + Absorption fog cube with each of Blender 5's other phases."""
+    bs.base_scene()
+    mat = bs.scatter_absorb_fog(scatter_density=0.6, absorb_density=0.3)
+    node = next(n for n in mat.node_tree.nodes if n.type == "VOLUME_SCATTER")
+    node.phase = phase
+    sockets = {s.identifier: s for s in node.inputs}
+    for name, value in settings.items():
+        sockets[name].default_value = value
+    bs.cube_with(mat, size=2.0)
+    check(agreement(bpy.context.scene, SPP, f"phase {phase}"), 1)
+
+
 def test_emissive_principled_volume(tmp_path):
     """A VDB fire that emits (Emission Strength from the density grid, blackbody from the
     temperature grid) and absorbs, in Object space at scale 1.3: ``raymarch`` and

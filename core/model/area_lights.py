@@ -16,8 +16,9 @@ evenly in angle into 2i + 1 cells of equal area, each cell's point on the ring's
 area-halving radius R sqrt((i^2 + (i+1)^2) / 2) / n, the central cell's at the centre).
 
 The points are ``AreaPointLight``s: PointLights whose falloff is the cosine lobe, so every
-numpy method that asks ``light.incident(x)`` lights with them unchanged. GPU families
-draw only sun, point and spot lights and must refuse these (gpu_shaders/scene_block.py).
+numpy method that asks ``light.incident(x)`` lights with them unchanged. On the GPU the
+raymarch family draws them (LIGHT_AREA_POINT in gpu_shaders/common/scene_types.glsl); the
+other families refuse them and fall back to numpy (gpu_shaders/scene_block.py).
 """
 
 from __future__ import annotations

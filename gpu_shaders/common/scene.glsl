@@ -213,5 +213,8 @@ vec3 light_incident(int i, vec3 x, out vec3 to_light, out float dist)
       falloff = t > 0.0 ? 1.0 : 0.0;
     }
   }
+  if (kind == LIGHT_AREA_POINT) {
+    falloff = max(-dot(to_light, l.direction.xyz), 0.0); /* AreaPointLight._falloff */
+  }
   return l.radiance.rgb * (falloff / (safe * safe));
 }

@@ -1,7 +1,7 @@
 /* Scene uniform block, mirrored by gpu_shaders/scene_block.py (vec4s and mat4s only, std140).
  * Units: metres, 1/m, W/sr (point and spot intensity), W/m^2 (sun irradiance). */
 #define MAX_MEDIA 4
-#define MAX_LIGHTS 8
+#define MAX_LIGHTS 160 /* gpu_shaders/scene_block.py MAX_LIGHTS */
 #define KIND_BOX 0
 #define KIND_SPHERE 1
 #define KIND_GRID 2
@@ -9,6 +9,7 @@
 #define LIGHT_SUN 0
 #define LIGHT_POINT 1
 #define LIGHT_SPOT 2
+#define LIGHT_AREA_POINT 3 /* core/model/area_lights.py: a point with a one-sided cosine lobe */
 
 struct MediumData {
   vec4 kind;     /* x: KIND_*, y: HG g, z: density value (box, sphere), w: sphere falloff */
@@ -26,7 +27,7 @@ struct MediumData {
 struct LightData {
   vec4 kind;      /* x: LIGHT_*, y: cos(spot half angle), z: blend band (1 - cos) * blend */
   vec4 position;
-  vec4 direction; /* sun and spot: direction light travels */
+  vec4 direction; /* sun and spot: direction light travels; area point: the emitter normal */
   vec4 radiance;  /* sun: irradiance W/m^2; point, spot: intensity W/sr */
 };
 
