@@ -59,9 +59,9 @@ def render(scene, params, progress=None, state=None):
         return image_from_transmittance(np.exp(-tau))
     T = np.exp(-tau)
     img = np.empty((cam.height, cam.width, 4), np.float32)
-    img[..., :3] = L + T * np.asarray(scene.background, float)[:3]
+    img[..., :3] = L + T * scene.background_radiance(cam.rays()[1])
     img[..., 3] = 1.0 - T.mean(axis=-1)
-    return img
+    return img, {"transmittance": T.astype(np.float32)}
 
 
 GPU = GPUImplementation("absorption", render=render, prepare=prepare, tiles=True)

@@ -8,7 +8,30 @@
  * state_t, and the equiangular march's optical depth in state_e (llvmpipe ends a loop after
  * about 65535 iterations per invocation, counting nested loops, so long marches are split
  * into passes; gpu_shaders/raymarch.py sizes them).
- * The pass with last_pass != 0 adds the background or the shaded surface into `result`. */
+ * The pass with last_pass != 0 adds the background (the `environment` image when
+ * has_environment != 0) or the shaded surface into `result`. */
+
+/* core/model/world_light.py EnvironmentMap.radiance: bilinear at pixel centres, u wrapping,
+ * rows clamped; row 0 (texel row 0) is the top, the zenith. */
+vec3 environment_radiance(vec3 d)
+{
+  ivec2 size = textureSize(environment, 0);
+  vec3 n = normalize(d);
+  float u = fract(0.5 - atan(n.y, n.x) / (2.0 * PI));
+  float row = acos(clamp(n.z, -1.0, 1.0)) / PI * float(size.y) - 0.5;
+  float col = u * float(size.x) - 0.5;
+  float r0 = floor(row);
+  float c0 = floor(col);
+  float fr = row - r0;
+  float fc = col - c0;
+  int ra = clamp(int(r0), 0, size.y - 1);
+  int rb = clamp(int(r0) + 1, 0, size.y - 1);
+  int ca = int(mod(c0, float(size.x)));
+  int cb = int(mod(c0 + 1.0, float(size.x)));
+  vec3 top = mix(texelFetch(environment, ivec2(ca, ra), 0).rgb, texelFetch(environment, ivec2(cb, ra), 0).rgb, fc);
+  vec3 bottom = mix(texelFetch(environment, ivec2(ca, rb), 0).rgb, texelFetch(environment, ivec2(cb, rb), 0).rgb, fc);
+  return mix(top, bottom, fr);
+}
 
 ivec3 macro_cell_of(vec3 x)
 {
@@ -168,7 +191,7 @@ void main()
     imageStore(state_e, gid, vec4(tau_e, 0.0));
     return;
   }
-  vec3 behind = scene.background.rgb;
+  vec3 behind = has_environment != 0 ? environment_radiance(d) : scene.background.rgb;
   if (t_hit < INF) {
     vec3 p = o + t_hit * d;
     behind = vec3(0.0);

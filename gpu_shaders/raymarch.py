@@ -50,12 +50,13 @@ def _create_info(signature=None):
     add_scene_resources(info)
     info.sampler(FIRST_FREE_SLOT, "FLOAT_3D", "macro")
     add_march_resources(info)
+    info.sampler(FIRST_FREE_SLOT + 3, "FLOAT_2D", "environment")
     info.image(0, "RGBA32F", "FLOAT_2D", "result", qualifiers={"WRITE"})
     info.image(1, "RGBA32F", "FLOAT_2D", "state_l", qualifiers={"READ", "WRITE"})
     info.image(2, "RGBA32F", "FLOAT_2D", "state_t", qualifiers={"READ", "WRITE"})
     info.image(3, "RGBA32F", "FLOAT_2D", "state_e", qualifiers={"READ", "WRITE"})
     for name in ("steps", "light_steps", "offset_mode", "seed", "skip", "i_begin", "i_end", "equi_mask",
-                 "phase_light", "first_pass", "last_pass"):
+                 "phase_light", "first_pass", "last_pass", "has_environment"):
         info.push_constant("INT", name)
     info.push_constant("FLOAT", "threshold")
     for name in ("macro_lo", "macro_cell", "macro_dims"):
@@ -81,6 +82,15 @@ def albedo_texture(scene):
     for k, i in enumerate(owner):
         rows[k, :3] = scene.meshes[i].albedo
     return runtime.texture_1d_rows(rows)
+
+
+def environment_texture(scene):
+    """The scene's EnvironmentMap image (core/model/world_light.py) as an RGBA32F texture,
+    row 0 at texel row 0 (the top of the image); a 1x1 black texture without one."""
+    img = np.zeros((1, 1, 3), np.float32) if scene.environment is None else scene.environment.image
+    rgba = np.zeros(img.shape[:2] + (4,), np.float32)
+    rgba[..., :3] = img
+    return runtime.texture_2d(rgba)
 
 
 @dataclass
@@ -170,6 +180,9 @@ def dispatch(scene, params, out, state=None):
     shader.image("state_t", passes[1])
     shader.image("state_e", passes[2])
     shader.uniform_int("equi_mask", equi_mask(scene, params))
+    env = environment_texture(scene)  # per frame: the prepared state does not depend on the world
+    shader.uniform_sampler("environment", env)
+    shader.uniform_int("has_environment", 0 if scene.environment is None else 1)
     for k, (phase, begin, end) in enumerate(plan):
         shader.uniform_int("phase_light", phase)
         shader.uniform_int("i_begin", begin)
@@ -177,7 +190,7 @@ def dispatch(scene, params, out, state=None):
         shader.uniform_int("first_pass", 1 if k == 0 else 0)
         shader.uniform_int("last_pass", 1 if k == len(plan) - 1 else 0)
         runtime.dispatch(shader, cam.width, cam.height)
-    return (res, state, passes)  # keep alive until the caller reads the result
+    return (res, state, passes, env)  # keep alive until the caller reads the result
 
 
 def render(scene, params, progress=None, state=None):

@@ -75,6 +75,8 @@ def separate_background(scene, result, render=None) -> tuple[np.ndarray, np.ndar
     operators.pipeline.render) for methods that need the two-background construction."""
     rgb = result.image[..., :3].astype(np.float64)
     bg = np.asarray(scene.background, float)
+    if getattr(scene, "environment", None) is not None:  # an environment image: B per pixel
+        bg = scene.background_radiance(scene.camera.rays()[1])
     T = result.info.get("transmittance")
     if isinstance(T, np.ndarray) and T.shape == rgb.shape:
         V = T.astype(np.float64) * escape_mask(scene)[..., None]
@@ -87,8 +89,10 @@ def separate_background(scene, result, render=None) -> tuple[np.ndarray, np.ndar
         return (rgb - V * bg).astype(np.float32), V.astype(np.float32)
     if render is None:
         from .pipeline import render
-    black = render(replace(scene, background=np.zeros(3)), result.method, result.device, result.params)
-    white = render(replace(scene, background=np.ones(3)), result.method, result.device, result.params)
+    black = render(replace(scene, background=np.zeros(3), environment=None), result.method, result.device,
+                   result.params)
+    white = render(replace(scene, background=np.ones(3), environment=None), result.method, result.device,
+                   result.params)
     L = black.image[..., :3].astype(np.float64)
     V = np.clip(white.image[..., :3].astype(np.float64) - L, 0.0, 1.0)
     return L.astype(np.float32), V.astype(np.float32)
@@ -100,9 +104,11 @@ def make_film(scene, result, transparent: bool, render=None) -> tuple[Film, list
     h, w = result.image.shape[:2]
     if not transparent:
         img = result.image.astype(np.float32, copy=True)
-        if result.method in EMISSION_ONLY and np.any(np.asarray(scene.background) > 0):
+        has_env = getattr(scene, "environment", None) is not None
+        if result.method in EMISSION_ONLY and (has_env or np.any(np.asarray(scene.background) > 0)):
             L, V = separate_background(scene, result, render)
-            img[..., :3] = L + V * np.asarray(scene.background, np.float32)
+            world = scene.background_radiance(scene.camera.rays()[1]) if has_env else scene.background
+            img[..., :3] = L + V * np.asarray(world, np.float32)
         img[..., 3] = 1.0
         return Film(img, False), warnings
     L, V = separate_background(scene, result, render)

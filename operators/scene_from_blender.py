@@ -146,12 +146,12 @@ def scene_from_blender(bl_scene, depsgraph, width: int | None = None, height: in
     from .world_light import read_world
 
     max_g = max((abs(float(m.g)) for m in reader.media), default=0.0)
-    background, world_lights = read_world(bl_scene, max_g, warnings, world_lighting)
+    background, world_lights, environment = read_world(bl_scene, max_g, warnings, world_lighting)
     reader.lights += world_lights
     if not reader.media and reader.skipped:
         raise SceneError("the scene has no volume the extension can render: " + "; ".join(reader.skipped))
     scene = Scene(camera, tuple(reader.lights), tuple(reader.media), tuple(reader.meshes), background,
-                  name=bl_scene.name)
+                  name=bl_scene.name, environment=environment)
     return scene, warnings
 
 

@@ -10,8 +10,8 @@ W/(m^2 sr): operators/blender_units.py):
   most 256 x 128) is integrated over the K Voronoi cells of the sample directions, each
   cell becoming one directional light of irradiance sum L dOmega arriving from the cell's
   radiance-weighted mean direction (energy exact; the direction error is the cell's
-  spread). The core's background is a constant, so such a sky is seen behind the medium
-  as black, which is said;
+  spread). The full image is seen behind the medium (Scene.environment, an
+  EnvironmentMap: raymarch and absorption draw it; the other methods see black);
 - anything else: read as black, named in a warning.
 
 Pixel layout as core/sky_common.py (Cycles' direction_to_equirectangular): u = 0.5 -
@@ -23,7 +23,13 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.evaluation.metrics import LUMA
-from ..core.model.world_light import WorldSampleLight, directions_for, fibonacci_directions, phase_quadrature_error
+from ..core.model.world_light import (
+    EnvironmentMap,
+    WorldSampleLight,
+    directions_for,
+    fibonacci_directions,
+    phase_quadrature_error,
+)
 from ..core.sky.common import equirect_directions
 from . import blender_units
 
@@ -75,48 +81,52 @@ def texture_lights(img: np.ndarray, k: int) -> list[WorldSampleLight]:
 
 
 def read_world(bl_scene, max_abs_g: float, warnings: list[str], lighting: bool = True):
-    """(background RGB seen behind the medium, world sample lights); with ``lighting``
-    False, no samples (the world is only seen behind the medium), said in a warning."""
+    """(background RGB seen behind the medium, world sample lights, environment): the
+    environment is an EnvironmentMap (core/model/world_light.py) of an Environment Texture
+    seen behind the medium, or None; with ``lighting`` False, no samples and no environment
+    (the constant world is only seen behind the medium), said in a warning."""
     world = bl_scene.world
     if world is None:
-        return np.zeros(3), []
+        return np.zeros(3), [], None
     nt = world.node_tree
     if nt is None:
         color = np.array(world.color, float)
-        return color, _constant_lights(color, max_abs_g, warnings, lighting)
+        return color, _constant_lights(color, max_abs_g, warnings, lighting), None
     out = next((n for n in nt.nodes if n.type == "OUTPUT_WORLD" and n.is_active_output), None)
     out = out or next((n for n in nt.nodes if n.type == "OUTPUT_WORLD"), None)
     if out is None or not out.inputs["Surface"].is_linked:
-        return np.zeros(3), []
+        return np.zeros(3), [], None
     bg = out.inputs["Surface"].links[0].from_node
     if bg.type != "BACKGROUND" or bg.inputs["Strength"].is_linked:
         warnings.append(f"world '{world.name}': node '{bg.name}' ({bg.bl_idname}) feeding the World Output is not "
                         "understood; the world is read as black (not seen, lighting nothing)")
-        return np.zeros(3), []
+        return np.zeros(3), [], None
     strength = float(bg.inputs["Strength"].default_value)
     color_in = bg.inputs["Color"]
     if not color_in.is_linked:
         color = blender_units.world_color_to_radiance(color_in.default_value[:3], strength)
-        return color, _constant_lights(color, max_abs_g, warnings, lighting)
+        return color, _constant_lights(color, max_abs_g, warnings, lighting), None
     tex = color_in.links[0].from_node
     if tex.type != "TEX_ENVIRONMENT" or tex.image is None or tex.projection != "EQUIRECTANGULAR" \
             or tex.inputs["Vector"].is_linked:
         warnings.append(f"world '{world.name}': node '{tex.name}' ({tex.bl_idname}) driving the Background colour is "
                         "not understood (an equirectangular Environment Texture with its Vector unlinked is); "
                         "the world is read as black")
-        return np.zeros(3), []
+        return np.zeros(3), [], None
     if tex.image.colorspace_settings.name not in ("Non-Color", "Linear Rec.709", "Linear"):
         warnings.append(f"world '{world.name}': image '{tex.image.name}' is in colour space "
                         f"'{tex.image.colorspace_settings.name}'; its pixels are read as linear radiance")
     if not lighting:
         warnings.append(f"world '{world.name}': the Environment Texture '{tex.image.name}' neither lights the medium "
                         "(world_lighting is off) nor is seen behind it (read as black)")
-        return np.zeros(3), []
+        return np.zeros(3), [], None
     k = directions_for(max_abs_g)
-    lights = texture_lights(_image_array(tex.image) * strength, k)
+    radiance = _image_array(tex.image) * strength
+    lights = texture_lights(radiance, k)
     warnings.append(f"world '{world.name}': the Environment Texture '{tex.image.name}' lights the medium through "
-                    f"{k} integrated directions, but is seen behind it as black (the background is a constant)")
-    return np.zeros(3), lights
+                    f"{k} integrated directions and is seen behind it (raymarch and absorption; the other methods "
+                    "see black behind the medium)")
+    return np.zeros(3), lights, EnvironmentMap(radiance)
 
 
 def _constant_lights(color, max_abs_g: float, warnings: list[str], lighting: bool = True):

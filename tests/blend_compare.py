@@ -52,7 +52,11 @@ def agreements(bl_scene, spp: int = 1024, label: str = "", params=None, methods=
         t_ours = time.perf_counter() - t
         if shots is None:
             t = time.perf_counter()
-            shots = [render_blender_scene(bl_scene, spp=spp, seed=s, single=True, background=scene.background)
+            # Cycles' transparent film composited over the world the extension sees behind
+            # (per pixel for an environment image; exact for grey media, whose alpha is T)
+            behind = scene.background if scene.environment is None else \
+                scene.background_radiance(scene.camera.rays()[1]).astype(np.float32)
+            shots = [render_blender_scene(bl_scene, spp=spp, seed=s, single=True, background=behind)
                      for s in (0, 1)]
             t_cycles = (time.perf_counter() - t) / 2
         outs.append(_compare(ours, shots, scene, warnings, f"{label} {method}".strip(), t_ours, t_cycles, spp))

@@ -238,7 +238,8 @@ def test_preetham_world_from_generate_sky():
                               "width": 256}, device="cpu", scene=sc)
     result = agreement(sc, SPP, "Preetham world", params={"steps": 128, "light_steps": 16})
     check(result, 1)
-    assert any("Environment Texture" in w and "seen behind it as black" in w for w in result["warnings"])
+    # the sky is seen through the fog: it is most of what the medium's pixels show
+    assert any("Environment Texture" in w and "is seen behind it" in w for w in result["warnings"])
 
 
 @pytest.mark.parametrize("fit", ["AUTO", "VERTICAL"])

@@ -54,8 +54,9 @@ def emits(scene) -> bool:
 
 
 def emission_image(scene, steps: int, progress=None) -> np.ndarray:
-    """(H, W, 4): the media's own emission seen through them plus T times the background
-    (the module's second equation), ``steps`` midpoint samples per camera ray."""
+    """((H, W, 4), {"transmittance": T (H, W, 3)}): the media's own emission seen through
+    them plus T times the background (the module's second equation), ``steps`` midpoint
+    samples per camera ray; T lets the film separate the background (operators/film.py)."""
     from .raymarch import step_weight
 
     cam = scene.camera
@@ -63,7 +64,8 @@ def emission_image(scene, steps: int, progress=None) -> np.ndarray:
     t_hit, _ = scene.opaque_hit(o, d)
     t0, t1 = scene.medium_interval(o, d, t_far=t_hit)
     img = np.zeros((cam.height, cam.width, 4), np.float32)
-    behind = np.broadcast_to(np.asarray(scene.background, float)[:3], (3,))
+    trans = np.ones((cam.height, cam.width, 3), np.float32)
+    behind = scene.background_radiance(d)
     for rows in row_chunks(cam.height, cam.width, steps * max(1, len(scene.media))):
         t, dt = sample_distances(t0[rows], t1[rows], steps)
         x = o[rows][..., None, :] + t[..., None] * d[rows][..., None, :]
@@ -74,10 +76,11 @@ def emission_image(scene, steps: int, progress=None) -> np.ndarray:
         e = emitted(scene.media, dens)
         L = np.sum(np.exp(-tau_before) * e * step_weight(sig_t, dt[..., None, None]), axis=-2)
         T = np.exp(-tau_step.sum(axis=-2))
-        img[rows, :, :3] = L + T * behind
+        img[rows, :, :3] = L + T * behind[rows]
         img[rows, :, 3] = 1.0 - T.mean(axis=-1)
+        trans[rows] = T
         report(progress, rows.stop / cam.height)
-    return img
+    return img, {"transmittance": trans}
 
 
 def render(scene, params, progress=None):

@@ -171,7 +171,7 @@ def march_rays(scene, o, d, off, params, macro=None):
     for light, e in zip(scene.lights, equi):
         if e:
             L = L + equiangular_in_scattering(scene, o, d, t0, t1, off, light, steps, light_steps, thr)
-    behind = np.broadcast_to(scene.background, o.shape).copy()
+    behind = scene.background_radiance(d)  # the world seen behind: constant, or an environment image
     hit = np.isfinite(t_hit)
     if hit.any():
         p = o[hit] + t_hit[hit, None] * d[hit]

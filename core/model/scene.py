@@ -33,6 +33,9 @@ class Scene:
     background: np.ndarray = field(default_factory=lambda: np.zeros(3))
     name: str = "scene"
     description: str = ""
+    #: an environment seen behind the medium instead of ``background`` (a world image:
+    #: core/model/world_light.py EnvironmentMap, radiance(d) for unit directions d (..., 3))
+    environment: object = field(default=None, metadata={"fingerprint_omit_default": True})
 
     def __post_init__(self):
         object.__setattr__(self, "lights", tuple(self.lights))
@@ -86,6 +89,14 @@ class Scene:
         t, k = intersect_triangles(o.reshape(-1, 3), d.reshape(-1, 3), tris)
         mesh = np.where(k >= 0, owner[np.maximum(k, 0)], -1)
         return t.reshape(shape), mesh.reshape(shape)
+
+    def background_radiance(self, d: np.ndarray) -> np.ndarray:
+        """The world radiance (..., 3) W/(m^2 sr) seen along unit directions d (..., 3):
+        the environment's when there is one, else the constant background."""
+        d = np.asarray(d, float)
+        if self.environment is None:
+            return np.broadcast_to(self.background, d.shape).copy()
+        return self.environment.radiance(d)
 
     def extinction(self, x: np.ndarray) -> np.ndarray:
         """Total sigma_t (..., 3) in 1/m at world points x (..., 3)."""

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import SceneError
 from ..numerics.phase import henyey_greenstein
 from .lights import SunLight
 
@@ -68,3 +69,40 @@ def world_sample_lights(radiance, k: int) -> list[WorldSampleLight]:
     rad = radiance(w) if callable(radiance) else np.broadcast_to(np.asarray(radiance, float), w.shape)
     e = np.asarray(rad, float) * (4.0 * np.pi / k)
     return [WorldSampleLight(-w[i], e[i]) for i in range(k) if np.any(e[i] > 0)]
+
+
+@dataclass(frozen=True)
+class EnvironmentMap:
+    """An equirectangular world image seen behind the medium: ``image`` (H, W, 3) radiance
+    W/(m^2 sr), row 0 at the top, in Cycles' layout (core/sky/common.py: u = 0.5 -
+    atan2(d_y, d_x) / (2 pi) across from the left, v = 1 - acos(d_z) / pi up from the
+    bottom), sampled bilinearly at pixel centres (Cycles' Linear interpolation), wrapping
+    in u and clamped in v. gpu_shaders/raymarch.glsl samples it the same way."""
+
+    image: np.ndarray
+
+    def __post_init__(self):
+        img = np.ascontiguousarray(self.image, dtype=np.float32)
+        if img.ndim != 3 or img.shape[2] != 3 or min(img.shape[:2]) < 1:
+            raise SceneError(f"an environment image must be (H, W, 3), got shape {img.shape}")
+        if not np.all(np.isfinite(img)) or np.any(img < 0):
+            raise SceneError("environment radiance must be finite and >= 0")
+        object.__setattr__(self, "image", img)
+
+    def radiance(self, d: np.ndarray) -> np.ndarray:
+        d = np.asarray(d, float)
+        h, w = self.image.shape[:2]
+        n = d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-300)
+        u = np.mod(0.5 - np.arctan2(n[..., 1], n[..., 0]) / (2.0 * np.pi), 1.0)
+        row = np.arccos(np.clip(n[..., 2], -1.0, 1.0)) / np.pi * h - 0.5
+        col = u * w - 0.5
+        r0, c0 = np.floor(row), np.floor(col)
+        fr, fc = (row - r0)[..., None], (col - c0)[..., None]
+        r0 = r0.astype(np.int64)
+        c0 = c0.astype(np.int64)
+        ra, rb = np.clip(r0, 0, h - 1), np.clip(r0 + 1, 0, h - 1)
+        ca, cb = np.mod(c0, w), np.mod(c0 + 1, w)
+        img = self.image.astype(float)
+        top = img[ra, ca] * (1 - fc) + img[ra, cb] * fc
+        bottom = img[rb, ca] * (1 - fc) + img[rb, cb] * fc
+        return top * (1 - fr) + bottom * fr

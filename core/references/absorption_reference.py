@@ -29,7 +29,7 @@ def render(scene, params, progress=None):
     tol, max_steps = float(params["tol"]), int(params["max_steps"])
     steps = min(start_steps(scene), max_steps)
     # an emitting scene: the whole image, its change relative to its brightest pixel (>= 1)
-    image = (lambda n: emission_image(scene, n)) if emits(scene) else (lambda n: transmittance_image(scene, n))
+    image = (lambda n: emission_image(scene, n)[0]) if emits(scene) else (lambda n: transmittance_image(scene, n))
     prev = image(steps)
     change = np.inf
     while steps * 2 <= max_steps:
@@ -43,8 +43,11 @@ def render(scene, params, progress=None):
     if not change < tol:
         raise MethodRangeError(
             f"absorption reference did not converge to {tol} within {max_steps} steps (last change {change:.2e})")
-    img = prev if emits(scene) else image_from_transmittance(prev)
-    return img, {"steps": steps, "error_estimate": change / 3.0}
+    info = {"steps": steps, "error_estimate": change / 3.0}
+    if emits(scene):  # the film separates the background with T (operators/film.py)
+        img, extra = emission_image(scene, steps)
+        return img, {**info, **extra}
+    return image_from_transmittance(prev), info
 
 
 METHOD = MethodSpec(
