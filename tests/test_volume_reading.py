@@ -146,6 +146,11 @@ UNSUPPORTED = {
     "principled bsdf on the volume socket": lambda f, nt, pv, out: f("ShaderNodeBsdfPrincipled", "BSDF",
                                                                      out.inputs["Volume"]),
     "volume info into a volume coefficients node": lambda f, nt, pv, out: _coefficients_fed_by_volume_info(f, nt, out),
+    "light path": lambda f, nt, pv, out: f("ShaderNodeLightPath", "Is Camera Ray", pv.inputs["Density"]),
+    "vector math": lambda f, nt, pv, out: f("ShaderNodeVectorMath", "Vector", pv.inputs["Color"]),
+    "holdout on the volume socket": lambda f, nt, pv, out: f("ShaderNodeHoldout", "Holdout", out.inputs["Volume"]),
+    "gradient texture into emission": lambda f, nt, pv, out: f("ShaderNodeTexGradient", "Fac",
+                                                               pv.inputs["Emission Strength"]),
 }
 
 
