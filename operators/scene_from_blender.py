@@ -3,7 +3,7 @@
 Read, never written: nothing here changes the user's data. What is read is what Cycles
 renders: render visibility and instances (operators/volume_objects.py), volume node graphs
 (operators/volume_material.py), Object-space density scaling. What the model cannot
-express (area lights, soft shadows, orthographic cameras, lens shift, emission, world
+express (area lights, soft shadows, orthographic cameras, lens shift, world
 light scattered into the medium ...) is skipped or refused with a message, never silently
 approximated.
 """

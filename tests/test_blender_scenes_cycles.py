@@ -242,6 +242,35 @@ def test_preetham_world_from_generate_sky():
     assert any("Environment Texture" in w and "is seen behind it" in w for w in result["warnings"])
 
 
+def test_environment_seen_behind_is_cycles_world(tmp_path):
+    """The Generate Sky world as Cycles shows it to the camera (opaque film, no medium)
+    against the EnvironmentMap scene_from_blender reads, at the pixel centres."""
+    import math
+
+    import numpy as np
+    from participating_media.operators.image_io import read_exr
+    from participating_media.operators.scene_from_blender import scene_from_blender
+    from participating_media.operators.scene_to_blender import configure_cycles
+    from participating_media.operators.sky import generate_sky
+
+    sc = _world_fog()
+    generate_sky("preetham", {"sun_elevation": math.radians(25), "sun_rotation": math.radians(40), "turbidity": 3.0,
+                              "width": 256}, device="cpu", scene=sc)
+    sc.camera.rotation_euler = (math.radians(80), 0.0, math.radians(20))  # horizon and sky in view
+    scene, _ = scene_from_blender(sc, bpy.context.evaluated_depsgraph_get(), world_lighting=True)
+    ours = scene.background_radiance(scene.camera.rays()[1])
+    for obj in [o for o in sc.objects if o.type == "MESH"]:
+        obj.hide_render = True
+    configure_cycles(sc, spp=4, film_transparent=False)
+    sc.render.filepath = str(tmp_path / "sky.exr")
+    sc.render.image_settings.file_format = "OPEN_EXR"
+    bpy.ops.render.render(write_still=True, scene=sc.name)
+    cycles = read_exr(tmp_path / "sky.exr")[..., :3]
+    err = float(np.sqrt(np.mean((cycles - ours) ** 2) / np.mean(ours**2)))
+    print(f"\nenvironment seen behind: rel_rmse {err:.5f}")
+    assert err < 0.01
+
+
 @pytest.mark.parametrize("fit", ["AUTO", "VERTICAL"])
 def test_camera_lens_shift(tmp_path, fit):
     sc = bs.base_scene()
