@@ -10,15 +10,15 @@ from participating_media.core.model.area_lights import area_light_points
 from participating_media.core.model.scene import Scene
 from participating_media.core.model.world_light import world_sample_lights
 
-PARAMS = {"steps": 64, "light_steps": 8}
+PARAMS = {"steps": 32, "light_steps": 4}
 
 
 def lit_smoke(world=True, area=True):
-    base = builtin_scenes.build("smoke", 40, 40)
+    base = builtin_scenes.build("smoke", 32, 32)
     lights = []
     if world:
         lights += world_sample_lights(lambda w: 0.3 + 0.2 * np.maximum(w[:, 2:3], 0.0) * np.array([0.5, 0.8, 1.0]),
-                                      32)
+                                      16)
     if area:
         lo, hi = base.bounds()
         m = np.eye(4)

@@ -17,8 +17,8 @@ offset u. The energy-conserving step (Hillaire 2015) accumulates
 
 per RGB channel (the factor tends to dt as sigma_t dt -> 0), S including the media's
 emission sum_m d_m(x) e_m (core/numerics/marching.py emitted; Cycles' volume emission).
-Behind the medium: the
-background radiance, or an opaque surface shaded diffusely, albedo / pi sum_l E_l
+Behind the medium: the background radiance (Scene.background_radiance: the constant, or the
+environment image along the ray), or an opaque surface shaded diffusely, albedo / pi sum_l E_l
 max(0, n . l) T_l (light-marched like a volume sample; the world background does not light
 surfaces or the medium), both times the camera ray's T.
 
