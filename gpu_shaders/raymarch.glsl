@@ -8,7 +8,8 @@
  * state_t, and the equiangular march's optical depth in state_e (llvmpipe ends a loop after
  * about 65535 iterations per invocation, counting nested loops, so long marches are split
  * into passes; gpu_shaders/raymarch.py sizes them).
- * The pass with last_pass != 0 adds the background or the shaded surface into `result`.
+ * The pass with last_pass != 0 adds the background (the `environment` image when
+ * has_environment != 0) or the shaded surface into `result`.
  * With LIGHT_VOLUME defined (light_transmittance = dsm | tfm) the light's transmittance is
  * light_volume.glsl's lookup (lights without a volume keep the light march). */
 
@@ -17,6 +18,28 @@
 #else
 #  define LIGHT_T(L, X, TO_LIGHT, DIST, U, NORMAL) light_transmittance(X, TO_LIGHT, DIST, light_steps, U)
 #endif
+
+/* core/model/world_light.py EnvironmentMap.radiance: bilinear at pixel centres, u wrapping,
+ * rows clamped; row 0 (texel row 0) is the top, the zenith. */
+vec3 environment_radiance(vec3 d)
+{
+  ivec2 size = textureSize(environment, 0);
+  vec3 n = normalize(d);
+  float u = fract(0.5 - atan(n.y, n.x) / (2.0 * PI));
+  float row = acos(clamp(n.z, -1.0, 1.0)) / PI * float(size.y) - 0.5;
+  float col = u * float(size.x) - 0.5;
+  float r0 = floor(row);
+  float c0 = floor(col);
+  float fr = row - r0;
+  float fc = col - c0;
+  int ra = clamp(int(r0), 0, size.y - 1);
+  int rb = clamp(int(r0) + 1, 0, size.y - 1);
+  int ca = int(mod(c0, float(size.x)));
+  int cb = int(mod(c0 + 1.0, float(size.x)));
+  vec3 top = mix(texelFetch(environment, ivec2(ca, ra), 0).rgb, texelFetch(environment, ivec2(cb, ra), 0).rgb, fc);
+  vec3 bottom = mix(texelFetch(environment, ivec2(ca, rb), 0).rgb, texelFetch(environment, ivec2(cb, rb), 0).rgb, fc);
+  return mix(top, bottom, fr);
+}
 
 ivec3 macro_cell_of(vec3 x)
 {
@@ -75,7 +98,7 @@ vec3 equiangular_march(vec3 o, vec3 d, vec2 t, float u, int l, MediumRay cam_ray
       float cos_theta = dot(to_light, d);
       vec3 coef = vec3(0.0);
       for (int m = 0; m < n_media; m++) {
-        coef += dens[m] * henyey_greenstein(cos_theta, scene.media[m].kind.y) * scene.media[m].sigma_s.rgb;
+        coef += dens[m] * phase_eval(scene.media[m].phase, scene.media[m].kind.y, cos_theta) * scene.media[m].sigma_s.rgb;
       }
       float s = tk - delta;
       float w = dth * (b * b + s * s) / b;
@@ -146,7 +169,10 @@ void main()
         any_scatter = any_scatter || dens[m] > 0.0;
       }
       if (any_scatter) {
-        vec3 S = vec3(0.0);
+        vec3 S = vec3(0.0); /* in-scattering plus emission (core/numerics/marching.py emitted) */
+        for (int m = 0; m < n_media; m++) {
+          S += dens[m] * scene.media[m].emission.rgb;
+        }
         for (int l = 0; l < n_lights; l++) {
           if ((equi_mask & (1 << l)) != 0) {
             continue; /* its own equiangular samples (phase_light == l) */
@@ -157,7 +183,7 @@ void main()
           float cos_theta = dot(to_light, d);
           vec3 coef = vec3(0.0);
           for (int m = 0; m < n_media; m++) {
-            coef += dens[m] * henyey_greenstein(cos_theta, scene.media[m].kind.y) * scene.media[m].sigma_s.rgb;
+            coef += dens[m] * phase_eval(scene.media[m].phase, scene.media[m].kind.y, cos_theta) * scene.media[m].sigma_s.rgb;
           }
           S += coef * E * LIGHT_T(l, x, to_light, dist, u, vec3(0.0));
         }
@@ -173,7 +199,7 @@ void main()
     imageStore(state_e, gid, vec4(tau_e, 0.0));
     return;
   }
-  vec3 behind = scene.background.rgb;
+  vec3 behind = has_environment != 0 ? environment_radiance(d) : scene.background.rgb;
   if (t_hit < INF) {
     vec3 p = o + t_hit * d;
     behind = vec3(0.0);

@@ -3,7 +3,7 @@
 Read, never written: nothing here changes the user's data. What is read is what Cycles
 renders: render visibility and instances (operators/volume_objects.py), volume node graphs
 (operators/volume_material.py), Object-space density scaling. What the model cannot
-express (area lights, soft shadows, orthographic cameras, lens shift, emission, world
+express (area lights, soft shadows, orthographic cameras, lens shift, world
 light scattered into the medium ...) is skipped or refused with a message, never silently
 approximated.
 """
@@ -146,12 +146,12 @@ def scene_from_blender(bl_scene, depsgraph, width: int | None = None, height: in
     from .world_light import read_world
 
     max_g = max((abs(float(m.g)) for m in reader.media), default=0.0)
-    background, world_lights = read_world(bl_scene, max_g, warnings, world_lighting)
+    background, world_lights, environment = read_world(bl_scene, max_g, warnings, world_lighting)
     reader.lights += world_lights
     if not reader.media and reader.skipped:
         raise SceneError("the scene has no volume the extension can render: " + "; ".join(reader.skipped))
     scene = Scene(camera, tuple(reader.lights), tuple(reader.media), tuple(reader.meshes), background,
-                  name=bl_scene.name)
+                  name=bl_scene.name, environment=environment)
     return scene, warnings
 
 
@@ -268,10 +268,11 @@ def _mesh_volume(obj, material, matrix, name, warnings):
     lin = matrix[:3, :3]
     if len(obj.data.vertices) != 8 or np.abs(lin - np.diag(np.diag(lin))).max() > 1e-9:
         warnings.append(f"{where} is not an axis-aligned box; its bounding box is used")
-    if not np.any(coeff.sigma_s + coeff.sigma_a > 0):
-        warnings.append(f"{where}: its material gives no scattering or absorption; skipped")
+    if not np.any(coeff.sigma_s + coeff.sigma_a + coeff.emission > 0):
+        warnings.append(f"{where}: its material gives no scattering, absorption or emission; skipped")
         return []
-    return [Medium(BoxDensity(corners.min(0), corners.max(0)), coeff.sigma_s, coeff.sigma_a, coeff.g, name)]
+    return [Medium(BoxDensity(corners.min(0), corners.max(0)), coeff.sigma_s, coeff.sigma_a, coeff.g, name,
+                   emission=coeff.emission, phase_function=coeff.phase_function)]
 
 
 def scene_from_context(context, width: int | None = None, height: int | None = None, only_selected: bool = True,

@@ -17,13 +17,17 @@ The closures follow Cycles (svm_node_closure_volume, svm_node_principled_volume)
   Color x (Color Attribute's grid), then core/model/media.py principled_coefficients:
   sigma_s = Color D, sigma_a = (1 - Color)(1 - sqrt(Absorption Color)) D.
 - Add Shader sums closures; Mix Shader weighs them by (1 - Fac) and Fac.
-- Emission (the node, Principled Volume's Emission Strength and Blackbody Intensity) is
-  reported: the core's media do not emit.
+- Emission (W/(m^3 sr), not multiplied by any density): the Emission node's Color x
+  Strength, Volume Coefficients' Emission Coefficients, Principled Volume's Emission
+  Strength x Emission Color plus its blackbody, Tint x 5.670373e-8 x 1e-6 / pi x
+  mix(1, T^4, Blackbody Intensity) x blackbody_rgb(T) with T = Temperature x the
+  Temperature Attribute's grid (svm_node_principled_volume).
 - Densities are clamped at 0 as Cycles does (fmaxf(density, 0)).
 
 Colour to float conversions use Cycles' Rec.709 luminance (0.2126, 0.7152, 0.0722).
-Anything this module does not understand (a node type, a Math operation, a phase function
-other than Henyey-Greenstein, a group, a muted node) is named in a warning with the
+Volume Scatter's and Volume Coefficients' phase functions (Henyey-Greenstein, Rayleigh,
+Draine, Mie, Fournier-Forand) are read into core/numerics/phase.py's.
+Anything this module does not understand (a node type, a Math operation, a group, a muted node) is named in a warning with the
 node's name, and the socket's own unlinked value is used in its place.
 """
 
@@ -35,6 +39,8 @@ import numpy as np
 
 #: Rec.709 luminance, Cycles' colour -> float conversion
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+#: W/(m^2 K^4), the constant of Cycles' blackbody emission (5.670373e-8)
+STEFAN_BOLTZMANN = 5.670373e-8
 
 
 @dataclass
@@ -47,6 +53,8 @@ class VolumeCoefficients:
     emission: np.ndarray
     g: float
     reads_attributes: bool
+    #: a phase other than HG(g) (core/numerics/phase.py), None for HG
+    phase_function: object = None
 
 
 @dataclass
@@ -54,7 +62,7 @@ class _Closure:
     sigma_s: np.ndarray
     sigma_a: np.ndarray
     emission: np.ndarray
-    phase: list  # (weight array, g) per scattering closure
+    phase: list  # (weight array, HG g or a core/numerics/phase.py phase) per scattering closure
 
     def scaled(self, w):
         w3 = np.asarray(w)[..., None]
@@ -323,39 +331,52 @@ class _Evaluator:
         if kind == "PRINCIPLED_VOLUME":
             return self._principled(node)
         if kind == "VOLUME_SCATTER":
-            self._phase_check(node)
             dens = np.maximum(self.float(node.inputs["Density"]), 0.0)
             s = self.color(node.inputs["Color"]) * dens[..., None]
-            g = float(np.mean(self.float(node.inputs["Anisotropy"]))) if "Anisotropy" in node.inputs else 0.0
-            return _Closure(s, self.zeros3(), self.zeros3(), [(s @ LUMINANCE, g)])
+            return _Closure(s, self.zeros3(), self.zeros3(), [(s @ LUMINANCE, self._node_phase(node))])
         if kind == "VOLUME_COEFFICIENTS":  # Blender 5: the coefficients themselves, in 1/m
-            self._phase_check(node)
             s = np.maximum(self.color(node.inputs["Scatter Coefficients"]), 0.0)
             a = np.maximum(self.color(node.inputs["Absorption Coefficients"]), 0.0)
-            if np.any(self.color(node.inputs["Emission Coefficients"]) > 0):
-                self.warn(f"Volume Coefficients '{node.name}': emission is not modelled by the methods; ignored")
-            g = float(np.mean(self.float(node.inputs["Anisotropy"])))
-            return _Closure(s, a, self.zeros3(), [(s @ LUMINANCE, g)])
+            e = np.maximum(self.color(node.inputs["Emission Coefficients"]), 0.0)
+            return _Closure(s, a, e, [(s @ LUMINANCE, self._node_phase(node))])
         if kind == "VOLUME_ABSORPTION":
             dens = np.maximum(self.float(node.inputs["Density"]), 0.0)
             a = (1.0 - self.color(node.inputs["Color"])) * dens[..., None]
             if np.any(a < 0):
                 self.warn(f"Volume Absorption '{node.name}': colour above 1 gives negative absorption; clamped to 0")
             return _Closure(self.zeros3(), np.maximum(a, 0.0), self.zeros3(), [])
-        if kind == "EMISSION":
+        if kind == "EMISSION":  # on a volume: emitted radiance per unit length, W/(m^3 sr)
             e = self.color(node.inputs["Color"]) * self.float(node.inputs["Strength"])[..., None]
-            if np.any(e > 0):
-                self.warn(f"Emission '{node.name}': volume emission is not modelled by the methods; ignored")
-            return empty
+            return _Closure(self.zeros3(), self.zeros3(), np.maximum(e, 0.0), [])
         self.warn(f"node '{node.name}' ({node.bl_idname}) on the volume socket is not understood; "
                   "it adds no medium")
         return empty
 
-    def _phase_check(self, node) -> None:
-        phase = getattr(node, "phase", "HENYEY_GREENSTEIN")
-        if phase != "HENYEY_GREENSTEIN":
-            self.warn(f"{node.bl_label} '{node.name}': the {phase.replace('_', '-').title()} phase function "
-                      "is not modelled; Henyey-Greenstein with its Anisotropy is used")
+    def _node_phase(self, node):
+        """The phase of a Volume Scatter / Volume Coefficients node: its HG g (a float), or
+        a core/numerics/phase.py phase for Rayleigh, Draine (Anisotropy, Alpha), Mie
+        (Diameter, micrometres) and Fournier-Forand (Backscatter, IOR), as Cycles sets
+        them up (svm_node_closure_volume). A linked parameter is read as its mean."""
+        from ..core.numerics import phase as ph
+
+        kind = getattr(node, "phase", "HENYEY_GREENSTEIN")
+
+        def mean(name):
+            return float(np.mean(self.float(node.inputs[name])))
+
+        if kind == "HENYEY_GREENSTEIN":
+            return mean("Anisotropy") if "Anisotropy" in node.inputs else 0.0
+        if kind == "RAYLEIGH":
+            return ph.Rayleigh()
+        if kind == "DRAINE":
+            return ph.Draine(min(max(mean("Anisotropy"), -0.999), 0.999), max(mean("Alpha"), 0.0))
+        if kind == "MIE":
+            return ph.Mie(max(mean("Diameter"), 0.0))
+        if kind == "FOURNIER_FORAND":
+            return ph.FournierForand(min(max(mean("Backscatter"), 1e-4), 0.5), max(mean("IOR"), 1.0 + 1e-3))
+        self.warn(f"{node.bl_label} '{node.name}': the {kind.replace('_', '-').title()} phase function "
+                  "is not modelled; Henyey-Greenstein with its Anisotropy is used")
+        return mean("Anisotropy") if "Anisotropy" in node.inputs else 0.0
 
     def _principled(self, node) -> _Closure:
         inp = node.inputs
@@ -381,10 +402,32 @@ class _Evaluator:
         absorption = np.clip(absorption, 0.0, None)
         s = color * dens[..., None]
         a = np.maximum(1.0 - color, 0.0) * np.maximum(1.0 - np.sqrt(absorption), 0.0) * dens[..., None]
-        for label in ("Emission Strength", "Blackbody Intensity"):
-            if label in inp and np.any(self.float(inp[label]) > 0):
-                self.warn(f"Principled Volume '{node.name}': {label.lower()} is not modelled by the methods; ignored")
-        return _Closure(s, a, self.zeros3(), [(s @ LUMINANCE, g)])
+        return _Closure(s, a, self._principled_emission(node), [(s @ LUMINANCE, g)])
+
+    def _principled_emission(self, node):
+        """Cycles' svm_node_principled_volume: Emission Strength x Emission Color, plus
+        blackbody Tint x sigma_SB 1e-6 / pi x mix(1, T^4, Intensity) x blackbody_rgb(T),
+        T = Temperature x (Temperature Attribute's grid, when present); W/(m^3 sr), not
+        multiplied by the density."""
+        inp = node.inputs
+        e = self.color(inp["Emission Color"]) * np.maximum(self.float(inp["Emission Strength"]), 0.0)[..., None]
+        intensity = self.float(inp["Blackbody Intensity"])
+        if np.any(intensity > 0):
+            from .blender_units import blackbody_rgb
+
+            temp = self.float(inp["Temperature"])
+            name = inp["Temperature Attribute"].default_value if "Temperature Attribute" in inp else ""
+            grid = self.attributes.get(name) if name else None
+            if grid is not None:
+                temp = temp * np.maximum(np.asarray(grid, float), 0.0)
+            elif name and self.attributes:
+                self.warn(f"Principled Volume '{node.name}': Temperature Attribute '{name}' names no float grid "
+                          "here; the Temperature alone is used (Cycles finds no such attribute)")
+            temp = np.maximum(temp, 0.0)
+            bb = STEFAN_BOLTZMANN * 1e-6 / np.pi * ((1.0 - intensity) + intensity * temp**4)
+            bb = np.where(intensity > 0, bb, 0.0)
+            e = e + self.color(inp["Blackbody Tint"]) * bb[..., None] * blackbody_rgb(temp)
+        return np.maximum(e, 0.0)
 
 
 def volume_coefficients(material, attributes: dict, shape, where: str, warnings: list[str]):
@@ -394,9 +437,26 @@ def volume_coefficients(material, attributes: dict, shape, where: str, warnings:
         return None
     ev = _Evaluator(attributes, shape, where, warnings)
     c = ev.closure(socket)
+    others = [(pw, p) for pw, p in c.phase if not isinstance(p, float)]
+    if others:
+        return _other_phase(c, others, ev)
     g = _combined_g(c.phase, ev)
     g = min(max(g, -0.999), 0.999)
     return VolumeCoefficients(c.sigma_s, c.sigma_a, c.emission, g, ev.reads_attributes)
+
+
+def _other_phase(c, others, ev):
+    """One medium's phase when a closure has a phase other than HG: that phase when every
+    scattering closure has it; else the one that scatters most, with a warning."""
+    weight = [float(np.sum(pw)) for pw, _ in c.phase]
+    main = c.phase[int(np.argmax(weight))][1]
+    if any(p != main for _, p in c.phase):
+        ev.warn("scattering closures with different phase functions are read as the one that scatters most "
+                f"({type(main).__name__ if not isinstance(main, float) else 'Henyey-Greenstein'})")
+    if isinstance(main, float):
+        return VolumeCoefficients(c.sigma_s, c.sigma_a, c.emission, min(max(main, -0.999), 0.999),
+                                  ev.reads_attributes)
+    return VolumeCoefficients(c.sigma_s, c.sigma_a, c.emission, main.g, ev.reads_attributes, main)
 
 
 def _combined_g(phase, ev) -> float:

@@ -19,7 +19,7 @@ bpy = pytest.importorskip("bpy")
 sys.path.insert(0, str(Path(__file__).parent))  # the scene scripts beside this file
 
 import blend_scenes as bs
-from blend_compare import agreement
+from blend_compare import agreement, agreements
 
 pytestmark = pytest.mark.slow
 
@@ -90,6 +90,36 @@ def test_attribute_driven_colour(tmp_path):
     result = agreement(bpy.context.scene, SPP, "ColorRamp colour")
     check(result)
     assert result["media"] > 1  # the colour varies per voxel: several media on one lattice
+
+
+@pytest.mark.parametrize("phase, settings", [("RAYLEIGH", {}), ("DRAINE", {"Anisotropy": 0.4, "Alpha": 0.8}),
+                                             ("MIE", {"Diameter": 2.0}),
+                                             ("FOURNIER_FORAND", {"Backscatter": 0.1, "IOR": 1.33})],
+                         ids=["rayleigh", "draine", "mie", "fournier-forand"])
+def test_volume_scatter_phase_functions(phase, settings):
+    """A Volume Scatter + Absorption fog cube with each of Blender 5's other phases."""
+    bs.base_scene()
+    mat = bs.scatter_absorb_fog(scatter_density=0.6, absorb_density=0.3)
+    node = next(n for n in mat.node_tree.nodes if n.type == "VOLUME_SCATTER")
+    node.phase = phase
+    sockets = {s.identifier: s for s in node.inputs}
+    for name, value in settings.items():
+        sockets[name].default_value = value
+    bs.cube_with(mat, size=2.0)
+    check(agreement(bpy.context.scene, SPP, f"phase {phase}"), 1)
+
+
+def test_emissive_principled_volume(tmp_path):
+    """A VDB fire that emits (Emission Strength from the density grid, blackbody from the
+    temperature grid) and absorbs, in Object space at scale 1.3: ``raymarch`` and
+    ``absorption`` against the same Cycles renders. (A fire that also scatters is not
+    in this list: Cycles' one volume bounce scatters the fire's own light, which neither
+    method models; raymarch's check says so.)"""
+    bs.base_scene()
+    bs.emissive_fire(tmp_path)
+    results = agreements(bpy.context.scene, SPP, "emissive fire", methods=("raymarch", "absorption"))
+    for result in results:
+        check(result)
 
 
 @pytest.mark.parametrize("set_material", [True, False], ids=["set-material", "no-material"])
@@ -208,7 +238,37 @@ def test_preetham_world_from_generate_sky():
                               "width": 256}, device="cpu", scene=sc)
     result = agreement(sc, SPP, "Preetham world", params={"steps": 128, "light_steps": 16})
     check(result, 1)
-    assert any("Environment Texture" in w and "seen behind it as black" in w for w in result["warnings"])
+    # the sky is seen through the fog: it is most of what the medium's pixels show
+    assert any("Environment Texture" in w and "is seen behind it" in w for w in result["warnings"])
+
+
+def test_environment_seen_behind_is_cycles_world(tmp_path):
+    """The Generate Sky world as Cycles shows it to the camera (opaque film, no medium)
+    against the EnvironmentMap scene_from_blender reads, at the pixel centres."""
+    import math
+
+    import numpy as np
+    from participating_media.operators.image_io import read_exr
+    from participating_media.operators.scene_from_blender import scene_from_blender
+    from participating_media.operators.scene_to_blender import configure_cycles
+    from participating_media.operators.sky import generate_sky
+
+    sc = _world_fog()
+    generate_sky("preetham", {"sun_elevation": math.radians(25), "sun_rotation": math.radians(40), "turbidity": 3.0,
+                              "width": 256}, device="cpu", scene=sc)
+    sc.camera.rotation_euler = (math.radians(80), 0.0, math.radians(20))  # horizon and sky in view
+    scene, _ = scene_from_blender(sc, bpy.context.evaluated_depsgraph_get(), world_lighting=True)
+    ours = scene.background_radiance(scene.camera.rays()[1])
+    for obj in [o for o in sc.objects if o.type == "MESH"]:
+        obj.hide_render = True
+    configure_cycles(sc, spp=4, film_transparent=False)
+    sc.render.filepath = str(tmp_path / "sky.exr")
+    sc.render.image_settings.file_format = "OPEN_EXR"
+    bpy.ops.render.render(write_still=True, scene=sc.name)
+    cycles = read_exr(tmp_path / "sky.exr")[..., :3]
+    err = float(np.sqrt(np.mean((cycles - ours) ** 2) / np.mean(ours**2)))
+    print(f"\nenvironment seen behind: rel_rmse {err:.5f}")
+    assert err < 0.01
 
 
 @pytest.mark.parametrize("fit", ["AUTO", "VERTICAL"])

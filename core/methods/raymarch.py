@@ -15,8 +15,10 @@ offset u. The energy-conserving step (Hillaire 2015) accumulates
 
     L += T S (1 - exp(-sigma_t dt)) / sigma_t,    T *= exp(-sigma_t dt)
 
-per RGB channel (the factor tends to dt as sigma_t dt -> 0). Behind the medium: the
-background radiance, or an opaque surface shaded diffusely, albedo / pi sum_l E_l
+per RGB channel (the factor tends to dt as sigma_t dt -> 0), S including the media's
+emission sum_m d_m(x) e_m (core/numerics/marching.py emitted; Cycles' volume emission).
+Behind the medium: the background radiance (Scene.background_radiance: the constant, or the
+environment image along the ray), or an opaque surface shaded diffusely, albedo / pi sum_l E_l
 max(0, n . l) T_l (light-marched like a volume sample; the world background does not light
 surfaces or the medium), both times the camera ray's T.
 
@@ -60,6 +62,7 @@ from ..errors import InputError
 from ..numerics import equiangular, light_volume, macrogrid, noise
 from ..numerics.marching import (
     CHUNK_SAMPLES,
+    emitted,
     light_segment,
     march_camera,
     resolution_warnings,
@@ -177,18 +180,26 @@ def march_rays(scene, o, d, off, params, macro=None, volumes=None):
     T = np.exp(-np.sum(np.where(run[..., None], tau_step, 0.0), axis=1))
     L = np.zeros(o.shape)
     equi = equiangular.equiangular_lights(scene, params["light_sampling"])
-    even_lights = [light for light, e in zip(scene.lights, equi) if not e]
+    # media that scatter nothing (emitting, absorbing ones) need no light marches
+    if not any(np.any(med.sigma_s > 0) for med in scene.media):
+        equi = [False] * len(scene.lights)
+        even_lights = []
+    else:
+        even_lights = [light for light, e in zip(scene.lights, equi) if not e]
     scat = run & live & (dens.sum(axis=0) > 0)
-    if scat.any() and even_lights:
+    emission = emitted(scene.media, dens)
+    if scat.any() and (even_lights or emission is not None):
         ri, si = np.nonzero(scat)
         S = in_scattering(scene, x[ri, si], d[ri], dens[:, ri, si], light_steps, off[ri], even_lights, volumes)
+        if emission is not None:
+            S = S + emission[ri, si]
         contrib = np.zeros(t.shape + (3,))
         contrib[ri, si] = T_before[ri, si] * S * step_weight(sig_t[ri, si], dt[ri][:, None])
         L = contrib.sum(axis=1)
     for light, e in zip(scene.lights, equi):
         if e:
             L = L + equiangular_in_scattering(scene, o, d, t0, t1, off, light, steps, light_steps, thr, volumes)
-    behind = np.broadcast_to(scene.background, o.shape).copy()
+    behind = scene.background_radiance(d)  # the world seen behind: constant, or an environment image
     hit = np.isfinite(t_hit)
     if hit.any():
         p = o[hit] + t_hit[hit, None] * d[hit]
@@ -293,8 +304,13 @@ def check(scene, params):
                                         path_fraction=1.0)
     if mapped:
         warnings += thin_layer_warnings(scene, params)
+    if any(m.emits for m in scene.media) and any(np.any(m.sigma_s > 0) for m in scene.media):
+        warnings.append("the media emit and scatter: their own emitted light scattered by the media (the glow "
+                        "a fire casts into its smoke) is not modelled, only lights are")
     if not scene.lights:
-        warnings.append("the scene has no lights: only the attenuated background is drawn")
+        warnings.append("the scene has no lights: only the attenuated background"
+                        + (" and the media's emission are" if any(m.emits for m in scene.media) else " is")
+                        + " drawn")
     return warnings
 
 

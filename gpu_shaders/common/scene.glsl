@@ -203,6 +203,9 @@ float light_falloff(int i, vec3 to_light)
       falloff = t > 0.0 ? 1.0 : 0.0;
     }
   }
+  if (int(l.kind.x) == LIGHT_AREA_POINT) {
+    falloff = max(-dot(to_light, l.direction.xyz), 0.0); /* AreaPointLight._falloff */
+  }
   return falloff;
 }
 
