@@ -132,6 +132,9 @@ def check(scene, params) -> list[str]:
 
 METHOD = MethodSpec(
     name="cycles",
+    # operators/scene_to_blender.py does not export emission, other phases or an environment yet:
+    # the pipeline says so for scenes that have them (MethodSpec.models)
+    models=(),
     summary="Blender Cycles on the CPU (outside referee): unbiased volumetric path tracing",
     render=render,
     check=check,

@@ -25,6 +25,7 @@ import numpy as np
 from ..core import methods
 from ..core.errors import InputError, MethodRangeError
 from ..core.methods import RenderResult, split_output
+from ..core.methods.contract import unmodelled_features
 
 DEVICES = ("auto", "gpu", "cpu")
 
@@ -70,6 +71,8 @@ def resolve(scene, method: str, params: dict | None = None):
         return c_spec, c_p, c_warnings, method
     try:
         warnings = list(spec.check(scene, p)) if spec.check is not None else []
+        if spec.kind == "image":
+            warnings += unmodelled_features(spec, scene)
         return spec, p, warnings, None
     except MethodRangeError as exc:
         if spec.fallback is None:

@@ -130,3 +130,15 @@ def test_raymarch_says_emission_is_not_scattered():
     assert not any("emit" in w for w in spec.check(slab_scene(), spec.params()))
     warnings = spec.check(slab_scene(sigma_s=0.4), spec.params())
     assert any("emit and scatter" in w for w in warnings), warnings
+
+
+def test_methods_that_leave_out_emission_say_so():
+    """MethodSpec.models: raymarch and absorption render emission; a method that does not
+    (shadowmap here) renders with a warning naming it, never silently."""
+    from participating_media.operators import pipeline
+
+    base = builtin_scenes.build("smoke", 12)
+    scene = dataclasses.replace(base, media=(dataclasses.replace(base.media[0], emission=np.array([0.5, 0.2, 0.1])),))
+    assert not any("emission" in w for w in pipeline.render(scene, "raymarch", "cpu", {"steps": 8}).warnings)
+    sm = pipeline.render(scene, "shadowmap", "cpu", {"steps": 8})
+    assert any("shadowmap leaves out the media's emission" in w for w in sm.warnings), sm.warnings

@@ -122,6 +122,7 @@ def stability_cases():
 
 METHOD = MethodSpec(
     name="absorption",
+    models=('emission', 'phase_functions', 'environment'),
     summary="Emission-absorption (L = 1 - T), midpoint ray march",
     render=render,
     parameters=(STEPS,),

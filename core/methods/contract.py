@@ -148,6 +148,33 @@ class Param:
 #: What a method computes (MethodSpec.role).
 ROLES = ("emission", "single", "multiple", "sky", "choice")
 
+#: scene features a method declares it renders (MethodSpec.models), with what is left out
+#: when it does not
+SCENE_FEATURES = {
+    "emission": "the media's emission",
+    "phase_functions": "phase functions other than Henyey-Greenstein (HG with their mean cosine is used)",
+    "environment": "the environment image behind the medium (black is drawn there)",
+}
+
+
+def scene_features_used(scene) -> list[str]:
+    """Which SCENE_FEATURES ``scene`` has."""
+    from ..numerics.phase import HenyeyGreenstein
+
+    out = []
+    if any(m.emits for m in scene.media):
+        out.append("emission")
+    if any(not isinstance(m.phase, HenyeyGreenstein) for m in scene.media):
+        out.append("phase_functions")
+    if getattr(scene, "environment", None) is not None:
+        out.append("environment")
+    return out
+
+
+def unmodelled_features(spec, scene) -> list[str]:
+    """One warning per scene feature ``spec`` does not render."""
+    return [f"{spec.name} leaves out {SCENE_FEATURES[f]}" for f in scene_features_used(scene) if f not in spec.models]
+
 
 @dataclass(frozen=True)
 class MethodSpec:
@@ -181,6 +208,10 @@ class MethodSpec:
     state_params: the parameters ``prepare`` reads.
     gpu_tolerance: the relative RMSE within which the GPU family must match the numpy
         core (conformance test).
+    models: the scene features beyond sun/point/spot lights and HG media that the method
+        renders (a subset of SCENE_FEATURES: "emission", "phase_functions" other than HG,
+        "environment" seen behind the medium); the pipeline warns when a scene has one the
+        method leaves out (unmodelled_features), so nothing is dropped silently.
     choose: for a method that picks another (``auto``, role "choice"): (scene, params) ->
         a choice with ``method``, ``params`` and ``info()``; the pipeline renders the chosen
         method and reports the choice.
@@ -207,6 +238,7 @@ class MethodSpec:
     state_params: tuple[str, ...] = ()
     gpu_tolerance: float = 1e-3
     choose: Callable[..., Any] | None = None
+    models: tuple[str, ...] = ()
 
     def __post_init__(self):
         names = [p.name for p in self.parameters]
@@ -214,6 +246,9 @@ class MethodSpec:
             raise ValueError(f"method '{self.name}' declares a parameter twice: {names}")
         if self.role not in ROLES:
             raise ValueError(f"method '{self.name}': role must be one of {ROLES}, got '{self.role}'")
+        if set(self.models) - set(SCENE_FEATURES):
+            raise ValueError(f"method '{self.name}': models {sorted(set(self.models) - set(SCENE_FEATURES))} "
+                             f"are not among {SCENE_FEATURES}")
         unknown = set(self.state_params) - set(names)
         if unknown:
             raise ValueError(f"method '{self.name}': state_params {sorted(unknown)} are not parameters")

@@ -400,6 +400,7 @@ def _provider_stability():
 
 METHOD = MethodSpec(
     name="raymarch",
+    models=('emission', 'phase_functions', 'environment'),
     summary="Single scattering: ray marching with light marching (energy-conserving steps)",
     render=render,
     parameters=PARAMETERS,

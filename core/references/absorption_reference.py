@@ -52,6 +52,7 @@ def render(scene, params, progress=None):
 
 METHOD = MethodSpec(
     name="absorption_reference",
+    models=('emission', 'phase_functions'),
     summary="Converged emission-absorption quadrature (ground truth of 'absorption')",
     render=render,
     parameters=(

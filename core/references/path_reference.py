@@ -502,6 +502,7 @@ def check(scene, params):
 
 METHOD = MethodSpec(
     name="reference",
+    models=('phase_functions',),
     summary="Volumetric path tracer (delta + ratio tracking, NEE, HG sampling), ground truth of multiple scattering",
     render=render,
     parameters=(

@@ -360,6 +360,7 @@ def check(scene, params):
 
 METHOD = MethodSpec(
     name="single_reference",
+    models=('phase_functions',),
     summary="Converged single scattering (step halving to 0.2%), ground truth of single-scattering methods",
     render=render,
     parameters=(
