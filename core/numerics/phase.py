@@ -34,6 +34,19 @@ def sample_henyey_greenstein(u, g: float):
     return np.clip((1.0 + g * g - s * s) / (2.0 * g), -1.0, 1.0)
 
 
+def rotate_direction(d, cos_t, phi):
+    """Unit directions at angle acos(cos_t) from unit d (N, 3), azimuth phi."""
+    sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t * cos_t))
+    # Duff et al. 2017 branchless orthonormal basis
+    sign = np.where(d[:, 2] >= 0, 1.0, -1.0)
+    a = -1.0 / (sign + d[:, 2])
+    b = d[:, 0] * d[:, 1] * a
+    t1 = np.stack([1.0 + sign * d[:, 0] ** 2 * a, sign * b, -sign * d[:, 0]], axis=-1)
+    t2 = np.stack([b, sign + d[:, 1] ** 2 * a, -d[:, 1]], axis=-1)
+    out = (sin_t * np.cos(phi))[:, None] * t1 + (sin_t * np.sin(phi))[:, None] * t2 + cos_t[:, None] * d
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
 class PhaseFunction(Protocol):
     """What a phase function gives the integrators (cos_theta as in this module's
     convention): eval(cos) the value (1/sr), sample(u) a cos_theta drawn from uniforms

@@ -61,6 +61,7 @@ from ..methods.contract import MethodSpec, Param
 from ..model.geometry import intersect_aabb
 from ..model.lights import SunLight
 from ..numerics.marching import light_segment, occluded, optical_depth, report, row_chunks, surface_hit, tight_bounds
+from ..numerics.phase import rotate_direction as _frame_rotate
 from .absorption_reference import start_steps
 
 #: ratio-tracking transmittance below which shadow rays play Russian roulette
@@ -72,19 +73,6 @@ ALPHA_MASK = 1e-3
 def majorant(scene) -> float:
     """mu (1/m): an upper bound of max_c sigma_t over the media's bounding box."""
     return float(sum(m.density.max_density * float(np.max(m.sigma_t)) for m in scene.media))
-
-
-def _frame_rotate(d, cos_t, phi):
-    """Unit directions at angle acos(cos_t) from unit d (N, 3), azimuth phi."""
-    sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t * cos_t))
-    # Duff et al. 2017 branchless orthonormal basis
-    sign = np.where(d[:, 2] >= 0, 1.0, -1.0)
-    a = -1.0 / (sign + d[:, 2])
-    b = d[:, 0] * d[:, 1] * a
-    t1 = np.stack([1.0 + sign * d[:, 0] ** 2 * a, sign * b, -sign * d[:, 0]], axis=-1)
-    t2 = np.stack([b, sign + d[:, 1] ** 2 * a, -d[:, 1]], axis=-1)
-    out = (sin_t * np.cos(phi))[:, None] * t1 + (sin_t * np.sin(phi))[:, None] * t2 + cos_t[:, None] * d
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
 
 
 class _Tracer:
