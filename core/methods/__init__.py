@@ -37,9 +37,10 @@ def _load() -> dict[str, MethodSpec]:
         from .sky_precomputed import METHOD as sky_precomputed
         from .sky_preetham import METHOD as sky_preetham
         from .tfm import METHOD as tfm
+        from .vpl import METHOD as vpl
 
         for spec in (absorption, absorption_reference, single_reference, path_reference, raymarch, analytic,
-                     shadowmap, dsm, tfm, sky_preetham, sky_precomputed):
+                     shadowmap, dsm, tfm, vpl, sky_preetham, sky_precomputed):
             _REGISTRY[spec.name] = spec
     return _REGISTRY
 

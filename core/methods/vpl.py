@@ -1,0 +1,163 @@
+"""``vpl``: instant volume radiosity (methods.md section 5): multiple scattering from virtual
+point lights.
+
+The image is raymarch's (core/methods/raymarch.py, called with the same march parameters:
+the background, surfaces and single scattering from the lights, alpha) plus the light that
+scattered at least twice, gathered from VPLs deposited at every scattering vertex of light
+paths traced from the lights (core/numerics/vpl_generation.py: delta tracking, HG sampling,
+Russian roulette by the albedo, seeded). Along each camera ray, at ``gather_steps`` midpoint
+samples, the sum over VPLs of transmittance x sigma_s x phase x flux / max(r, r_c)^2
+(core/numerics/vpl_gather.py: the transmittance from a short march of ``transmittance_steps``
+samples; the clamp r_c = ``clamp`` mean free paths at the VPL; the compensation of the clamped
+energy assuming a locally homogeneous medium; world-anchored interleaving of interleave^2 VPL
+groups with a geometry-aware blur).
+
+The VPLs depend on the scene's media and lights, not on the camera: they are the prepared
+state, so views and frames reuse the same set (no flicker when the camera moves).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..numerics import vpl_gather, vpl_generation
+from ..numerics.marching import report, row_chunks
+from . import raymarch
+from .contract import MethodSpec, Param, StabilityCase
+
+VPL_PARAMETERS = (
+    Param("vpls", 4096, "virtual point lights to generate (whole light paths are kept, so a few more)",
+          min=1, max=10_000_000, cost=+1),
+    Param("vpl_seed", 0, "seed of the light paths", min=0, max=2**31 - 1),
+    Param("max_depth", 256, "most scattering vertices (VPLs) per light path", min=1, max=100_000),
+    Param("gather_steps", 32, "midpoint samples per camera ray that gather the VPLs", min=1, max=100_000,
+          cost=+1),
+    Param("transmittance_steps", 4, "midpoint samples of the transmittance between a VPL and a gather sample",
+          min=1, max=1024, cost=+1),
+    Param("clamp", 0.3, "clamp radius of the 1/r^2 term in mean free paths at the VPL (0: off)", min=0.0,
+          max=10.0),
+    Param("compensate", True, "add back the clamped energy assuming a locally homogeneous medium "
+          "(Engelhardt et al. 2012)"),
+    Param("interleave", 1, "k: each gather sample sees 1/k^2 of the VPLs (groups anchored to a world lattice)",
+          min=1, max=16, cost=-1),
+    Param("cell", 0.0, "side of the interleaving lattice's cells (0: the media box diagonal / 48)", unit="m",
+          min=0.0),
+    Param("blur", True, "geometry-aware blur of the indirect light over the interleaving window (interleave > 1)"),
+)
+PARAMETERS = (*raymarch.PARAMETERS, *VPL_PARAMETERS)
+GENERATION_PARAMS = ("vpls", "vpl_seed", "max_depth")
+
+
+def generate(scene, params) -> vpl_generation.VPLSet:
+    return vpl_generation.generate(scene, int(params["vpls"]), int(params["vpl_seed"]), int(params["max_depth"]))
+
+
+def raymarch_params(params) -> dict:
+    return {p.name: params[p.name] for p in raymarch.PARAMETERS}
+
+
+def prepare(scene, params, progress=None):
+    """(state, info): the VPL set and raymarch's prepared state (its macro grid)."""
+    start = time.perf_counter()
+    vpls = generate(scene, params)
+    seconds = time.perf_counter() - start
+    state = {"vpls": vpls, "raymarch": raymarch.prepare(scene, raymarch_params(params))[0]}
+    return state, {"generation_seconds": seconds, "vpl_count": len(vpls), "light_paths": vpls.paths}
+
+
+def indirect_image(scene, params, vpls, progress=None):
+    """(H, W, 3) light scattered twice or more, and (H, W) mean scattering depth (m)."""
+    cam = scene.camera
+    o, d = cam.rays()
+    per_pixel = int(params["gather_steps"]) * max(1, len(vpls)) // max(1, int(params["interleave"]) ** 2)
+    L = np.zeros((cam.height, cam.width, 3))
+    depth = np.zeros((cam.height, cam.width))
+    for rows in row_chunks(cam.height, cam.width, max(1, per_pixel) * int(params["transmittance_steps"])):
+        h = rows.stop - rows.start
+        li, di = vpl_gather.march_indirect(scene, o[rows].reshape(-1, 3), d[rows].reshape(-1, 3), vpls, params)
+        L[rows] = li.reshape(h, cam.width, 3)
+        depth[rows] = di.reshape(h, cam.width)
+        report(progress, rows.stop / cam.height)
+    return L, depth
+
+
+def finish(direct, indirect, depth, params, vpls, info):
+    """The image: direct + (blurred) indirect; info with the VPL counts."""
+    if params["blur"] and int(params["interleave"]) > 1:
+        indirect = vpl_gather.geometry_blur(indirect, depth, int(params["interleave"]))
+    img = np.array(direct, np.float32)
+    img[..., :3] += indirect.astype(np.float32)
+    info = dict(info, vpl_count=len(vpls), light_paths=vpls.paths, truncated_paths=vpls.truncated)
+    return img, info
+
+
+def render(scene, params, progress=None, state=None):
+    if state is None:
+        state = prepare(scene, params)[0]
+    vpls = state["vpls"]
+    start = time.perf_counter()
+    direct = raymarch.render(scene, raymarch_params(params), None, state["raymarch"])
+    t_direct = time.perf_counter() - start
+    indirect, depth = indirect_image(scene, params, vpls, progress)
+    t_gather = time.perf_counter() - start - t_direct
+    return finish(direct, indirect, depth, params, vpls, {"direct_seconds": t_direct, "gather_seconds": t_gather})
+
+
+def check(scene, params):
+    warnings = raymarch.check(scene, raymarch_params(params))
+    if scene.meshes:
+        warnings.append("vpl: opaque meshes end light paths (no VPLs on surfaces) and do not shadow the gather")
+    if float(params["clamp"]) == 0.0:
+        warnings.append("vpl: clamp=0 leaves the 1/r^2 singularity: splotches near VPLs (claimed from "
+                        "0.01 to 2 mean free paths)")
+    elif float(params["clamp"]) > 2.0:
+        warnings.append(f"vpl: clamp={params['clamp']:g} mean free paths is beyond the claimed 2: the "
+                        "compensation's locally homogeneous medium no longer holds")
+    if int(params["vpls"]) < 64:
+        warnings.append(f"vpl: {params['vpls']} VPLs are too few for a smooth image (claimed from 64)")
+    if not scene.lights:
+        warnings.append("vpl: the scene has no lights: no VPLs")
+    return warnings
+
+
+def _stability():
+    from ..model import builtin_scenes
+    from ..model.lights import PointLight
+    from ..model.scene import Scene
+
+    cases = []
+    small = builtin_scenes.build("smoke", 16, 16)
+    for n in (1, 10, 100, 1000, 100_000):
+        cases.append(StabilityCase(f"vpls={n}", small, {"vpls": n, "gather_steps": 8, "transmittance_steps": 2,
+                                                        "steps": 16, "light_steps": 4}, n >= 64))
+    for c in (0.0, 0.01, 0.3, 1.0, 2.0):
+        cases.append(StabilityCase(f"clamp={c:g} mfp", small, {"clamp": c, "vpls": 256, "gather_steps": 8,
+                                                               "steps": 16, "light_steps": 4}, c > 0))
+    cloud = builtin_scenes.build("cloud", 16, 16)
+    lo, hi = cloud.bounds()
+    inside = Scene(cloud.camera, (PointLight(0.5 * (lo + hi), (5.0, 5.0, 5.0)),), cloud.media,
+                   name="point light inside the cloud")
+    cases.append(StabilityCase("point light inside a dense cloud", inside,
+                               {"vpls": 512, "gather_steps": 16, "steps": 32, "light_steps": 16}))
+    return cases
+
+
+METHOD = MethodSpec(
+    name="vpl",
+    summary="Multiple scattering: instant volume radiosity with virtual point lights (clamped, compensated)",
+    render=render,
+    parameters=PARAMETERS,
+    check=check,
+    role="multiple",
+    stochastic=True,
+    reference="reference",
+    prepare=prepare,
+    state_params=("skip", *GENERATION_PARAMS),
+    needs_lights=False,
+    gpu_tolerance=0.01,
+    sweep=tuple({"vpls": n, "gather_steps": g, "steps": 64, "light_steps": 16} for n, g in
+                ((256, 16), (1024, 16), (4096, 32), (16384, 32))),
+    stability=_stability,
+)

@@ -1,0 +1,133 @@
+"""``vpl``: VPL generation, the clamped gather and its compensation, interleaving, GPU
+against numpy (core/methods/vpl.py, core/numerics/vpl_generation.py, vpl_gather.py)."""
+
+import numpy as np
+import pytest
+from participating_media.core.methods import get
+from participating_media.core.model import builtin_scenes
+from participating_media.core.model.camera import Camera
+from participating_media.core.model.lights import PointLight
+from participating_media.core.model.media import BoxDensity, Medium
+from participating_media.core.model.scene import Scene
+from participating_media.core.numerics import vpl_gather, vpl_generation
+
+SPEC = get("vpl")
+
+
+def infinite_fog(sigma_t=1.0, albedo=0.8, half=40.0, light=True):
+    """A homogeneous isotropic box 2 half mean free paths wide (infinite for the VPLs:
+    e^-40 of the light leaves it), a point light of intensity 1 W/sr at its centre."""
+    med = Medium(BoxDensity(np.full(3, -half), np.full(3, half)), sigma_s=albedo * sigma_t,
+                 sigma_a=(1 - albedo) * sigma_t, g=0.0)
+    cam = Camera.look_at((0.0, -2.0, 0.0), (0.0, 0.0, 0.0), np.radians(40.0), 8, 8)
+    lights = (PointLight(np.zeros(3), (1.0, 1.0, 1.0)),) if light else ()
+    return Scene(cam, lights, (med,), name="infinite fog")
+
+
+def test_generation_is_seeded_and_reproducible():
+    sc = builtin_scenes.build("smoke", 8, 8)
+    a = vpl_generation.generate(sc, 300, seed=3)
+    b = vpl_generation.generate(sc, 300, seed=3)
+    c = vpl_generation.generate(sc, 300, seed=4)
+    assert len(a) >= 300 and len(a) == len(b)
+    assert np.array_equal(a.position, b.position) and np.array_equal(a.flux, b.flux)
+    assert len(c) != len(a) or not np.array_equal(a.position, c.position)
+
+
+def test_generation_conserves_energy_in_an_infinite_medium():
+    """A point light of power 4 pi I in an infinite medium of albedo a: the first vertices
+    carry a 4 pi I, all vertices sum_n a^n 4 pi I = a / (1 - a) 4 pi I."""
+    a = 0.8
+    sc = infinite_fog(albedo=a)
+    v = vpl_generation.generate(sc, 20000, seed=1)
+    first = v.flux[v.depth == 1, 0].sum()
+    total = v.flux[:, 0].sum()
+    power = 4 * np.pi
+    n = v.paths
+    # analog tracking: each path's first vertex weighs the same, binomial noise
+    assert abs(first / (a * power) - 1) < 4 * np.sqrt((1 - a) / (a * n))
+    assert abs(total / (a / (1 - a) * power) - 1) < 0.05
+    assert np.all(v.sigma_t == pytest.approx(1.0))
+
+
+def received_fraction(clamp, sigma_t=1.0, albedo=0.8, compensate=False):
+    """Share of one isotropic VPL's power (1 W at the origin of an infinite medium) that the
+    gather's in-scattered light integrates to over space, divided by the albedo: a radial
+    quadrature of gather_points' output, (4 pi)^2 / a \\int S r^2 dr (1 unclamped).
+    With ``compensate`` the compensation term of march_indirect (no direct light) is added."""
+    sc = infinite_fog(sigma_t, albedo, light=False)
+    v = vpl_generation.VPLSet(np.zeros((1, 3)), np.ones((1, 3)), np.array([[0.0, 0.0, 1.0]]), np.zeros(1),
+                              np.array([sigma_t]), np.ones(1, np.int64), 1)
+    # log-spaced shells from 1e-4 mean free paths to 30, midpoint rule in log r
+    edges = np.geomspace(1e-4, 30.0, 4001) / sigma_t
+    r = np.sqrt(edges[1:] * edges[:-1])
+    dr = np.diff(edges)
+    x = np.stack([r, np.zeros_like(r), np.zeros_like(r)], axis=-1)
+    d = np.broadcast_to([0.0, 1.0, 0.0], x.shape).copy()
+    S, J = vpl_gather.gather_points(sc, x, d, v, clamp, 1)
+    if compensate and clamp > 0:
+        af = albedo * vpl_gather.clamp_loss(clamp)
+        S = S + af * J / (1 - af)
+    # 4 pi r^2 dr the shell, 4 pi the camera phase integrated over directions
+    return float(16 * np.pi**2 / albedo * np.sum(S[:, 0] * r * r * dr))
+
+
+@pytest.mark.parametrize("x", [0.01, 0.03, 0.1, 0.3, 1.0])
+def test_clamped_energy_loss_matches_f(x):
+    """Loss 1 - E_clamped / E_unclamped against f(x) = 1 - e^-x - (2 - e^-x (x^2+2x+2)) / x^2."""
+    full = received_fraction(0.0)
+    assert full == pytest.approx(1.0, abs=2e-3)  # the quadrature itself
+    loss = 1.0 - received_fraction(x) / full
+    f = float(vpl_gather.clamp_loss(x))
+    assert loss == pytest.approx(f, rel=0.10), (x, loss, f)
+
+
+def test_clamp_loss_closed_form_values():
+    f = vpl_gather.clamp_loss(np.array([1e-4, 0.01, 0.1, 1.0]))
+    assert f[0] == pytest.approx(2e-4 / 3, rel=1e-3)
+    assert f[1] == pytest.approx(0.0066, rel=0.01)
+    assert f[3] == pytest.approx(0.4715, abs=1e-3)
+
+
+def test_measured_losses_printed():
+    """The measured losses beside f (printed for the README; asserted above)."""
+    full = received_fraction(0.0)
+    for x in (0.01, 0.03, 0.1, 0.3, 1.0):
+        loss = 1 - received_fraction(x) / full
+        print(f"x={x:g}: measured loss {loss:.5f}, f(x) {float(vpl_gather.clamp_loss(x)):.5f}")
+    assert full == pytest.approx(1.0, abs=2e-3)
+
+
+def uniform_sources(x, albedo=0.8, half=8.0, side=28, seed=0):
+    """An infinite homogeneous medium at equilibrium: VPLs on a jittered side^3 lattice
+    filling a box of half-width ``half`` mean free paths (source density n Phi / (4 pi)
+    W/(m^3 sr), Phi = 1 W), gathered with clamp ``x`` at 128 points within 2 mfp of the
+    centre. Returns (unclamped expectation a j, clamped J_c, compensated J) as channel-0
+    means over the points. At equilibrium the direct source is j_d = (1 - a) j."""
+    rng = np.random.default_rng(seed)
+    sc = infinite_fog(1.0, albedo, half=half + 2.0, light=False)
+    cell = 2 * half / side
+    g = (np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1).reshape(-1, 3) + rng.random((side**3, 3)))
+    pos = -half + cell * g
+    k = len(pos)
+    v = vpl_generation.VPLSet(pos, np.ones((k, 3)), np.tile([0.0, 0.0, 1.0], (k, 1)), np.zeros(k), np.ones(k),
+                              np.ones(k, np.int64), 1)
+    pts = rng.uniform(-2.0, 2.0, (128, 3))
+    d = np.tile([0.0, 1.0, 0.0], (128, 1))
+    _, J = vpl_gather.gather_points(sc, pts, d, v, x, 1)
+    j = 1.0 / cell**3 / (4 * np.pi)
+    af = albedo * float(vpl_gather.clamp_loss(x)) if x > 0 else 0.0
+    comp = J + af * ((1 - albedo) * j + J) / (1 - af)
+    return albedo * j, float(J[:, 0].mean()), float(comp[:, 0].mean())
+
+
+@pytest.mark.parametrize("x", [0.1, 0.3, 1.0])
+def test_compensation_removes_most_of_the_clamped_energy(x):
+    """In an infinite homogeneous medium the clamped gather loses f(x) of the VPL light (here
+    measured against the exact a j); the compensation brings back at least half of it."""
+    exact, clamped, compensated = uniform_sources(x)
+    loss = 1 - clamped / exact
+    left = abs(1 - compensated / exact)
+    print(f"x={x}: loss {loss:.4f} (f {float(vpl_gather.clamp_loss(x)):.4f}), after compensation {left:.4f}")
+    assert loss == pytest.approx(float(vpl_gather.clamp_loss(x)), rel=0.15)
+    assert left <= 0.5 * loss
