@@ -25,8 +25,9 @@ def _load() -> dict:
         from .sky_precomputed import GPU as sky_precomputed
         from .sky_preetham import GPU as sky_preetham
         from .tfm import GPU as tfm
+        from .vpl import GPU as vpl
 
-        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, sky_preetham, sky_precomputed):
+        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, vpl, sky_preetham, sky_precomputed):
             _IMPLEMENTATIONS[impl.method] = impl
     return _IMPLEMENTATIONS
 

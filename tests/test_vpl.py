@@ -131,3 +131,22 @@ def test_compensation_removes_most_of_the_clamped_energy(x):
     print(f"x={x}: loss {loss:.4f} (f {float(vpl_gather.clamp_loss(x)):.4f}), after compensation {left:.4f}")
     assert loss == pytest.approx(float(vpl_gather.clamp_loss(x)), rel=0.15)
     assert left <= 0.5 * loss
+
+
+@pytest.mark.parametrize("name,extra", [("smoke", {}), ("cloud", {"interleave": 2, "clamp": 1.0}),
+                                        ("fog_point", {"compensate": False})])
+def test_gpu_gather_matches_numpy(gpu, name, extra):
+    """The same VPL set (the numpy core's prepared state) gathered on the GPU, device asserted."""
+    from helpers import rel_rmse
+    from participating_media.operators import pipeline
+
+    sc = builtin_scenes.build(name, 16, 16)
+    p = {"vpls": 256, "gather_steps": 8, **extra}
+    c = pipeline.render(sc, "vpl", "cpu", p)
+    g = pipeline.render(sc, "vpl", "gpu", p)
+    assert c.device == "cpu" and g.device == "gpu", g.warnings
+    direct = pipeline.render(sc, "raymarch", "cpu", {k: v for k, v in SPEC.params(p).items()
+                                                     if k in get("raymarch").defaults})
+    assert c.image[..., :3].mean() > 1.2 * direct.image[..., :3].mean()  # the gather adds light
+    m = c.image[..., 3] > 1e-4
+    assert rel_rmse(g.image, c.image, m) < 0.01
