@@ -150,3 +150,54 @@ def test_gpu_gather_matches_numpy(gpu, name, extra):
     assert c.image[..., :3].mean() > 1.2 * direct.image[..., :3].mean()  # the gather adds light
     m = c.image[..., 3] > 1e-4
     assert rel_rmse(g.image, c.image, m) < 0.01
+
+
+def test_a_fixed_seed_gives_the_same_image_twice():
+    from participating_media.core.methods.contract import run_numpy
+
+    sc = builtin_scenes.build("smoke", 12, 12)
+    p = SPEC.params({"vpls": 128, "gather_steps": 6, "interleave": 2})
+    a, _ = run_numpy(SPEC, sc, p)
+    b, _ = run_numpy(SPEC, sc, p)
+    c, _ = run_numpy(SPEC, sc, dict(p, vpl_seed=1))
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def turned(scene, degrees):
+    """The scene seen by its camera turned about the world z axis through the eye."""
+    import dataclasses
+
+    cam = scene.camera
+    a = np.radians(degrees)
+    rot = np.array([[np.cos(a), -np.sin(a), 0, 0], [np.sin(a), np.cos(a), 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+    m = cam.to_world.copy()
+    m[:3, :3] = rot[:3, :3] @ m[:3, :3]
+    return dataclasses.replace(scene, camera=dataclasses.replace(cam, to_world=m))
+
+
+def two_view_difference(method, params, scene, second=None):
+    """Relative RMSE between the views (the second with ``second`` parameters, if given)."""
+    from helpers import rel_rmse
+    from participating_media.core.methods.contract import run_numpy
+
+    spec = get(method)
+    p = spec.params(params)
+    state = spec.prepare(scene, p)[0] if spec.prepare else None
+    a = run_numpy(spec, scene, p, state=state)[0]
+    p2 = spec.params({**params, **(second or {})})
+    b = run_numpy(spec, turned(scene, 0.5), p2, state=None if second else state)[0]
+    return rel_rmse(b, a, a[..., 3] > 1e-3)
+
+
+def test_two_views_half_a_degree_apart_are_as_stable_as_the_references():
+    """A fixed VPL set, interleaving anchored to the world: two views 0.5 deg apart differ by
+    no more than the path tracer's images of the same two views (plus 1%)."""
+    sc = builtin_scenes.build("smoke", 16, 16)
+    ref = two_view_difference("reference", {"spp": 256, "target_noise": 0.0}, sc)
+    p = {"vpls": 512, "gather_steps": 16, "interleave": 2}
+    ours = two_view_difference("vpl", p, sc)
+    redrawn = two_view_difference("vpl", p, sc, {"vpl_seed": 1})  # VPLs re-drawn per view: flicker
+    print(f"two views 0.5 deg apart: vpl {ours:.4f} (VPLs re-drawn: {redrawn:.4f}), reference {ref:.4f}")
+    assert ours <= ref + 0.01
+    assert ours < redrawn
