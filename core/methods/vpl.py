@@ -48,6 +48,8 @@ VPL_PARAMETERS = (
 )
 PARAMETERS = (*raymarch.PARAMETERS, *VPL_PARAMETERS)
 GENERATION_PARAMS = ("vpls", "vpl_seed", "max_depth")
+#: the largest clamp radius (mean free paths) claimed: beyond it the compensation overshoots
+MAX_CLAMP = 0.5
 
 
 def generate(scene, params) -> vpl_generation.VPLSet:
@@ -111,10 +113,12 @@ def check(scene, params):
         warnings.append("vpl: opaque meshes end light paths (no VPLs on surfaces) and do not shadow the gather")
     if float(params["clamp"]) == 0.0:
         warnings.append("vpl: clamp=0 leaves the 1/r^2 singularity: splotches near VPLs (claimed from "
-                        "0.01 to 2 mean free paths)")
-    elif float(params["clamp"]) > 2.0:
-        warnings.append(f"vpl: clamp={params['clamp']:g} mean free paths is beyond the claimed 2: the "
-                        "compensation's locally homogeneous medium no longer holds")
+                        f"up to {MAX_CLAMP:g} mean free paths)")
+    elif float(params["clamp"]) > MAX_CLAMP:
+        # smoke 24x24, 4096 VPLs against the path tracer: compensated 1.0 mfp +14% bright, 2.0 +53%
+        warnings.append(f"vpl: clamp={params['clamp']:g} mean free paths is beyond the claimed {MAX_CLAMP:g}: "
+                        + ("the compensation's locally homogeneous medium no longer holds (too bright)"
+                           if params["compensate"] else "the clamp darkens the image"))
     if int(params["vpls"]) < 64:
         warnings.append(f"vpl: {params['vpls']} VPLs are too few for a smooth image (claimed from 64)")
     if not scene.lights:
@@ -134,7 +138,15 @@ def _stability():
                                                         "steps": 16, "light_steps": 4}, n >= 64))
     for c in (0.0, 0.01, 0.3, 1.0, 2.0):
         cases.append(StabilityCase(f"clamp={c:g} mfp", small, {"clamp": c, "vpls": 256, "gather_steps": 8,
-                                                               "steps": 16, "light_steps": 4}, c > 0))
+                                                               "steps": 16, "light_steps": 4}, 0 < c <= MAX_CLAMP))
+    from ..model.media import BoxDensity, Medium
+
+    lo, hi = np.array([-0.5, -0.5, 0.0]), np.array([0.5, 0.5, 1.0])
+    for a in (0.0, 0.5, 0.9, 0.999):  # optical depth 5 across a 1 m box
+        med = Medium(BoxDensity(lo, hi), sigma_s=5.0 * a, sigma_a=5.0 * (1 - a), g=0.3)
+        sc = Scene(small.camera, small.lights, (med,), name=f"box albedo {a}")
+        cases.append(StabilityCase(f"albedo={a:g}", sc, {"vpls": 256, "gather_steps": 8, "steps": 16,
+                                                         "light_steps": 4}))
     cloud = builtin_scenes.build("cloud", 16, 16)
     lo, hi = cloud.bounds()
     inside = Scene(cloud.camera, (PointLight(0.5 * (lo + hi), (5.0, 5.0, 5.0)),), cloud.media,

@@ -221,8 +221,12 @@ def generate(scene, count: int, seed: int, max_depth: int = 256, max_paths: int 
     have = paths = truncated = 0
     batch = 0
     while have < count and paths < max_paths:
-        rate = have / paths if paths else 0.0
-        n = min(count, 256) if paths == 0 else int(np.ceil((count - have) / max(rate, 1e-3) * 1.05))
+        if paths == 0:
+            n = min(count, 256)
+        elif have == 0:  # no path met the medium yet: twice as many
+            n = 2 * paths
+        else:
+            n = int(np.ceil((count - have) / (have / paths) * 1.05))
         n = int(max(1, min(n, max_paths - paths, 1 << 16)))
         rng = np.random.default_rng([seed, batch])
         o, w, flux = _start(scene, rng, n, centre, radius, probs)
