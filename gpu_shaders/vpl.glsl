@@ -14,7 +14,7 @@
  * accumulate over dispatches in acc_l (rgb: radiance, a: sum of lum t) and acc_d (r: sum of lum,
  * lum the channel mean of a sample's contribution: the blur's mean scattering depth).
  *
- * VPL texture (1 row, 3 texels per VPL): (position, g), (flux, floor2), (w_in, 0). */
+ * VPL texture (3 texels per VPL, ROW_VPLS VPLs a row): (position, g), (flux, floor2), (w_in, 0). */
 
 vec3 vpl_transmittance(vec3 y, vec3 v, float r)
 {
@@ -77,9 +77,10 @@ void main()
       vec3 S = vec3(0.0);
       vec3 J = vec3(0.0);
       for (int k = kb; k < ke; k++) {
-        vec4 a0 = texelFetch(vpl_data, ivec2(3 * k, 0), 0);
-        vec4 a1 = texelFetch(vpl_data, ivec2(3 * k + 1, 0), 0);
-        vec4 a2 = texelFetch(vpl_data, ivec2(3 * k + 2, 0), 0);
+        ivec2 at = ivec2(3 * (k % ROW_VPLS), k / ROW_VPLS);
+        vec4 a0 = texelFetch(vpl_data, at, 0);
+        vec4 a1 = texelFetch(vpl_data, at + ivec2(1, 0), 0);
+        vec4 a2 = texelFetch(vpl_data, at + ivec2(2, 0), 0);
         vec3 v = x - a0.xyz;
         float r2 = dot(v, v);
         float r = sqrt(r2);

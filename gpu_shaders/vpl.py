@@ -19,6 +19,9 @@ from . import runtime
 from .family import GPUImplementation
 from .scene_block import FIRST_FREE_SLOT, add_scene_resources, density_cost, scene_resources
 
+#: VPLs per texture row (3 texels each: textures are at most 16384 texels wide)
+ROW_VPLS = 1024
+
 
 def _create_info():
     info = gpu.types.GPUShaderCreateInfo()
@@ -32,20 +35,22 @@ def _create_info():
         info.push_constant("INT", name)
     for name in ("cell", "comp_f", "threshold"):
         info.push_constant("FLOAT", name)
+    info.define("ROW_VPLS", str(ROW_VPLS))
     info.local_group_size(8, 8)
     info.compute_source(runtime.glsl("common/scene.glsl", "common/phase.glsl", "common/march.glsl", "vpl.glsl"))
     return info
 
 
 def vpl_rows(vpls, clamp: float, groups: int):
-    """(VPL texels (1, 3K, 4), group ranges (1, groups, 4), order): the VPLs sorted by
+    """(VPL texels (rows, 3 ROW_VPLS, 4): VPL k in row k // ROW_VPLS, group ranges (1, groups, 4), order): the VPLs sorted by
     interleaving group (vpl_gather.vpl_groups), floor2 = max(r_c, R_FLOOR)^2 per VPL."""
     k = len(vpls)
     grp = vpl_gather.vpl_groups(k, groups)
     order = np.argsort(grp, kind="stable")
     rc = np.where(vpls.sigma_t > 0, clamp / np.maximum(vpls.sigma_t, 1e-30), 0.0)
     floor2 = np.maximum(rc, vpl_gather.R_FLOOR) ** 2
-    rows = np.zeros((max(1, k), 3, 4), np.float32)
+    n_rows = max(1, -(-k // ROW_VPLS))
+    rows = np.zeros((n_rows * ROW_VPLS, 3, 4), np.float32)
     if k:
         rows[:k, 0, :3], rows[:k, 0, 3] = vpls.position[order], vpls.g[order]
         rows[:k, 1, :3], rows[:k, 1, 3] = vpls.flux[order], floor2[order]
@@ -54,7 +59,7 @@ def vpl_rows(vpls, clamp: float, groups: int):
     ranges = np.zeros((groups, 4), np.float32)
     ranges[:, 1] = np.cumsum(counts)
     ranges[:, 0] = ranges[:, 1] - counts
-    return rows.reshape(1, -1, 4), ranges.reshape(1, groups, 4), counts
+    return rows.reshape(n_rows, 3 * ROW_VPLS, 4), ranges.reshape(1, groups, 4), counts
 
 
 @dataclass
@@ -87,7 +92,7 @@ def per_dispatch(scene, params) -> int:
     """VPLs one dispatch gathers per sample within the loop budget."""
     f = density_cost(scene)
     g = int(params["gather_steps"])
-    per_vpl = 2 + int(params["transmittance_steps"]) * (1 + f) + len(scene.media)
+    per_vpl = 2 + vpl_gather.transmittance_steps(scene, params) * (1 + f) + len(scene.media)
     first = len(scene.lights) * (1 + int(params["light_steps"]) * (1 + f)) + len(scene.media) * (1 + f)
     return max(1, (runtime.LOOP_BUDGET // g - first) // per_vpl)
 
@@ -111,7 +116,7 @@ def gather(scene, params, state):
     shader.image("acc_l", acc_l)
     shader.image("acc_d", acc_d)
     shader.uniform_int("gather_steps", int(params["gather_steps"]))
-    shader.uniform_int("tr_steps", int(params["transmittance_steps"]))
+    shader.uniform_int("tr_steps", vpl_gather.transmittance_steps(scene, params))
     shader.uniform_int("groups", groups)
     shader.uniform_int("light_steps", int(params["light_steps"]))
     shader.uniform_float("cell", vpl_gather.cell_size(scene, params))

@@ -134,14 +134,15 @@ def test_compensation_removes_most_of_the_clamped_energy(x):
 
 
 @pytest.mark.parametrize("name,extra", [("smoke", {}), ("cloud", {"interleave": 2, "clamp": 1.0}),
-                                        ("fog_point", {"compensate": False})])
+                                        ("fog_point", {"compensate": False}),
+                                        ("smoke", {"vpls": 2500, "gather_steps": 2, "steps": 8})])
 def test_gpu_gather_matches_numpy(gpu, name, extra):
     """The same VPL set (the numpy core's prepared state) gathered on the GPU, device asserted."""
     from helpers import rel_rmse
     from participating_media.operators import pipeline
 
     sc = builtin_scenes.build(name, 16, 16)
-    p = {"vpls": 256, "gather_steps": 8, **extra}
+    p = {"vpls": 256, "gather_steps": 8, **extra}  # 2500 VPLs: three texture rows
     c = pipeline.render(sc, "vpl", "cpu", p)
     g = pipeline.render(sc, "vpl", "gpu", p)
     assert c.device == "cpu" and g.device == "gpu", g.warnings

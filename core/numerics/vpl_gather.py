@@ -6,7 +6,7 @@ At a point x seen along the unit direction d, the light the VPLs k scatter towar
              T(y_k, x) / max(r_k, r_c,k)^2                                   (W/(m^3 sr))
 
 with r_k = |x - y_k|, w_k = (x - y_k) / r_k, T(y_k, x) from a midpoint march of
-``transmittance_steps`` samples on the segment (exact for a homogeneous box with one), and the
+``transmittance_steps`` samples on the segment (one for a single homogeneous box: exact), and the
 clamp radius r_c,k = clamp / sigma_t(y_k) (``clamp`` in mean free paths at the VPL; 0 turns the
 clamp off, the distance then floored at 1e-6 m so an image stays finite).
 
@@ -185,7 +185,7 @@ def march_indirect(scene, o, d, vpls, params):
     ri, si = np.nonzero(live)
     xs, ds = x[ri, si], d[ri]
     clamp = float(params["clamp"])
-    S, J = gather_interleaved(scene, xs, ds, vpls, clamp, int(params["transmittance_steps"]),
+    S, J = gather_interleaved(scene, xs, ds, vpls, clamp, transmittance_steps(scene, params),
                               int(params["interleave"]), cell_size(scene, params))
     if params["compensate"] and clamp > 0:
         a = sig_s[ri, si] / np.maximum(sig_t[ri, si], 1e-30)
@@ -202,6 +202,14 @@ def march_indirect(scene, o, d, vpls, params):
     np.add.at(den, ri, lum)
     depth = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
     return L, depth
+
+
+def transmittance_steps(scene, params) -> int:
+    """Samples of the VPL-to-point march: ``transmittance_steps``, or 1 for a single
+    homogeneous box, where both ends lie inside the (convex) box and one midpoint is exact."""
+    if len(scene.media) == 1 and scene.media[0].homogeneous and scene.media[0].density.kind == "box":
+        return 1
+    return int(params["transmittance_steps"])
 
 
 def cell_size(scene, params) -> float:
