@@ -36,7 +36,7 @@ VPL_PARAMETERS = (
           cost=+1),
     Param("transmittance_steps", 4, "midpoint samples of the transmittance between a VPL and a gather sample",
           min=1, max=1024, cost=+1),
-    Param("clamp", 0.3, "clamp radius of the 1/r^2 term in mean free paths at the VPL (0: off)", min=0.0,
+    Param("clamp", 0.1, "clamp radius of the 1/r^2 term in mean free paths at the VPL (0: off)", min=0.0,
           max=10.0),
     Param("compensate", True, "add back the clamped energy assuming a locally homogeneous medium "
           "(Engelhardt et al. 2012)"),
