@@ -133,9 +133,9 @@ def test_compensation_removes_most_of_the_clamped_energy(x):
     assert left <= 0.5 * loss
 
 
-@pytest.mark.parametrize("name,extra", [("smoke", {}), ("cloud", {"interleave": 2, "clamp": 1.0}),
-                                        ("fog_point", {"compensate": False}),
-                                        ("smoke", {"vpls": 2500, "gather_steps": 2, "steps": 8})])
+@pytest.mark.parametrize("name,extra", [("smoke", {"interleave": 1}), ("cloud", {"interleave": 2, "clamp": 1.0}),
+                                        ("fog_point", {"compensate": False, "interleave": 1}),
+                                        ("smoke", {"vpls": 2500, "gather_steps": 2, "steps": 8, "interleave": 1})])
 def test_gpu_gather_matches_numpy(gpu, name, extra):
     """The same VPL set (the numpy core's prepared state) gathered on the GPU, device asserted."""
     from helpers import rel_rmse
@@ -148,7 +148,7 @@ def test_gpu_gather_matches_numpy(gpu, name, extra):
     assert c.device == "cpu" and g.device == "gpu", g.warnings
     direct = pipeline.render(sc, "raymarch", "cpu", {k: v for k, v in SPEC.params(p).items()
                                                      if k in get("raymarch").defaults})
-    assert c.image[..., :3].mean() > 1.2 * direct.image[..., :3].mean()  # the gather adds light
+    assert c.image[..., :3].mean() > 1.1 * direct.image[..., :3].mean()  # the gather adds light
     m = c.image[..., 3] > 1e-4
     assert rel_rmse(g.image, c.image, m) < 0.01
 

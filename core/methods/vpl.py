@@ -28,11 +28,11 @@ from . import raymarch
 from .contract import MethodSpec, Param, StabilityCase
 
 VPL_PARAMETERS = (
-    Param("vpls", 4096, "virtual point lights to generate (whole light paths are kept, so a few more)",
+    Param("vpls", 1024, "virtual point lights to generate (whole light paths are kept, so a few more)",
           min=1, max=10_000_000, cost=+1),
     Param("vpl_seed", 0, "seed of the light paths", min=0, max=2**31 - 1),
     Param("max_depth", 256, "most scattering vertices (VPLs) per light path", min=1, max=100_000),
-    Param("gather_steps", 32, "midpoint samples per camera ray that gather the VPLs", min=1, max=100_000,
+    Param("gather_steps", 16, "midpoint samples per camera ray that gather the VPLs", min=1, max=100_000,
           cost=+1),
     Param("transmittance_steps", 4, "midpoint samples of the transmittance between a VPL and a gather sample",
           min=1, max=1024, cost=+1),
@@ -40,7 +40,7 @@ VPL_PARAMETERS = (
           max=10.0),
     Param("compensate", True, "add back the clamped energy assuming a locally homogeneous medium "
           "(Engelhardt et al. 2012)"),
-    Param("interleave", 1, "k: each gather sample sees 1/k^2 of the VPLs (groups anchored to a world lattice)",
+    Param("interleave", 2, "k: each gather sample sees 1/k^2 of the VPLs (groups anchored to a world lattice)",
           min=1, max=16, cost=-1),
     Param("cell", 0.0, "side of the interleaving lattice's cells (0: the media box diagonal / 48)", unit="m",
           min=0.0),
