@@ -27,8 +27,10 @@ def _load() -> dict:
         from .slicing import GPU as slicing
         from .sky_preetham import GPU as sky_preetham
         from .tfm import GPU as tfm
+        from .vpl import GPU as vpl
 
-        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, slicing, halfangle, sky_preetham, sky_precomputed):
+        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, slicing, halfangle, vpl, sky_preetham,
+                     sky_precomputed):
             _IMPLEMENTATIONS[impl.method] = impl
     return _IMPLEMENTATIONS
 
