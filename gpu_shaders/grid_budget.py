@@ -38,6 +38,8 @@ def coarse_level(grid, max_voxels: int):
 
 def fit_scene(scene, max_voxels: int | None = None):
     """(scene with every grid within the GPU budget, warnings naming what was coarsened)."""
+    if scene is None:  # a sky: no media
+        return scene, []
     limit = runtime.MAX_TEXTURE_3D_VOXELS if max_voxels is None else max_voxels
     media, warnings = [], []
     for med in scene.media:

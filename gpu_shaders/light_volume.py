@@ -12,8 +12,8 @@ from ..core.numerics.light_volume import LightVolume
 from . import runtime
 from .scene_block import FIRST_FREE_SLOT
 
-VOLUME_SLOT = FIRST_FREE_SLOT + 3
-ROWS_SLOT = FIRST_FREE_SLOT + 4
+VOLUME_SLOT = FIRST_FREE_SLOT + 4  # raymarch binds macro, blue_tile, surface_albedo, environment at + 0..3
+ROWS_SLOT = FIRST_FREE_SLOT + 5
 
 
 def add_resources(info) -> None:

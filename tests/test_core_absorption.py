@@ -76,17 +76,16 @@ def test_unknown_method_and_bad_params_are_refused():
         methods.get("absorption").params({"steps": 0})
 
 
-def test_grid_too_big_for_the_gpu_falls_back(gpu, monkeypatch):
+def test_grid_too_big_for_the_gpu_renders_its_coarser_level_and_says_so(gpu, monkeypatch):
     from participating_media.gpu_shaders import runtime
     from participating_media.operators import pipeline
 
     monkeypatch.setattr(runtime, "MAX_TEXTURE_3D_VOXELS", 1000)
     pipeline.STATES.clear()  # uploads made under the real budget would be reused
-    result = pipeline.render(builtin_scenes.build("smoke", 16, 16), "absorption", "auto")
-    assert result.device == "cpu"
-    assert any("exceeds the GPU budget" in w for w in result.warnings)
-    with pytest.raises(pipeline.DeviceError, match="GPU path refused the scene.*exceeds the GPU budget"):
-        pipeline.render(builtin_scenes.build("smoke", 16, 16), "absorption", "gpu")
+    result = pipeline.render(builtin_scenes.build("smoke", 16, 16), "absorption", "gpu")
+    assert result.device == "gpu"
+    assert any("exceeds the GPU budget" in w and "coarser level" in w for w in result.warnings), result.warnings
+    pipeline.STATES.clear()
 
 
 def test_probe_survives_a_crashing_gpu_init(monkeypatch):
@@ -156,7 +155,8 @@ def test_under_resolved_marches_are_flagged_not_silent():
     # every stability point the methods claim is inside their range agrees with check()
     for spec in (methods.get("absorption"), raymarch.METHOD):
         for case in spec.stability():
-            if case.params.get("steps", 1) < 1:
+            # the under-resolution cases (conformance checks every case against any warning)
+            if case.params.get("steps", 1) < 1 or set(case.params) - {"steps", "light_steps"}:
                 continue
             warned = any("under-resolved" in x for x in spec.check(case.scene, spec.params(case.params)))
             assert warned == (not case.inside_range), case.label
