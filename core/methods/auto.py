@@ -9,7 +9,8 @@ it leaves out cost less than the budget. For a scene, ``choose``:
    fitted model (core/analysis/auto_model.py), its error and frame time at this view size;
 3. keeps the candidates inside their own valid range (their ``check``) whose predicted
    error is within ``SAFETY`` x budget, and picks the fastest; when none is predicted to
-   meet the budget it picks the most accurate and says that the budget is not met.
+   meet the budget it picks the most accurate (the fastest of those within 2% of the best
+   error) and says that the budget is not met.
 
 The pipeline then renders the chosen method (GPU or numpy, with its own fallbacks), and
 reports ``chosen``, ``predicted`` and ``why``. Not yet: simplifications of the medium
@@ -78,7 +79,11 @@ def _choose(scene, budget: float) -> Choice:
         raise InputError("auto: no method with benchmark rows takes this scene")
     feasible = sorted((p for p in preds if p.error <= SAFETY * budget), key=lambda p: p.seconds)
     met = bool(feasible)
-    pick = feasible[0] if met else min(preds, key=lambda p: p.error)
+    if met:
+        pick = feasible[0]
+    else:  # the most accurate; among those within 2% of it (the same error, measured), the fastest
+        best = min(p.error for p in preds)
+        pick = min((p for p in preds if p.error <= 1.02 * best), key=lambda p: p.seconds)
     faster = sorted((p for p in preds if p.seconds < pick.seconds), key=lambda p: p.seconds)[:3]
     best_other = {}
     for p in sorted(preds, key=lambda p: p.seconds):
