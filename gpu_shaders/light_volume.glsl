@@ -2,29 +2,40 @@
  * core/numerics/light_volume.py lookup, one hardware-filtered fetch per sample.
  * Samplers: light_volume (R32F 3D, linear, clamp to edge: light slot s holds slices
  * [s S, (s + 1) S) along z, S = light_slices; texel (i, j) of the light's map in x, y),
- * light_volume_rows (RGBA32F, 7 texels per light: the 4 columns of its view-projection,
- * its depth row (z = row.xyz . x + row.w), (slot or -1, z0, z1, S) and (texel size,
- * 1 for a perspective map, slice width in metres, number of slots stacked in z)); no push
- * constants (raymarch.glsl's already fill the 128 bytes every GPU guarantees). */
+ * light_volume_rows (RGBA32F): texel l < LV_HEADER, light l's header (first entry or -1,
+ * 1 for a point light's cube of six entries, faces +x -x +y -y +z -z); then 7 texels per
+ * entry e at LV_HEADER + 7 e: the 4 columns of its view-projection, its depth row
+ * (z = row.xyz . x + row.w), (slot, z0, z1, S) and (texel size, 1 for a perspective map,
+ * slice width in metres, number of slots stacked in z); no push constants (raymarch.glsl's
+ * already fill the 128 bytes every GPU guarantees). */
+#define LV_HEADER 8
 
 /* T toward light l at x (lifted off the opaque step along `normal` when it is non-zero);
  * the light march of common/march.glsl for a light without a volume. */
 vec3 light_volume_transmittance(int l, vec3 x, vec3 to_light, float dist, float u, vec3 normal)
 {
-  vec4 info = texelFetch(light_volume_rows, ivec2(7 * l + 5, 0), 0);
-  if (info.x < 0.0) {
+  vec4 head = texelFetch(light_volume_rows, ivec2(l, 0), 0);
+  if (head.x < 0.0) {
     return light_transmittance(x, to_light, dist, light_steps, u);
   }
-  vec4 row = texelFetch(light_volume_rows, ivec2(7 * l + 4, 0), 0);
-  vec4 lift = texelFetch(light_volume_rows, ivec2(7 * l + 6, 0), 0);
+  int e = int(head.x);
+  if (head.y > 0.5) {
+    /* core/numerics/shadow_maps.py cube_face: the dominant axis of x - light, + on ties */
+    vec3 r = x - scene.lights[l].position.xyz;
+    vec3 a = abs(r);
+    e += (a.x >= a.y && a.x >= a.z) ? (r.x < 0.0 ? 1 : 0) : (a.y >= a.z ? (r.y < 0.0 ? 3 : 2) : (r.z < 0.0 ? 5 : 4));
+  }
+  int b = LV_HEADER + 7 * e;
+  vec4 info = texelFetch(light_volume_rows, ivec2(b + 5, 0), 0);
+  vec4 row = texelFetch(light_volume_rows, ivec2(b + 4, 0), 0);
+  vec4 lift = texelFetch(light_volume_rows, ivec2(b + 6, 0), 0);
   vec3 q = x;
   if (dot(normal, normal) > 0.0) {
     float texel_at_x = lift.x * (lift.y > 0.5 ? max(dot(row.xyz, x) + row.w, 0.0) : 1.0);
     q = x + normal * texel_at_x + to_light * lift.z;
   }
-  mat4 vp = mat4(texelFetch(light_volume_rows, ivec2(7 * l, 0), 0), texelFetch(light_volume_rows, ivec2(7 * l + 1, 0), 0),
-                 texelFetch(light_volume_rows, ivec2(7 * l + 2, 0), 0),
-                 texelFetch(light_volume_rows, ivec2(7 * l + 3, 0), 0));
+  mat4 vp = mat4(texelFetch(light_volume_rows, ivec2(b, 0), 0), texelFetch(light_volume_rows, ivec2(b + 1, 0), 0),
+                 texelFetch(light_volume_rows, ivec2(b + 2, 0), 0), texelFetch(light_volume_rows, ivec2(b + 3, 0), 0));
   vec4 c = vp * vec4(q, 1.0);
   if (!(c.w > 1e-9)) {
     return vec3(1.0); /* behind a spot light: outside the map */

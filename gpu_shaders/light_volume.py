@@ -8,7 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.numerics.light_volume import LightVolume
+from ..core.errors import InputError
+from ..core.numerics.light_volume import CubeVolume, LightVolume
 from . import runtime
 from .scene_block import FIRST_FREE_SLOT
 
@@ -23,21 +24,41 @@ def add_resources(info) -> None:
     info.define("LIGHT_VOLUME", "1")
 
 
+HEADER = 8  # common/scene_types.glsl MAX_LIGHTS: one header texel per light
+
+
+def faces(volumes) -> list:
+    """Every LightVolume in slot order: a light's own, or its cube's six faces."""
+    out = []
+    for vol in volumes:
+        if isinstance(vol, CubeVolume):
+            out += list(vol.faces)
+        elif vol is not None:
+            out.append(vol)
+    return out
+
+
 def rows(volumes) -> np.ndarray:
-    """(7 n, 4) float32 rows, 7 per light (see light_volume.glsl); slot -1: no volume."""
-    out = np.zeros((7 * max(1, len(volumes)), 4), np.float32)
-    slots = sum(v is not None for v in volumes)
-    slot = 0
+    """(HEADER + 7 entries, 4) float32 rows (see light_volume.glsl): per light a header
+    (first entry or -1, 1 for a cube), then 7 texels per entry (one light volume: a sun's,
+    a spot's, or one cube face)."""
+    if len(volumes) > HEADER:
+        raise InputError(f"the GPU light volumes hold at most {HEADER} lights, got {len(volumes)}")
+    entries = faces(volumes)
+    out = np.zeros((HEADER + 7 * max(1, len(entries)), 4), np.float32)
+    out[:HEADER, 0] = -1.0
+    e = 0
     for k, vol in enumerate(volumes):
         if vol is None:
-            out[7 * k + 5] = (-1, 0, 0, 0)
             continue
-        lp = vol.projection
-        out[7 * k:7 * k + 4] = lp.view_proj.T  # columns
-        out[7 * k + 4] = lp.depth_row()
-        out[7 * k + 5] = (slot, vol.z0, vol.z1, vol.slices)
-        out[7 * k + 6] = (lp.texel, 1.0 if lp.kind == "perspective" else 0.0, vol.slice_width, slots)
-        slot += 1
+        out[k] = (e, 1.0 if isinstance(vol, CubeVolume) else 0.0, 0.0, 0.0)
+        e += 6 if isinstance(vol, CubeVolume) else 1
+    for slot, vol in enumerate(entries):
+        lp, r = vol.projection, HEADER + 7 * slot
+        out[r:r + 4] = lp.view_proj.T  # columns
+        out[r + 4] = lp.depth_row()
+        out[r + 5] = (slot, vol.z0, vol.z1, vol.slices)
+        out[r + 6] = (lp.texel, 1.0 if lp.kind == "perspective" else 0.0, vol.slice_width, len(entries))
     return out
 
 
@@ -52,7 +73,7 @@ class VolumeUploads:
 
 
 def upload(volumes) -> VolumeUploads:
-    mapped: list[LightVolume] = [v for v in volumes if v is not None]
+    mapped: list[LightVolume] = faces(volumes)
     if not mapped:
         data = np.ones((1, 1, 1), np.float32)
         slices = 1

@@ -1,6 +1,6 @@
 """raymarch's light-transmittance providers (light_transmittance = dsm | tfm): the resampled
 light volume against the deep shadow map it comes from, mesh shadows on shafts against
-single_reference, point lights marched, the prepared state, GPU against numpy, bad input."""
+single_reference, point lights through cube maps, the prepared state, GPU against numpy, bad input."""
 
 import numpy as np
 import pytest
@@ -12,6 +12,9 @@ from participating_media.core.model.lights import PointLight
 from participating_media.core.model.scene import Scene
 from participating_media.core.numerics import deep_shadow, light_volume, shadow_maps
 from test_raymarch import mixed_scene
+
+#: measured 5.5% (dsm, 128^2 faces), 4.2% (tfm), 4.7% (dsm, 256^2) against 117% marched
+POINT_TOLERANCE = 0.07
 
 
 def test_volume_equals_the_deep_shadow_map_at_its_slices():
@@ -57,15 +60,38 @@ def test_shafts_mesh_shadows_against_the_reference(provider):
     assert r.one_time["map_seconds"] > 0
 
 
-def test_point_lights_keep_the_light_march_and_are_warned():
+def point_over_plate(w, h):
+    """shafts lit by a point light above the slatted plate instead of the sun."""
+    base = builtin_scenes.build("shafts", w, h)
+    return Scene(base.camera, (PointLight((0.3, 0.2, 4.2), 40.0),), base.media, base.meshes, name="shafts_point")
+
+
+@pytest.mark.slow  # six deep shadow maps and a referee with mesh shadows: about a minute
+def test_point_lights_are_shadowed_through_a_cube_map():
     from participating_media.operators import pipeline
 
-    base = builtin_scenes.build("shafts", 12, 9)
-    only_point = Scene(base.camera, (PointLight((0.0, 0.0, 1.5), 30.0),), base.media, base.meshes, name="point")
-    a = pipeline.render(only_point, "raymarch", "cpu", {"steps": 16})
-    b = pipeline.render(only_point, "raymarch", "cpu", {"steps": 16, "light_transmittance": "dsm"})
-    np.testing.assert_array_equal(a.image, b.image)
-    assert any("no map for point lights" in w for w in b.warnings), b.warnings
+    scene = point_over_plate(24, 18)
+    ref_spec = methods.get("single_reference")
+    ref, _ = methods.run_numpy(ref_spec, scene, ref_spec.params())
+    marched = pipeline.render(scene, "raymarch", "cpu", {})
+    r = pipeline.render(scene, "raymarch", "cpu", {"light_transmittance": "dsm"})
+    err, err_march = rel_rmse(r.image[..., :3], ref[..., :3]), rel_rmse(marched.image[..., :3], ref[..., :3])
+    print(f"point light over the plate 24x18, cube map 128: {err:.4f} (march: {err_march:.4f})")
+    assert err < POINT_TOLERANCE and err_march > 3 * err, (err, err_march)
+    assert not r.warnings, r.warnings
+
+
+def test_cube_faces_cover_every_direction():
+    scene = point_over_plate(4, 4)
+    light = scene.lights[0]
+    faces = shadow_maps.cube_projections(scene, light, 16)
+    rng = np.random.default_rng(1)
+    x = light.position + rng.normal(size=(2000, 3)) * 2.0
+    face = shadow_maps.cube_face(x - light.position)
+    for f in range(6):
+        win = faces[f].window(x[face == f])
+        assert np.all((win >= -1e-6) & (win <= 16 + 1e-6)), f  # inside its face's frustum
+        assert np.all(faces[f].depth(x[face == f]) > 0)
 
 
 def test_maps_are_prepared_once_and_rebuilt_when_their_parameters_change():
@@ -107,9 +133,10 @@ def test_gpu_matches_numpy(gpu):
              (builtin_scenes.build("shafts", 32, 24), {"light_transmittance": "tfm", "light_map_size": 128,
                                                        "offset": "ign"}),
              (builtin_scenes.build("cloud", 24, 24), {"light_transmittance": "dsm", "light_map_size": 64}),
-             # sun + spot (a perspective map, equiangular samples) + point (marched)
+             # sun + spot (a perspective map, equiangular samples) + point (a cube map)
              (mixed_scene(24, 24), {"light_transmittance": "tfm", "light_map_size": 64, "light_slices": 32,
-                                    "steps": 48})]
+                                    "steps": 48}),
+             (point_over_plate(24, 18), {"light_transmittance": "dsm", "light_map_size": 64})]
     for scene, p in cases:
         cpu = pipeline.render(scene, "raymarch", "cpu", p)
         g = pipeline.render(scene, "raymarch", "gpu", p)

@@ -41,8 +41,8 @@ Light transmittance (``light_transmittance``): "march" as above (opaque meshes d
 shadow light rays; check() says so on a scene with meshes); "dsm" / "tfm": for suns and
 spots T_l (mesh shadows included) is one trilinear lookup in the light's deep shadow map
 or transmittance function map resampled to a light-space grid of ``light_map_size``^2 x
-``light_slices`` (core/numerics/light_volume.py), built once in ``prepare`` (its time
-``map_seconds``, apart from the frame); point lights keep the light march.
+``light_slices`` (core/numerics/light_volume.py; a point light: six, the faces of a cube
+map), built once in ``prepare`` (its time ``map_seconds``, apart from the frame).
 
 gpu_shaders/raymarch.glsl runs the same samples in float32 (one shader variant per list of
 media kinds; long marches split into passes because llvmpipe ends loops after about 65535
@@ -113,8 +113,7 @@ def light_transmittance(scene, x: np.ndarray, light, light_steps: int, off: np.n
     if volume is not None:
         to_light, _, e = light.incident(x)
         to_light, e = np.asarray(to_light, float), np.asarray(e, float)
-        q = x if normal is None else light_volume.lift(volume, x, normal, to_light)
-        return to_light, e, np.repeat(light_volume.lookup(volume, q)[:, None], 3, axis=1)
+        return to_light, e, np.repeat(light_volume.transmittance(volume, x, normal, to_light)[:, None], 3, axis=1)
     to_light, _, e, ta, tb = light_segment(scene, x, light)
     tau = np.zeros(x.shape)
     per = max(1, CHUNK_SAMPLES // max(1, light_steps))
@@ -225,7 +224,7 @@ def equiangular_in_scattering(scene, o, d, t0, t1, off, light, steps, light_step
 @dataclass(frozen=True)
 class MarchState:
     """What a frame reuses: the macro grid (None without ``skip``) and per light its
-    LightVolume (None: marched)."""
+    LightVolume, or CubeVolume for a point light (None: marched)."""
 
     macro: object
     volumes: tuple
@@ -233,13 +232,14 @@ class MarchState:
 
 def light_volumes(scene, params) -> tuple:
     """Per light the light-transmittance volume of ``light_transmittance`` (None for
-    "march" and for point lights: marched)."""
+    "march": marched); a point light's is a CubeVolume of six faces."""
     provider = params["light_transmittance"]
     if provider == "march":
         return tuple(None for _ in scene.lights)
-    voxels = int(params["light_map_size"]) ** 2 * int(params["light_slices"])
+    faces = sum(6 if light.kind == "point" else 1 for light in scene.lights)
+    voxels = int(params["light_map_size"]) ** 2 * int(params["light_slices"]) * faces
     if voxels > light_volume.MAX_VOXELS:
-        raise InputError(f"raymarch.light_map_size^2 x light_slices = {voxels} voxels per light exceeds "
+        raise InputError(f"raymarch.light_map_size^2 x light_slices x {faces} map(s) = {voxels} voxels exceeds "
                          f"{light_volume.MAX_VOXELS} (a {4 * voxels / 2**20:.0f} MiB grid); lower either")
     return tuple(light_volume.build(scene, light, provider, int(params["light_map_size"]),
                                     int(params["light_slices"]), int(params["light_map_samples"]))
@@ -272,13 +272,9 @@ def mesh_shadow_warning(scene, method: str) -> list[str]:
 
 def check(scene, params):
     mapped = params["light_transmittance"] != "march"
-    points = [k for k, light in enumerate(scene.lights) if light.kind == "point"]
     warnings = []
     if not mapped:
         warnings += mesh_shadow_warning(scene, "raymarch")
-    elif points and scene.meshes:
-        warnings.append(f"raymarch light_transmittance={params['light_transmittance']} has no map for point lights "
-                        f"(light(s) {', '.join(map(str, points))}): their light is marched and not shadowed by meshes")
     if mapped and int(params["light_map_size"]) < 64:
         warnings.append(f"raymarch light_map_size={params['light_map_size']} is coarse (< 64 texels): "
                         "expect errors above 5% at shadow edges")
@@ -286,7 +282,7 @@ def check(scene, params):
         warnings.append(f"raymarch light_slices={params['light_slices']} is coarse (< 16): the light's "
                         "transmittance is interpolated over long depths")
     warnings += resolution_warnings(scene, int(params["steps"]))
-    if scene.lights and (not mapped or points):
+    if scene.lights and not mapped:
         warnings += light_resolution_warnings(scene, int(params["light_steps"]))
     if mapped and not all(m.homogeneous for m in scene.media):
         warnings += resolution_warnings(scene, int(params["light_map_samples"]), "light_map_samples",

@@ -3,8 +3,9 @@ once per light change into a 3D grid in light space, so that the camera march of
 ``raymarch`` (``light_transmittance = dsm | tfm``) takes the light's transmittance at a
 sample from one trilinear fetch instead of its own light march (methods.md, 7 and 8).
 
-Grid, per sun or spot light with a shadow-map projection lp (core/numerics/shadow_maps.py;
-point lights have none and keep the light march):
+Grid, per sun or spot light with a shadow-map projection lp (core/numerics/shadow_maps.py):
+- (point lights: six such grids, one per 90-degree face of a cube map,
+  shadow_maps.cube_projections; a point is looked up in the face of its dominant axis)
 - texel (i, j) of lp (window centres (i + 0.5, j + 0.5), ``size`` per side) times
   ``slices`` linear depths z_k = z0 + k (z1 - z0) / (slices - 1), [z0, z1] the depth range
   of the media and meshes from the light (near >= 0), the range the deep shadow map spans;
@@ -113,13 +114,26 @@ def from_tfm(scene, lp, depth_map, tm, projection: str, window: str, slices: int
     return LightVolume(lp, z0, z1, data.reshape(slices, n, n))
 
 
-def build(scene, light, provider: str, size: int, slices: int, samples: int) -> LightVolume | None:
-    """The light volume of one light for ``provider`` ("dsm" or "tfm"; None for a point
-    light, which has no shadow-map projection). size: texels per side; samples: extinction
-    samples per texel ray of the map build."""
-    lp = shadow_maps.light_projection(scene, light, size)
-    if lp is None:
-        return None
+@dataclass(frozen=True)
+class CubeVolume:
+    """A point light's six LightVolumes, one per face of shadow_maps.CUBE_AXES."""
+
+    position: np.ndarray
+    faces: tuple
+
+
+def build(scene, light, provider: str, size: int, slices: int, samples: int):
+    """The light volume of one light for ``provider`` ("dsm" or "tfm"): a LightVolume for
+    a sun or spot, a CubeVolume for a point light. size: texels per side; samples:
+    extinction samples per texel ray of the map build."""
+    if light.kind == "point":
+        return CubeVolume(np.asarray(light.position, float),
+                          tuple(_build(scene, lp, provider, slices, samples)
+                                for lp in shadow_maps.cube_projections(scene, light, size)))
+    return _build(scene, shadow_maps.light_projection(scene, light, size), provider, slices, samples)
+
+
+def _build(scene, lp, provider: str, slices: int, samples: int) -> LightVolume:
     if provider == "dsm":
         dsm = deep_shadow.build_map(scene, lp, int(samples), DSM_SUB, DSM_EPSILON, DSM_NODES)
         return from_dsm(dsm, int(slices))
@@ -129,6 +143,21 @@ def build(scene, light, provider: str, size: int, slices: int, samples: int) -> 
         tm = transmittance_functions.build_map(scene, lp, lp.size, int(samples))
         return from_tfm(scene, lp, depth, tm, "extinction", "none", int(slices))
     raise ValueError(f"unknown light-transmittance provider {provider!r}")
+
+
+def transmittance(vol, x: np.ndarray, normal=None, to_light=None) -> np.ndarray:
+    """V (K,) at world points x (K, 3) from a LightVolume or CubeVolume (the face of each
+    point's direction from the light); surface points (with their normal and the direction
+    to the light) lifted first (``lift``, in the point's face)."""
+    if isinstance(vol, CubeVolume):
+        face = shadow_maps.cube_face(x - vol.position)
+        out = np.ones(len(x))
+        for f in np.unique(face):
+            m = face == f
+            out[m] = transmittance(vol.faces[f], x[m], None if normal is None else normal[m],
+                                   None if to_light is None else to_light[m])
+        return out
+    return lookup(vol, x if normal is None else lift(vol, x, normal, to_light))
 
 
 def lift(vol: LightVolume, x: np.ndarray, normal: np.ndarray, to_light: np.ndarray) -> np.ndarray:

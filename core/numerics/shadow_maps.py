@@ -129,19 +129,46 @@ def light_projection(scene, light, size: int) -> LightProjection | None:
         p[0, 3], p[1, 3], p[2, 3] = -(r + l) / (r - l), -(t + b) / (t - b), -(far + near) / (far - near)
         return LightProjection("ortho", view, p, size, float(max(r - l, t - b)) / size, float(near), float(far))
     if isinstance(light, SpotLight):
-        rot = _basis(light.direction)
-        view = _view(rot, light.position)
-        vc = corners @ view[:3, :3].T + view[:3, 3]
-        far = float(max(-vc[:, 2].min(), 1e-3)) * 1.01
-        near = 1e-3 * far
-        half = 0.5 * min(light.spot_size, MAX_SPOT_ANGLE)
-        f = 1.0 / np.tan(half)
-        p = np.zeros((4, 4))
-        p[0, 0] = p[1, 1] = f
-        p[2, 2], p[2, 3] = (far + near) / (near - far), 2 * far * near / (near - far)
-        p[3, 2] = -1.0
-        return LightProjection("perspective", view, p, size, 2.0 * np.tan(half) / size, near, far)
+        return _perspective(corners, light.position, light.direction, 0.5 * min(light.spot_size, MAX_SPOT_ANGLE), size)
     return None
+
+
+def _perspective(corners, position, forward, half: float, size: int) -> LightProjection:
+    """A square perspective projection from ``position`` along ``forward``, full angle
+    2 half, its depth range fitted to the corners."""
+    rot = _basis(np.asarray(forward, float))
+    view = _view(rot, np.asarray(position, float))
+    vc = corners @ view[:3, :3].T + view[:3, 3]
+    far = float(max(-vc[:, 2].min(), 1e-3)) * 1.01
+    near = 1e-3 * far
+    f = 1.0 / np.tan(half)
+    p = np.zeros((4, 4))
+    p[0, 0] = p[1, 1] = f
+    p[2, 2], p[2, 3] = (far + near) / (near - far), 2 * far * near / (near - far)
+    p[3, 2] = -1.0
+    return LightProjection("perspective", view, p, size, 2.0 * np.tan(half) / size, near, far)
+
+
+#: the cube faces' axes, in face order +x, -x, +y, -y, +z, -z
+CUBE_AXES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+
+
+def cube_projections(scene, light, size: int) -> tuple:
+    """A point light's six 90-degree perspective faces along CUBE_AXES (each face's right
+    and up axes are world axes, so a direction lies in the face of its dominant axis)."""
+    if not (MIN_SIZE <= int(size) <= MAX_SIZE):
+        raise InputError(f"shadow map size must be in [{MIN_SIZE}, {MAX_SIZE}] texels, got {size}")
+    corners = _corners(scene)
+    return tuple(_perspective(corners, light.position, axis, np.pi / 4, int(size)) for axis in CUBE_AXES)
+
+
+def cube_face(rel: np.ndarray) -> np.ndarray:
+    """Face index (K,) of directions rel (K, 3) from the light: the dominant axis (x before
+    y before z on ties), + before - (a zero component counts as +)."""
+    a = np.abs(rel)
+    axis = np.where((a[:, 0] >= a[:, 1]) & (a[:, 0] >= a[:, 2]), 0, np.where(a[:, 1] >= a[:, 2], 1, 2))
+    neg = rel[np.arange(len(rel)), axis] < 0
+    return 2 * axis + neg
 
 
 # --------------------------------------------------------------------------- rasteriser
