@@ -122,8 +122,8 @@ def test_bad_parameters():
     coarse = pipeline.render(scene, "raymarch", "cpu", {"steps": 4, "light_transmittance": "tfm",
                                                         "light_map_size": 16, "light_slices": 4,
                                                         "light_map_samples": 16})
-    assert any("light_map_size=16 is coarse" in w for w in coarse.warnings)
-    assert any("light_slices=4 is coarse" in w for w in coarse.warnings)
+    assert any("light_map_size=16 is under-resolved" in w for w in coarse.warnings)
+    assert any("light_slices=4 is under-resolved" in w for w in coarse.warnings)
 
 
 def test_gpu_matches_numpy(gpu):

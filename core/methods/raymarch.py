@@ -276,11 +276,11 @@ def check(scene, params):
     if not mapped:
         warnings += mesh_shadow_warning(scene, "raymarch")
     if mapped and int(params["light_map_size"]) < 64:
-        warnings.append(f"raymarch light_map_size={params['light_map_size']} is coarse (< 64 texels): "
+        warnings.append(f"raymarch light_map_size={params['light_map_size']} is under-resolved (< 64 texels): "
                         "expect errors above 5% at shadow edges")
     if mapped and int(params["light_slices"]) < 16:
-        warnings.append(f"raymarch light_slices={params['light_slices']} is coarse (< 16): the light's "
-                        "transmittance is interpolated over long depths")
+        warnings.append(f"raymarch light_slices={params['light_slices']} is under-resolved (< 16): the "
+                        "light's transmittance is interpolated over long depths")
     warnings += resolution_warnings(scene, int(params["steps"]))
     if scene.lights and not mapped:
         warnings += light_resolution_warnings(scene, int(params["light_steps"]))
@@ -308,8 +308,9 @@ def thin_layer_warnings(scene, params) -> list[str]:
             and m.density.density * float(m.sigma_t.mean()) * float((m.density.hi - m.density.lo).min()) > 2]
     if not thin:
         return []
-    return [f"raymarch light_transmittance={params['light_transmittance']}: medium {', '.join(thin)} is a thin dense "
-            f"layer (thinner than {limit:.3g} m): the light volume smears or rings its shadow"]
+    return [(f"raymarch light_transmittance={params['light_transmittance']}: medium {', '.join(thin)} is a thin "
+             f"dense layer (thinner than {limit:.3g} m): under-resolved by the light volume, which smears or rings "
+             "its shadow")]
 
 
 def light_resolution_warnings(scene, light_steps: int) -> list[str]:
