@@ -101,8 +101,8 @@ def test_bad_slice_count_is_one_line():
 
 def test_thin_medium_is_flagged_and_claimed_cases_are_near_the_reference():
     cases = {c.label: c for c in methods.get("slicing").stability()}
-    assert not cases["very thin medium (2 cm), slices=32"].inside_range
-    assert cases["very thin medium (2 cm), slices=512"].inside_range
+    assert not cases["very thin medium (4 cm), slices=32"].inside_range
+    assert cases["very thin medium (4 cm), slices=512"].inside_range
     assert cases["camera inside the medium"].inside_range
 
 

@@ -58,6 +58,10 @@ from .slicing import behind_radiance, forward_axis, near_depth, thin_medium_warn
 #: the blur's taps: the texel itself and 6 on a circle, as multiples of rho / sqrt(2)
 BLUR_TAPS = np.array([(0.0, 0.0)] + [(np.cos(k * np.pi / 3), np.sin(k * np.pi / 3)) for k in range(6)])
 
+#: fewest slices claimed (stability sweep on smoke at 16 px, no blur: 28.6% from single_reference at 8,
+#: 1.4% at 32; at 16, 1.1% at a view-light angle of 20 deg but 5.8% at 90)
+MIN_SLICES = 32
+
 PARAMETERS = (
     Param("slices", 128, "number of half-angle slices through the media box", min=1, max=8192, cost=+1),
     Param("light_buffer", 256, "light buffer size (texels per side)", min=8, max=4096, cost=+1),
@@ -254,10 +258,13 @@ def check(scene, params):
     count = int(params["slices"])
     lo, hi = scene.bounds()
     v = forward_axis(scene.camera)
-    warnings = [w.replace("steps", "slices") for w in resolution_warnings(scene, count, "slices")]
+    warnings = [w.replace("steps", "slices") for w in resolution_warnings(scene, count, "slices", MIN_SLICES)]
     h, _, _ = slices.half_angle_axis(v, -np.asarray(lights[0].direction, float))
     _, d = slices.slice_depths(lo, hi, h, scene.camera.position, count)
-    warnings += thin_medium_warning(scene, d, count, "halfangle")
+    frame = light_frame(lo, hi, -np.asarray(lights[0].direction, float), int(params["light_buffer"]))
+    # a medium thinner than two light-buffer texels has its own shadow unresolved (a 2 cm slab
+    # at 512 slices and 64^2 texels: 11.6% from single_reference)
+    warnings += thin_medium_warning(scene, max(d, frame.su, frame.sw), count, "halfangle")
     if int(params["light_buffer"]) < 64:
         warnings.append(f"halfangle: a light buffer of {params['light_buffer']}^2 texels blurs the shadows "
                         "(claimed from 64)")
@@ -297,15 +304,17 @@ def stability_cases():
         except MethodRangeError:
             return False
 
-    cases = [StabilityCase(c.label, c.scene, c.params, claimed(c.scene, c.params)) for c in slicing_cases("slicing")]
+    small = {"light_buffer": 64}  # the numpy light pass costs light_buffer^2 density reads per slice
+    cases = [StabilityCase(c.label, c.scene, {**small, **c.params}, claimed(c.scene, {**small, **c.params}))
+             for c in slicing_cases("slicing")]
     for angle in (0.0, 45.0, 89.0, 90.0, 91.0, 135.0, 180.0):
         sc = view_light_scene(base, angle)
-        cases.append(StabilityCase(f"view-light angle {angle:g} deg", sc, {}, claimed(sc, {})))
+        cases.append(StabilityCase(f"view-light angle {angle:g} deg", sc, small, claimed(sc, small)))
     import dataclasses
 
     lamp = dataclasses.replace(base, lights=(PointLight(position=np.array([2.0, -2.0, 3.0]),
                                                         intensity=np.array([5.0, 5.0, 5.0])),))
-    cases.append(StabilityCase("point light (falls back to slicing)", lamp, {}, claimed(lamp, {})))
+    cases.append(StabilityCase("point light (falls back to slicing)", lamp, small, claimed(lamp, small)))
     cases.append(StabilityCase("light_buffer=16", base, {"light_buffer": 16}, claimed(base, {"light_buffer": 16})))
     return cases
 

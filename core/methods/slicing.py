@@ -146,10 +146,14 @@ def thin_medium_warning(scene, spacing: float, count: int, method: str) -> list[
     return []
 
 
+#: fewest slices claimed (stability sweep on smoke at 16 px: 6.0% from single_reference at 8, 0.23% at 32)
+MIN_SLICES = 16
+
+
 def check(scene, params):
     count = int(params["slices"])
     _, spacing = view_slices(scene, count)
-    warnings = [w.replace("steps", "slices") for w in resolution_warnings(scene, count, "slices")]
+    warnings = [w.replace("steps", "slices") for w in resolution_warnings(scene, count, "slices", MIN_SLICES)]
     warnings += thin_medium_warning(scene, spacing, count, "slicing")
     if not params["opacity_correction"]:
         warnings.append("slicing: opacity correction is off: the image depends on the view's slice spacing")
@@ -183,10 +187,12 @@ def stability_cases(method: str = "slicing"):
     inside = Scene(Camera.look_at((0.0, -0.5, 0.0), (0.0, 2.0, 0.0), np.radians(60), 24, 24), base.lights,
                    (fog,), name="camera inside fog")
     cases.append(StabilityCase("camera inside the medium", inside, {"slices": 128}, claimed(inside, {"slices": 128})))
-    thin = Medium(BoxDensity(np.array([-1.0, -1.0, 0.99]), np.array([1.0, 1.0, 1.01])), sigma_s=40.0, sigma_a=4.0)
-    thin_scene = Scene(base.camera, base.lights, (thin,), name="thin slab")
+    # a 4 cm slab facing the camera: thin along the view, where the slices are spaced
+    thin = Medium(BoxDensity(np.array([-1.0, -0.02, 0.0]), np.array([1.0, 0.02, 2.0])), sigma_s=10.0, sigma_a=1.0)
+    haze = Medium(BoxDensity(np.array([-1.0, -1.0, 0.0]), np.array([1.0, 1.0, 2.0])), sigma_s=0.05, sigma_a=0.01)
+    thin_scene = Scene(base.camera, base.lights, (thin, haze), name="thin slab in a faint haze")
     for n in (32, 512):
-        cases.append(StabilityCase(f"very thin medium (2 cm), slices={n}", thin_scene, {"slices": n},
+        cases.append(StabilityCase(f"very thin medium (4 cm), slices={n}", thin_scene, {"slices": n},
                                    claimed(thin_scene, {"slices": n})))
     return cases
 
