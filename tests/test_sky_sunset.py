@@ -84,9 +84,17 @@ def test_per_sun_single_scattering_matches_the_converged_quadrature(zenith):
     assert rms < 0.01 and worst < 0.05
 
 
-def test_per_sun_sky_is_the_tables_sky_at_a_high_sun(cache):
-    """At a day sun both evaluations agree (the tables are accurate there)."""
-    p = {"tables": "reduced", "wavelengths": 3, "orders": 2, "width": 64, "sun_elevation": math.radians(50)}
+def test_per_sun_sky_is_the_tables_sky_with_the_sun_on_a_texel_column(cache):
+    """With the sun on a mu_s texel column of the tables (reduced: elevation 19.3 deg) both
+    evaluations read the same multiple scattering and the tables' single scattering is
+    accurate at a day sun: they agree. Between columns they differ by design (the per-sun
+    path blends the columns at the same azimuth from the sun, the 4D lookup at the same
+    nu; the slow test against the path tracer says which is right)."""
+    params = SP.METHOD.params({"tables": "reduced", "wavelengths": 3})
+    atm = SP.atmosphere_from_params(params).spectral(SP.wavelengths_for(params))
+    elevation = math.asin(float(SS.texel_mu_s(atm, SP.sizes_for(params))[-2]))
+    assert 0.3 < elevation < 0.4
+    p = {"tables": "reduced", "wavelengths": 3, "orders": 2, "width": 64, "sun_elevation": elevation}
     a = pipeline.render(None, "precomputed", "cpu", p).image
     b = pipeline.render(None, "precomputed", "cpu", dict(p, evaluation="tables")).image
     up = a[:15, :, :3]

@@ -24,7 +24,7 @@ from ..sky.atmosphere import (
 from ..sky.bruneton import Tables, TableSizes, get_transmittance_to_sun, view_radiance
 from ..sky.bruneton_tables import NUMPY_BUILDER, TableBuilder, load_or_build
 from ..sky.sun_disc import sun_disc_radiance
-from ..sky.sun_sky import multiple_only, radiance_rows
+from ..sky.sun_sky import assemble, multiple_only, sky_grid
 from .contract import MethodSpec, Param, StabilityCase
 
 # --------------------------------------------------------------------------- the method
@@ -137,13 +137,14 @@ def prepare(scene, params: dict, progress=None, builder: TableBuilder | None = N
     return tables_for(params, builder, progress)
 
 
-def render(scene, params: dict, progress=None, state=None):
+def render(scene, params: dict, progress=None, state=None, grid=None):
     """Equirectangular (H, W, 4) sky texture in W/(m^2 sr) per channel (linear Rec.709).
-    ``state`` is ``prepare``'s (tables, info) for these parameters."""
+    ``state`` is ``prepare``'s (tables, info) for these parameters; ``grid`` the per-sun
+    grid's evaluator (sun_sky.sky_grid's signature: numpy by default, the GPU family's)."""
     tables = state if state is not None else prepare(scene, params)[0]
     info = {}
     atm = atmosphere_from_params(params).spectral(tables.wavelengths)
-    L = spectral_sky(params, tables)
+    L = spectral_sky(params, tables, grid)
     rgb = spectrum_to_rgb(tables.wavelengths, L) * float(params["exposure"])
     if progress:
         progress(1.0)
@@ -155,14 +156,14 @@ def render(scene, params: dict, progress=None, state=None):
     return sky_common.rgba(np.where(bad, 0.0, rgb)), info
 
 
-def spectral_sky(params: dict, tables: Tables) -> np.ndarray:
+def spectral_sky(params: dict, tables: Tables, grid=None) -> np.ndarray:
     """The equirectangular texture's spectral radiance (H, W, n) in W/(m^2 sr nm) at the
     tables' wavelengths, the sun's disc included when asked (before the exposure)."""
     w, h = sky_common.texture_size(params)
     atm = atmosphere_from_params(params).spectral(tables.wavelengths)
     sun = sky_common.sun_direction(params["sun_elevation"], params["sun_rotation"])
     dirs = sky_common.equirect_directions(w, h)
-    L = spectral_radiance(params, tables, dirs, sun)
+    L = spectral_radiance(params, tables, dirs, sun, grid)
     if params["sun_disc"]:
         L = L + sun_disc_radiance(atm, tables, float(params["altitude"]), dirs, sun)
     return L
@@ -185,19 +186,22 @@ def spectral_texture(params: dict, tables: Tables, wavelengths_nm) -> np.ndarray
     return (L @ W) * float(params["exposure"])
 
 
-def spectral_radiance(params: dict, tables: Tables, dirs, sun) -> np.ndarray:
+def spectral_radiance(params: dict, tables: Tables, dirs, sun, grid=None) -> np.ndarray:
     """Spectral radiance (H, W, n) of the sky without the sun's disc along ``dirs`` (H, W, 3),
     whose rows share a zenith angle (an equirectangular texture's rows). ``evaluation``
     per_sun (default): single scattering integrated for this sun, multiple scattering from
     the tables (core/sky/sun_sky.py); ``tables``: everything read from the 4D tables
     (bruneton.view_radiance), as before issue 20. A viewer above the atmosphere always
-    reads the tables (its rays start at the top boundary)."""
+    reads the tables (its rays start at the top boundary). ``grid``: who computes the
+    per-sun grid (sun_sky.sky_grid's signature; numpy by default); it is computed once for
+    all rows, and the pixels are assembled from it 64 rows at a time."""
     atm = atmosphere_from_params(params).spectral(tables.wavelengths)
     alt = float(params["altitude"])
     h = dirs.shape[0]
     if params["evaluation"] == "per_sun" and alt < atm.top - atm.bottom:
         mult = multiple_only(tables)
-        return np.concatenate([radiance_rows(atm, tables, alt, dirs[i:i + 64], sun, mult_tables=mult)
+        S_R, S_M, L_mult = (grid or sky_grid)(atm, tables, alt, dirs[:, 0, 2], sun, mult_tables=mult)
+        return np.concatenate([assemble(atm, S_R[i:i + 64], S_M[i:i + 64], L_mult[i:i + 64], dirs[i:i + 64], sun)
                                for i in range(0, h, 64)])
     return np.concatenate([view_radiance(atm, tables, alt, dirs[i:i + 64], sun) for i in range(0, h, 64)])
 

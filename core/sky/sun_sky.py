@@ -15,8 +15,10 @@ smooth in both. So:
   2D table, which resolves the sun's angle finely, and ``steps`` nodes along each ray):
       S_R(mu, phi) = E_sun beta_R int_0^d rho_R T(x, x_t) T_sun(x_t) dt,   likewise S_M;
 - multiple scattering (orders 2..N) is read from the 4D tables once per grid point: the
-  combined table minus its single Rayleigh part, times p_R, interpolated geometrically in
-  mu_s (multiple_log_mu_s: the twilight glow falls by orders of magnitude per texel), and
+  combined table minus its single Rayleigh part, times p_R, between the two mu_s texel
+  columns around the sun at the same view zenith and azimuth from the sun, blended
+  geometrically (multiple_log_mu_s: a blend at fixed nu mixes unlike geometries; the
+  twilight glow falls by orders of magnitude per texel), and
   for rays that hit the ground the ground's reflected light and the aerial perspective as
   view_radiance does;
 - each pixel interpolates the grid linearly in phi (its row is a grid elevation) and
@@ -114,13 +116,37 @@ def texel_mu_s(atm: SpectralAtmosphere, sizes) -> np.ndarray:
     return np.clip((H * H - d * d) / (2.0 * atm.bottom * d), -1.0, 1.0)
 
 
+def azimuth_cosine(mu, mu_s, nu):
+    """cos phi, the azimuth between view and sun about the zenith, from the three cosines:
+        nu = mu mu_s + cos(phi) sqrt(1 - mu^2) sqrt(1 - mu_s^2),
+    1 where the azimuth is undefined (view or sun at the zenith or nadir)."""
+    s = np.sqrt(np.maximum(1.0 - np.asarray(mu) ** 2, 0.0)) * math.sqrt(max(1.0 - mu_s * mu_s, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(s > 1e-9, np.clip((nu - mu * mu_s) / np.where(s > 1e-9, s, 1.0), -1.0, 1.0), 1.0)
+
+
+def nu_at(mu, mu_s, cos_phi):
+    """nu of the direction (mu, phi) for a sun at mu_s (azimuth_cosine's inverse)."""
+    return clamp_cosine(mu * mu_s + cos_phi * np.sqrt(np.maximum(1.0 - mu * mu, 0.0))
+                        * np.sqrt(np.maximum(1.0 - mu_s * mu_s, 0.0)))
+
+
 def multiple_log_mu_s(atm: SpectralAtmosphere, mult: Tables, r, mu, mu_s: float, nu) -> np.ndarray:
-    """The multiple-scattering table (phase-free, rays to the sky) at one sun mu_s,
-    interpolated in mu_s geometrically between the two texel columns around it,
-        M = M_0^(1 - f) M_1^f,
-    (linearly where either is 0) and linearly in the other dimensions. Below the horizon
-    the glow falls by orders of magnitude from one texel to the next (16 texels over
-    0-114 deg); a linear blend there keeps a fraction of the brighter texel (measured: the
+    """The multiple-scattering radiance (phase included, rays to the sky) at one sun mu_s,
+    from the two texel columns mu_s,0 and mu_s,1 around it, each read at the same view
+    zenith and the same azimuth from the sun (nu_j = nu_at(mu, mu_s,j, cos phi)), then
+    blended geometrically,
+        M = M_0^(1 - f) M_1^f,   M_j = S(r, mu, mu_s,j, nu_j) p_R(nu_j),
+    (linearly where either is 0) and linearly in the other dimensions.
+
+    Why the same azimuth: the medium tables' top mu_s columns are the sun at zenith angles
+    57 and 0 deg; at mu_s = 1 every nu texel holds the one nu = mu (nu is clamped to the
+    values possible for mu, mu_s), so a blend at fixed nu mixes a sky 57 deg away from the
+    sun with the sky at the zenith sun's nu = mu (measured at sun zenith 30 deg: orders
+    2..8 30% too bright towards the sun, 25% too dark away from it; the full sky 4.8% RMS
+    from the path tracer, 1.1% at the same azimuth). Why geometric: below the horizon the
+    glow falls by orders of magnitude from one texel to the next (16 texels over 0-114
+    deg); a linear blend there keeps a fraction of the brighter texel (measured: the
     twilight sky at -18 deg thousands of times too bright)."""
     sizes = mult.sizes
     ground = np.zeros(np.shape(r), bool)
@@ -130,8 +156,10 @@ def multiple_log_mu_s(atm: SpectralAtmosphere, mult: Tables, r, mu, mu_s: float,
     j0 = np.minimum(np.floor(x).astype(int), sizes.mu_s - 2)
     f = (x - j0)[..., None]
     cols = texel_mu_s(atm, sizes)
-    m0 = get_scattering(atm, mult.scattering, r, mu, cols[j0], nu, ground, sizes)
-    m1 = get_scattering(atm, mult.scattering, r, mu, cols[j0 + 1], nu, ground, sizes)
+    cos_phi = azimuth_cosine(mu, mu_s, nu)
+    nu0, nu1 = nu_at(mu, cols[j0], cos_phi), nu_at(mu, cols[j0 + 1], cos_phi)
+    m0 = get_scattering(atm, mult.scattering, r, mu, cols[j0], nu0, ground, sizes) * rayleigh_phase(nu0)[..., None]
+    m1 = get_scattering(atm, mult.scattering, r, mu, cols[j0 + 1], nu1, ground, sizes) * rayleigh_phase(nu1)[..., None]
     both = (m0 > 0) & (m1 > 0)
     with np.errstate(divide="ignore", invalid="ignore"):
         geo = np.exp((1.0 - f) * np.log(np.where(both, m0, 1.0)) + f * np.log(np.where(both, m1, 1.0)))
@@ -148,12 +176,26 @@ def grid_directions(mu_rows, phis, sun) -> np.ndarray:
     return np.stack([st * np.cos(az), st * np.sin(az), np.broadcast_to(mu, az.shape)], -1)
 
 
+def ground_multiple(atm: SpectralAtmosphere, mult: Tables, altitude: float, dirs, sun) -> np.ndarray:
+    """L_mult (..., n) for grid directions dirs (..., 3): for rays that hit the ground, what
+    view_radiance of the multiple-only tables gives there (the ground's reflected light and
+    the aerial perspective's orders 2..N); 0 for rays to the sky (multiple_log_mu_s)."""
+    dirs = np.asarray(dirs, float)
+    r = atm.bottom + altitude
+    ground = ray_intersects_ground(atm, np.full(dirs.shape[:-1], r), dirs[..., 2])
+    out = np.zeros((*dirs.shape[:-1], len(atm.wavelengths)))
+    if ground.any():
+        out[ground] = view_radiance(atm, mult, altitude, dirs[ground], sun)
+    return out
+
+
 def sky_grid(atm: SpectralAtmosphere, tables: Tables, altitude: float, mu_rows, sun, steps: int = DEFAULT_STEPS,
              n_phi: int = DEFAULT_N_PHI, mult_tables: Tables | None = None):
     """(S_R, S_M, L_mult), each (rows, n_phi, n): single scattering without the phases and
     the multiple-scattering (plus ground) radiance on the grid of view zenith cosines
     ``mu_rows`` x azimuths phi_j = pi j / (n_phi - 1) from the sun. The viewer is at
-    ``altitude`` (inside the atmosphere)."""
+    ``altitude`` (inside the atmosphere). The numpy grid; gpu_shaders/sky_sun_grid.py
+    computes the same on the GPU (radiance_rows takes either)."""
     r = atm.bottom + altitude
     phis = np.linspace(0.0, math.pi, n_phi)
     dirs = grid_directions(mu_rows, phis, sun)
@@ -164,11 +206,10 @@ def sky_grid(atm: SpectralAtmosphere, tables: Tables, altitude: float, mu_rows, 
     S_R, S_M = single_scattering(atm, tables.transmittance, tables.sizes, rr, mu,
                                  np.full(mu.shape, float(sun[2])), nu, ground, steps)
     mult = mult_tables if mult_tables is not None else multiple_only(tables)
-    L_mult = view_radiance(atm, mult, altitude, dirs, sun)
+    L_mult = ground_multiple(atm, mult, altitude, dirs, sun)
     sky = ~ground
     if sky.any():
-        L_mult[sky] = multiple_log_mu_s(atm, mult, rr[sky], mu[sky], float(sun[2]), nu[sky]) * rayleigh_phase(
-            nu[sky])[..., None]
+        L_mult[sky] = multiple_log_mu_s(atm, mult, rr[sky], mu[sky], float(sun[2]), nu[sky])
     return S_R, S_M, L_mult
 
 
@@ -182,21 +223,27 @@ def interpolate_phi(grid: np.ndarray, phi) -> np.ndarray:
     return grid[rows, i0] * (1.0 - f) + grid[rows, i0 + 1] * f
 
 
-def radiance_rows(atm: SpectralAtmosphere, tables: Tables, altitude: float, dirs, sun, steps: int = DEFAULT_STEPS,
-                  n_phi: int = DEFAULT_N_PHI, mult_tables: Tables | None = None) -> np.ndarray:
-    """Spectral radiance (rows, W, n) for directions dirs (rows, W, 3) whose rows share one
-    zenith cosine (an equirectangular texture's rows, or any such set): the grid for this
-    sun, interpolated in azimuth, phases applied per direction (module docstring)."""
-    dirs = np.asarray(dirs, float)
-    sun = np.asarray(sun, float)
-    mu_rows = dirs[:, 0, 2]
-    S_R, S_M, L_mult = sky_grid(atm, tables, altitude, mu_rows, sun, steps, n_phi, mult_tables)
+def assemble(atm: SpectralAtmosphere, S_R, S_M, L_mult, dirs, sun) -> np.ndarray:
+    """Per pixel: the grids interpolated at its azimuth from the sun, the phases at its own
+    nu: L = S_R p_R(nu) + S_M p_M(nu) + L_mult, (rows, W, n); L_mult may be None."""
     sun_az = math.atan2(sun[1], sun[0]) if abs(sun[0]) + abs(sun[1]) > 0 else 0.0
     phi = np.abs(np.angle(np.exp(1j * (np.arctan2(dirs[..., 1], dirs[..., 0]) - sun_az))))
     nu = np.clip(dirs @ sun, -1.0, 1.0)
-    return (interpolate_phi(S_R, phi) * rayleigh_phase(nu)[..., None]
-            + interpolate_phi(S_M, phi) * mie_phase(atm.atmosphere.mie_g, nu)[..., None]
-            + interpolate_phi(L_mult, phi))
+    L = (interpolate_phi(S_R, phi) * rayleigh_phase(nu)[..., None]
+         + interpolate_phi(S_M, phi) * mie_phase(atm.atmosphere.mie_g, nu)[..., None])
+    return L if L_mult is None else L + interpolate_phi(L_mult, phi)
+
+
+def radiance_rows(atm: SpectralAtmosphere, tables: Tables, altitude: float, dirs, sun, steps: int = DEFAULT_STEPS,
+                  n_phi: int = DEFAULT_N_PHI, mult_tables: Tables | None = None, grid=None) -> np.ndarray:
+    """Spectral radiance (rows, W, n) for directions dirs (rows, W, 3) whose rows share one
+    zenith cosine (an equirectangular texture's rows, or any such set): the grid for this
+    sun, interpolated in azimuth, phases applied per direction (module docstring).
+    ``grid`` computes the grid (sky_grid's signature; default sky_grid, numpy)."""
+    dirs = np.asarray(dirs, float)
+    sun = np.asarray(sun, float)
+    S_R, S_M, L_mult = (grid or sky_grid)(atm, tables, altitude, dirs[:, 0, 2], sun, steps, n_phi, mult_tables)
+    return assemble(atm, S_R, S_M, L_mult, dirs, sun)
 
 
 def single_rows(atm: SpectralAtmosphere, transmittance: np.ndarray, sizes, altitude: float, dirs, sun,
@@ -212,8 +259,4 @@ def single_rows(atm: SpectralAtmosphere, transmittance: np.ndarray, sizes, altit
     rr = np.full(mu.shape, r)
     S_R, S_M = single_scattering(atm, transmittance, sizes, rr, mu, np.full(mu.shape, float(sun[2])),
                                  np.clip(g @ sun, -1, 1), ray_intersects_ground(atm, rr, mu), steps)
-    sun_az = math.atan2(sun[1], sun[0]) if abs(sun[0]) + abs(sun[1]) > 0 else 0.0
-    phi = np.abs(np.angle(np.exp(1j * (np.arctan2(dirs[..., 1], dirs[..., 0]) - sun_az))))
-    nu = np.clip(dirs @ sun, -1.0, 1.0)
-    return (interpolate_phi(S_R, phi) * rayleigh_phase(nu)[..., None]
-            + interpolate_phi(S_M, phi) * mie_phase(atm.atmosphere.mie_g, nu)[..., None])
+    return assemble(atm, S_R, S_M, None, dirs, sun)
