@@ -457,3 +457,92 @@ void main()
   imageStore(out_image, gid, acc);
 }
 #endif
+
+/* ---- the per-sun sky's grid (core/sky/sun_sky.py sky_grid), for the texture of one sun:
+ * one invocation per grid point (azimuth j from the sun, row i of zenith cosines), viewer
+ * at radius viewer_r, sun at cosine sun_mu_s. Writes single scattering without the phases
+ * (S_R, S_M: sun_sky.single_scattering, exponential segments for the optical depth along
+ * the ray and for the integral) and, for rays to the sky, orders 2..N from the
+ * multiple-only table (sun_sky.multiple_log_mu_s: the two mu_s texel columns around the
+ * sun at the same view zenith and azimuth, phase p_R, blended geometrically). Rays to the
+ * ground get 0 in out_image3 (the numpy core adds the ground and aerial perspective). */
+#ifdef KERNEL_SUN_GRID
+/* mu_s at the centre of mu_s texel column j (sun_sky.texel_mu_s) */
+float texel_mu_s(int j)
+{
+  float bottom = atm.radii.x, top = atm.radii.y, H = atm.radii.z;
+  float x = float(j) / (atm.sizes1.z - 1.0);
+  float d_min = top - bottom, d_max = H;
+  float A = (distance_to_top(bottom, atm.radii.w) - d_min) / (d_max - d_min);
+  float a = (A - x * A) / (1.0 + x * A);
+  float d = d_min + min(a, A) * (d_max - d_min);
+  return clamp((H * H - d * d) / (2.0 * bottom * d), -1.0, 1.0);
+}
+
+float nu_at(float mu, float mu_s, float cos_phi)
+{
+  return clamp_cosine(mu * mu_s + cos_phi * safe_sqrt(1.0 - mu * mu) * safe_sqrt(1.0 - mu_s * mu_s));
+}
+
+void main()
+{
+  ivec2 gid = ivec2(gl_GlobalInvocationID.xy);
+  if (gid.x >= n_phi || gid.y >= n_rows) {
+    return;
+  }
+  float r = viewer_r, mu_s = sun_mu_s;
+  float mu = texelFetch(rows_tex, ivec2(gid.y, 0), 0).x;
+  float cos_phi = cos(PI * float(gid.x) / float(n_phi - 1));
+  float nu = nu_at(mu, mu_s, cos_phi);
+  /* The ground test and distance in a form float32 keeps for a viewer on the ground:
+   * r_b^2 - r^2 (1 - mu^2) = (r_b mu^2 / (1 + s) - h s)(r_b + r s), s = sqrt(1 - mu^2),
+   * and d_bot = h (r + r_b) / (-r mu + sqrt(disc)) (the conjugate of eq. (3)'s root);
+   * the textbook forms cancel to ~15 m at r = r_b, a spurious sliver of sky below it. */
+  float st = safe_sqrt(1.0 - mu * mu), h0 = r - atm.radii.x;
+  float disc = (atm.radii.x * mu * mu / (1.0 + st) - h0 * st) * (atm.radii.x + r * st);
+  bool ground = mu < 0.0 && disc >= 0.0;
+  float dmax = ground ? h0 * (r + atm.radii.x) / max(-r * mu + sqrt(disc), 1e-30) : distance_to_top(r, mu);
+  int n = ray_node_count(steps);
+  vec4 tau = vec4(0.0), sr = vec4(0.0), sm = vec4(0.0), sig_prev = vec4(0.0), fr_prev = vec4(0.0),
+       fm_prev = vec4(0.0);
+  float d_prev = 0.0;
+  for (int i = 0; i <= n; i++) {
+    float d = ray_node(r, mu, dmax, steps, i);
+    float r_d = clamp_radius(sqrt(d * d + 2.0 * r * mu * d + r * r));
+    float mu_s_d = clamp_cosine((r * mu_s + d * nu) / r_d);
+    float h = r_d - atm.radii.x;
+    float rho_r = profile_density(0, h), rho_m = profile_density(1, h), rho_o = profile_density(2, h);
+    vec4 sig = atm.rayleigh * rho_r + atm.mie_extinction * rho_m + atm.ozone * rho_o;
+    if (i > 0) {
+      tau += exp_segment(sig_prev, sig, d - d_prev);
+    }
+    vec4 ts = exp(-tau) * get_transmittance_to_sun(r_d, mu_s_d);
+    vec4 fr = ts * rho_r, fm = ts * rho_m;
+    if (i > 0) {
+      sr += exp_segment(fr_prev, fr, d - d_prev);
+      sm += exp_segment(fm_prev, fm, d - d_prev);
+    }
+    sig_prev = sig;
+    fr_prev = fr;
+    fm_prev = fm;
+    d_prev = d;
+  }
+  imageStore(out_image, gid, sr * atm.solar * atm.rayleigh);
+  imageStore(out_image2, gid, sm * atm.solar * atm.mie_scattering);
+  vec4 m = vec4(0.0);
+  if (!ground) {
+    float x = clamp(scattering_uvwz(r, mu, mu_s, nu, false).y * atm.sizes1.z - 0.5, 0.0, atm.sizes1.z - 1.0);
+    int j0 = min(int(floor(x)), int(atm.sizes1.z) - 2);
+    float f = x - float(j0);
+    float ms0 = texel_mu_s(j0), ms1 = texel_mu_s(j0 + 1);
+    float nu0 = nu_at(mu, ms0, cos_phi), nu1 = nu_at(mu, ms1, cos_phi);
+    vec4 m0 = get_scattering(multiple_tex, r, mu, ms0, nu0, false) * rayleigh_phase(nu0);
+    vec4 m1 = get_scattering(multiple_tex, r, mu, ms1, nu1, false) * rayleigh_phase(nu1);
+    for (int k = 0; k < 4; k++) {
+      m[k] = (m0[k] > 0.0 && m1[k] > 0.0) ? exp((1.0 - f) * log(m0[k]) + f * log(m1[k]))
+                                          : m0[k] * (1.0 - f) + m1[k] * f;
+    }
+  }
+  imageStore(out_image3, gid, m);
+}
+#endif

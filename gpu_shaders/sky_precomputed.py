@@ -6,8 +6,8 @@
 scattering and, for each order n = 2..N, scattering density, indirect irradiance and
 multiple scattering; the per-order deltas are read back and summed on the CPU (the
 combined table adds delta / p_R(nu) with nu of each texel, as in numpy). ``render`` gives
-the sky texture: tables from the GPU (or the disk cache), the texture read from them by
-the numpy core (the lookup is cheap; the build is what the GPU is for).
+the sky texture: tables from the GPU (or the disk cache); the per-sun grid on the GPU
+(gpu_shaders/sky_sun_grid.py), the pixels assembled from it by the numpy core.
 """
 
 from __future__ import annotations
@@ -207,9 +207,13 @@ def prepare(scene, params, progress=None):
 
 
 def render(scene, params, progress=None, state=None):
-    """The sky texture from GPU-built tables: the lookup is the numpy core's (cheap; the
-    build is what the GPU is for)."""
-    return core.render(scene, params, progress, state if state is not None else prepare(scene, params)[0])
+    """The sky texture from GPU-built tables; with ``evaluation=per_sun`` its grid (single
+    scattering for this sun, orders 2..N from the tables) is computed on the GPU too
+    (gpu_shaders/sky_sun_grid.py), the pixels assembled from it by the numpy core."""
+    from .sky_sun_grid import sky_grid
+
+    return core.render(scene, params, progress, state if state is not None else prepare(scene, params)[0],
+                       grid=sky_grid)
 
 
 GPU = GPUImplementation("precomputed", render=render, prepare=prepare)
