@@ -28,8 +28,24 @@ void main()
   vec3 tau = vec3(0.0);
   vec3 L = vec3(0.0);
   if (len > 0.0 && emits == 0) {
+    /* the media unrolled for this scene's kinds (common/march.glsl media_densities): on
+     * llvmpipe the generic extinction() runs every branch of its per-medium kind switch */
+    int n = int(scene.counts.x);
+    MediumRay cam_ray[MAX_MEDIA];
+    vec3 sigma_t[MAX_MEDIA];
+    for (int m = 0; m < MAX_MEDIA; m++) {
+      sigma_t[m] = vec3(0.0);
+    }
+    for (int m = 0; m < n; m++) {
+      cam_ray[m] = medium_ray(m, o, d);
+      sigma_t[m] = scene.media[m].sigma_s.rgb + scene.media[m].sigma_a.rgb;
+    }
+    float dens[MAX_MEDIA];
     for (int i = i_begin; i < i_end; i++) {
-      tau += extinction(o + (t.x + (float(i) + 0.5) * dt) * d);
+      media_densities(cam_ray, t.x + (float(i) + 0.5) * dt, dens);
+      for (int m = 0; m < n; m++) {
+        tau += dens[m] * sigma_t[m];
+      }
     }
   }
   if (len > 0.0 && emits != 0) {

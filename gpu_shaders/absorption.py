@@ -8,12 +8,15 @@ import numpy as np
 from ..core.methods.absorption import emits, image_from_transmittance
 from . import runtime
 from .family import GPUImplementation
+from .raymarch import add_march_resources, define_media, media_signature
 from .scene_block import add_scene_resources, density_cost, scene_resources, upload_static
 
 
-def _create_info():
+def _create_info(signature):
     info = gpu.types.GPUShaderCreateInfo()
     add_scene_resources(info)
+    add_march_resources(info)  # common/march.glsl declares them; absorption binds placeholders
+    define_media(info, signature)
     info.image(0, "RGBA32F", "FLOAT_2D", "result", qualifiers={"WRITE"})
     info.image(1, "RGBA32F", "FLOAT_2D", "emitted", qualifiers={"WRITE"})
     info.push_constant("INT", "steps")
@@ -21,7 +24,7 @@ def _create_info():
     info.push_constant("INT", "i_begin")
     info.push_constant("INT", "i_end")
     info.local_group_size(8, 8)
-    info.compute_source(runtime.glsl("common/scene.glsl", "absorption.glsl"))
+    info.compute_source(runtime.glsl("common/scene.glsl", "common/march.glsl", "absorption.glsl"))
     return info
 
 
@@ -35,11 +38,15 @@ def render(scene, params, progress=None, state=None):
     cam = scene.camera
     steps = int(params["steps"])
     per_pass = max(1, runtime.LOOP_BUDGET // (1 + density_cost(scene)))
-    shader = runtime.cached_shader("absorption", _create_info)
+    signature = media_signature(scene)
+    shader = runtime.cached_shader(("absorption",) + signature, lambda: _create_info(signature))
     res = scene_resources(scene, state)
     out = runtime.output_image(cam.width, cam.height)
     shader.bind()
     res.bind(shader)
+    placeholder = runtime.texture_1d_rows(np.zeros((1, 4), np.float32))
+    shader.uniform_sampler("blue_tile", placeholder)
+    shader.uniform_sampler("surface_albedo", placeholder)
     emitting = emits(scene)
     out_e = runtime.output_image(cam.width, cam.height) if emitting else out
     shader.uniform_int("steps", steps)
