@@ -9,6 +9,7 @@
 | smoke_detail | 128^3 plume with the detail of real smoke: fractal noise looked up through a domain warp, ridged wisps and holes; voxel 1/64 m (2 m cube), albedo 0.9, density scale 8, g 0.2 | the smoke's sun | the smoke's camera |
 | cloud | 64^3 puff of overlapping balls with noise, voxel 1/24 m, density scale 12 (peak optical depth about 25), albedo 0.99, g 0.8 | sun, 4 W/m^2 | 5 m away, 35 deg |
 | smoke_occluded | the smoke plume | the smoke's sun, partly blocked by a vertical plate 1.5 m from the plume toward the sun (1.6 x 1.4 m, 5 cm thick, albedo 0.5) | the smoke's camera |
+| room | closed room 6 x 6 x 3 m inside (walls 10 cm boxes, white 0.7 with a red left and a green right wall), two boxes on the floor, a 2 x 1.2 m window in the back wall; thin isotropic fog filling it, sigma_s 0.03, sigma_a 0.005 | sun, 4 W/m^2, elevation 35 deg, through the window | inside by the front wall, 70 deg |
 
 Every builder takes the image size; the rest is fixed so caches and tests can rely on it.
 """
@@ -240,8 +241,34 @@ def smoke_occluded(width: int = 128, height: int = 128) -> Scene:
                  description="the smoke plume half shadowed by a plate between it and the sun")
 
 
+def room(width: int = 96, height: int = 72) -> Scene:
+    """A closed box room lit only through a window: the sun patch on the floor and its
+    light bounced off the red (x = -3) and green (x = +3) walls, in thin fog (the case of
+    light propagation volumes: indirect light, and light leaking through 10 cm walls)."""
+    t = 0.1  # wall thickness, metres
+    white, red, green = (0.7, 0.7, 0.7), (0.7, 0.1, 0.1), (0.1, 0.7, 0.1)
+    box = Mesh.box
+    walls = [box((-3 - t, -3 - t, -t), (3 + t, 3 + t, 0.0), white, "floor"),
+             box((-3 - t, -3 - t, 3.0), (3 + t, 3 + t, 3 + t), white, "ceiling"),
+             box((-3 - t, -3 - t, 0.0), (-3.0, 3 + t, 3.0), red, "wall_left"),
+             box((3.0, -3 - t, 0.0), (3 + t, 3 + t, 3.0), green, "wall_right"),
+             box((-3.0, -3 - t, 0.0), (3.0, -3.0, 3.0), white, "wall_front"),
+             # the back wall (y = 3) around the window x in [-1, 1], z in [1.2, 2.4]
+             box((-3.0, 3.0, 0.0), (-1.0, 3 + t, 3.0), white, "wall_back_left"),
+             box((1.0, 3.0, 0.0), (3.0, 3 + t, 3.0), white, "wall_back_right"),
+             box((-1.0, 3.0, 0.0), (1.0, 3 + t, 1.2), white, "wall_back_sill"),
+             box((-1.0, 3.0, 2.4), (1.0, 3 + t, 3.0), white, "wall_back_lintel"),
+             box((-1.9, 0.2, 0.0), (-1.1, 1.0, 0.8), white, "box_tall"),
+             box((0.9, -0.6, 0.0), (1.7, 0.2, 0.5), white, "box_low")]
+    fog = Medium(BoxDensity((-3, -3, 0), (3, 3, 3)), sigma_s=0.03, sigma_a=0.005, g=0.0, name="fog")
+    sun = SunLight(sun_direction(35.0, 15.0), 4.0)
+    cam = Camera.look_at((0.0, -2.7, 1.6), (0.0, 3.0, 1.0), np.radians(70), width, height)
+    return Scene(cam, (sun,), (fog,), tuple(walls), name="room",
+                 description="closed room lit by the sun through a window, red and green walls, thin fog")
+
+
 BUILTIN = {"fog_point": fog_point, "smoke": smoke, "shafts": shafts, "cloud": cloud, "smoke_occluded": smoke_occluded,
-           "street": street, "smoke_detail": smoke_detail}
+           "street": street, "smoke_detail": smoke_detail, "room": room}
 
 
 def build(name: str, width: int | None = None, height: int | None = None) -> Scene:
