@@ -32,6 +32,7 @@ def _load() -> dict[str, MethodSpec]:
         from .absorption import METHOD as absorption
         from .analytic import METHOD as analytic
         from .dsm import METHOD as dsm
+        from .lpv import METHOD as lpv
         from .raymarch import METHOD as raymarch
         from .shadowmap import METHOD as shadowmap
         from .sky_precomputed import METHOD as sky_precomputed
@@ -39,7 +40,7 @@ def _load() -> dict[str, MethodSpec]:
         from .tfm import METHOD as tfm
 
         for spec in (absorption, absorption_reference, single_reference, path_reference, raymarch, analytic,
-                     shadowmap, dsm, tfm, sky_preetham, sky_precomputed):
+                     shadowmap, dsm, tfm, lpv, sky_preetham, sky_precomputed):
             _REGISTRY[spec.name] = spec
     return _REGISTRY
 

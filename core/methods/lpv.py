@@ -1,0 +1,297 @@
+"""``lpv``: light propagation volumes with participating media (methods.md, 6).
+
+Direct light is shadowmap's march (core/methods/shadowmap.py march_rays: the media lit
+by the suns and spots through shadow maps, surfaces shaded with the same visibility).
+Indirect light, one diffuse bounce off the surfaces the suns light:
+
+1. a reflective shadow map per sun (core/numerics/rsm.py, ``rsm_size``^2 surfels), the
+   flux of each times the medium's transmittance from the surface to the sun;
+2. injection into one ``cells``^3 volume of 2-band SH intensities around the scene's
+   meshes and media, the surfels moved half a cell along their normals
+   (core/numerics/lpv_propagation.py);
+3. a geometry volume of blocking potentials (``geometry``): "none", "rsm" (the RSM's
+   surfels, area texel^2 / cos) or "rsm_camera" (those and the camera's depth buffer at
+   DEPTH_WIDTH pixels wide, area t^2 (2 tan(fov_x/2)/W)^2 / (cos^3 a |n . d|));
+4. ``iterations`` gathering steps through the five faces with the exact face solid angles,
+   ``clamp`` (negative SH intensities set to 0 or not; off by default: unclamped
+   propagation conserves flux, clamping adds 13.8% on the first step of a cosine lobe),
+   ``medium_propagation`` (Billeter et al. 2012: extinction and scattering in each step);
+5. the camera march: at each of the ``steps`` uniform samples x on the ray (offsets as
+   raymarch) the medium adds
+
+       sigma_s(x) max(0, int p(w . d) L(x, w) dw) T(x) w(x),   L = I / h^2 (the volume's radiance,
+       trilinear), w(x) the energy-conserving step weight (Hillaire 2015),
+
+   and a surface hit at p with normal n and albedo rho adds rho / pi max(0, E(p + h/2 n, n)) T,
+   E the volume's irradiance (core/numerics/sh.py irradiance).
+
+Point and spot lights are lit directly only (they inject nothing; warned).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..numerics import lpv_propagation as lpv
+from ..numerics import rsm as rsm_mod
+from ..numerics import sh, shadow_maps
+from ..numerics.marching import light_segment, march_camera, resolution_warnings, surface_hit
+from . import shadowmap
+from .contract import MethodSpec, Param, StabilityCase
+from .raymarch import MARCH_PARAMETERS, step_weight
+
+GEOMETRY = ("none", "rsm", "rsm_camera")
+DEPTH_WIDTH = 64
+MIN_CELLS = 16
+
+PARAMETERS = (
+    *MARCH_PARAMETERS[:2],
+    Param("cells", 32, "LPV cells per side", min=4, max=96, cost=+1),
+    Param("iterations", 16, "propagation iterations (reach: iterations x cell size)", min=0, max=128, cost=+1),
+    Param("rsm_size", 128, "reflective shadow map texels per side (each texel a virtual point light)",
+          min=shadow_maps.MIN_SIZE, max=1024, cost=+1),
+    Param("geometry", "rsm_camera", "geometry volume (occlusion in propagation): none, the RSM's surfels, "
+          "or those and the camera's depth buffer", choices=GEOMETRY, cost=+1),
+    Param("clamp", False, "clamp negative SH intensities to 0 in propagation (adds flux)"),
+    Param("medium_propagation", False, "attenuate and scatter the propagated light in the medium "
+          "(Billeter et al. 2012)"),
+    shadowmap.MAP_SIZE, shadowmap.BIAS, shadowmap.PCF,
+    *MARCH_PARAMETERS[2:],
+)
+
+
+@dataclass(frozen=True)
+class LPVState:
+    """What a frame reuses: the shadow maps (direct light), the volume's placement, the
+    injected intensities (n, n, n, 4, 3) and the RSM surfels' blocking potentials."""
+
+    maps: object
+    grid: lpv.LPVGrid
+    injected: np.ndarray
+    gv_rsm: np.ndarray
+    surfels: int
+
+
+def scene_box(scene):
+    """(lo, hi) of the media and the meshes (m)."""
+    boxes = [m.bounds() for m in scene.media] + [(mesh.vertices.min(axis=0), mesh.vertices.max(axis=0))
+                                                for mesh in scene.meshes if len(mesh.vertices)]
+    lo = np.min([b[0] for b in boxes], axis=0)
+    hi = np.max([b[1] for b in boxes], axis=0)
+    return lo, hi
+
+
+def reflective_maps(scene, params):
+    """Per sun its RSM with the flux attenuated by the medium between surface and sun."""
+    out = []
+    for light in scene.lights:
+        if light.kind != "sun":
+            continue
+        r = rsm_mod.build(scene, light, int(params["rsm_size"]))
+        x = r.position[r.hit]
+        if len(x):
+            to_light, _, _, ta, tb = light_segment(scene, x, light)
+            t = shadowmap.medium_transmittance(scene, x, to_light, ta, tb, int(params["light_steps"]),
+                                               np.full(len(x), 0.5))
+            flux = r.flux.copy()
+            flux[r.hit] *= t
+            r = rsm_mod.ReflectiveShadowMap(r.position, r.normal, flux, r.hit, r.texel_area, r.direction)
+        out.append(r)
+    return out
+
+
+def prepare(scene, params, progress=None):
+    """(LPVState, info): shadow maps, RSMs, injection and the RSM's geometry volume (none
+    depends on the camera)."""
+    t = time.perf_counter()
+    maps = shadow_maps.build(scene, int(params["map_size"]))
+    grid = lpv.LPVGrid.around(*scene_box(scene), int(params["cells"]))
+    injected = np.zeros((grid.n,) * 3 + (4, 3))
+    gv = np.zeros((grid.n + 1,) * 3 + (4,))
+    count = 0
+    for r in reflective_maps(scene, params):
+        p, n, f = r.position[r.hit], r.normal[r.hit], r.flux[r.hit]
+        injected += lpv.inject(grid, p, n, f)
+        cos = np.maximum(-(n @ r.direction), 0.1)
+        gv += lpv.geometry_volume(grid, p, n, r.texel_area / cos)
+        count += len(p)
+    info = {"prepare_seconds_lpv": round(time.perf_counter() - t, 6), "surfels": count}
+    return LPVState(maps, grid, injected, gv, count), info
+
+
+def camera_geometry(scene, grid) -> np.ndarray:
+    """Blocking potentials of the camera's depth buffer (DEPTH_WIDTH pixels wide)."""
+    cam = scene.camera
+    w = DEPTH_WIDTH
+    h = max(1, round(w * cam.full_size[1] / cam.full_size[0]))
+    depth_cam = cam.with_resolution(w, h)
+    o, d = depth_cam.rays()
+    o, d = o.reshape(-1, 3), d.reshape(-1, 3)
+    t, n, _ = surface_hit(scene, o, d)
+    hit = np.isfinite(t)
+    forward = -cam.to_world[:3, 2] / np.linalg.norm(cam.to_world[:3, 2])
+    cos_a = np.maximum(d[hit] @ forward, 1e-3)
+    pix = 2.0 * np.tan(0.5 * cam.fov_x) / w
+    area = (t[hit] * pix) ** 2 / cos_a**3 / np.maximum(np.abs(np.sum(n[hit] * d[hit], -1)), 0.1)
+    return lpv.geometry_volume(grid, o[hit] + t[hit, None] * d[hit], n[hit], area)
+
+
+def geometry_volume(scene, state: LPVState, params):
+    """The geometry volume the ``geometry`` parameter asks for (None for "none")."""
+    mode = params["geometry"]
+    if mode == "none":
+        return None
+    gv = state.gv_rsm
+    if mode == "rsm_camera":
+        gv = gv + camera_geometry(scene, state.grid)
+    return gv
+
+
+def medium_cells(scene, grid):
+    """(sigma_t (n, n, n, 3), albedo (n, n, n, 3), g): the media at the cell centres (g the
+    sigma_s-weighted mean of the media's)."""
+    c = grid.centres().reshape(-1, 3)
+    st = np.zeros((len(c), 3))
+    ss = np.zeros((len(c), 3))
+    gw = 0.0
+    for med in scene.media:
+        dens = med.density.sample(c)[:, None]
+        st += dens * med.sigma_t
+        ss += dens * med.sigma_s
+        gw += float(med.g) * float(np.mean(med.sigma_s))
+    gsum = sum(float(np.mean(m.sigma_s)) for m in scene.media)
+    albedo = np.where(st > 0, ss / np.where(st > 0, st, 1.0), 0.0)
+    shape = (grid.n,) * 3 + (3,)
+    return st.reshape(shape), albedo.reshape(shape), (gw / gsum if gsum > 0 else 0.0)
+
+
+def propagated(scene, state: LPVState, params, gv=None) -> np.ndarray:
+    """The accumulated volume (n, n, n, 4, 3) of intensities, numpy."""
+    medium = None
+    if params["medium_propagation"]:
+        st, alb, g = medium_cells(scene, state.grid)
+        medium = (st, alb, g, state.grid.h)
+    return lpv.propagate(state.injected, int(params["iterations"]), gv, bool(params["clamp"]), medium)
+
+
+def indirect_rays(scene, grid, volume, o, d, off, params):
+    """The indirect radiance (N, 3) of rays: the medium's in-scattering of the volume's
+    light and the surfaces' diffuse reflection of its irradiance (module docstring, 5)."""
+    steps = int(params["steps"])
+    thr = float(params["threshold"])
+    t_hit, normal, albedo = surface_hit(scene, o, d)
+    t0, t1 = scene.medium_interval(o, d, t_far=t_hit)
+    length = np.maximum(t1 - t0, 0.0)
+    dt = length / steps
+    t = t0[:, None] + (np.arange(steps) + off[:, None]) * dt[:, None]
+    x = o[:, None, :] + t[..., None] * d[:, None, :]
+    live = np.broadcast_to((t1 > t0)[:, None], t.shape)
+    sig_t = np.zeros(t.shape + (3,))
+    dens = []
+    for med in scene.media:
+        rho = np.zeros(t.shape)
+        if live.any():
+            rho[live] = med.density.sample(x[live])
+        dens.append(rho)
+        sig_t += rho[..., None] * med.sigma_t
+    tau_step = np.where(live[..., None], sig_t * dt[:, None, None], 0.0)
+    tau_before = np.cumsum(tau_step, axis=1) - tau_step
+    T_before = np.exp(-tau_before)
+    run = T_before.max(axis=-1) >= thr
+    T = np.exp(-np.sum(np.where(run[..., None], tau_step, 0.0), axis=1))
+    L = np.zeros(o.shape)
+    inv_area = 1.0 / grid.h**2
+    scat = run & live & (sum(dens) > 0)
+    if scat.any():
+        ri, si = np.nonzero(scat)
+        coeffs = lpv.sample(grid, volume, x[ri, si]) * inv_area
+        S = np.zeros((len(ri), 3))
+        for m, med in enumerate(scene.media):
+            # 2-band SH ring negative away from their lobes: no negative in-scattering
+            S += dens[m][ri, si][:, None] * med.sigma_s * np.maximum(
+                sh.phase_convolved(coeffs, d[ri], float(med.g)), 0.0)
+        contrib = np.zeros(t.shape + (3,))
+        contrib[ri, si] = T_before[ri, si] * S * step_weight(sig_t[ri, si], dt[ri][:, None])
+        L = contrib.sum(axis=1)
+    hit = np.isfinite(t_hit)
+    if hit.any():
+        p = o[hit] + t_hit[hit, None] * d[hit] + 0.5 * grid.h * normal[hit]
+        e = np.maximum(sh.irradiance(lpv.sample(grid, volume, p) * inv_area, normal[hit]), 0.0)
+        L[hit] += albedo[hit] / np.pi * e * T[hit]
+    return L
+
+
+def render(scene, params, progress=None, state=None):
+    state = state if state is not None else prepare(scene, params)[0]
+    t = time.perf_counter()
+    gv = geometry_volume(scene, state, params)
+    volume = propagated(scene, state, params, gv)
+    t_prop = time.perf_counter() - t
+
+    def arrival(k, x, o_ff, normal):
+        return shadowmap.light_arrival(scene, state.maps, k, x, params, o_ff, surface_normal=normal)
+
+    march_params = {**params, "stepping": "uniform"}
+
+    def march(o, d, off):
+        L, T = shadowmap.march_rays(scene, state.maps.projections, arrival, o, d, off, march_params)
+        return L + indirect_rays(scene, state.grid, volume, o, d, off, params), T
+
+    per_pixel = int(params["steps"]) * (2 + len(scene.lights))
+    img = march_camera(scene.camera, params, per_pixel, march, progress)
+    return img, {"propagation_seconds": round(t_prop, 6), "cell_size": state.grid.h,
+                 "injected_flux": lpv.total_flux(state.injected).round(6).tolist()}
+
+
+def check(scene, params):
+    warnings = shadowmap.point_light_sampling_warnings(scene, "lpv")
+    others = [k for k, light in enumerate(scene.lights) if light.kind != "sun"]
+    if others:
+        warnings.append(f"lpv injects only suns: light(s) {', '.join(map(str, others))} light the scene directly, "
+                        "without indirect light")
+    if not scene.meshes:
+        warnings.append("lpv: the scene has no surfaces to bounce light; only direct light is drawn")
+    warnings += resolution_warnings(scene, int(params["steps"]))
+    if scene.lights and not all(m.homogeneous for m in scene.media):
+        from .raymarch import light_resolution_warnings
+
+        warnings += light_resolution_warnings(scene, int(params["light_steps"]))
+    if int(params["cells"]) < MIN_CELLS:
+        warnings.append(f"lpv cells={params['cells']} is coarse (< {MIN_CELLS} per side): light leaks through "
+                        "walls and spreads sideways over whole cells")
+    if scene.meshes:
+        lo, hi = scene_box(scene)
+        h = float((hi - lo).max()) / (int(params["cells"]) - 2)
+        reach = h * int(params["iterations"])
+        if reach < 0.25 * float((hi - lo).max()):
+            warnings.append(f"lpv: light travels at most {reach:.2f} m (iterations x cell {h:.2f} m), "
+                            f"less than a quarter of the scene's {float((hi - lo).max()):.2f} m")
+    return warnings
+
+
+def _stability():
+    from ..model import builtin_scenes
+
+    room = builtin_scenes.build("room", 24, 18)
+    cases = [StabilityCase(f"iterations={n}", room, {"iterations": n, "steps": 16}, n >= 8) for n in (1, 8, 64)]
+    cases += [StabilityCase(f"cells={n}", room, {"cells": n, "steps": 16}, n >= 16) for n in (8, 64)]
+    return cases
+
+
+METHOD = MethodSpec(
+    name="lpv",
+    summary="Light propagation volume: one diffuse bounce of the suns' light through 2-band SH, in the media "
+            "and on the surfaces, with shadow-mapped direct light",
+    render=render,
+    parameters=PARAMETERS,
+    check=check,
+    role="multiple",
+    reference="reference",
+    prepare=prepare,
+    state_params=("map_size", "cells", "rsm_size", "light_steps"),
+    sweep=tuple({"steps": n, "iterations": k, "cells": g} for n, k, g in ((16, 8, 16), (32, 16, 32), (64, 16, 32))),
+    stability=_stability,
+)

@@ -1,0 +1,134 @@
+"""Light propagation volumes (issue 16): SH maths, flux conservation, clamping, leaking
+through a thin wall with and without the geometry volume, the method on ``room``."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from participating_media.core import methods
+from participating_media.core.model import builtin_scenes
+from participating_media.core.numerics import lpv_propagation as lpv
+from participating_media.core.numerics import rsm, sh
+
+N = 32
+
+
+def rectangle_solid_angle(a: float, b: float, d: float) -> float:
+    """Solid angle of a 2a x 2b rectangle centred d in front of the eye."""
+    return 4.0 * np.arcsin(a * b / np.sqrt((a * a + d * d) * (b * b + d * d)))
+
+
+def test_face_solid_angles_are_the_exact_ones():
+    assert sh.FACE_OPPOSITE == pytest.approx(0.4006696846, abs=1e-10)
+    assert sh.FACE_SIDE == pytest.approx(0.4234313544, abs=1e-10)
+    assert sh.FACE_OPPOSITE == pytest.approx(rectangle_solid_angle(0.5, 0.5, 1.5), rel=1e-12)
+    # a side face (x in [0.5, 1.5], z in [-0.5, 0.5] at y = 0.5): the strip [0, 1.5] minus [0, 0.5]
+    side = 0.5 * (rectangle_solid_angle(1.5, 0.5, 0.5) - rectangle_solid_angle(0.5, 0.5, 0.5))
+    assert sh.FACE_SIDE == pytest.approx(side, rel=1e-9)
+
+
+def test_sh_lobe_integrals_and_irradiance():
+    rng = np.random.default_rng(1)
+    n = rng.normal(size=3)
+    n /= np.linalg.norm(n)
+    lobe = sh.cosine_lobe(n)[:, None]
+    assert sh.integral(lobe)[0] == pytest.approx(np.pi, rel=1e-12)
+    # constant radiance 1 from every direction: irradiance pi on any surface
+    const = np.zeros((4, 1))
+    const[0, 0] = np.sqrt(4 * np.pi)
+    assert sh.irradiance(const, n)[0] == pytest.approx(np.pi, rel=1e-12)
+    # the lobe evaluates to 1/4 + cos/2 (its 2-band truncation)
+    w = rng.normal(size=3)
+    w /= np.linalg.norm(w)
+    assert sh.evaluate(lobe, w)[0] == pytest.approx(0.25 + 0.5 * n @ w, abs=1e-6)
+
+
+def point_source(direction=None) -> np.ndarray:
+    g = np.zeros((N, N, N, 4, 1))
+    if direction is None:  # isotropic, unit flux
+        g[N // 2, N // 2, N // 2, 0, 0] = 1.0 / np.sqrt(4 * np.pi)
+    else:  # a surfel's clamped cosine lobe, unit flux
+        g[N // 2, N // 2, N // 2, :, 0] = sh.cosine_lobe(np.asarray(direction, float)) / np.pi
+    return g
+
+
+@pytest.mark.parametrize("direction", [None, (0.0, 0.0, 1.0), (0.6, 0.0, 0.8)])
+def test_unclamped_propagation_conserves_flux(direction):
+    """Empty space, no clamp: each iteration's light carries the flux of the one before
+    it through the closed surface of the cells it moves into, within 5%."""
+    g = point_source(direction)
+    log = []
+    lpv.propagate(g, 8, clamp=False, flux_log=log)
+    flux = [lpv.total_flux(g)[0]] + [f[0] for f in log]
+    ratios = np.array(flux[1:]) / np.array(flux[:-1])
+    assert np.all(np.abs(ratios - 1.0) < 0.05), ratios
+
+
+def test_clamping_adds_flux_to_a_cosine_lobe():
+    """Clamping the negative part of a 2-band cosine lobe adds flux on its first step
+    (issue: about +14%); measured here, printed for the report."""
+    g = point_source((0.0, 0.0, 1.0))
+    log = []
+    lpv.propagate(g, 4, clamp=True, flux_log=log)
+    gain = log[0][0] / lpv.total_flux(g)[0] - 1.0
+    print(f"clamping: first iteration {100 * gain:+.1f}% flux, then "
+          + ", ".join(f"{100 * (b[0] / a[0] - 1):+.2f}%" for a, b in itertools.pairwise(log)))
+    assert 0.10 < gain < 0.18
+
+
+def wall_leak(with_gv: bool) -> float:
+    """Fraction of a lobe's propagated flux found beyond a wall 1/10 of a cell thick
+    (the plane x = 12.45 cells) after 16 iterations, the source 4 cells before it."""
+    grid = lpv.LPVGrid(np.zeros(3), 1.0, N)
+    g = np.zeros((N, N, N, 4, 1))
+    g[8, N // 2, N // 2, :, 0] = sh.cosine_lobe(np.array([1.0, 0.0, 0.0])) / np.pi
+    gv = None
+    if with_gv:
+        ys, zs = np.meshgrid(np.arange(N + 1), np.arange(N + 1), indexing="ij")
+        p = np.stack([np.full(ys.size, 12.45), ys.ravel(), zs.ravel()], -1).astype(float)
+        normal = np.tile([-1.0, 0.0, 0.0], (len(p), 1))  # facing the source
+        gv = lpv.geometry_volume(grid, p, normal, np.ones(len(p)))
+    acc = lpv.propagate(g, 16, gv=gv) - g
+    beyond = lpv.total_flux(acc[13:])[0]
+    return beyond / lpv.total_flux(acc)[0]
+
+
+def test_geometry_volume_reduces_leaking_through_a_thin_wall():
+    leak_open, leak_gv = wall_leak(False), wall_leak(True)
+    print(f"leaking beyond a 0.1-cell wall: {100 * leak_open:.1f}% of the propagated flux without the geometry "
+          f"volume, {100 * leak_gv:.1f}% with it")
+    assert leak_gv < 0.5 * leak_open
+
+
+def test_injection_offsets_half_a_cell_along_the_normal():
+    grid = lpv.LPVGrid(np.zeros(3), 1.0, 8)
+    g = lpv.inject(grid, np.array([[3.9, 4.2, 4.2]]), np.array([[1.0, 0.0, 0.0]]), np.array([[2.0, 2.0, 2.0]]))
+    assert g[4, 4, 4, 0, 0] > 0 and g[3, 4, 4, 0, 0] == 0
+    assert lpv.total_flux(g) == pytest.approx([2.0] * 3, rel=1e-12)
+
+
+def test_rsm_carries_the_sun_flux_into_the_room():
+    """The window's beam: the RSM's reflected flux is the albedo times E times the window's
+    area across the beam (within 10%: texel coverage of the window's outline; the thin fog
+    is not applied by rsm.build)."""
+    scene = builtin_scenes.build("room", 8, 6)
+    sun = scene.lights[0]
+    r = rsm.build(scene, sun, 256)
+    inside = r.hit & np.all(np.abs(r.position[:, :2]) < 3.0, axis=1) & (r.position[:, 2] > -1e-6) \
+        & (r.position[:, 2] < 3.0 - 1e-6)
+    window_area = 2.0 * 1.2 * abs(sun.direction[1])  # the window (normal y) across the beam
+    assert r.flux[inside].sum(axis=0) / (0.7 * sun.irradiance) == pytest.approx(window_area, rel=0.1)
+
+
+def test_lpv_on_room_adds_indirect_light_to_shadowmap():
+    scene = builtin_scenes.build("room", 16, 12)
+    lp, sm = methods.get("lpv"), methods.get("shadowmap")
+    p = lp.params({"steps": 16, "rsm_size": 64})
+    img, _ = methods.run_numpy(lp, scene, p)
+    direct, _ = methods.run_numpy(sm, scene, sm.params({"steps": 16}))
+    assert np.all(np.isfinite(img))
+    extra = img[..., :3] - direct[..., :3]
+    assert extra.mean() > 0.05 * direct[..., :3].mean()
+    assert extra.min() > -1e-4 * direct[..., :3].max()  # the direct part is shadowmap's, unchanged
