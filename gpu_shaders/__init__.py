@@ -20,13 +20,14 @@ def _load() -> dict:
         from .absorption import GPU as absorption
         from .analytic import GPU as analytic
         from .dsm import GPU as dsm
+        from .lpv import GPU as lpv
         from .raymarch import GPU as raymarch
         from .shadowmap import GPU as shadowmap
         from .sky_precomputed import GPU as sky_precomputed
         from .sky_preetham import GPU as sky_preetham
         from .tfm import GPU as tfm
 
-        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, sky_preetham, sky_precomputed):
+        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, lpv, sky_preetham, sky_precomputed):
             _IMPLEMENTATIONS[impl.method] = impl
     return _IMPLEMENTATIONS
 

@@ -7,6 +7,7 @@ import itertools
 
 import numpy as np
 import pytest
+from helpers import rel_rmse
 from participating_media.core import methods
 from participating_media.core.model import builtin_scenes
 from participating_media.core.numerics import lpv_propagation as lpv
@@ -132,3 +133,32 @@ def test_lpv_on_room_adds_indirect_light_to_shadowmap():
     extra = img[..., :3] - direct[..., :3]
     assert extra.mean() > 0.05 * direct[..., :3].mean()
     assert extra.min() > -1e-4 * direct[..., :3].max()  # the direct part is shadowmap's, unchanged
+
+
+def test_gpu_propagation_matches_numpy(gpu):
+    """The compute-shader propagation against numpy's, step for step: clamped or not,
+    with the geometry volume and the in-medium step (float32 against float64)."""
+    from participating_media.gpu_shaders import lpv as gpu_lpv
+
+    rng = np.random.default_rng(0)
+    g = np.zeros((16, 16, 16, 4, 3))
+    ix = rng.integers(0, 16, (60, 3))
+    g[ix[:, 0], ix[:, 1], ix[:, 2]] = rng.random((60, 4, 3)) * np.array([1.0, 0.5, 0.5, 0.5])[:, None]
+    gv = rng.random((17, 17, 17, 4)) * 0.2
+    medium = (rng.random((16, 16, 16, 3)) * 0.5, rng.random((16, 16, 16, 3)), 0.3, 0.2)
+    for clamp, occ, med in ((False, None, None), (True, gv, None), (False, gv, medium)):
+        a = lpv.propagate(g, 6, occ, clamp, med)
+        b = gpu_lpv.propagate(g, 6, occ, clamp, med)
+        assert np.sqrt(np.mean((a - b) ** 2)) < 1e-5 * np.sqrt(np.mean(a**2)), (clamp, occ is None, med is None)
+
+
+def test_gpu_render_matches_numpy_on_room(gpu):
+    from participating_media.operators import pipeline
+
+    scene = builtin_scenes.build("room", 24, 18)
+    p = {"steps": 16, "rsm_size": 64, "map_size": 512}
+    cpu = pipeline.render(scene, "lpv", "cpu", p)
+    g = pipeline.render(scene, "lpv", "gpu", p)
+    assert g.device == "gpu", g.warnings
+    assert cpu.image[..., :3].mean() > 0
+    assert rel_rmse(g.image, cpu.image) < 0.01

@@ -224,6 +224,17 @@ def indirect_rays(scene, grid, volume, o, d, off, params):
     return L
 
 
+def indirect_image(scene, grid, volume, params, progress=None) -> np.ndarray:
+    """(H, W, 3) indirect radiance of the camera's pixels (indirect_rays, the pixel offsets
+    of march_camera), for the GPU family's volume."""
+    per_pixel = int(params["steps"]) * 2
+
+    def march(o, d, off):
+        return indirect_rays(scene, grid, volume, o, d, off, params), np.ones(o.shape)
+
+    return march_camera(scene.camera, params, per_pixel, march, progress)[..., :3]
+
+
 def render(scene, params, progress=None, state=None):
     state = state if state is not None else prepare(scene, params)[0]
     t = time.perf_counter()
