@@ -18,7 +18,6 @@ import gpu
 import numpy as np
 
 from ..core.methods import lpv as core_lpv
-from ..core.numerics import lpv_propagation
 from . import runtime
 from . import shadowmap as gpu_shadowmap
 from .family import GPUImplementation
@@ -108,21 +107,13 @@ def prepare(scene, params, progress=None, core_state=None):
 
 def render(scene, params, progress=None, state=None):
     state = state if state is not None else prepare(scene, params)[0]
-    core = state.core
     t = time.perf_counter()
-    gv = core_lpv.geometry_volume(scene, core, params)
-    medium = None
-    if params["medium_propagation"]:
-        st, alb, g = core_lpv.medium_cells(scene, core.grid)
-        medium = (st, alb, g, core.grid.h)
-    volume = propagate(core.injected, int(params["iterations"]), gv, bool(params["clamp"]), medium)
+    vols = core_lpv.cascades(scene, state.core, params, propagate=propagate)
     t_prop = time.perf_counter() - t
     direct = gpu_shadowmap.render(scene, {**params, "stepping": "uniform"}, None, state.shadow)
-    indirect = core_lpv.indirect_image(scene, core.grid, volume, params, progress)
     img = direct.copy()
-    img[..., :3] += indirect
-    return img, {"propagation_seconds": round(t_prop, 6), "cell_size": core.grid.h,
-                 "injected_flux": lpv_propagation.total_flux(core.injected).round(6).tolist()}
+    img[..., :3] += core_lpv.indirect_image(scene, vols, params, progress)
+    return img, core_lpv.info_of(vols, t_prop, state.core)
 
 
 GPU = GPUImplementation("lpv", render=render, prepare=prepare, uses_core_state=True)

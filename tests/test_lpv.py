@@ -162,3 +162,30 @@ def test_gpu_render_matches_numpy_on_room(gpu):
     assert g.device == "gpu", g.warnings
     assert cpu.image[..., :3].mean() > 0
     assert rel_rmse(g.image, cpu.image) < 0.01
+
+
+def test_camera_crossing_a_cascade_snap_makes_no_seam():
+    """Three cascades follow the camera in whole cells: a camera 2 mm either side of the
+    finest cascade's snapping boundary sees the same indirect light within 5%."""
+    from dataclasses import replace
+
+    from participating_media.core.methods import lpv as core_lpv
+
+    spec = methods.get("lpv")
+    scene = builtin_scenes.build("room", 16, 12)
+    p = spec.params({"steps": 16, "rsm_size": 64, "iterations": 8, "cascades": 3})
+    state, _ = core_lpv.prepare(scene, p)
+    finest = core_lpv.cascade_grids(scene, state, p)[0].h
+
+    def indirect(dx):
+        m = scene.camera.to_world.copy()
+        m[0, 3] = 0.5 * finest + dx  # the finest origin snaps at odd multiples of h/2
+        s = replace(scene, camera=replace(scene.camera, to_world=m))
+        vols = core_lpv.cascades(s, state, p)
+        return vols[0].grid.origin, core_lpv.indirect_image(s, vols, p)
+
+    (o_a, a), (o_b, b) = indirect(-1e-3), indirect(1e-3)
+    assert o_b[0] - o_a[0] == pytest.approx(finest)  # it did snap
+    assert a.mean() > 0
+    print(f"cascade snap: indirect image changes by {100 * rel_rmse(b, a):.2f}% (relative RMSE)")
+    assert rel_rmse(b, a) < 0.05

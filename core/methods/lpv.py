@@ -55,6 +55,8 @@ PARAMETERS = (
           min=shadow_maps.MIN_SIZE, max=1024, cost=+1),
     Param("geometry", "rsm_camera", "geometry volume (occlusion in propagation): none, the RSM's surfels, "
           "or those and the camera's depth buffer", choices=GEOMETRY, cost=+1),
+    Param("cascades", 1, "nested volumes around the camera (cell sizes h/2, h, 2h, ...; 1: one volume fitted "
+          "to the scene)", min=1, max=4, cost=+1),
     Param("clamp", False, "clamp negative SH intensities to 0 in propagation (adds flux)"),
     Param("medium_propagation", False, "attenuate and scatter the propagated light in the medium "
           "(Billeter et al. 2012)"),
@@ -65,14 +67,23 @@ PARAMETERS = (
 
 @dataclass(frozen=True)
 class LPVState:
-    """What a frame reuses: the shadow maps (direct light), the volume's placement, the
-    injected intensities (n, n, n, 4, 3) and the RSM surfels' blocking potentials."""
+    """What a frame reuses: the shadow maps (direct light) and the suns' RSM surfels
+    (positions, normals (K, 3), flux (K, 3) W, blocking areas (K,) m^2)."""
 
     maps: object
+    position: np.ndarray
+    normal: np.ndarray
+    flux: np.ndarray
+    area: np.ndarray
+    fitted: lpv.LPVGrid
+
+
+@dataclass(frozen=True)
+class Cascade:
+    """One propagated volume: its placement and accumulated intensities (n, n, n, 4, 3)."""
+
     grid: lpv.LPVGrid
-    injected: np.ndarray
-    gv_rsm: np.ndarray
-    surfels: int
+    volume: np.ndarray
 
 
 def scene_box(scene):
@@ -104,22 +115,37 @@ def reflective_maps(scene, params):
 
 
 def prepare(scene, params, progress=None):
-    """(LPVState, info): shadow maps, RSMs, injection and the RSM's geometry volume (none
-    depends on the camera)."""
+    """(LPVState, info): shadow maps and the RSM surfels (neither depends on the camera)."""
     t = time.perf_counter()
     maps = shadow_maps.build(scene, int(params["map_size"]))
-    grid = lpv.LPVGrid.around(*scene_box(scene), int(params["cells"]))
-    injected = np.zeros((grid.n,) * 3 + (4, 3))
-    gv = np.zeros((grid.n + 1,) * 3 + (4,))
-    count = 0
+    parts = [[], [], [], []]
     for r in reflective_maps(scene, params):
         p, n, f = r.position[r.hit], r.normal[r.hit], r.flux[r.hit]
-        injected += lpv.inject(grid, p, n, f)
         cos = np.maximum(-(n @ r.direction), 0.1)
-        gv += lpv.geometry_volume(grid, p, n, r.texel_area / cos)
-        count += len(p)
-    info = {"prepare_seconds_lpv": round(time.perf_counter() - t, 6), "surfels": count}
-    return LPVState(maps, grid, injected, gv, count), info
+        for acc, v in zip(parts, (p, n, f, r.texel_area / cos)):
+            acc.append(v)
+    p, n, f, a = (np.concatenate(v) if v else np.zeros((0, 3) if i < 3 else (0,)) for i, v in enumerate(parts))
+    fitted = lpv.LPVGrid.around(*scene_box(scene), int(params["cells"]))
+    info = {"prepare_seconds_lpv": round(time.perf_counter() - t, 6), "surfels": len(p)}
+    return LPVState(maps, p, n, f, a, fitted), info
+
+
+def cascade_grids(scene, state: LPVState, params) -> list[lpv.LPVGrid]:
+    """The volumes' placements, finest first. One cascade: the grid fitted around the
+    scene. Several: cell sizes h_fit 2^(k - 1) (k = 0 .. cascades - 1), each n^3 grid
+    centred on the camera with its origin snapped to a multiple of its own cell size (the
+    grids move in whole cells, so a moving camera does not make them flicker)."""
+    k = int(params["cascades"])
+    if k == 1:
+        return [state.fitted]
+    n = state.fitted.n
+    cam = scene.camera.position
+    out = []
+    for level in range(k):
+        h = state.fitted.h * 2.0 ** (level - 1)
+        origin = np.floor((cam - 0.5 * n * h) / h + 0.5) * h
+        out.append(lpv.LPVGrid(origin, h, n))
+    return out
 
 
 def camera_geometry(scene, grid) -> np.ndarray:
@@ -139,14 +165,14 @@ def camera_geometry(scene, grid) -> np.ndarray:
     return lpv.geometry_volume(grid, o[hit] + t[hit, None] * d[hit], n[hit], area)
 
 
-def geometry_volume(scene, state: LPVState, params):
-    """The geometry volume the ``geometry`` parameter asks for (None for "none")."""
+def geometry_volume(scene, state: LPVState, grid, params):
+    """The geometry volume of ``grid`` the ``geometry`` parameter asks for (None for "none")."""
     mode = params["geometry"]
     if mode == "none":
         return None
-    gv = state.gv_rsm
+    gv = lpv.geometry_volume(grid, state.position, state.normal, state.area)
     if mode == "rsm_camera":
-        gv = gv + camera_geometry(scene, state.grid)
+        gv = gv + camera_geometry(scene, grid)
     return gv
 
 
@@ -168,16 +194,48 @@ def medium_cells(scene, grid):
     return st.reshape(shape), albedo.reshape(shape), (gw / gsum if gsum > 0 else 0.0)
 
 
-def propagated(scene, state: LPVState, params, gv=None) -> np.ndarray:
-    """The accumulated volume (n, n, n, 4, 3) of intensities, numpy."""
-    medium = None
-    if params["medium_propagation"]:
-        st, alb, g = medium_cells(scene, state.grid)
-        medium = (st, alb, g, state.grid.h)
-    return lpv.propagate(state.injected, int(params["iterations"]), gv, bool(params["clamp"]), medium)
+def cascades(scene, state: LPVState, params, propagate=lpv.propagate) -> list[Cascade]:
+    """Every cascade injected and propagated; ``propagate`` (lpv_propagation.propagate's
+    signature) is numpy's or the GPU family's."""
+    out = []
+    for grid in cascade_grids(scene, state, params):
+        injected = lpv.inject(grid, state.position, state.normal, state.flux)
+        medium = None
+        if params["medium_propagation"]:
+            st, alb, g = medium_cells(scene, grid)
+            medium = (st, alb, g, grid.h)
+        gv = geometry_volume(scene, state, grid, params)
+        out.append(Cascade(grid, propagate(injected, int(params["iterations"]), gv, bool(params["clamp"]), medium)))
+    return out
 
 
-def indirect_rays(scene, grid, volume, o, d, off, params):
+#: cascade blending: a cascade counts fully beyond BLEND_START + BLEND_WIDTH cells from its
+#: border, not at all within BLEND_START cells, linearly between
+BLEND_START, BLEND_WIDTH = 1.0, 2.0
+
+
+def cascade_weights(grid: lpv.LPVGrid, x: np.ndarray) -> np.ndarray:
+    """(K,) weight of ``grid`` at points x (K, 3) before the finer cascades take theirs."""
+    u = (x - grid.origin) / grid.h
+    inside = np.minimum(u, grid.n - u).min(axis=-1)
+    return np.clip((inside - BLEND_START) / BLEND_WIDTH, 0.0, 1.0)
+
+
+def radiance_sh(vols: list[Cascade], x: np.ndarray) -> np.ndarray:
+    """(K, 4, 3) radiance SH (I / h^2) at points x, the cascades blended finest first; the
+    coarsest takes whatever weight remains."""
+    out = np.zeros((len(x), 4, 3))
+    left = np.ones(len(x))
+    for i, c in enumerate(vols):
+        w = left if i == len(vols) - 1 else left * cascade_weights(c.grid, x)
+        live = w > 0
+        if live.any():
+            out[live] += w[live, None, None] * lpv.sample(c.grid, c.volume, x[live]) / c.grid.h**2
+        left = left - w
+    return out
+
+
+def indirect_rays(scene, vols: list[Cascade], o, d, off, params):
     """The indirect radiance (N, 3) of rays: the medium's in-scattering of the volume's
     light and the surfaces' diffuse reflection of its irradiance (module docstring, 5)."""
     steps = int(params["steps"])
@@ -203,11 +261,10 @@ def indirect_rays(scene, grid, volume, o, d, off, params):
     run = T_before.max(axis=-1) >= thr
     T = np.exp(-np.sum(np.where(run[..., None], tau_step, 0.0), axis=1))
     L = np.zeros(o.shape)
-    inv_area = 1.0 / grid.h**2
     scat = run & live & (sum(dens) > 0)
     if scat.any():
         ri, si = np.nonzero(scat)
-        coeffs = lpv.sample(grid, volume, x[ri, si]) * inv_area
+        coeffs = radiance_sh(vols, x[ri, si])
         S = np.zeros((len(ri), 3))
         for m, med in enumerate(scene.media):
             # 2-band SH ring negative away from their lobes: no negative in-scattering
@@ -218,19 +275,19 @@ def indirect_rays(scene, grid, volume, o, d, off, params):
         L = contrib.sum(axis=1)
     hit = np.isfinite(t_hit)
     if hit.any():
-        p = o[hit] + t_hit[hit, None] * d[hit] + 0.5 * grid.h * normal[hit]
-        e = np.maximum(sh.irradiance(lpv.sample(grid, volume, p) * inv_area, normal[hit]), 0.0)
+        p = o[hit] + t_hit[hit, None] * d[hit] + 0.5 * vols[0].grid.h * normal[hit]
+        e = np.maximum(sh.irradiance(radiance_sh(vols, p), normal[hit]), 0.0)
         L[hit] += albedo[hit] / np.pi * e * T[hit]
     return L
 
 
-def indirect_image(scene, grid, volume, params, progress=None) -> np.ndarray:
+def indirect_image(scene, vols: list[Cascade], params, progress=None) -> np.ndarray:
     """(H, W, 3) indirect radiance of the camera's pixels (indirect_rays, the pixel offsets
-    of march_camera), for the GPU family's volume."""
+    of march_camera), for the GPU family's volumes."""
     per_pixel = int(params["steps"]) * 2
 
     def march(o, d, off):
-        return indirect_rays(scene, grid, volume, o, d, off, params), np.ones(o.shape)
+        return indirect_rays(scene, vols, o, d, off, params), np.ones(o.shape)
 
     return march_camera(scene.camera, params, per_pixel, march, progress)[..., :3]
 
@@ -238,8 +295,7 @@ def indirect_image(scene, grid, volume, params, progress=None) -> np.ndarray:
 def render(scene, params, progress=None, state=None):
     state = state if state is not None else prepare(scene, params)[0]
     t = time.perf_counter()
-    gv = geometry_volume(scene, state, params)
-    volume = propagated(scene, state, params, gv)
+    vols = cascades(scene, state, params)
     t_prop = time.perf_counter() - t
 
     def arrival(k, x, o_ff, normal):
@@ -249,12 +305,16 @@ def render(scene, params, progress=None, state=None):
 
     def march(o, d, off):
         L, T = shadowmap.march_rays(scene, state.maps.projections, arrival, o, d, off, march_params)
-        return L + indirect_rays(scene, state.grid, volume, o, d, off, params), T
+        return L + indirect_rays(scene, vols, o, d, off, params), T
 
     per_pixel = int(params["steps"]) * (2 + len(scene.lights))
     img = march_camera(scene.camera, params, per_pixel, march, progress)
-    return img, {"propagation_seconds": round(t_prop, 6), "cell_size": state.grid.h,
-                 "injected_flux": lpv.total_flux(state.injected).round(6).tolist()}
+    return img, info_of(vols, t_prop, state)
+
+
+def info_of(vols, t_prop: float, state: LPVState) -> dict:
+    return {"propagation_seconds": round(t_prop, 6), "cell_sizes": [round(c.grid.h, 6) for c in vols],
+            "injected_flux": state.flux.sum(axis=0).round(6).tolist()}
 
 
 def check(scene, params):
