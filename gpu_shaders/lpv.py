@@ -56,8 +56,11 @@ def _read(texture, n: int) -> np.ndarray:
     return np.transpose(a, (2, 1, 0, 3))
 
 
-def propagate(injected: np.ndarray, iterations: int, gv=None, clamp: bool = False, medium=None) -> np.ndarray:
-    """lpv_propagation.propagate on the GPU: the accumulated volume (n, n, n, 4, 3)."""
+def propagate(injected: np.ndarray, iterations: int, gv=None, clamp: bool = False, medium=None,
+              timings: dict | None = None) -> np.ndarray:
+    """lpv_propagation.propagate on the GPU: the accumulated volume (n, n, n, 4, 3).
+    timings, when given, gets "dispatch_seconds": from the first dispatch to the end of
+    the first channel's readback (which waits for the dispatches)."""
     n = injected.shape[0]
     sh_ = shader()
     chans = [injected[..., c] for c in range(3)]
@@ -81,6 +84,7 @@ def propagate(injected: np.ndarray, iterations: int, gv=None, clamp: bool = Fals
         sh_.uniform_sampler(f"keep_{name}", keeps[c])
         sh_.image(f"acc_{name}", acc[c])
     sh_.uniform_sampler("geometry", geometry)
+    t0 = time.perf_counter()
     for k in range(int(iterations)):
         sh_.uniform_int("use_geometry", int(gv is not None and k > 0))
         for c, name in enumerate("rgb"):
@@ -88,7 +92,10 @@ def propagate(injected: np.ndarray, iterations: int, gv=None, clamp: bool = Fals
             sh_.image(f"dst_{name}", pong[c])
         gpu.compute.dispatch(sh_, groups, groups, groups)
         ping, pong = pong, ping
-    return np.stack([_read(a, n) for a in acc], -1).astype(np.float64)
+    first = _read(acc[0], n)
+    if timings is not None:
+        timings["dispatch_seconds"] = time.perf_counter() - t0
+    return np.stack([first] + [_read(a, n) for a in acc[1:]], -1).astype(np.float64)
 
 
 @dataclass

@@ -348,7 +348,10 @@ def _stability():
 
     room = builtin_scenes.build("room", 24, 18)
     cases = [StabilityCase(f"iterations={n}", room, {"iterations": n, "steps": 16}, n >= 8) for n in (1, 8, 64)]
-    cases += [StabilityCase(f"cells={n}", room, {"cells": n, "steps": 16}, n >= 16) for n in (8, 64)]
+    # cell sizes 6.2 m / (n - 2): 0.78 m (8 cells), 0.21 m (32: twice the 10 cm walls), 0.10 m (64), 0.066 m
+    # (96: 16 iterations then reach 1.1 m, warned)
+    cases += [StabilityCase(f"cells={n}", room, {"cells": n, "steps": 16}, MIN_CELLS <= n <= 64) for n in (8, 32, 64, 96)]
+    cases.append(StabilityCase("cascades=3", room, {"cascades": 3, "steps": 16}, True))
     return cases
 
 
