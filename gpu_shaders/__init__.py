@@ -21,6 +21,7 @@ def _load() -> dict:
         from .analytic import GPU as analytic
         from .dsm import GPU as dsm
         from .halfangle import GPU as halfangle
+        from .lpv import GPU as lpv
         from .raymarch import GPU as raymarch
         from .shadowmap import GPU as shadowmap
         from .sky_precomputed import GPU as sky_precomputed
@@ -29,7 +30,7 @@ def _load() -> dict:
         from .tfm import GPU as tfm
         from .vpl import GPU as vpl
 
-        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, slicing, halfangle, vpl, sky_preetham,
+        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, slicing, halfangle, vpl, lpv, sky_preetham,
                      sky_precomputed):
             _IMPLEMENTATIONS[impl.method] = impl
     return _IMPLEMENTATIONS

@@ -34,6 +34,7 @@ def _load() -> dict[str, MethodSpec]:
         from .auto import METHOD as auto
         from .dsm import METHOD as dsm
         from .halfangle import METHOD as halfangle
+        from .lpv import METHOD as lpv
         from .raymarch import METHOD as raymarch
         from .shadowmap import METHOD as shadowmap
         from .slicing import METHOD as slicing
@@ -43,7 +44,7 @@ def _load() -> dict[str, MethodSpec]:
         from .vpl import METHOD as vpl
 
         for spec in (absorption, absorption_reference, single_reference, path_reference, raymarch, analytic,
-                     shadowmap, dsm, tfm, slicing, halfangle, vpl, auto, sky_preetham, sky_precomputed):
+                     shadowmap, dsm, tfm, slicing, halfangle, vpl, lpv, auto, sky_preetham, sky_precomputed):
             _REGISTRY[spec.name] = spec
     return _REGISTRY
 
