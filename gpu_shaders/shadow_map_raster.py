@@ -37,6 +37,13 @@ def _info():
     return info
 
 
+def linear_depth_shader():
+    """The shader writing linear depth: vertex_in ``pos``, push constants ``view_proj``
+    (world -> clip) and ``depth_row`` (depth = row.xyz . pos + row.w, metres); also the
+    billboard pass's scene-depth pre-pass."""
+    return runtime.cached_shader("shadow_map_raster", _info)
+
+
 @dataclass
 class ShadowAtlas:
     """The GPU shadow maps of a scene: ``texture`` (R32F atlas), ``slot[l]`` the atlas
@@ -72,7 +79,7 @@ def build(scene, projections) -> ShadowAtlas:
     target.clear(color=(NO_OCCLUDER,) * 4, depth=1.0)
     tris, _ = scene_triangles(scene.meshes)
     if len(tris) and k:
-        shader = runtime.cached_shader("shadow_map_raster", _info)
+        shader = linear_depth_shader()
         batch = raster.vertex_batch(shader, {"pos": tris.reshape(-1, 3)})
         for p, s in zip(projections, slots):
             if p is None:
