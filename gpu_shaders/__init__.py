@@ -19,6 +19,7 @@ def _load() -> dict:
 
         from .absorption import GPU as absorption
         from .analytic import GPU as analytic
+        from .billboards import GPU as billboards
         from .dsm import GPU as dsm
         from .raymarch import GPU as raymarch
         from .shadowmap import GPU as shadowmap
@@ -26,7 +27,7 @@ def _load() -> dict:
         from .sky_preetham import GPU as sky_preetham
         from .tfm import GPU as tfm
 
-        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, sky_preetham, sky_precomputed):
+        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, billboards, sky_preetham, sky_precomputed):
             _IMPLEMENTATIONS[impl.method] = impl
     return _IMPLEMENTATIONS
 

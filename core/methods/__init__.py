@@ -31,6 +31,7 @@ def _load() -> dict[str, MethodSpec]:
         from ..references.single_reference import METHOD as single_reference
         from .absorption import METHOD as absorption
         from .analytic import METHOD as analytic
+        from .billboards import METHOD as billboards
         from .dsm import METHOD as dsm
         from .raymarch import METHOD as raymarch
         from .shadowmap import METHOD as shadowmap
@@ -39,7 +40,7 @@ def _load() -> dict[str, MethodSpec]:
         from .tfm import METHOD as tfm
 
         for spec in (absorption, absorption_reference, single_reference, path_reference, raymarch, analytic,
-                     shadowmap, dsm, tfm, sky_preetham, sky_precomputed):
+                     shadowmap, dsm, tfm, billboards, sky_preetham, sky_precomputed):
             _REGISTRY[spec.name] = spec
     return _REGISTRY
 
