@@ -26,8 +26,9 @@ def _load() -> dict:
         from .sky_precomputed import GPU as sky_precomputed
         from .sky_preetham import GPU as sky_preetham
         from .tfm import GPU as tfm
+        from .wang import GPU as wang
 
-        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, billboards, sky_preetham, sky_precomputed):
+        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, billboards, wang, sky_preetham, sky_precomputed):
             _IMPLEMENTATIONS[impl.method] = impl
     return _IMPLEMENTATIONS
 

@@ -38,9 +38,10 @@ def _load() -> dict[str, MethodSpec]:
         from .sky_precomputed import METHOD as sky_precomputed
         from .sky_preetham import METHOD as sky_preetham
         from .tfm import METHOD as tfm
+        from .wang import METHOD as wang
 
         for spec in (absorption, absorption_reference, single_reference, path_reference, raymarch, analytic,
-                     shadowmap, dsm, tfm, billboards, sky_preetham, sky_precomputed):
+                     shadowmap, dsm, tfm, billboards, wang, sky_preetham, sky_precomputed):
             _REGISTRY[spec.name] = spec
     return _REGISTRY
 

@@ -211,14 +211,14 @@ def check_modes(soft: str, alpha_mode: str) -> None:
 
 def splat(camera, bb: Billboards, sheet: SpriteSheet, scene_depth=None, *, soft: str = "linear",
           scale: float = 1.0, power: float = 2.0, alpha_mode: str = "opacity",
-          order=None, progress=None) -> np.ndarray:
+          order=None, progress=None, over=None) -> np.ndarray:
     """The premultiplied image (H, W, 4) float32 of the billboards over an empty (0, 0, 0, 0)
-    image, row 0 at the top. scene_depth: (H, W) linear view depth of the opaque scene (m,
-    inf where empty) or None (nothing opaque); order: the draw order (default
-    ``draw_order``)."""
+    image (or over the premultiplied image ``over``), row 0 at the top. scene_depth: (H, W)
+    linear view depth of the opaque scene (m, inf where empty) or None (nothing opaque);
+    order: the draw order (default ``draw_order``)."""
     check_modes(soft, alpha_mode)
     h, w = camera.height, camera.width
-    out = np.zeros((h, w, 4))
+    out = np.zeros((h, w, 4)) if over is None else np.array(over, np.float64, copy=True)
     idx = draw_order(camera, bb) if order is None else np.asarray(order, np.int64)
     if len(idx) == 0:
         return out.astype(np.float32)
