@@ -18,7 +18,7 @@ import sys
 
 from ..core.errors import InputError
 
-COMMANDS = ["info", "render", "demo", "export", "sky", "bench", "stability"]
+COMMANDS = ["info", "render", "demo", "export", "sky", "bench", "stability", "clouds"]
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -225,6 +225,32 @@ def splat(camera, bb: Billboards, sheet: SpriteSheet, scene_depth=None, *, soft:
     if np.any(bb.sprite[idx] < 0) or np.any(bb.sprite[idx] >= sheet.count):
         raise InputError(f"billboards: sprite indices must be in [0, {sheet.count - 1}]")
     depth = np.full((h, w), np.inf) if scene_depth is None else np.asarray(scene_depth, float)
+    for count, (k, rows, cols, u, v, t, inside) in enumerate(covered_pixels(camera, bb, idx)):
+        s = sheet.sample(int(bb.sprite[k]), 0.5 * (u + 1.0), 0.5 * (v + 1.0))
+        op = bb.opacity[k]
+        if alpha_mode == "opacity":
+            alpha = op * s[..., 3]
+            rgb = bb.color[k] * s[..., :3] * op
+        else:
+            alpha = 1.0 - np.exp(-op * s[..., 3])
+            rgb = bb.color[k] * alpha[..., None]
+        with np.errstate(invalid="ignore"):
+            f = soft_factor(depth[rows, cols] - t, soft, scale, power) * inside
+        alpha, rgb = alpha * f, rgb * f[..., None]
+        tile = out[rows, cols]
+        tile *= (1.0 - alpha)[..., None]
+        tile[..., :3] += rgb
+        tile[..., 3] += alpha
+        if progress is not None and count % 4096 == 0:
+            progress(count / len(idx))
+    return out.astype(np.float32)
+
+
+def covered_pixels(camera, bb: Billboards, idx):
+    """For each billboard k of ``idx`` in turn whose pixel box is not empty: (k, row slice,
+    column slice, u, v, view depth t, inside) over that box, (u, v) its quad coordinates
+    where the pixel centre's ray meets its plane."""
+    h, w = camera.height, camera.width
     o, _ = view_frame(camera)
     m = camera.pixel_to_direction()
     x0, y0 = camera.tile_origin
@@ -232,10 +258,9 @@ def splat(camera, bb: Billboards, sheet: SpriteSheet, scene_depth=None, *, soft:
     px = np.arange(x0, x0 + w) + 0.5
     py = np.arange(y0, y0 + h) + 0.5
     corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float)
-    for count, k in enumerate(idx):
+    for k in idx:
         p, a, b = bb.position[k], bb.axis_u[k], bb.axis_v[k]
-        pts = p + corners[:, :1] * a + corners[:, 1:] * b
-        xy = _project(pts, o, m)
+        xy = _project(p + corners[:, :1] * a + corners[:, 1:] * b, o, m)
         c0 = max(int(np.floor(xy[:, 0].min() - x0 - 0.5)), 0)
         c1 = min(int(np.ceil(xy[:, 0].max() - x0 + 0.5)), w)
         r0 = max(int(np.floor(xy[:, 1].min() - y0 - 0.5)), 0)
@@ -251,27 +276,17 @@ def splat(camera, bb: Billboards, sheet: SpriteSheet, scene_depth=None, *, soft:
         u = rel @ a / float(a @ a)
         v = rel @ b / float(b @ b)
         inside = (np.abs(u) < 1) & (np.abs(v) < 1) & (t > 0)
-        if not inside.any():
-            continue
-        s = sheet.sample(int(bb.sprite[k]), 0.5 * (u + 1.0), 0.5 * (v + 1.0))
-        op = bb.opacity[k]
-        if alpha_mode == "opacity":
-            alpha = op * s[..., 3]
-            rgb = bb.color[k] * s[..., :3] * op
-        else:
-            alpha = 1.0 - np.exp(-op * s[..., 3])
-            rgb = bb.color[k] * alpha[..., None]
-        zs = depth[r0:r1, c0:c1]
-        with np.errstate(invalid="ignore"):
-            f = soft_factor(zs - t, soft, scale, power) * inside
-        alpha, rgb = alpha * f, rgb * f[..., None]
-        tile = out[r0:r1, c0:c1]
-        tile *= (1.0 - alpha)[..., None]
-        tile[..., :3] += rgb
-        tile[..., 3] += alpha
-        if progress is not None and count % 4096 == 0:
-            progress(count / len(idx))
-    return out.astype(np.float32)
+        if inside.any():
+            yield k, slice(r0, r1), slice(c0, c1), u, v, t, inside
+
+
+def overlap_count(camera, bb: Billboards) -> np.ndarray:
+    """(H, W) how many drawn billboards cover each pixel centre (the depth complexity, the
+    transparency bounces a ray tracer needs to pass them all)."""
+    out = np.zeros((camera.height, camera.width), np.int64)
+    for _, rows, cols, _, _, _, inside in covered_pixels(camera, bb, draw_order(camera, bb)):
+        out[rows, cols] += inside
+    return out
 
 
 def _project(pts, o, m) -> np.ndarray:
