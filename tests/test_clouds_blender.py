@@ -137,12 +137,16 @@ def test_a_zero_volume_box_gets_no_sprites_and_a_warning(blank):
 
 
 def test_cli_clouds_writes_the_blend_and_a_preview(tmp_path, capsys):
+    from helpers import run_cli
     from participating_media.commands import main
 
     out, png = tmp_path / "c.blend", tmp_path / "c.png"
-    assert main(["clouds", "--boxes", "3", "--seed", "5", "--sprites", "40", "--width", "64", "--height", "36",
-                 "--out", str(out), "--preview", str(png), "--json"]) == 0
-    line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    proc = run_cli("clouds", "--boxes", "3", "--seed", "5", "--sprites", "40", "--width", "64", "--height", "36",
+                   "--out", out, "--preview", png, "--json")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert len(lines) == 1, proc.stdout[:2000]  # the JSON line only; Blender's messages on stderr
+    line = json.loads(lines[0])
     assert out.is_file() and png.is_file() and line["sprites"] == 120
     assert line["transparent_bounces"] >= max(64, line["sprite_overlap"])
     assert main(["clouds", "--boxes", "0", "--out", str(out)]) == 2
