@@ -6,7 +6,9 @@ count at S = 32 and in sprite size at N = 10,000.
     .venv/bin/python tools/billboard_speed.py [--size 512] [--repeats 3]
 
 Each figure is the median of ``repeats`` frames after one warm-up frame (shader compiled),
-including the sort, the instance upload and the readback.
+including the sort, the instance upload and the readback; beside the wall-clock seconds,
+the CPU seconds of the whole process (llvmpipe's threads are in it), which a loaded machine
+does not inflate.
 """
 
 from __future__ import annotations
@@ -44,13 +46,14 @@ def measure(n: int, pixels: float, size: int, repeats: int) -> float:
     cam = Camera.look_at((0, 0, 0), (0, 1, 0), np.radians(60), size, size)
     bb, sheet = frame_billboards(cam, n, pixels)
     billboard_pass.render(cam, bb, sheet, soft="linear", scale=4.0)  # warm-up: compile, first upload
-    times = []
+    times, cpu = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         img = billboard_pass.render(cam, bb, sheet, soft="linear", scale=4.0)
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
     assert np.isfinite(img).all()
-    return statistics.median(times)
+    return statistics.median(times), statistics.median(cpu)
 
 
 def main(argv=None) -> int:
@@ -70,9 +73,11 @@ def main(argv=None) -> int:
         print(f"no GPU: {status.reason}")
         return 1
     print(f"GPU: {status.renderer if hasattr(status, 'renderer') else status}; image {args.size}x{args.size}")
-    print("billboards  sprite_px  seconds  (median of", args.repeats, "frames)")
+    print(f"billboards  sprite_px  seconds  cpu_seconds  (median of {args.repeats} frames; cpu: every thread of "
+          "this process, llvmpipe's included: the work, whatever the machine's load)")
     for n, px in [(1_000, 32), (10_000, 32), (100_000, 32), (10_000, 8), (10_000, 16), (10_000, 64)]:
-        print(f"{n:10d}  {px:9d}  {measure(n, px, args.size, args.repeats):7.3f}", flush=True)
+        wall, cpu = measure(n, px, args.size, args.repeats)
+        print(f"{n:10d}  {px:9d}  {wall:7.3f}  {cpu:11.3f}", flush=True)
     return 0
 
 
