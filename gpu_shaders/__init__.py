@@ -19,19 +19,36 @@ def _load() -> dict:
 
         from .absorption import GPU as absorption
         from .analytic import GPU as analytic
+        from .billboards import GPU as billboards
         from .dsm import GPU as dsm
         from .halfangle import GPU as halfangle
         from .lpv import GPU as lpv
         from .raymarch import GPU as raymarch
         from .shadowmap import GPU as shadowmap
         from .sky_precomputed import GPU as sky_precomputed
-        from .slicing import GPU as slicing
         from .sky_preetham import GPU as sky_preetham
+        from .slicing import GPU as slicing
         from .tfm import GPU as tfm
         from .vpl import GPU as vpl
+        from .wang import GPU as wang
 
-        for impl in (absorption, analytic, raymarch, shadowmap, dsm, tfm, slicing, halfangle, vpl, lpv, sky_preetham,
-                     sky_precomputed):
+        # one line per family
+        for impl in (
+            absorption,
+            analytic,
+            raymarch,
+            shadowmap,
+            dsm,
+            tfm,
+            slicing,
+            halfangle,
+            billboards,
+            wang,
+            vpl,
+            lpv,
+            sky_preetham,
+            sky_precomputed,
+        ):
             _IMPLEMENTATIONS[impl.method] = impl
     return _IMPLEMENTATIONS
 

@@ -32,19 +32,40 @@ def _load() -> dict[str, MethodSpec]:
         from .absorption import METHOD as absorption
         from .analytic import METHOD as analytic
         from .auto import METHOD as auto
+        from .billboards import METHOD as billboards
         from .dsm import METHOD as dsm
         from .halfangle import METHOD as halfangle
         from .lpv import METHOD as lpv
         from .raymarch import METHOD as raymarch
         from .shadowmap import METHOD as shadowmap
-        from .slicing import METHOD as slicing
         from .sky_precomputed import METHOD as sky_precomputed
         from .sky_preetham import METHOD as sky_preetham
+        from .slicing import METHOD as slicing
         from .tfm import METHOD as tfm
         from .vpl import METHOD as vpl
+        from .wang import METHOD as wang
 
-        for spec in (absorption, absorption_reference, single_reference, path_reference, raymarch, analytic,
-                     shadowmap, dsm, tfm, slicing, halfangle, vpl, lpv, auto, sky_preetham, sky_precomputed):
+        # one line per method, in the order the UI lists them
+        for spec in (
+            absorption,
+            absorption_reference,
+            single_reference,
+            path_reference,
+            raymarch,
+            analytic,
+            shadowmap,
+            dsm,
+            tfm,
+            slicing,
+            halfangle,
+            billboards,
+            wang,
+            vpl,
+            lpv,
+            auto,
+            sky_preetham,
+            sky_precomputed,
+        ):
             _REGISTRY[spec.name] = spec
     return _REGISTRY
 
