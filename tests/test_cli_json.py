@@ -3,7 +3,6 @@
 `error: ...` line with exit code 2, never a traceback."""
 
 import json
-import time
 from pathlib import Path
 
 import numpy as np
@@ -114,10 +113,10 @@ def test_bad_sizes_budgets_and_paths_are_one_line(tmp_path, args, message):
     if "--out" in rest:
         base.pop("--out")
     flat = [x for k, v in base.items() for x in (k, v)]
-    t = time.perf_counter()
     proc = cli("render", "--scene", "smoke", "--method", "raymarch", *flat, *rest)
-    assert time.perf_counter() - t < 15  # refused up front (the interpreter start is most of it)
+    # refused up front by the estimate (its message), not after allocating: no image was written
     assert proc.returncode == 2 and proc.stdout == ""
+    assert not (tmp_path / "x.exr").exists()
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], proc.stderr
 
