@@ -37,6 +37,7 @@ import numpy as np
 
 from ..model.geometry import intersect_aabb
 from ..model.lights import SunLight
+from .collisions import pick_scattering_medium
 from .marching import surface_hit, tight_bounds
 from .phase import rotate_direction
 
@@ -164,18 +165,7 @@ def trace_paths(scene, o, w, beta, rng, max_depth: int, bounds):
             act = act[null]
             continue
         cr, xr = act[real], x[real]
-        ss = np.stack([s[real] for s in sig_s])  # (media, R, 3)
-        ms = ss.mean(axis=-1)
-        tot = ms.sum(axis=0)
-        if len(sig_s) == 1:
-            pick = np.zeros(cr.size, np.int64)
-        else:
-            cdf = np.cumsum(ms, axis=0) / np.maximum(tot, 1e-300)
-            pick = np.minimum((rng.random(cr.size) >= cdf).sum(axis=0), len(sig_s) - 1)
-        ri = np.arange(cr.size)
-        p_i = ms[pick, ri] / np.maximum(tot, 1e-300)
-        wgt = ss[pick, ri] / np.maximum(mean_t[real] * p_i, 1e-300)[:, None]
-        wgt[tot <= 0] = 0.0
+        pick, wgt = pick_scattering_medium(np.stack([s[real] for s in sig_s]), mean_t[real], rng)
         beta[cr] *= wgt
         depth[cr] += 1
         out["position"].append(xr)

@@ -60,6 +60,7 @@ import numpy as np
 from ..methods.contract import MethodSpec, Param
 from ..model.geometry import intersect_aabb
 from ..model.lights import SunLight
+from ..numerics.collisions import pick_scattering_medium
 from ..numerics.marching import light_segment, occluded, optical_depth, report, row_chunks, surface_hit, tight_bounds
 from ..numerics.phase import rotate_direction as _frame_rotate
 from .absorption_reference import start_steps
@@ -321,18 +322,7 @@ class _Tracer:
                 xr = x[real]
                 self.events += cr.size
                 # choose the scattering medium in proportion to its mean sigma_s
-                ss = np.stack([s[real] for s in sig_s])  # (media, R, 3)
-                ms = ss.mean(axis=-1)
-                tot = ms.sum(axis=0)
-                if len(sig_s) == 1:
-                    pick = np.zeros(cr.size, np.int64)
-                else:
-                    cdf = np.cumsum(ms, axis=0) / np.maximum(tot, 1e-300)
-                    pick = np.minimum((rng.random(cr.size) >= cdf).sum(axis=0), len(sig_s) - 1)
-                ri = np.arange(cr.size)
-                p_i = ms[pick, ri] / np.maximum(tot, 1e-300)
-                w = ss[pick, ri] / np.maximum(mean_t[real] * p_i, 1e-300)[:, None]
-                w[tot <= 0] = 0.0
+                pick, w = pick_scattering_medium(np.stack([s[real] for s in sig_s]), mean_t[real], rng)
                 beta[cr] *= w
                 phases = [m.phase for m in self.scene.media]
                 d_in = dirs[cr]
