@@ -68,7 +68,8 @@ def resolve(scene, method: str, params: dict | None = None):
     if spec.choose is not None:  # auto: the chosen method renders, with its own range and fallback
         choice = spec.choose(scene, p)
         c_spec, c_p, c_warnings, _ = resolve(scene, choice.method, choice.params)
-        return c_spec, c_p, c_warnings, method
+        own = list(spec.check(scene, p)) if spec.check is not None else []
+        return c_spec, c_p, own + c_warnings, method
     try:
         warnings = list(spec.check(scene, p)) if spec.check is not None else []
         if spec.kind == "image":

@@ -83,3 +83,13 @@ def test_render_with_auto_renders_the_choice_and_reports_it(model):
     assert result.params["steps"] == 16
     # --compare measures auto against the full solution, not against the chosen method's referee
     assert compare.reference_for("auto") == "reference"
+
+
+def test_a_budget_nothing_meets_is_said_in_the_render_warnings(model):
+    from participating_media.operators import pipeline
+
+    result = pipeline.render(builtin_scenes.build("smoke", 12), "auto", "cpu", {"budget": 0.001})
+    assert not result.info["predicted"]["budget_met"]
+    assert any(w.startswith("auto: no method is predicted within the 0.1% budget") for w in result.warnings)
+    met = pipeline.render(builtin_scenes.build("smoke", 12), "auto", "cpu", {"budget": 0.6})
+    assert not any(w.startswith("auto:") for w in met.warnings)

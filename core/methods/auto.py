@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from ..errors import InputError, MethodRangeError
-from .contract import MethodSpec, Param, run_numpy
+from .contract import MethodSpec, Param, StabilityCase, run_numpy
 
 #: a candidate must be predicted within this fraction of the budget (the model's own error)
 SAFETY = 0.8
@@ -111,6 +111,23 @@ def choose(scene, params: dict) -> Choice:
     return _CHOICES[key]
 
 
+def check(scene, params) -> list[str]:
+    """A budget no candidate is predicted to meet is said (the closest is rendered)."""
+    c = choose(scene, params)
+    if c.met:
+        return []
+    return [(f"auto: no method is predicted within the {100 * float(params['budget']):.2g}% budget against all "
+             f"orders; rendering the closest, {c.method}, predicted {100 * c.predicted_error:.2g}%")]
+
+
+def _stability() -> list:
+    """A budget the fitted model meets (inside) and one nothing meets (outside: warned)."""
+    from ..model import builtin_scenes
+
+    return [StabilityCase("fog_point, budget 20%", builtin_scenes.build("fog_point", 16), {"budget": 0.2}, True),
+            StabilityCase("cloud, budget 1%", builtin_scenes.build("cloud", 16), {"budget": 0.01}, False)]
+
+
 def render(scene, params, progress=None):
     """numpy: the chosen method's numpy core (the pipeline resolves auto itself, so that the
     chosen method's GPU family runs there)."""
@@ -126,7 +143,9 @@ METHOD = MethodSpec(
     summary="the cheapest method and settings predicted to meet a relative RMSE budget against all orders",
     render=render,
     parameters=(BUDGET,),
+    check=check,
     role="choice",
     reference="reference",
     choose=choose,
+    stability=_stability,
 )
