@@ -92,9 +92,9 @@ def contact_sheet(rows: list[dict], previews: dict, path: Path) -> Path:
             ax.set_title(f"{name} ({r['device']}) {r['seconds']:.2f} s\n{error}", fontsize=6)
         axes[i][0].text(-0.06, 0.5, scene, rotation=90, ha="right", va="center", fontsize=8,
                         transform=axes[i][0].transAxes)
-    fig.suptitle("Participating Media gallery: method (device), seconds per frame, error against its reference",
-                 fontsize=9)
-    fig.tight_layout()
+    title = "Participating Media gallery: method (device), seconds per frame, error against its reference"
+    fig.suptitle("\n".join(textwrap.wrap(title, max(40, 30 * cols))), fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.3 / (2.5 * len(scenes))))  # room for the title
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
