@@ -9,8 +9,9 @@
  *   base = p_k(dot(w_in, w)) Phi_k exp(-tau) / max(r^2, floor2_k),
  *   S += sum_m dens_m sigma_s,m p_m(dot(w, -d)) base,  J += sigma_s(x) / (4 pi) base,
  *
- * times `groups`; the compensation adds a f (J + j_d) / (1 - a f) (comp_f = f(clamp), 0 when
- * off; j_d the isotropic direct source, light-marched, only in the first dispatch). Sums
+ * times `groups`; the compensation adds h a f (J + j_d) / (1 - h a f) (comp_f = f(clamp), 0 when
+ * off; h = homogeneity(x) at the clamp radius clamp_mfp / sigma_t(x); j_d the isotropic direct
+ * source, light-marched, only in the first dispatch). Sums
  * accumulate over dispatches in acc_l (rgb: radiance, a: sum of lum t) and acc_d (r: sum of lum,
  * lum the channel mean of a sample's contribution: the blur's mean scattering depth).
  *
@@ -23,6 +24,31 @@ vec3 vpl_transmittance(vec3 y, vec3 v, float r)
     tau += extinction(y + ((float(j) + 0.5) / float(tr_steps)) * v);
   }
   return exp(-tau * (r / float(tr_steps)));
+}
+
+/* vpl_gather.homogeneity: mean over 14 directions (axes, cube diagonals) of
+ * min(1, sigma_t(x + r_c w / 2) / sigma_t(x)), r_c = clamp_mfp / sigma_t(x), channel means. */
+float homogeneity(vec3 x, float sig)
+{
+  if (sig <= 0.0) {
+    return 0.0;
+  }
+  float half_rc = 0.5 * clamp_mfp / sig;
+  float h = 0.0;
+  for (int i = 0; i < 14; i++) {
+    vec3 w;
+    if (i < 6) {
+      w = vec3(0.0);
+      w[i % 3] = i < 3 ? 1.0 : -1.0;
+    }
+    else {
+      int j = i - 6;
+      w = vec3((j & 4) != 0 ? 1.0 : -1.0, (j & 2) != 0 ? 1.0 : -1.0, (j & 1) != 0 ? 1.0 : -1.0) * 0.57735027;
+    }
+    vec3 e = extinction(x + half_rc * w);
+    h += min(1.0, (e.r + e.g + e.b) / (3.0 * sig));
+  }
+  return h / 14.0;
 }
 
 int world_group(vec3 x)
@@ -96,7 +122,7 @@ void main()
       S *= float(groups);
       J *= sig_s * (float(groups) / (4.0 * PI));
       if (comp_f > 0.0) {
-        vec3 af = sig_s / max(sig_t, vec3(1e-30)) * comp_f;
+        vec3 af = sig_s / max(sig_t, vec3(1e-30)) * comp_f * homogeneity(x, (sig_t.r + sig_t.g + sig_t.b) / 3.0);
         vec3 src = J;
         if (first_pass == 1) {
           vec3 jd = vec3(0.0);

@@ -7,6 +7,7 @@ core runs it."""
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import gpu
@@ -33,7 +34,7 @@ def _create_info():
     info.image(1, "RGBA32F", "FLOAT_2D", "acc_d", qualifiers={"READ", "WRITE"})
     for name in ("gather_steps", "tr_steps", "k_begin", "k_count", "groups", "first_pass", "light_steps"):
         info.push_constant("INT", name)
-    for name in ("cell", "comp_f", "threshold"):
+    for name in ("cell", "comp_f", "clamp_mfp", "threshold"):
         info.push_constant("FLOAT", name)
     info.define("ROW_VPLS", str(ROW_VPLS))
     info.local_group_size(8, 8)
@@ -93,7 +94,8 @@ def per_dispatch(scene, params) -> int:
     f = density_cost(scene)
     g = int(params["gather_steps"])
     per_vpl = 2 + vpl_gather.transmittance_steps(scene, params) * (1 + f) + len(scene.media)
-    first = len(scene.lights) * (1 + int(params["light_steps"]) * (1 + f)) + len(scene.media) * (1 + f)
+    first = (len(scene.lights) * (1 + int(params["light_steps"]) * (1 + f)) + len(scene.media) * (1 + f)
+             + len(vpl_gather.PROBES) * (1 + f))  # the homogeneity probes
     return max(1, (runtime.LOOP_BUDGET // g - first) // per_vpl)
 
 
@@ -122,6 +124,7 @@ def gather(scene, params, state):
     shader.uniform_float("cell", vpl_gather.cell_size(scene, params))
     comp = float(vpl_gather.clamp_loss(clamp)) if params["compensate"] and clamp > 0 else 0.0
     shader.uniform_float("comp_f", comp)
+    shader.uniform_float("clamp_mfp", clamp)
     shader.uniform_float("threshold", float(params["threshold"]))
     chunk = per_dispatch(scene, params)
     for k, begin in enumerate(range(0, max(1, largest), chunk)):
@@ -139,9 +142,14 @@ def gather(scene, params, state):
 def render(scene, params, progress=None, state=None):
     """(H, W, 4) float32 image, row 0 at the top, and its info."""
     state = state or prepare(scene, params)[0]
+    start = time.perf_counter()
     direct = gpu_raymarch.render(scene, core_vpl.raymarch_params(params), None, state.march)
-    indirect, depth = gather(scene, params, state)
-    return core_vpl.finish(direct, indirect, depth, params, state.vpls, {})
+    t_direct = time.perf_counter() - start
+    low = core_vpl.indirect_scene(scene, params)
+    indirect, depth = gather(low, params, state)
+    t_gather = time.perf_counter() - start - t_direct
+    return core_vpl.finish(direct, indirect, depth, params, state.vpls,
+                           {"direct_seconds": t_direct, "gather_seconds": t_gather}, scene, low)
 
 
 GPU = GPUImplementation("vpl", render=render, prepare=prepare, uses_core_state=True)

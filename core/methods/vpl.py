@@ -18,6 +18,7 @@ state, so views and frames reuse the same set (no flicker when the camera moves)
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -45,6 +46,8 @@ VPL_PARAMETERS = (
     Param("cell", 0.0, "side of the interleaving lattice's cells (0: the media box diagonal / 48)", unit="m",
           min=0.0),
     Param("blur", True, "geometry-aware blur of the indirect light over the interleaving window (interleave > 1)"),
+    Param("indirect_scale", 1, "s: the indirect light is gathered at 1/s of the resolution (each axis) and "
+          "upsampled guided by the opacity", min=1, max=8, cost=-1),
 )
 PARAMETERS = (*raymarch.PARAMETERS, *VPL_PARAMETERS)
 GENERATION_PARAMS = ("vpls", "vpl_seed", "max_depth")
@@ -69,8 +72,16 @@ def prepare(scene, params, progress=None):
     return state, {"generation_seconds": seconds, "vpl_count": len(vpls), "light_paths": vpls.paths}
 
 
+def indirect_scene(scene, params):
+    """The scene the indirect light is gathered in: its camera at 1/indirect_scale of the
+    resolution (vpl_gather.reduced_camera; the scene itself at scale 1)."""
+    cam = vpl_gather.reduced_camera(scene.camera, int(params["indirect_scale"]))
+    return scene if cam is scene.camera else dataclasses.replace(scene, camera=cam)
+
+
 def indirect_image(scene, params, vpls, progress=None):
-    """(H, W, 3) light scattered twice or more, and (H, W) mean scattering depth (m)."""
+    """(h, w, 3) light scattered twice or more, and (h, w) mean scattering depth (m), at the
+    pixels of ``scene``'s camera (indirect_scene's when reduced)."""
     cam = scene.camera
     o, d = cam.rays()
     per_pixel = int(params["gather_steps"]) * max(1, len(vpls)) // max(1, int(params["interleave"]) ** 2)
@@ -85,10 +96,14 @@ def indirect_image(scene, params, vpls, progress=None):
     return L, depth
 
 
-def finish(direct, indirect, depth, params, vpls, info):
-    """The image: direct + (blurred) indirect; info with the VPL counts."""
+def finish(direct, indirect, depth, params, vpls, info, scene, low):
+    """The image: direct + (blurred) indirect, the indirect gathered in scene ``low``
+    (indirect_scene) upsampled to ``scene``'s pixels; info with the VPL counts."""
     if params["blur"] and int(params["interleave"]) > 1:
         indirect = vpl_gather.geometry_blur(indirect, depth, int(params["interleave"]))
+    if low is not scene:
+        alpha_low = vpl_gather.opacity(low, int(params["gather_steps"]))
+        indirect = vpl_gather.upsample(indirect, alpha_low, low.camera, scene.camera, direct[..., 3])
     img = np.array(direct, np.float32)
     img[..., :3] += indirect.astype(np.float32)
     info = dict(info, vpl_count=len(vpls), light_paths=vpls.paths, truncated_paths=vpls.truncated)
@@ -102,9 +117,11 @@ def render(scene, params, progress=None, state=None):
     start = time.perf_counter()
     direct = raymarch.render(scene, raymarch_params(params), None, state["raymarch"])
     t_direct = time.perf_counter() - start
-    indirect, depth = indirect_image(scene, params, vpls, progress)
+    low = indirect_scene(scene, params)
+    indirect, depth = indirect_image(low, params, vpls, progress)
     t_gather = time.perf_counter() - start - t_direct
-    return finish(direct, indirect, depth, params, vpls, {"direct_seconds": t_direct, "gather_seconds": t_gather})
+    return finish(direct, indirect, depth, params, vpls, {"direct_seconds": t_direct, "gather_seconds": t_gather},
+                  scene, low)
 
 
 def check(scene, params):

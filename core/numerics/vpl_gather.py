@@ -25,6 +25,14 @@ j(x) = j_d(x) + j_c(x) + a f j(x) (direct, clamped indirect and the missed part 
 with j_d, j_c the direct and clamped VPL in-scattering with the isotropic phase 1/(4 pi) at x in
 place of the camera's. f = f(clamp): in local mean free paths x = clamp wherever the medium is
 homogeneous around the VPLs. Exact in an infinite homogeneous medium at equilibrium (a test).
+Where the medium is not homogeneous within r_c of x, a f becomes h a f, h = homogeneity(x) in
+[0, 1] (14 density probes at r_c / 2): at the medium's thin edge there are no VPLs outside it,
+and the uncorrected compensation made the silhouette of ``smoke`` 2-5% brighter than the
+unclamped estimate (24x24, 16 seeds of 1024 VPLs).
+
+Indirect resolution (``indirect_scale`` s): the gather runs on a camera with the same frustum
+at 1/s of the pixels (reduced_camera) and upsample() brings it to the image, bilinear and
+guided by the opacity (the ratio L / alpha, the mean source along the ray, is interpolated).
 
 Interleaved sampling anchored to the world: a sample x belongs to group
 pcg_hash(cell) mod k^2 of the world cell floor(x / cell) (a cubic lattice of side ``cell``
@@ -43,7 +51,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .marching import CHUNK_SAMPLES, sample_distances, surface_hit
+from .marching import CHUNK_SAMPLES, row_chunks, sample_distances, surface_hit
 from .noise import pcg_hash
 from .phase import ISOTROPIC, henyey_greenstein
 
@@ -152,6 +160,25 @@ def direct_isotropic(scene, x, light_steps: int):
     return out * sig_s * ISOTROPIC
 
 
+#: the homogeneity probes' directions: the 6 axes and the 8 cube diagonals (unit)
+PROBES = np.concatenate([np.vstack([np.eye(3), -np.eye(3)]),
+                         np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) / np.sqrt(3.0)])
+
+
+def homogeneity(scene, x, sigma_t, clamp: float) -> np.ndarray:
+    """h (P,) in [0, 1]: how far the medium around x (P, 3) is as dense as at x (sigma_t (P,),
+    the channel mean) within the clamp radius r_c = clamp / sigma_t, the share the
+    compensation assumes: the mean over PROBES directions w of min(1, sigma_t(x + r_c w / 2) /
+    sigma_t(x)). 1 in a homogeneous medium; about 1/2 at the medium's edge (no VPLs outside
+    it, so the clamp misses only the inner half of the ball); toward 0 in a thin wisp whose
+    r_c reaches past it."""
+    sig = np.asarray(sigma_t, float)
+    rc = np.where(sig > 0, clamp / np.maximum(sig, 1e-30), 0.0)
+    probes = x[:, None, :] + 0.5 * rc[:, None, None] * PROBES[None]
+    around = scene.extinction(probes.reshape(-1, 3)).mean(axis=-1).reshape(len(x), len(PROBES))
+    return np.where(sig > 0, np.minimum(1.0, around / np.maximum(sig, 1e-30)[:, None]).mean(axis=1), 0.0)
+
+
 def coefficients(scene, x):
     sig_t = np.zeros((len(x), 3))
     sig_s = np.zeros((len(x), 3))
@@ -162,19 +189,25 @@ def coefficients(scene, x):
     return sig_t, sig_s
 
 
-def march_indirect(scene, o, d, vpls, params):
-    """Indirect radiance (N, 3) of camera rays o, d (N, 3) and their mean scattering depth
-    (N,) (m, the blur's geometry; 0 where nothing scatters)."""
-    from ..methods.raymarch import step_weight
-
-    steps = int(params["gather_steps"])
-    thr = float(params["threshold"])
+def camera_samples(scene, o, d, steps: int):
+    """The gather's camera march of rays o, d (N, 3): (t0, t1 (N,) the medium interval
+    clipped by the first opaque hit, t (N, steps) midpoint distances, dt (N,), x (N, steps, 3),
+    sigma_t and sigma_s (N, steps, 3))."""
     t_hit, _, _ = surface_hit(scene, o, d)
     t0, t1 = scene.medium_interval(o, d, t_far=t_hit)
     t, dt = sample_distances(t0, t1, steps, 0.5)
     x = o[:, None, :] + t[..., None] * d[:, None, :]
     sig_t, sig_s = coefficients(scene, x.reshape(-1, 3))
-    sig_t, sig_s = sig_t.reshape(t.shape + (3,)), sig_s.reshape(t.shape + (3,))
+    return t0, t1, t, dt, x, sig_t.reshape(t.shape + (3,)), sig_s.reshape(t.shape + (3,))
+
+
+def march_indirect(scene, o, d, vpls, params):
+    """Indirect radiance (N, 3) of camera rays o, d (N, 3) and their mean scattering depth
+    (N,) (m, the blur's geometry; 0 where nothing scatters)."""
+    from ..methods.raymarch import step_weight
+
+    thr = float(params["threshold"])
+    t0, t1, t, dt, x, sig_t, sig_s = camera_samples(scene, o, d, int(params["gather_steps"]))
     tau = sig_t * dt[:, None, None]
     T_before = np.exp(-(np.cumsum(tau, axis=1) - tau))
     live = (T_before.max(axis=-1) >= thr) & (t1 > t0)[:, None] & (sig_s.max(axis=-1) > 0)
@@ -189,7 +222,7 @@ def march_indirect(scene, o, d, vpls, params):
                               int(params["interleave"]), cell_size(scene, params))
     if params["compensate"] and clamp > 0:
         a = sig_s[ri, si] / np.maximum(sig_t[ri, si], 1e-30)
-        af = a * float(clamp_loss(clamp))
+        af = a * float(clamp_loss(clamp)) * homogeneity(scene, xs, sig_t[ri, si].mean(axis=-1), clamp)[:, None]
         jd = direct_isotropic(scene, xs, int(params["light_steps"]))
         S = S + af * (jd + J) / (1.0 - af)
     wgt = T_before[ri, si] * step_weight(sig_t[ri, si], dt[ri][:, None])
@@ -240,3 +273,53 @@ def geometry_blur(indirect: np.ndarray, depth: np.ndarray, interleave: int, shar
             num += w[..., None] * pad_i[r + dy:r + dy + H, r + dx:r + dx + W]
             den += w
     return np.where(den[..., None] > 0, num / np.maximum(den, 1e-30)[..., None], indirect)
+
+
+def reduced_camera(cam, scale: int):
+    """The camera of the indirect pass: the same frustum at ceil(W / scale) x ceil(H / scale)
+    pixels (square pixels; ``cam`` itself for scale 1 or a crop, whose tiles must shoot the
+    one-shot image's rays)."""
+    if int(scale) <= 1 or cam.tile is not None:
+        return cam
+    return cam.with_resolution(-(-cam.width // int(scale)), -(-cam.height // int(scale)))
+
+
+def opacity(scene, steps: int) -> np.ndarray:
+    """(H, W) 1 - channel-mean T of the gather's camera march of ``scene.camera`` (the guide
+    of the upsampling: the same samples the indirect light was gathered at)."""
+    cam = scene.camera
+    o, d = cam.rays()
+    out = np.zeros(cam.height * cam.width)
+    o, d = o.reshape(-1, 3), d.reshape(-1, 3)
+    for rows in row_chunks(cam.height, cam.width, steps):
+        s = slice(rows.start * cam.width, rows.stop * cam.width)
+        _, _, _, dt, _, sig_t, _ = camera_samples(scene, o[s], d[s], steps)
+        out[s] = 1.0 - np.exp(-sig_t.sum(axis=1) * dt[:, None]).mean(axis=-1)
+    return out.reshape(cam.height, cam.width)
+
+
+def upsample(indirect, alpha_low, low, full, alpha_full):
+    """The indirect image (h, w, 3) of camera ``low`` at the pixels of camera ``full`` (same
+    frustum): bilinear in the low image, guided by the opacity, L(p) = alpha(p) sum_i w_i L_i /
+    sum_i w_i alpha_i (the four low pixels i around p, bilinear weights w_i, alpha_i their
+    opacity, alpha(p) the full image's): the ratio L / alpha is the mean source along the ray,
+    smooth where L is not (at the silhouette), so the light does not bleed past the medium's
+    edge."""
+    h, w = alpha_low.shape
+    H, W = full.height, full.width
+    k = w / W  # low pixels per full pixel (both axes: the same frustum, square pixels)
+    px = (np.arange(W) + 0.5 - W / 2) * k + w / 2 - 0.5
+    py = (np.arange(H) + 0.5 - H / 2) * k + h / 2 - 0.5
+    x0 = np.clip(np.floor(px).astype(int), 0, w - 1)
+    y0 = np.clip(np.floor(py).astype(int), 0, h - 1)
+    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
+    fx = np.clip(px - x0, 0.0, 1.0)[None, :]
+    fy = np.clip(py - y0, 0.0, 1.0)[:, None]
+    num = np.zeros((H, W, 3))
+    den = np.zeros((H, W))
+    for yy, wy in ((y0, 1 - fy), (y1, fy)):
+        for xx, wx in ((x0, 1 - fx), (x1, fx)):
+            wgt = wy * wx
+            num += wgt[..., None] * indirect[yy[:, None], xx[None, :]]
+            den += wgt * alpha_low[yy[:, None], xx[None, :]]
+    return np.where(den[..., None] > 1e-6, num * (alpha_full / np.maximum(den, 1e-6))[..., None], num)
