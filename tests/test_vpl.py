@@ -135,6 +135,7 @@ def test_compensation_removes_most_of_the_clamped_energy(x):
 
 @pytest.mark.parametrize("name,extra", [("smoke", {"interleave": 1}), ("cloud", {"interleave": 2, "clamp": 1.0}),
                                         ("fog_point", {"compensate": False, "interleave": 1}),
+                                        ("smoke", {"interleave": 2, "indirect_scale": 3}),
                                         ("smoke", {"vpls": 2500, "gather_steps": 2, "steps": 8, "interleave": 1})])
 def test_gpu_gather_matches_numpy(gpu, name, extra):
     """The same VPL set (the numpy core's prepared state) gathered on the GPU, device asserted."""
@@ -202,3 +203,74 @@ def test_two_views_half_a_degree_apart_are_as_stable_as_the_references():
     print(f"two views 0.5 deg apart: vpl {ours:.4f} (VPLs re-drawn: {redrawn:.4f}), reference {ref:.4f}")
     assert ours <= ref + 0.01
     assert ours < redrawn
+
+
+def test_homogeneity_is_one_inside_a_homogeneous_medium_and_falls_at_its_edge():
+    """h: 1 where the medium is homogeneous within r_c, about 1/2 on a face of a box (the probes
+    outside find no medium), 0 outside; the compensation scales with it."""
+    sc = infinite_fog(sigma_t=2.0, half=1.0, light=False)  # a 2 m box, sigma_t 2: r_c 0.05 m at clamp 0.1
+    x = np.array([[0.0, 0.0, 0.0], [0.97, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 1.0], [0.0, 0.0, 1.5]])
+    sig = sc.extinction(x).mean(axis=-1)
+    h = vpl_gather.homogeneity(sc, x, sig, 0.1)
+    assert h[0] == pytest.approx(1.0) and h[1] == pytest.approx(1.0)  # 0.03 m from the face: probes reach 0.025
+    assert 0.4 < h[2] < 0.7  # on the face
+    assert 0.0 < h[3] < h[2]  # a corner: most probes outside
+    assert h[4] == 0.0  # outside: no medium, no compensation
+    assert vpl_gather.homogeneity(sc, x, sig, 1.0)[1] < 1.0  # a wider clamp reaches past the face
+
+
+def test_reduced_camera_keeps_the_frustum_and_the_upsampling_keeps_a_smooth_image():
+    """The indirect pass's camera sees the same directions at 1/s of the pixels; a smooth
+    field sampled at its pixels and upsampled matches the field at the image's pixels, and
+    the opacity guide keeps the light off pixels the medium does not cover."""
+    cam = Camera.look_at((0.0, -4.0, 0.0), (0.0, 0.0, 0.0), np.radians(50.0), 40, 30)
+    low = vpl_gather.reduced_camera(cam, 4)
+    assert (low.width, low.height) == (10, 8)
+    assert vpl_gather.reduced_camera(cam, 1) is cam and vpl_gather.reduced_camera(cam.crop(0, 0, 8, 8), 2).width == 8
+
+    def field(c):
+        d = c.rays()[1]
+        return np.stack([1 + d[..., 0], 1 + d[..., 2], 1 + d[..., 0] * d[..., 2]], axis=-1)
+
+    full_alpha = np.ones((30, 40))
+    up = vpl_gather.upsample(field(low), np.ones((8, 10)), low, cam, full_alpha)
+    inner = (slice(4, -4), slice(4, -4))  # bilinear inside; the border rows extrapolate flat
+    assert np.abs(up[inner] - field(cam)[inner]).max() < 2e-3
+    # the medium only on the left half: the guide keeps the right half dark and the left's mean source
+    la = np.zeros((8, 10))
+    la[:, :5] = 1.0
+    fa = np.zeros((30, 40))
+    fa[:, :20] = 1.0
+    up = vpl_gather.upsample(np.ones((8, 10, 3)) * la[..., None], la, low, cam, fa)
+    assert np.all(up[:, 20:] == 0.0)
+    assert np.allclose(up[:, :20], 1.0)  # no darkening toward the edge (plain bilinear: 0.5 at it)
+
+
+@pytest.mark.slow
+def test_compensated_pixels_are_no_brighter_than_the_unclamped_estimate_beyond_its_noise(gpu):
+    """smoke 24x24, 1024 VPLs, 16 VPL seeds each of the default clamp (0.1 mean free paths,
+    compensated) and of no clamp: per pixel the difference of the means over their standard
+    errors, z; at most 2 of the medium's ~157 pixels above z = 3 (Student's t with 15 degrees of
+    freedom leaves about 0.7 there by chance). Without the homogeneity factor 26 pixels were, all
+    on the silhouette, 2-5% bright: there are no VPLs outside the medium."""
+    from participating_media.operators import pipeline
+
+    sc = builtin_scenes.build("smoke", 24, 24)
+    base = {"vpls": 1024, "interleave": 1, "gather_steps": 16, "transmittance_steps": 4, "steps": 32,
+            "light_steps": 16}
+    comp, free = [], []
+    for seed in range(16):
+        c = pipeline.render(sc, "vpl", "gpu", {**base, "vpl_seed": seed})
+        u = pipeline.render(sc, "vpl", "gpu", {**base, "vpl_seed": seed, "clamp": 0.0, "compensate": False})
+        assert c.device == "gpu" and u.device == "gpu"
+        comp.append(c.image[..., :3].mean(axis=-1))
+        free.append(u.image[..., :3].mean(axis=-1))
+    comp, free = np.array(comp), np.array(free)
+    m = c.image[..., 3] > 1e-2
+    se = np.sqrt(comp.var(axis=0, ddof=1) / len(comp) + free.var(axis=0, ddof=1) / len(free))
+    z = (comp.mean(axis=0) - free.mean(axis=0)) / np.maximum(se, 1e-30)
+    ratio = comp.mean(axis=0)[m].sum() / free.mean(axis=0)[m].sum()
+    print(f"compensated against unclamped: {int((z[m] > 3).sum())} of {int(m.sum())} pixels above z = 3 "
+          f"(max z {z[m].max():.2f}), means {ratio:.4f}x")
+    assert int((z[m] > 3).sum()) <= 2
+    assert 0.98 < ratio < 1.02

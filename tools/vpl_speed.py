@@ -31,10 +31,10 @@ from participating_media.core.evaluation.metrics import rel_rmse
 BASE = {"transmittance_steps": 2, "steps": 64, "light_steps": 16}
 CONFIGS = {
     "1024 VPLs, k 4, 16 gather, full res": {"vpls": 1024, "interleave": 4, "gather_steps": 16},
-    "1024 VPLs, k 2, 16 gather, 1/2 res": {"vpls": 1024, "interleave": 2, "gather_steps": 16, "indirect_scale": 2},
     "1024 VPLs, k 4, 16 gather, 1/2 res": {"vpls": 1024, "interleave": 4, "gather_steps": 16, "indirect_scale": 2},
-    "2048 VPLs, k 4, 16 gather, 1/2 res": {"vpls": 2048, "interleave": 4, "gather_steps": 16, "indirect_scale": 2},
+    "1024 VPLs, k 2, 8 gather, 1/2 res": {"vpls": 1024, "interleave": 2, "gather_steps": 8, "indirect_scale": 2},
     "1024 VPLs, k 2, 8 gather, 1/4 res": {"vpls": 1024, "interleave": 2, "gather_steps": 8, "indirect_scale": 4},
+    "2048 VPLs, k 2, 8 gather, 1/4 res": {"vpls": 2048, "interleave": 2, "gather_steps": 8, "indirect_scale": 4},
 }
 
 
