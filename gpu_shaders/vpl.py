@@ -66,7 +66,7 @@ def vpl_rows(vpls, clamp: float, groups: int):
 @dataclass
 class VPLUploads:
     """The raymarch uploads (direct term), the VPL set (numpy's) and its textures per
-    (clamp, groups) in ``textures``."""
+    (clamp, groups, isotropic_from) in ``textures``."""
 
     march: object
     vpls: object
@@ -81,10 +81,10 @@ def prepare(scene, params, progress=None, core_state=None):
     return VPLUploads(march, state["vpls"], {}), {}
 
 
-def _textures(state, clamp, groups):
-    key = (clamp, groups)
+def _textures(state, clamp, groups, isotropic_from):
+    key = (clamp, groups, isotropic_from)
     if key not in state.textures:
-        rows, ranges, counts = vpl_rows(state.vpls, clamp, groups)
+        rows, ranges, counts = vpl_rows(vpl_gather.emitting(state.vpls, isotropic_from), clamp, groups)
         state.textures[key] = (runtime.texture_2d(rows), runtime.texture_2d(ranges), int(counts.max(initial=0)))
     return state.textures[key]
 
@@ -104,7 +104,7 @@ def gather(scene, params, state):
     cam = scene.camera
     groups = int(params["interleave"]) ** 2
     clamp = float(params["clamp"])
-    data, ranges, largest = _textures(state, clamp, groups)
+    data, ranges, largest = _textures(state, clamp, groups, int(params["isotropic_from"]))
     shader = runtime.cached_shader(("vpl",), _create_info)
     res = scene_resources(scene, state.march.scene)
     acc_l = runtime.output_image(cam.width, cam.height)

@@ -133,7 +133,7 @@ def test_compensation_removes_most_of_the_clamped_energy(x):
     assert left <= 0.5 * loss
 
 
-@pytest.mark.parametrize("name,extra", [("smoke", {"interleave": 1}), ("cloud", {"interleave": 2, "clamp": 1.0}),
+@pytest.mark.parametrize("name,extra", [("smoke", {"interleave": 1}), ("cloud", {"interleave": 2, "clamp": 1.0, "isotropic_from": 4}),
                                         ("fog_point", {"compensate": False, "interleave": 1}),
                                         ("smoke", {"interleave": 2, "indirect_scale": 3}),
                                         ("smoke", {"vpls": 2500, "gather_steps": 2, "steps": 8, "interleave": 1})])
@@ -274,3 +274,13 @@ def test_compensated_pixels_are_no_brighter_than_the_unclamped_estimate_beyond_i
           f"(max z {z[m].max():.2f}), means {ratio:.4f}x")
     assert int((z[m] > 3).sum()) <= 2
     assert 0.98 < ratio < 1.02
+
+
+def test_deep_vpls_emit_isotropically_from_the_given_vertex():
+    sc = builtin_scenes.build("cloud", 8, 8)
+    v = vpl_generation.generate(sc, 400, seed=2)
+    assert v.depth.max() > 4 and np.all(v.g > 0.5)  # the cloud's g 0.8, paths of many vertices
+    e = vpl_gather.emitting(v, 4)
+    assert np.all(e.g[v.depth >= 4] == 0.0) and np.array_equal(e.g[v.depth < 4], v.g[v.depth < 4])
+    assert np.array_equal(e.position, v.position) and np.array_equal(e.flux, v.flux)
+    assert vpl_gather.emitting(v, 0) is v

@@ -46,6 +46,8 @@ VPL_PARAMETERS = (
     Param("cell", 0.0, "side of the interleaving lattice's cells (0: the media box diagonal / 48)", unit="m",
           min=0.0),
     Param("blur", True, "geometry-aware blur of the indirect light over the interleaving window (interleave > 1)"),
+    Param("isotropic_from", 0, "VPLs at this vertex of their light path or deeper emit isotropically (less "
+          "noise in forward-scattering media, biased near the lit edge; 0: off)", min=0, max=100_000),
     Param("indirect_scale", 1, "s: the indirect light is gathered at 1/s of the resolution (each axis) and "
           "upsampled guided by the opacity", min=1, max=8, cost=-1),
 )

@@ -49,6 +49,8 @@ before each sample, stopping below ``threshold`` as raymarch does.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .marching import CHUNK_SAMPLES, row_chunks, sample_distances, surface_hit
@@ -74,6 +76,19 @@ def hg_per_vpl(cos, g):
     g = np.asarray(g, float)
     denom = 1.0 + g * g - 2.0 * g * cos
     return (1.0 - g * g) / (4.0 * np.pi * denom * np.sqrt(denom))
+
+
+def emitting(vpls, isotropic_from: int):
+    """The VPL set as the gather uses it: with ``isotropic_from`` n > 0 the VPLs at path vertex n
+    or deeper emit isotropically (g 0). After about 1 / (1 - g) scatterings a path's direction
+    has forgotten where it came from, so at a point the VPLs' incoming directions are spread
+    nearly evenly and their summed emission is nearly isotropic; each VPL's own forward lobe (45x
+    the isotropic 1/(4 pi) at g = 0.8) is then noise. Biased where the light still flows one way
+    (near the lit edge, or low orders); 0: off."""
+    n = int(isotropic_from)
+    if n <= 0 or not len(vpls):
+        return vpls
+    return dataclasses.replace(vpls, g=np.where(vpls.depth >= n, 0.0, vpls.g))
 
 
 def world_group(x, cell: float, groups: int) -> np.ndarray:
@@ -218,6 +233,7 @@ def march_indirect(scene, o, d, vpls, params):
     ri, si = np.nonzero(live)
     xs, ds = x[ri, si], d[ri]
     clamp = float(params["clamp"])
+    vpls = emitting(vpls, int(params["isotropic_from"]))
     S, J = gather_interleaved(scene, xs, ds, vpls, clamp, transmittance_steps(scene, params),
                               int(params["interleave"]), cell_size(scene, params))
     if params["compensate"] and clamp > 0:
