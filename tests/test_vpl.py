@@ -284,3 +284,9 @@ def test_deep_vpls_emit_isotropically_from_the_given_vertex():
     assert np.all(e.g[v.depth >= 4] == 0.0) and np.array_equal(e.g[v.depth < 4], v.g[v.depth < 4])
     assert np.array_equal(e.position, v.position) and np.array_equal(e.flux, v.flux)
     assert vpl_gather.emitting(v, 0) is v
+
+
+def test_an_early_isotropic_vertex_is_warned():
+    sc = builtin_scenes.build("cloud", 8, 8)  # g 0.8: directions spread after about 5 scatterings
+    assert any("isotropic_from=3" in w for w in SPEC.check(sc, SPEC.params({"isotropic_from": 3})))
+    assert not any("isotropic_from" in w for w in SPEC.check(sc, SPEC.params({"isotropic_from": 8})))

@@ -138,6 +138,14 @@ def check(scene, params):
         warnings.append(f"vpl: clamp={params['clamp']:g} mean free paths is beyond the claimed {MAX_CLAMP:g}: "
                         + ("the compensation's locally homogeneous medium no longer holds (too bright)"
                            if params["compensate"] else "the clamp darkens the image"))
+    n = int(params["isotropic_from"])
+    if n > 0 and scene.media:
+        g = max(abs(float(m.phase.g)) for m in scene.media)
+        early = 1.0 / max(1.0 - g, 1e-6)  # scatterings until a path forgets its direction
+        if n < early:
+            # cloud 24x24, 4096 VPLs: n = 3 made the image 1.30x the path tracer's (n = 8: 1.04x)
+            warnings.append(f"vpl: isotropic_from={n} is before the ~{early:.0f} scatterings (1 / (1 - g), "
+                            f"g {g:g}) after which the light's direction is spread: too bright or dark")
     if int(params["vpls"]) < 64:
         warnings.append(f"vpl: {params['vpls']} VPLs are too few for a smooth image (claimed from 64)")
     if not scene.lights:
