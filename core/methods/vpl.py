@@ -53,7 +53,8 @@ VPL_PARAMETERS = (
 )
 PARAMETERS = (*raymarch.PARAMETERS, *VPL_PARAMETERS)
 GENERATION_PARAMS = ("vpls", "vpl_seed", "max_depth")
-#: the largest clamp radius (mean free paths) claimed: beyond it the compensation overshoots
+#: the largest clamp radius (mean free paths) claimed: beyond it the compensation's locally
+#: homogeneous medium no longer holds
 MAX_CLAMP = 0.5
 
 
@@ -134,9 +135,11 @@ def check(scene, params):
         warnings.append("vpl: clamp=0 leaves the 1/r^2 singularity: splotches near VPLs (claimed from "
                         f"up to {MAX_CLAMP:g} mean free paths)")
     elif float(params["clamp"]) > MAX_CLAMP:
-        # smoke 24x24, 4096 VPLs against the path tracer: compensated 1.0 mfp +14% bright, 2.0 +53%
+        # smoke 24x24, 4096 VPLs against the path tracer, before the homogeneity factor: compensated
+        # 1.0 mfp +14% bright, 2.0 +53%; with it (1024 VPLs, 8 seeds), 2.0 mfp is 0.73x the unclamped image
         warnings.append(f"vpl: clamp={params['clamp']:g} mean free paths is beyond the claimed {MAX_CLAMP:g}: "
-                        + ("the compensation's locally homogeneous medium no longer holds (too bright)"
+                        + ("the compensation's locally homogeneous medium no longer holds (too dark where the "
+                           "medium varies within the clamp radius)"
                            if params["compensate"] else "the clamp darkens the image"))
     n = int(params["isotropic_from"])
     if n > 0 and scene.media:
