@@ -1,5 +1,6 @@
 """GPU family ``lpv``: the propagation as compute shaders over 3D images, ping-pong
-(gpu_shaders/lpv.glsl, core/numerics/lpv_propagation.py step for step in float32), and
+(gpu_shaders/lpv.glsl, core/numerics/lpv_propagation.py step for step in float32), every
+cascade and colour channel in one dispatch per iteration, read back once at the end, and
 the direct light by the ``shadowmap`` family's march (shadow maps rasterised on the GPU).
 
 The numpy core's prepared state (RSMs, injection, the RSM's geometry volume) is built once
@@ -18,30 +19,38 @@ import gpu
 import numpy as np
 
 from ..core.methods import lpv as core_lpv
+from ..core.numerics import lpv_propagation as lpv
 from . import runtime
 from . import shadowmap as gpu_shadowmap
 from .family import GPUImplementation
 
-LOCAL = 4
+#: workgroup size (x, y, z): x along the images' rows (llvmpipe's 8-wide SIMD runs along
+#: them); 16x4x1 spent the least CPU of 4x4x4, 8x4x2, 8x8x1, 16x2x2, 32x2x1 (README)
+LOCAL = (16, 4, 1)
 
 
 def _create_info():
+    # the source volumes are images (imageLoad): through samplers llvmpipe's texelFetch cost
+    # 2.5x the whole dispatch's CPU time (README). Blender's GL backend binds 8 images at most
+    # (a 9th reads and writes nothing), so the three channels' sums share one image (channel c
+    # at x in [c n, (c + 1) n)) and the occlusion and the medium's factors, fetched once per
+    # direction or cell, stay samplers.
     info = gpu.types.GPUShaderCreateInfo()
-    for slot, name in enumerate(("src_r", "src_g", "src_b", "geometry", "keep_r", "keep_g", "keep_b")):
+    for slot, name in enumerate(("occlusion", "keep_r", "keep_g", "keep_b")):
         info.sampler(slot, "FLOAT_3D", name)
-    for slot, name in enumerate(("dst_r", "dst_g", "dst_b")):
-        info.image(slot, "RGBA32F", "FLOAT_3D", name, qualifiers={"WRITE"})
-    for slot, name in enumerate(("acc_r", "acc_g", "acc_b")):
-        info.image(3 + slot, "RGBA32F", "FLOAT_3D", name, qualifiers={"READ", "WRITE"})
-    for name in ("n", "use_geometry", "clamp_negative", "use_medium"):
+    images = [(name, {"READ"}) for name in ("src_r", "src_g", "src_b")] + \
+        [(name, {"WRITE"}) for name in ("dst_r", "dst_g", "dst_b")] + [("acc", {"READ", "WRITE"})]
+    for slot, (name, qualifiers) in enumerate(images):
+        info.image(slot, "RGBA32F", "FLOAT_3D", name, qualifiers=qualifiers)
+    for name in ("n", "cascades", "use_geometry", "clamp_negative", "use_medium"):
         info.push_constant("INT", name)
-    info.local_group_size(LOCAL, LOCAL, LOCAL)
+    info.local_group_size(*LOCAL)
     info.compute_source(runtime.glsl("lpv.glsl"))
     return info
 
 
 def shader():
-    return runtime.cached_shader(("lpv_propagate",), _create_info)
+    return runtime.cached_shader(("lpv_propagate", LOCAL), _create_info)
 
 
 def _texture(data_xyz4: np.ndarray):
@@ -51,51 +60,79 @@ def _texture(data_xyz4: np.ndarray):
     return gpu.types.GPUTexture((nx, ny, nz), format="RGBA32F", data=gpu.types.Buffer("FLOAT", a.size, a.ravel()))
 
 
-def _read(texture, n: int) -> np.ndarray:
-    a = np.asarray(texture.read(), dtype=np.float32).reshape(n, n, n, 4)  # [z, y, x]
+def _read(texture, shape_xyz: tuple) -> np.ndarray:
+    nx, ny, nz = shape_xyz
+    a = np.asarray(texture.read(), dtype=np.float32).reshape(nz, ny, nx, 4)
     return np.transpose(a, (2, 1, 0, 3))
+
+
+def _keep(medium) -> np.ndarray:
+    """The in-medium step's per-cell factors (n, n, n, 4, 3) (lpv_propagation.propagate)."""
+    sigma_t, albedo, g, h = medium
+    t = np.exp(-sigma_t * h)
+    return t[..., None, :] + (1.0 - t[..., None, :]) * albedo[..., None, :] * np.array([1.0, g, g, g])[:, None]
+
+
+def _occlusion(gv: np.ndarray) -> np.ndarray:
+    """(6 n, n, n, 4): the six directions' face blocking SH side by side along x."""
+    return np.concatenate([lpv.face_occlusion(gv, a, s) for a, s in lpv.DIRECTIONS], axis=0)
+
+
+def propagate_many(items, iterations: int, clamp: bool = False, timings: dict | None = None) -> list[np.ndarray]:
+    """lpv_propagation.propagate of several volumes of one size at once: items a list of
+    (injected (n, n, n, 4, 3), gv (n+1, n+1, n+1, 4) or None, medium or None), every gv
+    None or none, every medium None or none. All volumes are stacked along z in one set of
+    3D images, one dispatch per iteration, read back once at the end. timings, when given,
+    gets "dispatch_seconds": from the first dispatch to the end of the readback (which waits
+    for the dispatches)."""
+    injected = [np.asarray(i[0]) for i in items]
+    n, k = injected[0].shape[0], len(items)
+    use_gv = items[0][1] is not None
+    use_medium = items[0][2] is not None
+    if any(i.shape[:3] != (n, n, n) for i in injected) or any((it[1] is not None) != use_gv for it in items) \
+            or any((it[2] is not None) != use_medium for it in items):
+        raise ValueError("lpv propagate_many: the volumes differ in size, geometry or medium")
+    stacked = np.concatenate(injected, axis=2)  # (n, n, k n, 4, 3)
+    ping = [_texture(stacked[..., c]) for c in range(3)]
+    pong = [_texture(np.zeros_like(stacked[..., c])) for c in range(3)]
+    acc = _texture(np.concatenate([stacked[..., c] for c in range(3)], axis=0))  # (3 n, n, k n, 4)
+    dummy = _texture(np.zeros((1, 1, 1, 4)))
+    occlusion = _texture(np.concatenate([_occlusion(it[1]) for it in items], axis=2)) if use_gv else dummy
+    if use_medium:
+        keep = np.concatenate([_keep(it[2]) for it in items], axis=2)
+        keeps = [_texture(keep[..., c]) for c in range(3)]
+    else:
+        keeps = [dummy] * 3
+    groups = [(size + l - 1) // l for size, l in zip((n, n, k * n), LOCAL)]
+    sh_ = shader()
+    sh_.bind()
+    sh_.uniform_int("n", n)
+    sh_.uniform_int("cascades", k)
+    sh_.uniform_int("clamp_negative", int(bool(clamp)))
+    sh_.uniform_int("use_medium", int(use_medium))
+    for c, name in enumerate("rgb"):
+        sh_.uniform_sampler(f"keep_{name}", keeps[c])
+    sh_.image("acc", acc)
+    sh_.uniform_sampler("occlusion", occlusion)
+    t0 = time.perf_counter()
+    for it in range(int(iterations)):
+        sh_.uniform_int("use_geometry", int(use_gv and it > 0))
+        for c, name in enumerate("rgb"):
+            sh_.image(f"src_{name}", ping[c])
+            sh_.image(f"dst_{name}", pong[c])
+        gpu.compute.dispatch(sh_, *groups)
+        ping, pong = pong, ping
+    summed = _read(acc, (3 * n, n, k * n))
+    if timings is not None:
+        timings["dispatch_seconds"] = time.perf_counter() - t0
+    out = np.stack([summed[c * n:(c + 1) * n] for c in range(3)], -1).astype(np.float64)
+    return [out[:, :, j * n:(j + 1) * n] for j in range(k)]
 
 
 def propagate(injected: np.ndarray, iterations: int, gv=None, clamp: bool = False, medium=None,
               timings: dict | None = None) -> np.ndarray:
-    """lpv_propagation.propagate on the GPU: the accumulated volume (n, n, n, 4, 3).
-    timings, when given, gets "dispatch_seconds": from the first dispatch to the end of
-    the first channel's readback (which waits for the dispatches)."""
-    n = injected.shape[0]
-    sh_ = shader()
-    chans = [injected[..., c] for c in range(3)]
-    ping = [_texture(ch) for ch in chans]
-    pong = [_texture(np.zeros_like(ch)) for ch in chans]
-    acc = [_texture(ch) for ch in chans]
-    geometry = _texture(gv if gv is not None else np.zeros((1, 1, 1, 4)))
-    if medium is not None:
-        sigma_t, albedo, g, h = medium
-        t = np.exp(-sigma_t * h)
-        keep = t[..., None, :] + (1.0 - t[..., None, :]) * albedo[..., None, :] * np.array([1.0, g, g, g])[:, None]
-        keeps = [_texture(keep[..., c]) for c in range(3)]
-    else:
-        keeps = [geometry] * 3
-    groups = (n + LOCAL - 1) // LOCAL
-    sh_.bind()
-    sh_.uniform_int("n", n)
-    sh_.uniform_int("clamp_negative", int(bool(clamp)))
-    sh_.uniform_int("use_medium", int(medium is not None))
-    for c, name in enumerate("rgb"):
-        sh_.uniform_sampler(f"keep_{name}", keeps[c])
-        sh_.image(f"acc_{name}", acc[c])
-    sh_.uniform_sampler("geometry", geometry)
-    t0 = time.perf_counter()
-    for k in range(int(iterations)):
-        sh_.uniform_int("use_geometry", int(gv is not None and k > 0))
-        for c, name in enumerate("rgb"):
-            sh_.uniform_sampler(f"src_{name}", ping[c])
-            sh_.image(f"dst_{name}", pong[c])
-        gpu.compute.dispatch(sh_, groups, groups, groups)
-        ping, pong = pong, ping
-    first = _read(acc[0], n)
-    if timings is not None:
-        timings["dispatch_seconds"] = time.perf_counter() - t0
-    return np.stack([first] + [_read(a, n) for a in acc[1:]], -1).astype(np.float64)
+    """lpv_propagation.propagate on the GPU: the accumulated volume (n, n, n, 4, 3)."""
+    return propagate_many([(injected, gv, medium)], iterations, clamp, timings)[0]
 
 
 @dataclass
@@ -115,7 +152,7 @@ def prepare(scene, params, progress=None, core_state=None):
 def render(scene, params, progress=None, state=None):
     state = state if state is not None else prepare(scene, params)[0]
     t = time.perf_counter()
-    vols = core_lpv.cascades(scene, state.core, params, propagate=propagate)
+    vols = core_lpv.cascades(scene, state.core, params, propagate_many=propagate_many)
     t_prop = time.perf_counter() - t
     direct = gpu_shadowmap.render(scene, {**params, "stepping": "uniform"}, None, state.shadow)
     img = direct.copy()

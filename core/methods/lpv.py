@@ -194,19 +194,26 @@ def medium_cells(scene, grid):
     return st.reshape(shape), albedo.reshape(shape), (gw / gsum if gsum > 0 else 0.0)
 
 
-def cascades(scene, state: LPVState, params, propagate=lpv.propagate) -> list[Cascade]:
-    """Every cascade injected and propagated; ``propagate`` (lpv_propagation.propagate's
+def propagate_all(items, iterations: int, clamp: bool) -> list[np.ndarray]:
+    """numpy's propagation of (injected, gv, medium) volumes one after the other (the GPU
+    family's gpu_shaders/lpv.py propagate_many does them in one batch)."""
+    return [lpv.propagate(injected, iterations, gv, clamp, medium) for injected, gv, medium in items]
+
+
+def cascades(scene, state: LPVState, params, propagate_many=propagate_all) -> list[Cascade]:
+    """Every cascade injected and propagated; ``propagate_many`` (propagate_all's
     signature) is numpy's or the GPU family's."""
-    out = []
-    for grid in cascade_grids(scene, state, params):
+    grids = cascade_grids(scene, state, params)
+    items = []
+    for grid in grids:
         injected = lpv.inject(grid, state.position, state.normal, state.flux)
         medium = None
         if params["medium_propagation"]:
             st, alb, g = medium_cells(scene, grid)
             medium = (st, alb, g, grid.h)
-        gv = geometry_volume(scene, state, grid, params)
-        out.append(Cascade(grid, propagate(injected, int(params["iterations"]), gv, bool(params["clamp"]), medium)))
-    return out
+        items.append((injected, geometry_volume(scene, state, grid, params), medium))
+    vols = propagate_many(items, int(params["iterations"]), bool(params["clamp"]))
+    return [Cascade(grid, v) for grid, v in zip(grids, vols)]
 
 
 #: cascade blending: a cascade counts fully beyond BLEND_START + BLEND_WIDTH cells from its
