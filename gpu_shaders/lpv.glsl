@@ -63,7 +63,7 @@ void gather(ivec3 c, int z0, int dir, int a, int b1, int b2, float sgn,
   }
   Faces w = Faces(1.0, 1.0, 1.0, 1.0, 1.0);
   if (use_geometry == 1) {
-    Faces b = face_values(texelFetch(occlusion, ivec3(c.x + dir * n, c.y, c.z), 0), a, b1, b2, sgn);
+    Faces b = face_values(imageLoad(occlusion, ivec3(c.x + dir * n, c.y, c.z)), a, b1, b2, sgn);
     w = Faces(1.0 - clamp(b.o, 0.0, 1.0), 1.0 - clamp(b.p1, 0.0, 1.0), 1.0 - clamp(b.m1, 0.0, 1.0),
               1.0 - clamp(b.p2, 0.0, 1.0), 1.0 - clamp(b.m2, 0.0, 1.0));
   }

@@ -30,15 +30,15 @@ LOCAL = (16, 4, 1)
 
 
 def _create_info():
-    # the source volumes are images (imageLoad): through samplers llvmpipe's texelFetch cost
-    # 2.5x the whole dispatch's CPU time (README). Blender's GL backend binds 8 images at most
-    # (a 9th reads and writes nothing), so the three channels' sums share one image (channel c
-    # at x in [c n, (c + 1) n)) and the occlusion and the medium's factors, fetched once per
-    # direction or cell, stay samplers.
+    # the volumes read per neighbour are images (imageLoad): through samplers llvmpipe's
+    # texelFetch cost 2.5x the whole dispatch's CPU time (README). Blender's GL backend binds
+    # 8 images at most (a 9th reads and writes nothing), so the three channels' sums share
+    # one image (channel c at x in [c n, (c + 1) n)) and the medium's factors, fetched once
+    # per cell, stay samplers.
     info = gpu.types.GPUShaderCreateInfo()
-    for slot, name in enumerate(("occlusion", "keep_r", "keep_g", "keep_b")):
+    for slot, name in enumerate(("keep_r", "keep_g", "keep_b")):
         info.sampler(slot, "FLOAT_3D", name)
-    images = [(name, {"READ"}) for name in ("src_r", "src_g", "src_b")] + \
+    images = [(name, {"READ"}) for name in ("src_r", "src_g", "src_b", "occlusion")] + \
         [(name, {"WRITE"}) for name in ("dst_r", "dst_g", "dst_b")] + [("acc", {"READ", "WRITE"})]
     for slot, (name, qualifiers) in enumerate(images):
         info.image(slot, "RGBA32F", "FLOAT_3D", name, qualifiers=qualifiers)
@@ -113,7 +113,7 @@ def propagate_many(items, iterations: int, clamp: bool = False, timings: dict | 
     for c, name in enumerate("rgb"):
         sh_.uniform_sampler(f"keep_{name}", keeps[c])
     sh_.image("acc", acc)
-    sh_.uniform_sampler("occlusion", occlusion)
+    sh_.image("occlusion", occlusion)
     t0 = time.perf_counter()
     for it in range(int(iterations)):
         sh_.uniform_int("use_geometry", int(use_gv and it > 0))
