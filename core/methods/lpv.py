@@ -8,10 +8,13 @@ Indirect light, one diffuse bounce off the surfaces the suns light:
    flux of each times the medium's transmittance from the surface to the sun;
 2. injection into one ``cells``^3 volume of 2-band SH intensities around the scene's
    meshes and media, the surfels moved half a cell along their normals
-   (core/numerics/lpv_propagation.py);
+   (core/numerics/lpv_propagation.py); ``inject`` "camera_side" keeps only the surfels
+   whose front a viewpoint on the camera's side sees (camera_side: a room's outside, lit
+   by the sun, would otherwise leak its bounce through walls thinner than a cell);
 3. a geometry volume of blocking potentials (``geometry``): "none", "rsm" (the RSM's
-   surfels, area texel^2 / cos) or "rsm_camera" (those and the camera's depth buffer at
-   DEPTH_WIDTH pixels wide, area t^2 (2 tan(fov_x/2)/W)^2 / (cos^3 a |n . d|));
+   surfels, area texel^2 / cos) or "rsm_camera" (those or the camera's depth buffer at
+   DEPTH_WIDTH pixels wide, area t^2 (2 tan(fov_x/2)/W)^2 / (cos^3 a |n . d|), per cell
+   the one with the larger band 0: a surface both see is blocked once, not twice);
 4. ``iterations`` gathering steps through the five faces with the exact face solid angles,
    ``clamp`` (negative SH intensities set to 0 or not; off by default: unclamped
    propagation conserves flux, clamping adds 13.8% on the first step of a cosine lobe),
@@ -44,7 +47,11 @@ from .contract import MethodSpec, Param, StabilityCase
 from .raymarch import MARCH_PARAMETERS, step_weight
 
 GEOMETRY = ("none", "rsm", "rsm_camera")
+INJECT = ("all", "camera_side")
 DEPTH_WIDTH = 64
+#: camera_side injection: the viewpoints are the camera and VIEWPOINT_GRID^2 points of its
+#: view, each VIEWPOINT_PULL of the way from the camera to the surface its ray hits
+VIEWPOINT_GRID, VIEWPOINT_PULL = 4, 0.9
 MIN_CELLS = 16
 
 PARAMETERS = (
@@ -55,6 +62,9 @@ PARAMETERS = (
           min=shadow_maps.MIN_SIZE, max=1024, cost=+1),
     Param("geometry", "rsm_camera", "geometry volume (occlusion in propagation): none, the RSM's surfels, "
           "or those and the camera's depth buffer", choices=GEOMETRY, cost=+1),
+    Param("inject", "camera_side", "which RSM surfels inject light: all, or those on the camera's side of the "
+          "surfaces (seen from the camera or from points it sees; light of the others would only leak through "
+          "walls thinner than a cell)", choices=INJECT, cost=+1),
     Param("cascades", 1, "nested volumes around the camera (cell sizes h/2, h, 2h, ...; 1: one volume fitted "
           "to the scene)", min=1, max=4, cost=+1),
     Param("clamp", False, "clamp negative SH intensities to 0 in propagation (adds flux)"),
@@ -80,10 +90,12 @@ class LPVState:
 
 @dataclass(frozen=True)
 class Cascade:
-    """One propagated volume: its placement and accumulated intensities (n, n, n, 4, 3)."""
+    """One propagated volume: its placement, accumulated intensities (n, n, n, 4, 3) and
+    the flux (3,) W of the surfels injected (inside it or not)."""
 
     grid: lpv.LPVGrid
     volume: np.ndarray
+    injected_flux: np.ndarray | None = None
 
 
 def scene_box(scene):
@@ -172,7 +184,10 @@ def geometry_volume(scene, state: LPVState, grid, params):
         return None
     gv = lpv.geometry_volume(grid, state.position, state.normal, state.area)
     if mode == "rsm_camera":
-        gv = gv + camera_geometry(scene, grid)
+        # a surface both the sun and the camera see is in both: per cell the source that
+        # covers more (larger band 0), not their sum (which blocks it twice)
+        cam = camera_geometry(scene, grid)
+        gv = np.where((cam[..., :1] > gv[..., :1]), cam, gv)
     return gv
 
 
@@ -200,20 +215,68 @@ def propagate_all(items, iterations: int, clamp: bool) -> list[np.ndarray]:
     return [lpv.propagate(injected, iterations, gv, clamp, medium) for injected, gv, medium in items]
 
 
+def viewpoints(scene) -> np.ndarray:
+    """(1 + VIEWPOINT_GRID^2, 3) points on the camera's side of every surface: the camera and
+    points VIEWPOINT_PULL of the way along a grid of its rays to what they hit (rays that hit
+    nothing add nothing)."""
+    cam = scene.camera.with_resolution(VIEWPOINT_GRID, VIEWPOINT_GRID)
+    o, d = (a.reshape(-1, 3) for a in cam.rays())
+    t, _, _ = surface_hit(scene, o, d)
+    hit = np.isfinite(t)
+    return np.concatenate([scene.camera.position[None], o[hit] + VIEWPOINT_PULL * t[hit, None] * d[hit]])
+
+
+def camera_side(scene, x: np.ndarray, normal: np.ndarray, h: float) -> np.ndarray:
+    """(K,) whether each surfel at x (K, 3) with normal (K, 3) is seen from any of
+    ``viewpoints``: the viewpoint in front of it (on its normal's side) and the segment to
+    the point half a cell ``h`` along its normal (where it injects) unobstructed. Light from
+    the far side of a wall (a room's outside) reaches the camera's side only by leaking
+    through it (or, for the outside around a window, through the window: one bounce of it
+    is kept only if a viewpoint sees the surfel's front)."""
+    q = x + 0.5 * h * normal
+    keep = np.zeros(len(x), bool)
+    for v in viewpoints(scene):
+        todo = ~keep & (np.sum((v - x) * normal, axis=1) > 0)
+        if not todo.any():
+            break
+        d = q[todo] - v
+        dist = np.linalg.norm(d, axis=1)
+        dist = np.where(dist > 0, dist, 1.0)
+        t, _, _ = surface_hit(scene, np.broadcast_to(v, d.shape).copy(), d / dist[:, None])
+        idx = np.flatnonzero(todo)
+        keep[idx] = t >= dist * (1.0 - 1e-6)
+    return keep
+
+
+def propagate_all(items, iterations: int, clamp: bool) -> list[np.ndarray]:
+    """numpy's propagation of (injected, gv, medium) volumes one after the other (the GPU
+    family's gpu_shaders/lpv.py propagate_many does them in one batch)."""
+    return [lpv.propagate(injected, iterations, gv, clamp, medium) for injected, gv, medium in items]
+
+
+def injected_surfels(scene, state: LPVState, params):
+    """(position, normal, flux) of the surfels the ``inject`` parameter keeps."""
+    if params["inject"] == "all" or not len(state.position):
+        return state.position, state.normal, state.flux
+    keep = camera_side(scene, state.position, state.normal, state.fitted.h)
+    return state.position[keep], state.normal[keep], state.flux[keep]
+
+
 def cascades(scene, state: LPVState, params, propagate_many=propagate_all) -> list[Cascade]:
     """Every cascade injected and propagated; ``propagate_many`` (propagate_all's
     signature) is numpy's or the GPU family's."""
     grids = cascade_grids(scene, state, params)
+    position, normal, flux = injected_surfels(scene, state, params)
     items = []
     for grid in grids:
-        injected = lpv.inject(grid, state.position, state.normal, state.flux)
+        injected = lpv.inject(grid, position, normal, flux)
         medium = None
         if params["medium_propagation"]:
             st, alb, g = medium_cells(scene, grid)
             medium = (st, alb, g, grid.h)
         items.append((injected, geometry_volume(scene, state, grid, params), medium))
     vols = propagate_many(items, int(params["iterations"]), bool(params["clamp"]))
-    return [Cascade(grid, v) for grid, v in zip(grids, vols)]
+    return [Cascade(grid, v, flux.sum(axis=0)) for grid, v in zip(grids, vols)]
 
 
 #: cascade blending: a cascade counts fully beyond BLEND_START + BLEND_WIDTH cells from its
@@ -321,7 +384,8 @@ def render(scene, params, progress=None, state=None):
 
 def info_of(vols, t_prop: float, state: LPVState) -> dict:
     return {"propagation_seconds": round(t_prop, 6), "cell_sizes": [round(c.grid.h, 6) for c in vols],
-            "injected_flux": state.flux.sum(axis=0).round(6).tolist()}
+            "rsm_flux": state.flux.sum(axis=0).round(6).tolist(),
+            "injected_flux": np.asarray(vols[0].injected_flux).round(6).tolist()}
 
 
 def check(scene, params):
