@@ -56,8 +56,11 @@ MIN_CELLS = 16
 
 PARAMETERS = (
     *MARCH_PARAMETERS[:2],
-    Param("cells", 32, "LPV cells per side", min=4, max=96, cost=+1),
-    Param("iterations", 16, "propagation iterations (reach: iterations x cell size)", min=0, max=128, cost=+1),
+    # 16 cells x 32 iterations by default: the 2-band propagation spreads like a diffusion,
+    # its light reaches few cells, and on ``room`` (6 m) 16 x 32 lit the walls 5-50x more than
+    # 32 x 16 and came nearest Cycles (README, "Light propagation volumes")
+    Param("cells", 16, "LPV cells per side", min=4, max=96, cost=+1),
+    Param("iterations", 32, "propagation iterations (reach: iterations x cell size)", min=0, max=128, cost=+1),
     Param("rsm_size", 128, "reflective shadow map texels per side (each texel a virtual point light)",
           min=shadow_maps.MIN_SIZE, max=1024, cost=+1),
     Param("geometry", "rsm_camera", "geometry volume (occlusion in propagation): none, the RSM's surfels, "
@@ -420,8 +423,9 @@ def _stability():
     room = builtin_scenes.build("room", 24, 18)
     cases = [StabilityCase(f"iterations={n}", room, {"iterations": n, "steps": 16}, n >= 8) for n in (1, 8, 64)]
     # cell sizes 6.2 m / (n - 2): 0.78 m (8 cells), 0.21 m (32: twice the 10 cm walls), 0.10 m (64), 0.066 m
-    # (96: 16 iterations then reach 1.1 m, warned)
-    cases += [StabilityCase(f"cells={n}", room, {"cells": n, "steps": 16}, MIN_CELLS <= n <= 64) for n in (8, 32, 64, 96)]
+    # (96: 16 iterations then reach 1.1 m, warned), each at 16 iterations
+    cases += [StabilityCase(f"cells={n}", room, {"cells": n, "iterations": 16, "steps": 16}, MIN_CELLS <= n <= 64)
+              for n in (8, 32, 64, 96)]
     cases.append(StabilityCase("cascades=3", room, {"cascades": 3, "steps": 16}, True))
     return cases
 
