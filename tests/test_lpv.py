@@ -152,6 +152,40 @@ def test_gpu_propagation_matches_numpy(gpu):
         assert np.sqrt(np.mean((a - b) ** 2)) < 1e-5 * np.sqrt(np.mean(a**2)), (clamp, occ is None, med is None)
 
 
+def test_gpu_batch_of_cascades_matches_numpy_one_by_one(gpu):
+    """Three volumes stacked along z in one dispatch per iteration: each as numpy propagates
+    it alone (no light crosses from one cascade's block into the next), with occlusion."""
+    from participating_media.gpu_shaders import lpv as gpu_lpv
+
+    rng = np.random.default_rng(2)
+    items = []
+    for k in range(3):
+        g = np.zeros((12, 12, 12, 4, 3))
+        g[:, :, (0, 11)] = rng.random((12, 12, 2, 4, 3))  # light at the blocks' z borders
+        items.append((g, rng.random((13, 13, 13, 4)) * 0.2, None))
+    got = gpu_lpv.propagate_many(items, 5)
+    for (g, gv, _), b in zip(items, got):
+        a = lpv.propagate(g, 5, gv)
+        assert np.sqrt(np.mean((a - b) ** 2)) < 1e-5 * np.sqrt(np.mean(a**2))
+
+
+def test_camera_side_injection_keeps_the_room_inside():
+    """room: the sun lights 100+ W of the outside and about 5 W inside through the window;
+    camera_side keeps the inside's surfels (those behind the boxes too) and drops the
+    outside's but the window's sill and jambs (within the wall's 10 cm)."""
+    from participating_media.core.methods import lpv as core_lpv
+
+    scene = builtin_scenes.build("room", 16, 12)
+    state, _ = core_lpv.prepare(scene, methods.get("lpv").params({"rsm_size": 96}))
+    keep = core_lpv.camera_side(scene, state.position, state.normal, state.fitted.h)
+    x, f = state.position, state.flux[:, 0]
+    inside = np.all((x > [-3.001, -3.001, -0.001]) & (x < [3.001, 3.001, 3.001]), axis=1)
+    in_wall = (x[:, 1] > 2.999) & (x[:, 1] < 3.101) & (np.abs(x[:, 0]) <= 1.001)  # the window's opening
+    assert f[~inside].sum() > 10 * f[inside].sum()
+    assert f[keep & inside].sum() == pytest.approx(f[inside].sum(), rel=0.02)
+    assert f[keep & ~inside & ~in_wall].sum() < 0.01 * f[inside].sum()
+
+
 def test_gpu_render_matches_numpy_on_room(gpu):
     from participating_media.operators import pipeline
 
