@@ -8,6 +8,11 @@ cached in ``--out`` (out/lpv_room by default) and reused; the methods render on 
 (device asserted). Extra lpv settings as JSON arguments:
 
     .venv/bin/python tools/lpv_room_study.py [--width 48] [--spp 512] '{"iterations": 64}' ...
+
+``--equal-error``: instead, the full frame's time against Cycles' at equal error on the
+whole image: the fewest Cycles samples (powers of 2, seed 7) whose relative RMSE against the
+reference is no larger than `lpv`'s (defaults), then both timed interleaved ``--repeats``
+times (`lpv`: pipeline.render on the GPU, everything included; Cycles: its render call).
 """
 
 from __future__ import annotations
@@ -69,8 +74,12 @@ def main() -> None:
     ap.add_argument("--spp", type=int, default=512)
     ap.add_argument("--steps", type=int, default=32)
     ap.add_argument("--out", default="out/lpv_room")
+    ap.add_argument("--equal-error", action="store_true")
+    ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("settings", nargs="*", help="extra lpv settings, JSON objects")
     a = ap.parse_args()
+    if a.equal_error:
+        return equal_error(a)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     w, h = a.width, round(a.width * 3 / 4)
@@ -113,6 +122,41 @@ def main() -> None:
         f = images[(method, key, "full")] - images[(method, key, "absorb")]
         print(f"{method + ' ' + key:48s} mean {f.mean():.5f} ({f.mean() / fog_ref.mean():.2f} of Cycles') | "
               f"rel. RMSE {100 * rel_rmse(f, fog_ref):.0f}%", flush=True)
+
+
+def equal_error(a) -> None:
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    scene = builtin_scenes.build("room", a.width, round(a.width * 3 / 4))
+    ref = np.mean(cycles(out, "full", scene, 16, a.spp), axis=0)
+    params = {"steps": a.steps}
+    lpv_img = pipeline.render(scene, "lpv", "gpu", params).image[..., :3]
+    target = rel_rmse(lpv_img, ref)
+    print(f"lpv's relative RMSE against Cycles {a.spp} spp x 2: {100 * target:.1f}% (load {os.getloadavg()[0]:.1f})")
+    spp = 1
+    while True:
+        img, _ = render_cycles(scene, spp=spp, seed=7, check_black=False)
+        e = rel_rmse(img[..., :3], ref)
+        print(f"  Cycles {spp} spp: {100 * e:.1f}%", flush=True)
+        if e <= target or spp >= a.spp // 4:
+            break
+        spp *= 2
+    t_lpv, t_cold, t_cyc = [], [], []
+    for _ in range(a.repeats):
+        pipeline.STATES.clear()  # cold: shadow maps and RSM prepared again, as Cycles builds its scene again
+        t = time.perf_counter()
+        r = pipeline.render(scene, "lpv", "gpu", params)
+        t_cold.append(time.perf_counter() - t)
+        assert r.device == "gpu", r.warnings
+        t = time.perf_counter()
+        pipeline.render(scene, "lpv", "gpu", params)  # warm: the prepared state reused (a moving camera)
+        t_lpv.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        render_cycles(scene, spp=spp, seed=7, check_black=False)
+        t_cyc.append(time.perf_counter() - t)
+    print(f"equal error ({100 * target:.1f}%), best of {a.repeats} interleaved: Cycles {spp} spp {min(t_cyc):.2f} s; "
+          f"lpv cold {min(t_cold):.2f} s ({min(t_cyc) / min(t_cold):.2f}x Cycles' speed), warm {min(t_lpv):.2f} s "
+          f"({min(t_cyc) / min(t_lpv):.2f}x), at load {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
