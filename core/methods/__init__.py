@@ -35,6 +35,7 @@ def _load() -> dict[str, MethodSpec]:
         from .billboards import METHOD as billboards
         from .dsm import METHOD as dsm
         from .halfangle import METHOD as halfangle
+        from .illumnet import METHOD as illumnet
         from .lpv import METHOD as lpv
         from .raymarch import METHOD as raymarch
         from .shadowmap import METHOD as shadowmap
@@ -62,6 +63,7 @@ def _load() -> dict[str, MethodSpec]:
             wang,
             vpl,
             lpv,
+            illumnet,
             auto,
             sky_preetham,
             sky_precomputed,
