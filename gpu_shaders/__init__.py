@@ -22,6 +22,7 @@ def _load() -> dict:
         from .billboards import GPU as billboards
         from .dsm import GPU as dsm
         from .halfangle import GPU as halfangle
+        from .illumnet import GPU as illumnet
         from .lpv import GPU as lpv
         from .raymarch import GPU as raymarch
         from .shadowmap import GPU as shadowmap
@@ -46,6 +47,7 @@ def _load() -> dict:
             wang,
             vpl,
             lpv,
+            illumnet,
             sky_preetham,
             sky_precomputed,
         ):

@@ -218,7 +218,8 @@ def _stability():
     base = {"particles": 1000, "directions": 64}
     # the cloud's g = 0.8 is resolved from about 64 directions; fewer keep less of it
     for d in (6, 16, 64, 128, 256):
-        cases.append(StabilityCase(f"cloud, directions={d}", cloud, {**base, "directions": d, "particles": 500},
+        cases.append(StabilityCase(f"cloud, directions={d}", cloud, {**base, "directions": d, "particles": 500,
+                                                                     "warm_start": False},
                                    d >= MIN_DIRECTIONS))
     for n in (100, 1000, 20_000, 50_000):
         cases.append(StabilityCase(f"cloud, particles={n}", cloud,

@@ -1,0 +1,43 @@
+"""illumnet on the GPU: the same iterations as the numpy core (device asserted), the same
+image within 1% relative RMSE, and the solution itself within float32 rounding."""
+
+import numpy as np
+import pytest
+from helpers import rel_rmse
+from participating_media.core import methods
+from participating_media.core.methods import illumnet
+from participating_media.core.model import builtin_scenes
+from participating_media.core.numerics import illumination_network as nw
+
+
+@pytest.mark.parametrize("transport", ["sweep", "hop"])
+def test_gpu_iteration_matches_numpy(gpu, transport):
+    from participating_media.gpu_shaders import illumnet as gpu_illumnet
+
+    sc = builtin_scenes.build("cloud", 16, 16)
+    spec = methods.get("illumnet")
+    # 1500 particles x 24 directions: several texture rows, a partly used last row
+    p = spec.params({"particles": 1500, "directions": 24, "transport": transport, "iterations": 12,
+                     "tolerance": 0.0, "warm_start": False})
+    parts, net, _, _ = illumnet.network(sc, p)
+    q, _ = nw.direct_source(net, parts, illumnet.light_terms(sc, parts, net, p))
+    jumps = net.sweep_jumps if transport == "sweep" else 0
+    cpu = nw.iterate(net, parts.albedo, q, 12, 0.0, jumps)
+    gpu_sol = nw.iterate(net, parts.albedo, q, 12, 0.0, jumps,
+                         stepper=gpu_illumnet.stepper_for(net, parts.albedo, q, jumps))
+    assert cpu.iterations == gpu_sol.iterations == 12
+    assert np.abs(gpu_sol.I - cpu.I).sum() / np.abs(cpu.I).sum() < 1e-4
+
+
+def test_gpu_image_matches_numpy_within_one_percent(gpu):
+    from participating_media.operators import pipeline
+
+    sc = builtin_scenes.build("cloud", 24, 24)
+    p = {"particles": 800, "directions": 32, "warm_start": False}
+    c = pipeline.render(sc, "illumnet", "cpu", p)
+    g = pipeline.render(sc, "illumnet", "gpu", p)
+    assert c.device == "cpu" and g.device == "gpu", g.warnings
+    assert c.one_time["iterations"] == g.one_time["iterations"]
+    m = c.image[..., 3] > 1e-4
+    assert m.sum() > 50
+    assert rel_rmse(g.image, c.image, m) < 0.01
