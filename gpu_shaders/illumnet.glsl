@@ -28,7 +28,9 @@ int this_entry()
 }
 
 #ifdef PASS_SCATTER
-/* Q(i, d) = a_i albedo_i sum_d' P(d', d) dw I(i, d') + Q_direct(i, d) */
+/* Q(i, d) = a_i albedo_i sum_d' P(d', d) dw I(i, d') + Q_direct(i, d); the invocation of
+ * d = 4 m does d .. d + 3 (phase texel (m, d') holds P(d', 4 m .. 4 m + 3) dw, zero past D),
+ * so I(i, d') and the phase are fetched once for four outputs; the others return. */
 void main()
 {
   int e = this_entry();
@@ -37,13 +39,24 @@ void main()
   }
   int i = e / D;
   int d = e - i * D;
-  vec3 s = vec3(0.0);
+  if (d % 4 != 0) {
+    return;
+  }
+  vec3 s0 = vec3(0.0), s1 = vec3(0.0), s2 = vec3(0.0), s3 = vec3(0.0);
   for (int k = 0; k < D; k++) {
-    s += texelFetch(phase, ivec2(d, k), 0).r * texelFetch(src, entry_texel(i * D + k), 0).rgb;
+    vec4 w = texelFetch(phase, ivec2(d / 4, k), 0);
+    vec3 x = texelFetch(src, entry_texel(i * D + k), 0).rgb;
+    s0 += w.x * x;
+    s1 += w.y * x;
+    s2 += w.z * x;
+    s3 += w.w * x;
   }
   vec3 a_alb = texelFetch(part, ivec2(i % PART_COLUMNS, i / PART_COLUMNS), 0).rgb;
-  vec3 q = a_alb * s + texelFetch(qdir, entry_texel(e), 0).rgb;
-  imageStore(dst, entry_texel(e), vec4(q, 0.0));
+  vec3 s[4] = vec3[4](s0, s1, s2, s3);
+  for (int j = 0; j < 4 && d + j < D; j++) {
+    vec3 q = a_alb * s[j] + texelFetch(qdir, entry_texel(e + j), 0).rgb;
+    imageStore(dst, entry_texel(e + j), vec4(q, 0.0));
+  }
 }
 #endif
 

@@ -113,8 +113,10 @@ def stepper_for(net, albedo, q_direct, jumps):
     part = np.zeros((-(-(n + 1) // PART_COLUMNS) * PART_COLUMNS, 4), np.float32)
     part[:n, :3] = net.a[:, None] * albedo
     part_tex = runtime.texture_2d(part.reshape(-1, PART_COLUMNS, 4))
-    phase = np.zeros((d, d, 4), np.float32)
-    phase[..., 0] = net.P * net.dw  # texel (x = d, y = d') = P[d', d] dw
+    cols = -(-d // 4)
+    padded = np.zeros((d, 4 * cols), np.float32)
+    padded[:, :d] = net.P * net.dw
+    phase = padded.reshape(d, cols, 4)  # texel (x = m, y = d') = P[d', 4 m .. 4 m + 3] dw
     phase_tex = runtime.texture_2d(phase)
     zeros = lay.pack(np.zeros((n + 1, d, 4), np.float32))
     tex = {k: _writable(zeros) for k in ("i0", "i1", "q", "bc0", "bc1", "ptr0", "ptr1")}

@@ -10,14 +10,15 @@ from participating_media.core.model import builtin_scenes
 from participating_media.core.numerics import illumination_network as nw
 
 
-@pytest.mark.parametrize("transport", ["sweep", "hop"])
-def test_gpu_iteration_matches_numpy(gpu, transport):
+@pytest.mark.parametrize("transport,directions", [("sweep", 24), ("hop", 24), ("sweep", 6), ("hop", 10)])
+def test_gpu_iteration_matches_numpy(gpu, transport, directions):
     from participating_media.gpu_shaders import illumnet as gpu_illumnet
 
     sc = builtin_scenes.build("cloud", 16, 16)
     spec = methods.get("illumnet")
-    # 1500 particles x 24 directions: several texture rows, a partly used last row
-    p = spec.params({"particles": 1500, "directions": 24, "transport": transport, "iterations": 12,
+    # 1500 particles: several texture rows, a partly used last row; D = 6 and 10 leave the
+    # scatter pass's last group of four directions partly used
+    p = spec.params({"particles": 1500, "directions": directions, "transport": transport, "iterations": 12,
                      "tolerance": 0.0, "warm_start": False})
     parts, net, _, _ = illumnet.network(sc, p)
     q, _ = nw.direct_source(net, parts, illumnet.light_terms(sc, parts, net, p))

@@ -69,7 +69,8 @@ def main(argv=None):
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--ref-spp", type=int, default=512)
     ap.add_argument("--cycles-spp", type=int, nargs="+", default=[4, 16, 64])
-    ap.add_argument("--table", default="500x64,2000x64,8000x64,20000x64,8000x16,8000x32,8000x128")
+    ap.add_argument("--table", default="500x64,2000x64,8000x64,2000x16,2000x32,2000x128")
+    ap.add_argument("--speed", default="2000x64", help="particles x directions of the speed figures")
     ap.add_argument("--device", default="gpu")
     ap.add_argument("--timing-size", type=int, default=128,
                     help="also time illumnet's light change at this image size (no error: no reference there)")
@@ -96,9 +97,9 @@ def main(argv=None):
     out["raymarch"] = {"params": "steps=512, light_steps=64", "error": err(rm.image)[0], "excess": err(rm.image)[1]}
     log(f"[illumnet] raymarch (single scattering, best): {out['raymarch']}")
 
-    for item in args.table.split(","):
+    for item in filter(None, args.table.split(",")):
         n, d = (int(x) for x in item.split("x"))
-        p = {"particles": n, "directions": d, "tolerance": 1e-4, "warm_start": False, "iterations": 400}
+        p = {"particles": n, "directions": d, "tolerance": 1e-3, "warm_start": False, "iterations": 400}
         illumnet.NETWORK_CACHE.clear()
         pipeline.STATES.clear()
         r = pipeline.render(scene, "illumnet", args.device, p)
@@ -112,9 +113,10 @@ def main(argv=None):
             f"network {row['network_seconds']:.2f} s, iterate {row['iterate_seconds']:.2f} s, draw {r.seconds:.3f} s "
             f"on {r.device}")
 
-    best = min(out["table"], key=lambda r: r["error"])
-    n, d = best["requested"], best["directions"]
-    out["best"] = {"particles": n, "directions": d}
+    best = min(out["table"], key=lambda r: r["error"]) if out["table"] else None
+    out["best"] = {"particles": best["requested"], "directions": best["directions"]} if best else None
+    n, d = (int(x) for x in args.speed.split("x"))
+    out["speed_setting"] = {"particles": n, "directions": d}
     # speed at the best setting: the network once, then a light change (the sun 5 deg over)
     moved = replace(scene, lights=(SunLight(builtin_scenes.sun_direction(40.0, 125.0), 4.0),))
     ref_m, floor_m, _ = reference(moved, args.ref_spp)
@@ -140,7 +142,7 @@ def main(argv=None):
     log(f"[illumnet] converged after the light change (cold): {out['converged']}")
     curve = []
     for start in ("warm", "cold"):
-        for k in (1, 2, 4, 8, 16, 32):
+        for k in (1, 2, 4, 8, 16):
             pipeline.STATES.clear()
             for kk in list(illumnet.LAST_SOLUTION):
                 illumnet.LAST_SOLUTION[kk] = solved  # the old light's solution
@@ -150,6 +152,12 @@ def main(argv=None):
             curve.append({"start": start, "iterations": k, "seconds": sec, "error": e})
             log(f"[illumnet] light change, {start} start, {k} iterations: {sec:.3f} s, error {e:.4f}")
     out["light_change"] = curve
+    pipeline.STATES.clear()
+    hop = pipeline.render(moved, "illumnet", args.device, {**base, "tolerance": 1e-4, "iterations": 400,
+                                                           "warm_start": False, "transport": "hop"})
+    out["hop"] = {"iterations": hop.one_time["iterations"], "seconds": hop.one_time["iterate_seconds"],
+                  "error": err_m(hop.image)}
+    log(f"[illumnet] hop (Jacobi) to 1e-4 cold: {out['hop']}")
     for start in ("warm", "cold"):
         ok = [c for c in curve if c["start"] == start and c["error"] <= 2.0 * e_conv]
         out[f"within_2x_{start}"] = min(ok, key=lambda c: c["seconds"]) if ok else None
@@ -157,7 +165,7 @@ def main(argv=None):
     from participating_media.operators.cycles_reference import render_cycles
 
     cyc, ill_times = [], []
-    for spp in args.cycles_spp:
+    for spp in (s for s in args.cycles_spp if s > 0):
         pipeline.STATES.clear()
         r = pipeline.render(moved, "illumnet", args.device, {**base, "tolerance": 1e-4, "iterations": 400,
                                                              "warm_start": False})
@@ -206,13 +214,20 @@ def write_md(out, path):
     lines += ["", f"Best single scattering (raymarch {rm['params']}): rel RMSE {rm['error']:.3f} "
               f"(excess {rm['excess']:.3f}).", ""]
     c = out["converged"]
-    lines += [f"Network build at the best setting: {out['network_seconds']:.2f} s.",
-              f"Light change (sun 5 deg over) to convergence (cold, tolerance 1e-4): {c['seconds']:.2f} s, "
+    sp = out["speed_setting"]
+    lines += [f"Speed figures at {sp['particles']} particles x {sp['directions']} directions "
+              + (f"(best of the table: {out['best']['particles']} x {out['best']['directions']})." if out["best"]
+                 else "."),
+              f"Network build: {out['network_seconds']:.2f} s.",
+              f"Light change (sun 5 deg over) to convergence (sweep, cold, tolerance 1e-4): {c['seconds']:.2f} s, "
               f"{c['iterations']} iterations, error {c['error']:.3f}.", ""]
     for start in ("warm", "cold"):
         w = out[f"within_2x_{start}"]
         lines.append(f"Within 2x of the converged error, {start} start: "
                      + (f"{w['seconds']:.3f} s ({w['iterations']} iterations, error {w['error']:.3f})" if w else "not reached"))
+    h = out["hop"]
+    lines.append(f"The paper's hop (Jacobi) iteration instead, cold, to 1e-4: {h['iterations']} iterations, "
+                 f"{h['seconds']:.2f} s (sweep: {c['iterations']}).")
     lines += ["", "| Cycles spp | seconds | rel RMSE |", "|---|---|---|"]
     lines += [f"| {x['spp']} | {x['seconds']:.1f} | {x['error']:.3f} |" for x in out["cycles"]]
     t = out["cycles_seconds_to_converged_error"]
