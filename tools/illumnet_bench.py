@@ -24,17 +24,17 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from cli import load_package  # noqa: E402
+from cli import load_package
 
 load_package()
 
-import numpy as np  # noqa: E402
-from participating_media.core.evaluation import benchmark  # noqa: E402
-from participating_media.core.evaluation import metrics as M  # noqa: E402
-from participating_media.core.evaluation.equal_error import time_to_reach  # noqa: E402
-from participating_media.core.methods import illumnet  # noqa: E402
-from participating_media.core.model import builtin_scenes  # noqa: E402
-from participating_media.core.model.lights import SunLight  # noqa: E402
+import numpy as np
+from participating_media.core.evaluation import benchmark
+from participating_media.core.evaluation import metrics as M
+from participating_media.core.evaluation.equal_error import time_to_reach
+from participating_media.core.methods import illumnet
+from participating_media.core.model import builtin_scenes
+from participating_media.core.model.lights import SunLight
 
 
 def log(*a):
@@ -131,7 +131,6 @@ def main(argv=None):
     pipeline.STATES.clear()
     r0 = pipeline.render(scene, "illumnet", args.device, {**base, "tolerance": 1e-4, "iterations": 400})
     out["network_seconds"] = r0.one_time["network_seconds"]
-    key = next(iter(illumnet.NETWORK_CACHE))
     solved = illumnet.LAST_SOLUTION[next(k for k in illumnet.LAST_SOLUTION)]
     conv = pipeline.render(moved, "illumnet", args.device, {**base, "tolerance": 1e-4, "iterations": 400,
                                                             "warm_start": False})
@@ -203,24 +202,24 @@ def main(argv=None):
 
 def write_md(out, path):
     lines = [f"# illumnet on cloud, {out['size']}x{out['size']}, {out['device']}", "",
-             f"Reference: path tracer, {out['ref_spp']} spp x 2 seeds, noise floor {out['noise_floor']:.4f}. "
-             f"Load {out['load_start'][0]:.1f} at the start, {out['load_end'][0]:.1f} at the end.", "",
+             (f"Reference: path tracer, {out['ref_spp']} spp x 2 seeds, noise floor {out['noise_floor']:.4f}. "
+              f"Load {out['load_start'][0]:.1f} at the start, {out['load_end'][0]:.1f} at the end."), "",
              "| particles | directions | g kept | iterations | rel RMSE | excess over noise | network s | iterate s |",
              "|---|---|---|---|---|---|---|---|"]
     for r in out["table"]:
         lines.append(f"| {r['particles']} | {r['directions']} | {r['g_effective']:.2f} | {r['iterations']} | "
                      f"{r['error']:.3f} | {r['excess']:.3f} | {r['network_seconds']:.2f} | {r['iterate_seconds']:.2f} |")
     rm = out["raymarch"]
-    lines += ["", f"Best single scattering (raymarch {rm['params']}): rel RMSE {rm['error']:.3f} "
-              f"(excess {rm['excess']:.3f}).", ""]
+    lines += ["", (f"Best single scattering (raymarch {rm['params']}): rel RMSE {rm['error']:.3f} "
+                   f"(excess {rm['excess']:.3f})."), ""]
     c = out["converged"]
     sp = out["speed_setting"]
     lines += [f"Speed figures at {sp['particles']} particles x {sp['directions']} directions "
               + (f"(best of the table: {out['best']['particles']} x {out['best']['directions']})." if out["best"]
                  else "."),
               f"Network build: {out['network_seconds']:.2f} s.",
-              f"Light change (sun 5 deg over) to convergence (sweep, cold, tolerance 1e-4): {c['seconds']:.2f} s, "
-              f"{c['iterations']} iterations, error {c['error']:.3f}.", ""]
+              (f"Light change (sun 5 deg over) to convergence (sweep, cold, tolerance 1e-4): {c['seconds']:.2f} s, "
+               f"{c['iterations']} iterations, error {c['error']:.3f}."), ""]
     for start in ("warm", "cold"):
         w = out[f"within_2x_{start}"]
         lines.append(f"Within 2x of the converged error, {start} start: "

@@ -15,15 +15,15 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from cli import load_package  # noqa: E402
+from cli import load_package
 
 load_package()
 
-import numpy as np  # noqa: E402
-from participating_media.core import methods  # noqa: E402
-from participating_media.core.methods import illumnet  # noqa: E402
-from participating_media.core.model import builtin_scenes  # noqa: E402
-from participating_media.core.numerics import billboards as splatting  # noqa: E402
+import numpy as np
+from participating_media.core import methods
+from participating_media.core.methods import illumnet
+from participating_media.core.model import builtin_scenes
+from participating_media.core.numerics import billboards as splatting
 
 
 def main(argv=None):
