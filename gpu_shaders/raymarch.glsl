@@ -41,6 +41,19 @@ vec3 environment_radiance(vec3 d)
   return mix(top, bottom, fr);
 }
 
+#ifndef PHASE_KINDS
+/* sum over the media of dens[m] p_m(c) sigma_s,m (common/march.glsl's version compiles the
+ * phase kinds in) */
+vec3 scatter_coef(float dens[MAX_MEDIA], int n_media, float c)
+{
+  vec3 coef = vec3(0.0);
+  for (int m = 0; m < n_media; m++) {
+    coef += dens[m] * phase_eval(scene.media[m].phase, scene.media[m].kind.y, c) * scene.media[m].sigma_s.rgb;
+  }
+  return coef;
+}
+#endif
+
 ivec3 macro_cell_of(vec3 x)
 {
   ivec3 c = ivec3(floor((x - macro_lo.xyz) / macro_cell.xyz));
@@ -96,10 +109,7 @@ vec3 equiangular_march(vec3 o, vec3 d, vec2 t, float u, int l, MediumRay cam_ray
       float dist;
       vec3 E = light_incident(l, x, to_light, dist);
       float cos_theta = dot(to_light, d);
-      vec3 coef = vec3(0.0);
-      for (int m = 0; m < n_media; m++) {
-        coef += dens[m] * phase_eval(scene.media[m].phase, scene.media[m].kind.y, cos_theta) * scene.media[m].sigma_s.rgb;
-      }
+      vec3 coef = scatter_coef(dens, n_media, cos_theta);
       float s = tk - delta;
       float w = dth * (b * b + s * s) / b;
       L += Tk * coef * E * LIGHT_T(l, x, to_light, dist, u, vec3(0.0)) * w;
@@ -181,10 +191,7 @@ void main()
           float dist;
           vec3 E = light_incident(l, x, to_light, dist);
           float cos_theta = dot(to_light, d);
-          vec3 coef = vec3(0.0);
-          for (int m = 0; m < n_media; m++) {
-            coef += dens[m] * phase_eval(scene.media[m].phase, scene.media[m].kind.y, cos_theta) * scene.media[m].sigma_s.rgb;
-          }
+          vec3 coef = scatter_coef(dens, n_media, cos_theta);
           S += coef * E * LIGHT_T(l, x, to_light, dist, u, vec3(0.0));
         }
         L += T * S * step_weight(sigma_t, dt);

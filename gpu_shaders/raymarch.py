@@ -46,7 +46,20 @@ def define_media(info, signature) -> None:
         info.define(f"MEDIUM{m}_KIND", str(KIND_CODES[kind]))
 
 
-def _create_info(signature=None, volume: bool = False):
+def phase_signature(scene) -> tuple:
+    """Each medium's phase kind (floor of its PhaseFunction.code's first entry)."""
+    return tuple(int(np.floor(m.phase.code[0])) for m in scene.media)
+
+
+def define_phases(info, phases) -> None:
+    """Compile common/march.glsl scatter_coef for these phase kinds (PHASE_KINDS,
+    PHASE<m>_KIND): the phase's if-chain folded away."""
+    info.define("PHASE_KINDS", "1")
+    for m, kind in enumerate(phases):
+        info.define(f"PHASE{m}_KIND", str(kind))
+
+
+def _create_info(signature=None, volume: bool = False, phases=None):
     info = gpu.types.GPUShaderCreateInfo()
     add_scene_resources(info)
     info.sampler(FIRST_FREE_SLOT, "FLOAT_3D", "macro")
@@ -65,6 +78,8 @@ def _create_info(signature=None, volume: bool = False):
     info.local_group_size(8, 8)
     if signature is not None:
         define_media(info, signature)
+    if signature is not None and phases is not None:
+        define_phases(info, phases)
     provider = ("light_volume.glsl",) if volume else ()
     if volume:
         light_volume.add_resources(info)
@@ -174,8 +189,10 @@ def dispatch(scene, params, out, state=None):
     state = state or prepare(scene, params)[0]
     cam = scene.camera
     signature = media_signature(scene)
+    phases = phase_signature(scene)
     volume = state.volumes is not None
-    shader = runtime.cached_shader(("raymarch", volume) + signature, lambda: _create_info(signature, volume))
+    shader = runtime.cached_shader(("raymarch", volume, phases) + signature,
+                                   lambda: _create_info(signature, volume, phases))
     res = scene_resources(scene, state.scene, area_points=True)
     grid = state.macro
     steps = int(params["steps"])

@@ -197,6 +197,30 @@ vec3 light_transmittance(vec3 x, vec3 to_light, float dist, int steps, float u)
 #endif
   return exp(-tau * dt);
 }
+#ifdef PHASE_KINDS
+/* sum over the media of dens[m] p_m(c) sigma_s,m with each medium's phase kind compiled in
+ * (PHASE<m>_KIND, gpu_shaders/raymarch.py define_phases; needs common/phase.glsl): on
+ * llvmpipe phase_eval's if-chain over the kinds costs a third of a raymarch sample. */
+#define SCATTER_TERM(M, KIND) \
+  coef += dens[M] * phase_of_kind(KIND, scene.media[M].phase, scene.media[M].kind.y, c) * scene.media[M].sigma_s.rgb;
+vec3 scatter_coef(float dens[MAX_MEDIA], int n_media, float c)
+{
+  vec3 coef = vec3(0.0);
+#if MEDIA_COUNT > 0
+  SCATTER_TERM(0, PHASE0_KIND)
+#endif
+#if MEDIA_COUNT > 1
+  SCATTER_TERM(1, PHASE1_KIND)
+#endif
+#if MEDIA_COUNT > 2
+  SCATTER_TERM(2, PHASE2_KIND)
+#endif
+#if MEDIA_COUNT > 3
+  SCATTER_TERM(3, PHASE3_KIND)
+#endif
+  return coef;
+}
+#endif
 #else
 /* The generic versions, for any media the scene block holds. */
 float density_along(int m, MediumRay r, float t)

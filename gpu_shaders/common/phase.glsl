@@ -42,9 +42,10 @@ float fournier_forand_phase(float c, float n, float v, float k)
   return p + k / 50.26548245743669 * (3.0 * c * c - 1.0);
 }
 
-float phase_eval(vec4 code, float g, float c)
+/* The phase of kind `kind` (floor(code.x)); a compile-time constant kind folds the branches
+ * away (common/march.glsl scatter_coef with PHASE_KINDS defined). */
+float phase_of_kind(int kind, vec4 code, float g, float c)
 {
-  int kind = int(floor(code.x));
   if (kind == 1) {
     return 0.05968310365946075 * (1.0 + c * c);
   }
@@ -59,4 +60,9 @@ float phase_eval(vec4 code, float g, float c)
     return fournier_forand_phase(c, code.y, code.z, code.w);
   }
   return henyey_greenstein(c, g);
+}
+
+float phase_eval(vec4 code, float g, float c)
+{
+  return phase_of_kind(int(floor(code.x)), code, g, c);
 }
