@@ -7,24 +7,39 @@
  * entry e at LV_HEADER + 7 e: the 4 columns of its view-projection, its depth row
  * (z = row.xyz . x + row.w), (slot, z0, z1, S) and (texel size, 1 for a perspective map,
  * slice width in metres, number of slots stacked in z); no push constants (raymarch.glsl's
- * already fill the 128 bytes every GPU guarantees). */
+ * already fill the 128 bytes every GPU guarantees).
+ * Along a camera ray o + t d a sun's or spot's lookup coordinates are set up once
+ * (light_volume_ray): the clip coordinates and the slice coordinate are affine in t, so a
+ * sample costs a multiply-add, a divide and the filtered fetch instead of 9 texel reads and
+ * a 4x4 transform. The kinds of lookup the scene needs are defines (LV_HAS_MARCH: a light
+ * without a volume, LV_HAS_CUBE: a point light's cube, LV_HAS_ALONG: a sun or spot;
+ * gpu_shaders/light_volume.py defines): llvmpipe runs every branch of an if as if taken,
+ * so a lookup that also compiled in the light march and the cube's face choice cost as much
+ * as 40 light-march steps. */
 #define LV_HEADER 8
+#define LV_MARCH 0 /* no volume: the light march */
+#define LV_ALONG 1 /* a sun's or spot's volume, coordinates affine along the ray */
+#define LV_CUBE 2 /* a point light's cube: the face chosen per sample */
 
 /* T toward light l at x (lifted off the opaque step along `normal` when it is non-zero);
  * the light march of common/march.glsl for a light without a volume. */
 vec3 light_volume_transmittance(int l, vec3 x, vec3 to_light, float dist, float u, vec3 normal)
 {
   vec4 head = texelFetch(light_volume_rows, ivec2(l, 0), 0);
+#if LV_HAS_MARCH
   if (head.x < 0.0) {
     return light_transmittance(x, to_light, dist, light_steps, u);
   }
+#endif
   int e = int(head.x);
+#if LV_HAS_CUBE
   if (head.y > 0.5) {
     /* core/numerics/shadow_maps.py cube_face: the dominant axis of x - light, + on ties */
     vec3 r = x - scene.lights[l].position.xyz;
     vec3 a = abs(r);
     e += (a.x >= a.y && a.x >= a.z) ? (r.x < 0.0 ? 1 : 0) : (a.y >= a.z ? (r.y < 0.0 ? 3 : 2) : (r.z < 0.0 ? 5 : 4));
   }
+#endif
   int b = LV_HEADER + 7 * e;
   vec4 info = texelFetch(light_volume_rows, ivec2(b + 5, 0), 0);
   vec4 row = texelFetch(light_volume_rows, ivec2(b + 4, 0), 0);
@@ -48,4 +63,67 @@ vec3 light_volume_transmittance(int l, vec3 x, vec3 to_light, float dist, float 
   float fz = clamp((dot(row.xyz, q) + row.w - info.y) / (info.z - info.y) * (slices - 1.0), 0.0, slices - 1.0);
   float w = (info.x * slices + 0.5 + fz) / (lift.w * slices);
   return vec3(texture(light_volume, vec3(st, w)).r);
+}
+
+/* Light l's lookup along the camera ray o + t d (see the top). */
+struct LightVolumeRay {
+  vec4 c0; /* clip coordinates at t = 0 */
+  vec4 dc; /* and their change per unit t */
+  vec2 fz; /* slice coordinate before the clamp: fz.x + t fz.y */
+  vec3 w; /* texture z = w.x + w.y clamp(fz, 0, w.z) */
+  int mode; /* LV_MARCH, LV_ALONG or LV_CUBE */
+};
+
+LightVolumeRay light_volume_ray(int l, vec3 o, vec3 d)
+{
+  LightVolumeRay r;
+  vec4 head = texelFetch(light_volume_rows, ivec2(l, 0), 0);
+  r.mode = head.x < 0.0 ? LV_MARCH : (head.y > 0.5 ? LV_CUBE : LV_ALONG);
+  int b = LV_HEADER + 7 * max(int(head.x), 0);
+  mat4 vp = mat4(texelFetch(light_volume_rows, ivec2(b, 0), 0), texelFetch(light_volume_rows, ivec2(b + 1, 0), 0),
+                 texelFetch(light_volume_rows, ivec2(b + 2, 0), 0), texelFetch(light_volume_rows, ivec2(b + 3, 0), 0));
+  vec4 row = texelFetch(light_volume_rows, ivec2(b + 4, 0), 0);
+  vec4 info = texelFetch(light_volume_rows, ivec2(b + 5, 0), 0);
+  float slots = texelFetch(light_volume_rows, ivec2(b + 6, 0), 0).w;
+  float slices = info.w;
+  r.c0 = vp * vec4(o, 1.0);
+  r.dc = vp * vec4(d, 0.0);
+  float scale = (slices - 1.0) / (info.z - info.y);
+  r.fz = vec2((dot(row.xyz, o) + row.w - info.y) * scale, dot(row.xyz, d) * scale);
+  r.w = vec3((info.x * slices + 0.5) / (slots * slices), 1.0 / (slots * slices), slices - 1.0);
+  return r;
+}
+
+/* T toward light l at the camera ray's sample x = o + t d: light_volume_transmittance for
+ * a point in the medium, from the ray's set-up coordinates. */
+vec3 light_volume_along(LightVolumeRay r, int l, float t, vec3 x, vec3 to_light, float dist, float u)
+{
+#if LV_HAS_MARCH
+#  if LV_HAS_CUBE || LV_HAS_ALONG
+  if (r.mode == LV_MARCH)
+#  endif
+  {
+    return light_transmittance(x, to_light, dist, light_steps, u);
+  }
+#endif
+#if LV_HAS_CUBE
+#  if LV_HAS_ALONG
+  if (r.mode == LV_CUBE)
+#  endif
+  {
+    return light_volume_transmittance(l, x, to_light, dist, u, vec3(0.0));
+  }
+#endif
+#if LV_HAS_ALONG
+  vec4 c = r.c0 + t * r.dc;
+  if (!(c.w > 1e-9)) {
+    return vec3(1.0); /* behind a spot light: outside the map */
+  }
+  vec2 st = c.xy / c.w * 0.5 + 0.5;
+  if (any(lessThan(st, vec2(0.0))) || any(greaterThan(st, vec2(1.0)))) {
+    return vec3(1.0);
+  }
+  float fz = clamp(r.fz.x + t * r.fz.y, 0.0, r.w.z);
+  return vec3(texture(light_volume, vec3(st, r.w.x + r.w.y * fz)).r);
+#endif
 }

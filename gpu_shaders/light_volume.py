@@ -17,11 +17,22 @@ VOLUME_SLOT = FIRST_FREE_SLOT + 4  # raymarch binds macro, blue_tile, surface_al
 ROWS_SLOT = FIRST_FREE_SLOT + 5
 
 
-def add_resources(info) -> None:
-    """The samplers of light_volume.glsl, and its define."""
+def lookup_kinds(volumes) -> tuple[bool, bool, bool, int]:
+    """(march, cube, along, lights): whether some light has no volume (its light march), a
+    cube (a point light) or one volume (a sun or spot), and the number of lights: what
+    light_volume.glsl compiles in."""
+    return (any(v is None for v in volumes), any(isinstance(v, CubeVolume) for v in volumes),
+            any(isinstance(v, LightVolume) for v in volumes), len(volumes))
+
+
+def add_resources(info, kinds) -> None:
+    """The samplers of light_volume.glsl, and its defines (``kinds`` from lookup_kinds)."""
     info.sampler(VOLUME_SLOT, "FLOAT_3D", "light_volume")
     info.sampler(ROWS_SLOT, "FLOAT_2D", "light_volume_rows")
     info.define("LIGHT_VOLUME", "1")
+    for name, on in zip(("LV_HAS_MARCH", "LV_HAS_CUBE", "LV_HAS_ALONG"), kinds):
+        info.define(name, "1" if on else "0")
+    info.define("LV_LIGHTS", str(int(kinds[3])))
 
 
 HEADER = 8  # common/scene_types.glsl MAX_LIGHTS: one header texel per light
@@ -70,6 +81,7 @@ class VolumeUploads:
     rows: object
     slices: int
     slots: int
+    kinds: tuple  # lookup_kinds
 
 
 def upload(volumes) -> VolumeUploads:
@@ -83,7 +95,8 @@ def upload(volumes) -> VolumeUploads:
         slices = mapped[0].slices
         data = np.concatenate([v.data for v in mapped], axis=0)  # (slots S, size, size): z, y, x
     tex = runtime.texture_3d(data)
-    return VolumeUploads(tex, runtime.texture_1d_rows(rows(volumes)), slices, max(1, len(mapped)))
+    return VolumeUploads(tex, runtime.texture_1d_rows(rows(volumes)), slices, max(1, len(mapped)),
+                         lookup_kinds(volumes))
 
 
 def bind(shader, up: VolumeUploads) -> None:

@@ -15,8 +15,11 @@
 
 #ifdef LIGHT_VOLUME
 #  define LIGHT_T(L, X, TO_LIGHT, DIST, U, NORMAL) light_volume_transmittance(L, X, TO_LIGHT, DIST, U, NORMAL)
+/* at a camera-ray sample: the coordinates set up per ray (light_volume_ray) */
+#  define LIGHT_T_ALONG(RAY, L, T, X, TO_LIGHT, DIST, U) light_volume_along(RAY, L, T, X, TO_LIGHT, DIST, U)
 #else
 #  define LIGHT_T(L, X, TO_LIGHT, DIST, U, NORMAL) light_transmittance(X, TO_LIGHT, DIST, light_steps, U)
+#  define LIGHT_T_ALONG(RAY, L, T, X, TO_LIGHT, DIST, U) light_transmittance(X, TO_LIGHT, DIST, light_steps, U)
 #endif
 
 /* core/model/world_light.py EnvironmentMap.radiance: bilinear at pixel centres, u wrapping,
@@ -77,6 +80,9 @@ vec3 equiangular_march(vec3 o, vec3 d, vec2 t, float u, int l, MediumRay cam_ray
   float h_even = max((t.y - t.x) / float(steps), 1e-30);
   float t_prev = i_begin == 0 ? t.x : delta + b * tan(th_a + (float(i_begin - 1) + u) * dth);
   vec3 L = vec3(0.0);
+#ifdef LIGHT_VOLUME
+  LightVolumeRay lv_ray = light_volume_ray(l, o, d);
+#endif
   for (int k = i_begin; k < i_end; k++) {
     float tk = delta + b * tan(th_a + (float(k) + u) * dth);
     float dens[MAX_MEDIA];
@@ -112,7 +118,7 @@ vec3 equiangular_march(vec3 o, vec3 d, vec2 t, float u, int l, MediumRay cam_ray
       vec3 coef = scatter_coef(dens, n_media, cos_theta);
       float s = tk - delta;
       float w = dth * (b * b + s * s) / b;
-      L += Tk * coef * E * LIGHT_T(l, x, to_light, dist, u, vec3(0.0)) * w;
+      L += Tk * coef * E * LIGHT_T_ALONG(lv_ray, l, tk, x, to_light, dist, u) * w;
     }
   }
   return L;
@@ -151,6 +157,14 @@ void main()
     L += equiangular_march(o, d, t, u, phase_light, cam_ray, n_media, tau_e);
   }
   if (t.y > t.x && phase_light < 0) {
+#ifdef LIGHT_VOLUME
+    /* LV_LIGHTS (= n_lights, at most LV_HEADER) is a define: the loops over the lights
+     * unrolled, the array indexed by constants */
+    LightVolumeRay lv_rays[LV_LIGHTS];
+    for (int l = 0; l < LV_LIGHTS; l++) {
+      lv_rays[l] = light_volume_ray(l, o, d);
+    }
+#endif
     float dt = (t.y - t.x) / float(steps);
     int i = i_begin;
     while (i < i_end) {
@@ -183,7 +197,11 @@ void main()
         for (int m = 0; m < n_media; m++) {
           S += dens[m] * scene.media[m].emission.rgb;
         }
+#ifdef LIGHT_VOLUME
+        for (int l = 0; l < LV_LIGHTS; l++) {
+#else
         for (int l = 0; l < n_lights; l++) {
+#endif
           if ((equi_mask & (1 << l)) != 0) {
             continue; /* its own equiangular samples (phase_light == l) */
           }
@@ -192,7 +210,7 @@ void main()
           vec3 E = light_incident(l, x, to_light, dist);
           float cos_theta = dot(to_light, d);
           vec3 coef = scatter_coef(dens, n_media, cos_theta);
-          S += coef * E * LIGHT_T(l, x, to_light, dist, u, vec3(0.0));
+          S += coef * E * LIGHT_T_ALONG(lv_rays[l], l, ti, x, to_light, dist, u);
         }
         L += T * S * step_weight(sigma_t, dt);
         T *= exp(-sigma_t * dt);

@@ -59,7 +59,8 @@ def define_phases(info, phases) -> None:
         info.define(f"PHASE{m}_KIND", str(kind))
 
 
-def _create_info(signature=None, volume: bool = False, phases=None):
+def _create_info(signature=None, volume=False, phases=None):
+    """volume: False, or light_volume.lookup_kinds of the scene's volumes."""
     info = gpu.types.GPUShaderCreateInfo()
     add_scene_resources(info)
     info.sampler(FIRST_FREE_SLOT, "FLOAT_3D", "macro")
@@ -82,7 +83,7 @@ def _create_info(signature=None, volume: bool = False, phases=None):
         define_phases(info, phases)
     provider = ("light_volume.glsl",) if volume else ()
     if volume:
-        light_volume.add_resources(info)
+        light_volume.add_resources(info, volume)
     info.compute_source(runtime.glsl("common/scene.glsl", "common/phase.glsl", "common/march.glsl", *provider,
                                      "raymarch.glsl"))
     return info
@@ -190,7 +191,7 @@ def dispatch(scene, params, out, state=None):
     cam = scene.camera
     signature = media_signature(scene)
     phases = phase_signature(scene)
-    volume = state.volumes is not None
+    volume = state.volumes is not None and state.volumes.kinds
     shader = runtime.cached_shader(("raymarch", volume, phases) + signature,
                                    lambda: _create_info(signature, volume, phases))
     res = scene_resources(scene, state.scene, area_points=True)
@@ -207,7 +208,8 @@ def dispatch(scene, params, out, state=None):
     if volume:
         light_volume.bind(shader, state.volumes)
     shader.uniform_int("steps", steps)
-    shader.uniform_int("light_steps", int(params["light_steps"]))
+    if not volume or volume[0]:  # compiled out when every light is looked up
+        shader.uniform_int("light_steps", int(params["light_steps"]))
     shader.uniform_int("offset_mode", OFFSET_CODE[params["offset"]])
     shader.uniform_int("seed", int(params["seed"]))
     shader.uniform_int("skip", 1 if params["skip"] else 0)
