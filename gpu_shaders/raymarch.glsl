@@ -153,9 +153,11 @@ void main()
   for (int m = 0; m < n_media; m++) {
     cam_ray[m] = medium_ray(m, o, d);
   }
+#if HAS_EQUIANGULAR /* 0 when no light is sampled equiangularly: llvmpipe would run it masked */
   if (t.y > t.x && phase_light >= 0) {
     L += equiangular_march(o, d, t, u, phase_light, cam_ray, n_media, tau_e);
   }
+#endif
   if (t.y > t.x && phase_light < 0) {
 #ifdef LIGHT_VOLUME
     /* LV_LIGHTS (= n_lights, at most LV_HEADER) is a define: the loops over the lights

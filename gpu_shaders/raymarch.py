@@ -59,8 +59,9 @@ def define_phases(info, phases) -> None:
         info.define(f"PHASE{m}_KIND", str(kind))
 
 
-def _create_info(signature=None, volume=False, phases=None):
-    """volume: False, or light_volume.lookup_kinds of the scene's volumes."""
+def _create_info(signature=None, volume=False, phases=None, equiangular_lights: bool = True):
+    """volume: False, or light_volume.lookup_kinds of the scene's volumes;
+    equiangular_lights: whether some light is sampled equiangularly (else compiled out)."""
     info = gpu.types.GPUShaderCreateInfo()
     add_scene_resources(info)
     info.sampler(FIRST_FREE_SLOT, "FLOAT_3D", "macro")
@@ -77,6 +78,7 @@ def _create_info(signature=None, volume=False, phases=None):
     for name in ("macro_lo", "macro_cell", "macro_dims"):
         info.push_constant("VEC4", name)
     info.local_group_size(8, 8)
+    info.define("HAS_EQUIANGULAR", "1" if equiangular_lights else "0")
     if signature is not None:
         define_media(info, signature)
     if signature is not None and phases is not None:
@@ -192,8 +194,9 @@ def dispatch(scene, params, out, state=None):
     signature = media_signature(scene)
     phases = phase_signature(scene)
     volume = state.volumes is not None and state.volumes.kinds
-    shader = runtime.cached_shader(("raymarch", volume, phases) + signature,
-                                   lambda: _create_info(signature, volume, phases))
+    mask = equi_mask(scene, params)
+    shader = runtime.cached_shader(("raymarch", volume, phases, mask != 0) + signature,
+                                   lambda: _create_info(signature, volume, phases, mask != 0))
     res = scene_resources(scene, state.scene, area_points=True)
     grid = state.macro
     steps = int(params["steps"])
@@ -221,7 +224,7 @@ def dispatch(scene, params, out, state=None):
     shader.image("state_l", passes[0])
     shader.image("state_t", passes[1])
     shader.image("state_e", passes[2])
-    shader.uniform_int("equi_mask", equi_mask(scene, params))
+    shader.uniform_int("equi_mask", mask)
     env = environment_texture(scene)  # per frame: the prepared state does not depend on the world
     shader.uniform_sampler("environment", env)
     shader.uniform_int("has_environment", 0 if scene.environment is None else 1)

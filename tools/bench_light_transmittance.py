@@ -4,11 +4,19 @@ target): on a scene (default ``cloud`` at 256x256) raymarch with its own light m
 (``light_transmittance=march``, a sweep of camera and light steps) against the deep
 shadow map and TFM providers (a sweep of camera steps and light-volume sizes), each image
 measured against ``single_reference`` (operators/compare.py, cached) on the medium's
-pixels. Frame time: median of ``--repeats`` frames after one warm-up (the map build is in
-the warm-up and reported apart as map_seconds, core/evaluation/timing.py).
+pixels.
 
-Prints one line per configuration and, per provider, the fastest frame within
-``--target`` (default 2%) and its speed-up over the fastest light march within it.
+Each light volume is built once (its build time, ``map_seconds``, reported apart, as the
+prepared state: core/evaluation/timing.py) and kept for the frames of every camera step
+count that uses it. The frames are then timed interleaved: ``--repeats`` rounds, each
+rendering every configuration once, so the machine's load falls on all of them alike.
+Per configuration: the median wall time and the median CPU time of the process
+(``time.process_time``: llvmpipe's threads are the process's, so this is the work done,
+much less sensitive to other processes on a loaded machine than the wall time).
+
+Prints the load (``os.getloadavg``), one line per configuration and, per provider, the
+fastest frame within ``--target`` (default 2%) and its speed-up over the fastest light
+march within it, by wall and by CPU time.
 
     .venv/bin/python tools/bench_light_transmittance.py [--scene cloud --size 256 --device gpu]
 """
@@ -17,17 +25,30 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import statistics
 import sys
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-#: light_steps 32-64 are the issue's comparison; 8 and 16 show where the light march itself stands
-MARCH = [{"steps": n, "light_steps": m} for n, m in
-         ((32, 32), (64, 32), (64, 64), (96, 32), (128, 32), (128, 64), (32, 8), (64, 8), (64, 16), (128, 16))]
-VOLUME = [{"steps": n, "light_map_size": s, "light_slices": k, "light_map_samples": m} for n, s, k, m in
-          ((32, 128, 96, 128), (64, 128, 96, 128), (96, 128, 96, 128), (128, 128, 96, 128), (64, 128, 96, 256),
-           (64, 256, 128, 256), (96, 256, 128, 256), (128, 256, 128, 256))]
+#: camera steps x light steps: where the light march reaches the target, and below it
+MARCH = [{"steps": n, "light_steps": m} for n in (32, 48, 64, 96, 128) for m in (8, 16, 32, 64)]
+#: camera steps x light volumes (texels per side, depth slices, extinction samples per texel)
+MAPS = [(128, 96, 128), (256, 128, 256)]
+VOLUME = [{"steps": n, "light_map_size": s, "light_slices": k, "light_map_samples": m}
+          for s, k, m in MAPS for n in (32, 48, 64, 96)]
+SHOWN = ("steps", "light_steps", "light_map_size", "light_slices", "light_map_samples")
+
+
+def configurations(providers) -> list[dict]:
+    return [{**point, "light_transmittance": p} for p in providers for point in (MARCH if p == "march" else VOLUME)]
+
+
+def fastest(rows, provider: str, target: float, key: str):
+    ok = [r for r in rows if r["provider"] == provider and r["rel_rmse"] <= target]
+    return min(ok, key=lambda r: r[key]) if ok else None
 
 
 def main(argv=None) -> int:
@@ -45,38 +66,61 @@ def main(argv=None) -> int:
 
     load_package()
     from participating_media.core.evaluation import metrics
-    from participating_media.core.evaluation.timing import time_frames
     from participating_media.core.model import builtin_scenes
     from participating_media.operators import compare, pipeline
 
+    providers = args.providers.split(",")
     scene = builtin_scenes.build(args.scene, args.size, args.size)
     ref = compare.reference_image(scene, "single_reference")[0]
     mask = metrics.medium_mask(ref)
-    rows = []
-    for provider in args.providers.split(","):
-        for point in MARCH if provider == "march" else VOLUME:
-            params = {**point, "light_transmittance": provider}
-            pipeline.STATES.clear()  # the warm-up builds the map: map_seconds apart from the frame
-            result, timing = time_frames(lambda p=params: pipeline.render(scene, "raymarch", args.device, p),
-                                         warmup=1, repeats=args.repeats)
-            row = {"provider": provider, **point, "device": result.device, "seconds": round(timing["seconds"], 4),
-                   "map_seconds": timing.get("map_seconds", 0.0),
-                   "rel_rmse": round(metrics.rel_rmse(result.image, ref, mask), 5)}
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+    configs = configurations(providers)
+    pipeline.STATES.clear()
+    pipeline.STATES.capacity = 4 * len(MAPS) + 4  # every map stays prepared while the rounds run
+    print(f"load average at the start: {os.getloadavg()}", flush=True)
+
+    def render(p):
+        result = pipeline.render(scene, "raymarch", args.device, p)
+        if result.device != args.device:
+            raise SystemExit(f"raymarch ran on {result.device}, not {args.device}: {result.warnings}")
+        return result
+
+    rows, images, maps = [], {}, {}
+    for i, p in enumerate(configs):  # warm-up: compiles the shaders, builds each map once
+        result = render(p)
+        key = tuple(p.get(k) for k in ("light_transmittance", "light_map_size", "light_slices", "light_map_samples"))
+        if p["light_transmittance"] != "march" and key not in maps:
+            maps[key] = float(result.one_time.get("map_seconds", 0.0))
+        images[i] = result.image
+    walls = {i: [] for i in range(len(configs))}
+    cpus = {i: [] for i in range(len(configs))}
+    for _ in range(max(1, args.repeats)):
+        for i, p in enumerate(configs):
+            c, t = time.process_time(), time.perf_counter()
+            render(p)
+            walls[i].append(time.perf_counter() - t)
+            cpus[i].append(time.process_time() - c)
+    for i, p in enumerate(configs):
+        key = tuple(p.get(k) for k in ("light_transmittance", "light_map_size", "light_slices", "light_map_samples"))
+        row = {"provider": p["light_transmittance"], **{k: p[k] for k in SHOWN if k in p}, "device": args.device,
+               "seconds": round(statistics.median(walls[i]), 4), "cpu_seconds": round(statistics.median(cpus[i]), 4),
+               "map_seconds": round(maps.get(key, 0.0), 2),
+               "rel_rmse": round(metrics.rel_rmse(images[i], ref, mask), 5)}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    print(f"load average at the end: {os.getloadavg()}", flush=True)
     best = {}
-    for provider in args.providers.split(","):
-        ok = [r for r in rows if r["provider"] == provider and r["rel_rmse"] <= args.target]
-        best[provider] = min(ok, key=lambda r: r["seconds"]) if ok else None
-    base = best.get("march")
-    for provider, row in best.items():
-        if row is None:
-            print(f"{provider}: no configuration within {args.target:.1%}")
-            continue
-        speed = f", {base['seconds'] / row['seconds']:.2f}x the light march's frame rate" if base else ""
-        print(f"{provider}: fastest within {args.target:.1%}: {row['seconds'] * 1e3:.1f} ms per frame at "
-              f"{row['rel_rmse']:.2%} ({ {k: v for k, v in row.items() if k in ('steps', 'light_steps', 'light_map_size', 'light_slices', 'light_map_samples')} }), "
-              f"map built in {row['map_seconds']:.2f} s{speed}")
+    for provider in providers:
+        best[provider] = {key: fastest(rows, provider, args.target, key) for key in ("seconds", "cpu_seconds")}
+    for provider in providers:
+        for key, what in (("seconds", "wall"), ("cpu_seconds", "CPU")):
+            row, base = best[provider][key], best.get("march", {}).get(key)
+            if row is None:
+                print(f"{provider}: no configuration within {args.target:.1%}")
+                break
+            speed = f", {base[key] / row[key]:.2f}x the light march's frame rate" if base else ""
+            print(f"{provider}: fastest within {args.target:.1%} by {what} time: {row[key] * 1e3:.1f} ms per frame at "
+                  f"{row['rel_rmse']:.2%} ({ {k: row[k] for k in SHOWN if k in row} }), "
+                  f"map built in {row['map_seconds']:.1f} s{speed}")
     if args.json:
         Path(args.json).write_text(json.dumps({"scene": args.scene, "size": args.size, "rows": rows,
                                                "best": best}, indent=1))
