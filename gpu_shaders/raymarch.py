@@ -193,7 +193,8 @@ def dispatch(scene, params, out, state=None):
     cam = scene.camera
     signature = media_signature(scene)
     phases = phase_signature(scene)
-    volume = state.volumes is not None and state.volumes.kinds
+    # lookup_kinds, or False: no volumes, or no lights to look up (a zero-size array in GLSL)
+    volume = state.volumes.kinds if state.volumes is not None and state.volumes.kinds[3] > 0 else False
     mask = equi_mask(scene, params)
     shader = runtime.cached_shader(("raymarch", volume, phases, mask != 0) + signature,
                                    lambda: _create_info(signature, volume, phases, mask != 0))

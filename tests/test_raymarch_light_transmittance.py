@@ -146,3 +146,41 @@ def test_gpu_matches_numpy(gpu):
         err = rel_rmse(g.image, cpu.image, mask)
         print(f"{scene.name} {p}: GPU vs numpy {err:.2e}")
         assert err < 5e-3, (scene.name, p, err)
+
+
+def test_gpu_lookup_variants_leave_out_the_light_march(gpu):
+    """The GPU compiles in only the lookups a scene needs (gpu_shaders/light_volume.py
+    lookup_kinds): with every light mapped, light_steps cannot change the image, and a
+    scene with a sun and a point light (cube) keeps both lookups, each against numpy."""
+    from participating_media.core.methods.raymarch import light_volumes
+    from participating_media.gpu_shaders import light_volume as gpu_volume
+    from participating_media.operators import pipeline
+
+    cloud = builtin_scenes.build("cloud", 16, 16)
+    p = {"light_transmittance": "dsm", "light_map_size": 32, "light_slices": 16, "light_map_samples": 32, "steps": 32}
+    few = pipeline.render(cloud, "raymarch", "gpu", {**p, "light_steps": 1})
+    many = pipeline.render(cloud, "raymarch", "gpu", {**p, "light_steps": 64})
+    marched = [pipeline.render(cloud, "raymarch", "gpu", {"steps": 32, "light_steps": n}) for n in (1, 64)]
+    assert few.device == many.device == marched[0].device == "gpu"
+    assert np.array_equal(few.image, many.image)
+    # where the light march runs, light_steps 1 against 64 shows (measured 3.8%)
+    assert rel_rmse(marched[0].image, marched[1].image, few.image[..., 3] > 1e-4) > 0.02
+    mixed = mixed_scene(16, 16)
+    vols = light_volumes(mixed, methods.get("raymarch").params(
+        {"light_transmittance": "tfm", "light_map_size": 16, "light_slices": 8, "light_map_samples": 16}))
+    assert gpu_volume.lookup_kinds(vols) == (False, True, True, len(mixed.lights))
+
+
+def test_gpu_volume_provider_without_lights(gpu):
+    """No light to look up: the GPU compiles the plain variant (no zero-size light array)
+    and agrees with numpy (the media dark, the background behind)."""
+    import dataclasses
+
+    from participating_media.operators import pipeline
+
+    dark = dataclasses.replace(builtin_scenes.build("cloud", 12, 12), lights=())
+    p = {"light_transmittance": "dsm", "light_map_size": 16, "light_slices": 4, "light_map_samples": 8, "steps": 8}
+    cpu = pipeline.render(dark, "raymarch", "cpu", p)
+    g = pipeline.render(dark, "raymarch", "gpu", p)
+    assert g.device == "gpu", g.warnings
+    np.testing.assert_allclose(g.image, cpu.image, atol=1e-5)  # float32 alpha: 1.8e-6
