@@ -46,7 +46,22 @@ def define_media(info, signature) -> None:
         info.define(f"MEDIUM{m}_KIND", str(KIND_CODES[kind]))
 
 
-def _create_info(signature=None, volume: bool = False):
+def phase_signature(scene) -> tuple:
+    """Each medium's phase kind (floor of its PhaseFunction.code's first entry)."""
+    return tuple(int(np.floor(m.phase.code[0])) for m in scene.media)
+
+
+def define_phases(info, phases) -> None:
+    """Compile common/march.glsl scatter_coef for these phase kinds (PHASE_KINDS,
+    PHASE<m>_KIND): the phase's if-chain folded away."""
+    info.define("PHASE_KINDS", "1")
+    for m, kind in enumerate(phases):
+        info.define(f"PHASE{m}_KIND", str(kind))
+
+
+def _create_info(signature=None, volume=False, phases=None, equiangular_lights: bool = True):
+    """volume: False, or light_volume.lookup_kinds of the scene's volumes;
+    equiangular_lights: whether some light is sampled equiangularly (else compiled out)."""
     info = gpu.types.GPUShaderCreateInfo()
     add_scene_resources(info)
     info.sampler(FIRST_FREE_SLOT, "FLOAT_3D", "macro")
@@ -63,11 +78,14 @@ def _create_info(signature=None, volume: bool = False):
     for name in ("macro_lo", "macro_cell", "macro_dims"):
         info.push_constant("VEC4", name)
     info.local_group_size(8, 8)
+    info.define("HAS_EQUIANGULAR", "1" if equiangular_lights else "0")
     if signature is not None:
         define_media(info, signature)
+    if signature is not None and phases is not None:
+        define_phases(info, phases)
     provider = ("light_volume.glsl",) if volume else ()
     if volume:
-        light_volume.add_resources(info)
+        light_volume.add_resources(info, volume)
     info.compute_source(runtime.glsl("common/scene.glsl", "common/phase.glsl", "common/march.glsl", *provider,
                                      "raymarch.glsl"))
     return info
@@ -174,8 +192,12 @@ def dispatch(scene, params, out, state=None):
     state = state or prepare(scene, params)[0]
     cam = scene.camera
     signature = media_signature(scene)
-    volume = state.volumes is not None
-    shader = runtime.cached_shader(("raymarch", volume) + signature, lambda: _create_info(signature, volume))
+    phases = phase_signature(scene)
+    # lookup_kinds, or False: no volumes, or no lights to look up (a zero-size array in GLSL)
+    volume = state.volumes.kinds if state.volumes is not None and state.volumes.kinds[3] > 0 else False
+    mask = equi_mask(scene, params)
+    shader = runtime.cached_shader(("raymarch", volume, phases, mask != 0) + signature,
+                                   lambda: _create_info(signature, volume, phases, mask != 0))
     res = scene_resources(scene, state.scene, area_points=True)
     grid = state.macro
     steps = int(params["steps"])
@@ -190,7 +212,8 @@ def dispatch(scene, params, out, state=None):
     if volume:
         light_volume.bind(shader, state.volumes)
     shader.uniform_int("steps", steps)
-    shader.uniform_int("light_steps", int(params["light_steps"]))
+    if not volume or volume[0]:  # compiled out when every light is looked up
+        shader.uniform_int("light_steps", int(params["light_steps"]))
     shader.uniform_int("offset_mode", OFFSET_CODE[params["offset"]])
     shader.uniform_int("seed", int(params["seed"]))
     shader.uniform_int("skip", 1 if params["skip"] else 0)
@@ -202,7 +225,7 @@ def dispatch(scene, params, out, state=None):
     shader.image("state_l", passes[0])
     shader.image("state_t", passes[1])
     shader.image("state_e", passes[2])
-    shader.uniform_int("equi_mask", equi_mask(scene, params))
+    shader.uniform_int("equi_mask", mask)
     env = environment_texture(scene)  # per frame: the prepared state does not depend on the world
     shader.uniform_sampler("environment", env)
     shader.uniform_int("has_environment", 0 if scene.environment is None else 1)
