@@ -243,3 +243,35 @@ def test_cli_sky_writes_spectral_layers(tmp_path):
         assert proc.returncode == 2 and msg in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr
     proc = run_cli("sky", "--model", "preetham", "--out", out, "--spectral", "550", env=env)
     assert proc.returncode == 2 and "needs --model precomputed" in proc.stderr
+
+
+def test_reference_roulette_is_unbiased_and_cuts_the_rays():
+    """Russian roulette in the path tracer (roulette_from): the same sky within the two
+    estimates' noise, from fewer rays (counted through the marches); bad settings refused."""
+    atm = A.Atmosphere().spectral((440.0, 550.0, 680.0))
+    sun_T = R.SunTransmittance(atm, n_r=16, n_mu=128, nodes=48)
+    dirs = R.reference_directions((3.0, 30.0), 4)
+    sun = sun_at_zenith(80.0)
+    calls = []
+    march = R.march
+
+    def counting(atm_, x, d, nodes=96):
+        calls.append(len(x))
+        return march(atm_, x, d, nodes)
+
+    def runs(**kw):
+        calls.clear()
+        L = [R.reference_radiance(atm, 0.0, dirs, sun, orders=12, paths=128, nodes=16, sun_T=sun_T, seed=s, **kw)
+             for s in (1, 2)]
+        return 0.5 * (L[0] + L[1]), 0.5 * np.abs(L[0] - L[1]), sum(calls)
+
+    R.march = counting
+    try:
+        a, na, rays_a = runs()
+        b, nb, rays_b = runs(roulette_from=3)
+    finally:
+        R.march = march
+    assert np.sqrt(np.mean((a - b) ** 2)) < 4 * np.sqrt(np.mean(na**2 + nb**2))
+    assert np.all(b > 0) and rays_b < 0.5 * rays_a, (rays_a, rays_b)
+    with pytest.raises(ValueError, match="roulette"):
+        R.reference_radiance(atm, 0.0, dirs, sun, orders=4, paths=4, sun_T=sun_T, roulette_from=1)

@@ -160,11 +160,19 @@ def _sun_light_along(atm, sun_T, sun, d, wt, p, r, dens, tau, t_end, ground):
 
 def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orders: int = 20, paths: int = 256,
                        nodes: int = 96, seed: int = 1, sun_T: SunTransmittance | None = None,
-                       chunk: int = 4096) -> np.ndarray:
+                       chunk: int = 4096, roulette_from: int | None = None,
+                       survival: float = 0.5) -> np.ndarray:
     """Spectral radiance (n_dirs, n) in W/(m^2 sr nm) seen from ``altitude`` (m, inside
     the atmosphere) along unit ``dirs`` (n_dirs, 3), sun direction ``sun``; ``orders``
     orders of scattering (order 1 exact up to the quadrature; higher orders by ``paths``
-    paths per direction)."""
+    paths per direction).
+
+    ``roulette_from``: from this order on, each path continues to the next order with
+    probability ``survival`` and its throughput is divided by it (Russian roulette:
+    unbiased; the orders it thins carry a few percent of the light, and a path then costs
+    about ``roulette_from + 1 / (1 - survival)`` rays instead of ``orders``)."""
+    if roulette_from is not None and not (roulette_from >= 2 and 0.0 < survival < 1.0):
+        raise ValueError(f"roulette needs roulette_from >= 2 and 0 < survival < 1, got {roulette_from}, {survival}")
     rng = np.random.default_rng(seed)
     dirs = np.asarray(dirs, float)
     sun = np.asarray(sun, float)
@@ -187,7 +195,7 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
         d = dirs[owner]
         thr = np.ones((n, nl))
         cur = march(atm, x, d, nodes)
-        for _ in range(2, orders + 1):
+        for order in range(2, orders + 1):
             _, wt, p, r, dens, tau, t_end, ground = cur
             T = np.exp(-tau)
             rR, rM, _ = dens
@@ -229,6 +237,9 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
             cur = march(atm, x, d, nodes)
             np.add.at(acc, owner, thr * _sun_light_along(atm, sun_T, sun, d, *cur[1:]))
             keep = thr.max(-1) > 1e-8
+            if roulette_from is not None and order >= roulette_from and order < orders:
+                keep &= rng.random(n) < survival
+                thr = thr / survival
             if not keep.any():
                 break
             if not keep.all():
