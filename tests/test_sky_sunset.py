@@ -158,11 +158,20 @@ def test_sun_disc_delivers_the_transmitted_irradiance_and_is_limb_darkened():
 # ----------------------------------------------------------------------------- vs reference (slow)
 
 
-def _vs_reference(zenith):
+def _mirror_mean(x):
+    """The mean of each direction and its mirror image about the sun's vertical plane
+    (azimuth a and 360 - a on the 8-azimuth grid below: index j and 7 - j): the exact sky
+    is symmetric there, so this halves the path tracer's variance for nothing."""
+    y = x.reshape(6, 8, -1)
+    return (0.5 * (y + y[:, ::-1])).reshape(x.shape)
+
+
+def _vs_reference(zenith, paths=384):
     """Relative RMSE (RGB) of the per-sun sky (8 orders, medium tables, GPU-built when there
-    is a GPU) against the path tracer (20 orders, mean of two seeds of 128 paths a
-    direction) over 6 elevations (1-85 deg) x 8 azimuths at the ground; prints it with the
-    tables-only evaluation and the reference's own noise (half the two seeds' difference)."""
+    is a GPU) against the path tracer (20 orders, Russian roulette from order 4, mean of two
+    seeds of ``paths`` paths a direction, each direction averaged with its mirror image)
+    over 6 elevations (1-85 deg) x 8 azimuths at the ground; prints it with the tables-only
+    evaluation and the reference's own noise (half the two mirror-averaged seeds' difference)."""
     from participating_media.gpu_shaders import runtime
 
     params = SP.METHOD.params({"orders": 8})
@@ -177,8 +186,8 @@ def _vs_reference(zenith):
     dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el) + 0 * az], -1)
     sun = sun_at_zenith(zenith)
     sun_T = R.SunTransmittance(atm, n_r=128, n_mu=512, nodes=256)
-    refs = [R.reference_radiance(atm, 0.0, dirs.reshape(-1, 3), sun, orders=20, paths=128, sun_T=sun_T, seed=s)
-            for s in (1, 2)]
+    refs = [_mirror_mean(R.reference_radiance(atm, 0.0, dirs.reshape(-1, 3), sun, orders=20, paths=paths,
+                                              sun_T=sun_T, seed=s, roulette_from=4)) for s in (1, 2)]
 
     def rgb(x):
         return A.spectrum_to_rgb(atm.wavelengths, x)
@@ -275,3 +284,4 @@ def test_reference_roulette_is_unbiased_and_cuts_the_rays():
     assert np.all(b > 0) and rays_b < 0.5 * rays_a, (rays_a, rays_b)
     with pytest.raises(ValueError, match="roulette"):
         R.reference_radiance(atm, 0.0, dirs, sun, orders=4, paths=4, sun_T=sun_T, roulette_from=1)
+
