@@ -285,3 +285,34 @@ def test_reference_roulette_is_unbiased_and_cuts_the_rays():
     with pytest.raises(ValueError, match="roulette"):
         R.reference_radiance(atm, 0.0, dirs, sun, orders=4, paths=4, sun_T=sun_T, roulette_from=1)
 
+
+def test_log_mu_s_read_is_geometric_between_columns_and_exact_on_them():
+    """The transport of each order reads the scattering density between two mu_s columns
+    geometrically: on a table that falls exponentially from column to column the read is
+    the exponential's value (a linear read is too bright), on a column it is the texel."""
+    atm = A.Atmosphere().spectral(A.WAVELENGTHS_3)
+    sizes = SPB.TableSizes.reduced()
+    R_, MU, X = sizes.scattering_shape
+    col = np.arange(X) % sizes.mu_s
+    tex = np.broadcast_to(np.exp(3.0 * col)[None, None, :, None], (R_, MU, X, 3)).astype(np.float64).copy()
+    cols = SS.texel_mu_s(atm, sizes)
+    r = np.full(5, atm.bottom + 1000.0)
+    mu = np.full(5, 0.3)
+    nu = np.full(5, 0.1)
+    ground = np.zeros(5, bool)
+    # on the columns: both reads give the texel (in mu_s; nu/mu/r are constant here)
+    on = SPB.get_scattering_log_mu_s(atm, tex, r[:3], mu[:3], cols[[2, 4, 5]], nu[:3], ground[:3], sizes)
+    assert np.allclose(on[:, 0], np.exp(3.0 * np.array([2, 4, 5])), rtol=1e-9)
+    # half-way in the texture coordinate between columns 4 and 5: the geometric mean
+    u = (np.array([4.5]) + 0.5) / sizes.mu_s
+    n = sizes.mu_s
+    x = u * n - 0.5
+    # invert scattering_uvwz's mu_s mapping numerically on a fine grid
+    grid_mu_s = np.linspace(cols[5], cols[4], 20001)
+    uu = SPB.scattering_uvwz(atm, np.full(grid_mu_s.shape, r[0]), np.full(grid_mu_s.shape, 0.3), grid_mu_s,
+                             np.full(grid_mu_s.shape, 0.1), np.zeros(grid_mu_s.shape, bool), sizes)[1]
+    ms = grid_mu_s[np.argmin(np.abs(uu - u[0]))]
+    geo = SPB.get_scattering_log_mu_s(atm, tex, r[:1], mu[:1], np.array([ms]), nu[:1], ground[:1], sizes)[0, 0]
+    lin = SPB.get_scattering(atm, tex, r[:1], mu[:1], np.array([ms]), nu[:1], ground[:1], sizes)[0, 0]
+    assert abs(geo / math.exp(3.0 * x[0]) - 1) < 2e-3
+    assert lin > 1.5 * geo

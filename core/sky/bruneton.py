@@ -411,6 +411,34 @@ def get_scattering(atm, tex, r, mu, mu_s, nu, ground, sizes: TableSizes):
     return a * (1.0 - f) + b * f
 
 
+def get_scattering_log_mu_s(atm, tex, r, mu, mu_s, nu, ground, sizes: TableSizes):
+    """S(r, mu, mu_s, nu) as get_scattering, but between the two mu_s texel columns around
+    mu_s blended geometrically (S_0^(1 - f) S_1^f; linearly where either is 0). Near and
+    below the horizon the scattering falls by orders of magnitude from one mu_s column to
+    the next, and a linear blend keeps a fraction of the brighter one: read along a ray
+    whose points see the sun at ever lower angles (the transport of each order), it made
+    the multiple scattering of a sunset and twilight too bright."""
+    u_nu, u_mu_s, u_mu, u_r = scattering_uvwz(atm, r, mu, mu_s, nu, ground, sizes)
+    n = sizes.mu_s
+    x = np.asarray(u_mu_s) * n - 0.5
+    j0 = np.clip(np.floor(x), 0, n - 2)
+    f = np.clip(x - j0, 0.0, 1.0)[..., None]
+    tx = u_nu * (sizes.nu - 1)
+    t0 = np.floor(tx)
+    g = (tx - t0)[..., None]
+    cols = []
+    for j in (j0, j0 + 1.0):
+        uc = (j + 0.5) / n
+        a = sample3d(tex, (t0 + uc) / sizes.nu, u_mu, u_r)
+        b = sample3d(tex, (t0 + 1.0 + uc) / sizes.nu, u_mu, u_r)
+        cols.append(a * (1.0 - g) + b * g)
+    s0, s1 = cols
+    both = (s0 > 0) & (s1 > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        geo = np.exp((1.0 - f) * np.log(np.where(both, s0, 1.0)) + f * np.log(np.where(both, s1, 1.0)))
+    return np.where(both, geo, s0 * (1.0 - f) + s1 * f)
+
+
 # --------------------------------------------------------------------------- single scattering
 
 
@@ -564,16 +592,19 @@ def compute_scattering_density(atm, T, single_r, single_m, multiple, irradiance,
     return out
 
 
-def compute_multiple_scattering(atm, T, density, r, mu, mu_s, nu, ground, sizes):
+def compute_multiple_scattering(atm, T, density, r, mu, mu_s, nu, ground, sizes, log_mu_s: bool = False):
     """L_n(r, mu, mu_s, nu) = int_0^d J_n(r_d, mu_d, mu_s_d, nu) T(r, mu, d) dd along the
-    ray (piecewise exponential on ``ray_nodes``), with mu_d = (r mu + d) / r_d and mu_s_d = (r mu_s + d nu) / r_d."""
+    ray (piecewise exponential on ``ray_nodes``), with mu_d = (r mu + d) / r_d and mu_s_d = (r mu_s + d nu) / r_d.
+    ``log_mu_s``: J read with get_scattering_log_mu_s (geometric in mu_s) instead of
+    get_scattering (Bruneton's linear texture read)."""
     dmax = distance_to_nearest_boundary(atm, r, mu, ground)
+    read = get_scattering_log_mu_s if log_mu_s else get_scattering
 
     def f(d):
         r_i = clamp_radius(atm, np.sqrt(d * d + 2.0 * r * mu * d + r * r))
         mu_i = clamp_cosine((r * mu + d) / r_i)
         mu_s_i = clamp_cosine((r * mu_s + d * nu) / r_i)
-        J = get_scattering(atm, density, r_i, mu_i, mu_s_i, nu, ground, sizes)
+        J = read(atm, density, r_i, mu_i, mu_s_i, nu, ground, sizes)
         return J * get_transmittance(atm, T, r, mu, d, ground, sizes)
 
     return integrate_along(ray_nodes(r, mu, dmax, sizes.scattering_samples), f)

@@ -51,13 +51,17 @@ def _chunked(fn, arrays, n_out: int, chunk: int):
     return [o.reshape(*shape, -1) for o in outs][:n_out]
 
 
-def precompute(atm: SpectralAtmosphere, sizes: TableSizes, orders: int = 4, progress=None) -> Tables:
+def precompute(atm: SpectralAtmosphere, sizes: TableSizes, orders: int = 4, progress=None,
+               log_mu_s: bool = False) -> Tables:
     """Build all tables (Bruneton's Precompute, in numpy):
     1. transmittance; 2. direct irradiance (kept apart: the irradiance table holds only
     indirect light); 3. single scattering; 4. for each order n = 2..N: the scattering
     density J_n from order n - 1 and the ground lit by order n - 2, the indirect irradiance
     of order n - 1 (added to the irradiance table), and the multiple scattering of order n
-    (added to the combined table divided by the Rayleigh phase function at the texel's nu)."""
+    (added to the combined table divided by the Rayleigh phase function at the texel's nu).
+    ``log_mu_s``: the transport reads the density geometrically between mu_s columns
+    (bruneton.get_scattering_log_mu_s; a candidate for twilight, off by default: the GPU
+    builder does not have it yet)."""
     t0 = time.perf_counter()
     steps = 3 + 3 * max(orders - 1, 0)
     done = [0]
@@ -89,7 +93,7 @@ def precompute(atm: SpectralAtmosphere, sizes: TableSizes, orders: int = 4, prog
                              [r_e, mu_s_e], 1, 4096)[0]
         irradiance += delta_irr
         tick()
-        delta_multiple = _chunked(lambda *a, j=J: compute_multiple_scattering(atm, T, j, *a, sizes),
+        delta_multiple = _chunked(lambda *a, j=J: compute_multiple_scattering(atm, T, j, *a, sizes, log_mu_s),
                                   [r, mu, mu_s, nu, ground], 1, 8192)[0]
         scattering += delta_multiple / rayleigh_phase(nu)[..., None]
         tick()
