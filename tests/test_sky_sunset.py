@@ -211,9 +211,9 @@ def test_full_sky_matches_brute_force_at_the_ground(zenith):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue 20 not done here: measured 10.5% at -6 deg (reference noise 5.2%), "
-                   "60% at -12 (noise 23%), before the same-azimuth multiple scattering; at -18 the path "
-                   "tracer's sky is ~0 (it cannot resolve the glow)")
+@pytest.mark.xfail(strict=False, reason="issue 20 not done here: measured 8.0% at -6 deg (reference noise 6.9%), "
+                   "52% at -12 (noise 19%; our multiple scattering 3x the path tracer's); at -18 the path "
+                   "tracer finds light in half the directions at 384 paths (noise 98%)")
 @pytest.mark.parametrize("elevation", [-6.0, -12.0, -18.0])
 def test_twilight_matches_brute_force(elevation):
     """Done when: twilight within 10% of the path tracer."""
