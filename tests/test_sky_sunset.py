@@ -158,11 +158,20 @@ def test_sun_disc_delivers_the_transmitted_irradiance_and_is_limb_darkened():
 # ----------------------------------------------------------------------------- vs reference (slow)
 
 
-def _vs_reference(zenith):
+def _mirror_mean(x):
+    """The mean of each direction and its mirror image about the sun's vertical plane
+    (azimuth a and 360 - a on the 8-azimuth grid below: index j and 7 - j): the exact sky
+    is symmetric there, so this halves the path tracer's variance for nothing."""
+    y = x.reshape(6, 8, -1)
+    return (0.5 * (y + y[:, ::-1])).reshape(x.shape)
+
+
+def _vs_reference(zenith, paths=384):
     """Relative RMSE (RGB) of the per-sun sky (8 orders, medium tables, GPU-built when there
-    is a GPU) against the path tracer (20 orders, mean of two seeds of 128 paths a
-    direction) over 6 elevations (1-85 deg) x 8 azimuths at the ground; prints it with the
-    tables-only evaluation and the reference's own noise (half the two seeds' difference)."""
+    is a GPU) against the path tracer (20 orders, Russian roulette from order 4, mean of two
+    seeds of ``paths`` paths a direction, each direction averaged with its mirror image)
+    over 6 elevations (1-85 deg) x 8 azimuths at the ground; prints it with the tables-only
+    evaluation and the reference's own noise (half the two mirror-averaged seeds' difference)."""
     from participating_media.gpu_shaders import runtime
 
     params = SP.METHOD.params({"orders": 8})
@@ -177,8 +186,8 @@ def _vs_reference(zenith):
     dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el) + 0 * az], -1)
     sun = sun_at_zenith(zenith)
     sun_T = R.SunTransmittance(atm, n_r=128, n_mu=512, nodes=256)
-    refs = [R.reference_radiance(atm, 0.0, dirs.reshape(-1, 3), sun, orders=20, paths=128, sun_T=sun_T, seed=s)
-            for s in (1, 2)]
+    refs = [_mirror_mean(R.reference_radiance(atm, 0.0, dirs.reshape(-1, 3), sun, orders=20, paths=paths,
+                                              sun_T=sun_T, seed=s, roulette_from=4)) for s in (1, 2)]
 
     def rgb(x):
         return A.spectrum_to_rgb(atm.wavelengths, x)
@@ -202,9 +211,9 @@ def test_full_sky_matches_brute_force_at_the_ground(zenith):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue 20 not done here: measured 10.5% at -6 deg (reference noise 5.2%), "
-                   "60% at -12 (noise 23%), before the same-azimuth multiple scattering; at -18 the path "
-                   "tracer's sky is ~0 (it cannot resolve the glow)")
+@pytest.mark.xfail(strict=False, reason="issue 20 not done here: measured 8.0% at -6 deg (reference noise 6.9%), "
+                   "52% at -12 (noise 19%; our multiple scattering 3x the path tracer's); at -18 the path "
+                   "tracer finds light in half the directions at 384 paths (noise 98%)")
 @pytest.mark.parametrize("elevation", [-6.0, -12.0, -18.0])
 def test_twilight_matches_brute_force(elevation):
     """Done when: twilight within 10% of the path tracer."""
@@ -243,3 +252,67 @@ def test_cli_sky_writes_spectral_layers(tmp_path):
         assert proc.returncode == 2 and msg in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr
     proc = run_cli("sky", "--model", "preetham", "--out", out, "--spectral", "550", env=env)
     assert proc.returncode == 2 and "needs --model precomputed" in proc.stderr
+
+
+def test_reference_roulette_is_unbiased_and_cuts_the_rays():
+    """Russian roulette in the path tracer (roulette_from): the same sky within the two
+    estimates' noise, from fewer rays (counted through the marches); bad settings refused."""
+    atm = A.Atmosphere().spectral((440.0, 550.0, 680.0))
+    sun_T = R.SunTransmittance(atm, n_r=16, n_mu=128, nodes=48)
+    dirs = R.reference_directions((3.0, 30.0), 4)
+    sun = sun_at_zenith(80.0)
+    calls = []
+    march = R.march
+
+    def counting(atm_, x, d, nodes=96):
+        calls.append(len(x))
+        return march(atm_, x, d, nodes)
+
+    def runs(**kw):
+        calls.clear()
+        L = [R.reference_radiance(atm, 0.0, dirs, sun, orders=12, paths=128, nodes=16, sun_T=sun_T, seed=s, **kw)
+             for s in (1, 2)]
+        return 0.5 * (L[0] + L[1]), 0.5 * np.abs(L[0] - L[1]), sum(calls)
+
+    R.march = counting
+    try:
+        a, na, rays_a = runs()
+        b, nb, rays_b = runs(roulette_from=3)
+    finally:
+        R.march = march
+    assert np.sqrt(np.mean((a - b) ** 2)) < 4 * np.sqrt(np.mean(na**2 + nb**2))
+    assert np.all(b > 0) and rays_b < 0.5 * rays_a, (rays_a, rays_b)
+    with pytest.raises(ValueError, match="roulette"):
+        R.reference_radiance(atm, 0.0, dirs, sun, orders=4, paths=4, sun_T=sun_T, roulette_from=1)
+
+
+def test_log_mu_s_read_is_geometric_between_columns_and_exact_on_them():
+    """The transport of each order reads the scattering density between two mu_s columns
+    geometrically: on a table that falls exponentially from column to column the read is
+    the exponential's value (a linear read is too bright), on a column it is the texel."""
+    atm = A.Atmosphere().spectral(A.WAVELENGTHS_3)
+    sizes = SPB.TableSizes.reduced()
+    R_, MU, X = sizes.scattering_shape
+    col = np.arange(X) % sizes.mu_s
+    tex = np.broadcast_to(np.exp(3.0 * col)[None, None, :, None], (R_, MU, X, 3)).astype(np.float64).copy()
+    cols = SS.texel_mu_s(atm, sizes)
+    r = np.full(5, atm.bottom + 1000.0)
+    mu = np.full(5, 0.3)
+    nu = np.full(5, 0.1)
+    ground = np.zeros(5, bool)
+    # on the columns: both reads give the texel (in mu_s; nu/mu/r are constant here)
+    on = SPB.get_scattering_log_mu_s(atm, tex, r[:3], mu[:3], cols[[2, 4, 5]], nu[:3], ground[:3], sizes)
+    assert np.allclose(on[:, 0], np.exp(3.0 * np.array([2, 4, 5])), rtol=1e-9)
+    # half-way in the texture coordinate between columns 4 and 5: the geometric mean
+    u = (np.array([4.5]) + 0.5) / sizes.mu_s
+    n = sizes.mu_s
+    x = u * n - 0.5
+    # invert scattering_uvwz's mu_s mapping numerically on a fine grid
+    grid_mu_s = np.linspace(cols[5], cols[4], 20001)
+    uu = SPB.scattering_uvwz(atm, np.full(grid_mu_s.shape, r[0]), np.full(grid_mu_s.shape, 0.3), grid_mu_s,
+                             np.full(grid_mu_s.shape, 0.1), np.zeros(grid_mu_s.shape, bool), sizes)[1]
+    ms = grid_mu_s[np.argmin(np.abs(uu - u[0]))]
+    geo = SPB.get_scattering_log_mu_s(atm, tex, r[:1], mu[:1], np.array([ms]), nu[:1], ground[:1], sizes)[0, 0]
+    lin = SPB.get_scattering(atm, tex, r[:1], mu[:1], np.array([ms]), nu[:1], ground[:1], sizes)[0, 0]
+    assert abs(geo / math.exp(3.0 * x[0]) - 1) < 2e-3
+    assert lin > 1.5 * geo
