@@ -8,9 +8,18 @@ compiles and uploads nothing (the counters are printed; tests/conformance.py ass
 
 Viewport: the preview's draw path offscreen (operators/viewport_preview.draw_offscreen)
 with the viewport's matrices orbiting the scene a little every frame (the per-scene state
-is reused, the camera changes), at the preview's moving-view settings: ``steps`` 64,
-``light_steps`` 8, rendered at the region size times ``moving_scale`` and drawn at the
-region size. Frames per second = frames / wall time.
+is reused, the camera changes), rendered at the region size times the scale and drawn
+(bilinearly upsampled) at the region size, each frame read back. Frames per second =
+frames / wall time. Settings studied, interleaved round by round so that the machine's load
+falls on all alike (the median of the rounds is reported): the preview's moving-view
+defaults (viewport_preview.MOVING), the previous defaults (scale 0.2, 64/8 steps), its
+still view and the full-resolution render; each with its error against the still view's
+target, ``raymarch``'s default 128/16 steps at the full region size (relative RMSE of the
+drawn RGB over the medium's pixels). On a loaded machine the wall time measures the share of
+the cores the process got; the CPU time a frame costs (every thread of the process, the
+software GPU's included) is measured too, and 1 / (CPU seconds per frame) is the frame rate
+one idle core would give (a conservative estimate for the idle machine: llvmpipe spreads a
+dispatch over every core).
 """
 
 from __future__ import annotations
@@ -25,7 +34,8 @@ import numpy as np
 
 from ..core.model import builtin_scenes
 
-MOVING = {"steps": 64, "light_steps": 8}
+#: (name, render scale, raymarch parameters) of the settings the viewport study times
+PREVIOUS_MOVING = ("previous moving (0.2, 64/8)", 0.2, {"steps": 64, "light_steps": 8})
 
 
 def _log(msg: str) -> None:
@@ -77,38 +87,83 @@ def orbit(scene, k: int, degrees: float):
     return replace(scene, camera=Camera.look_at(eye, target, cam.fov_x, cam.width, cam.height))
 
 
-def viewport_rate(scene_name: str, width: int, height: int, scale: float, frames: int = 20,
-                  method: str = "raymarch") -> dict:
+def _cpu_seconds() -> float:
+    """This process's CPU time, every thread's (llvmpipe's rasteriser threads run in it)."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def viewport_settings() -> list[tuple[str, float, dict]]:
+    from ..operators.viewport_preview import MOVING, STILL
+
+    def steps(d):
+        return {"steps": d["steps"], "light_steps": d["light_steps"]}
+
+    return [(f"moving ({MOVING['scale']:g}, {MOVING['steps']}/{MOVING['light_steps']})", MOVING["scale"], steps(MOVING)),
+            PREVIOUS_MOVING,
+            (f"still ({STILL['scale']:g}, {STILL['steps']}/{STILL['light_steps']})", STILL["scale"], steps(STILL)),
+            ("full (1, 64/8)", 1.0, {"steps": 64, "light_steps": 8})]
+
+
+def viewport_study(scene_name: str = "smoke", width: int = 320, height: int = 180, settings=None,
+                   frames: int = 10, rounds: int = 3, method: str = "raymarch") -> list[dict]:
+    """Frames per second and error of each (name, scale, params) of ``settings`` (default
+    ``viewport_settings()``), timed in ``rounds`` interleaved rounds of ``frames`` frames."""
+    from ..core.evaluation.metrics import medium_mask, rel_rmse
     from ..operators.viewport_preview import draw_offscreen
 
+    settings = settings or viewport_settings()
     scene = builtin_scenes.build(scene_name, width, height)
 
-    def draw(k):
+    def draw(k, scale, params):
         s = orbit(scene, k, 0.5)
         return draw_offscreen(s, s.camera.view_matrix(), s.camera.projection_matrix(0.05, 200.0), width, height,
-                              method, MOVING, render_scale=scale)
-    draw(0)  # compile, prepare, upload
-    t = time.perf_counter()
-    for k in range(1, frames + 1):
-        pixels = draw(k)
-    seconds = time.perf_counter() - t
-    assert np.isfinite(pixels).all()
-    return {"scene": scene_name, "method": method, "region": f"{width}x{height}", "render_scale": scale,
-            "rendered": f"{max(1, round(width * scale))}x{max(1, round(height * scale))}", **MOVING,
-            "frames": frames, "seconds": seconds, "frames_per_second": frames / seconds}
+                              method, params, render_scale=scale)
+    target = draw(0, 1.0, {})  # the method's defaults at the full region size
+    mask = medium_mask(target)
+    errors = []
+    for _, scale, params in settings:
+        first = draw(0, scale, params)  # also compiles, prepares and uploads what it needs
+        assert np.isfinite(first).all()
+        errors.append(rel_rmse(first, target, mask))
+    walls = [[] for _ in settings]
+    cpus = [[] for _ in settings]
+    for _ in range(rounds):
+        for i, (_, scale, params) in enumerate(settings):
+            c, t = _cpu_seconds(), time.perf_counter()
+            for k in range(1, frames + 1):
+                draw(k, scale, params)
+            walls[i].append(time.perf_counter() - t)
+            cpus[i].append(_cpu_seconds() - c)
+    rows = []
+    for (name, scale, params), wall, cpu, err in zip(settings, walls, cpus, errors):
+        seconds = float(np.median(wall))
+        cpu_frame = float(np.median(cpu)) / frames
+        rows.append({"scene": scene_name, "method": method, "settings": name, "region": f"{width}x{height}",
+                     "render_scale": scale,
+                     "rendered": f"{max(1, round(width * scale))}x{max(1, round(height * scale))}", **params,
+                     "frames": frames, "rounds": rounds, "seconds": seconds, "frames_per_second": frames / seconds,
+                     "frames_per_second_rounds": [frames / w for w in wall], "cpu_seconds_per_frame": cpu_frame,
+                     "idle_frames_per_second_estimate": 1.0 / cpu_frame, "error_vs_still_target": err})
+    return rows
 
 
 def run(args) -> int:
-    rows = {"first_frame": first_frame("smoke", "raymarch", 256),
-            "viewport": [viewport_rate("smoke", 320, 180, s) for s in (0.2, 0.5, 1.0)],
-            "load average": " ".join(f"{v:.1f}" for v in os.getloadavg())}
+    load = os.getloadavg()
+    rows = {"first_frame": first_frame("smoke", "raymarch", 256), "viewport": viewport_study("smoke", 320, 180)}
+    rows["load average"] = " ".join(f"{(a + b) / 2:.1f}" for a, b in zip(load, os.getloadavg()))
     ff = rows["first_frame"]
     _log(f"[latency] context {ff['context_seconds']:.2f} s; first frame {ff['first_frame_seconds']:.2f} s = "
          f"prepare {ff['prepare_seconds']:.2f} s + compiles ({ff['shaders_compiled']} shaders) and other "
          f"{ff['compile_and_other_seconds']:.2f} s + frame {ff['frame_seconds']:.3f} s; later frames compiled "
          f"{ff['later_shaders_compiled']} shaders, uploaded {ff['later_textures_uploaded']} textures")
     for v in rows["viewport"]:
-        _log(f"[latency] viewport {v['region']} rendered at {v['rendered']}: {v['frames_per_second']:.1f} frames/s")
+        _log(f"[latency] viewport {v['region']} {v['settings']:28s} rendered at {v['rendered']:7s}: "
+             f"{v['frames_per_second']:5.1f} frames/s, error {100 * v['error_vs_still_target']:.1f}% "
+             "against 128/16 steps at full size")
+    _log(f"[latency] load average {rows['load average']} (1, 5, 15 min; mean of start and end)")
     text = json.dumps(rows, indent=1, default=float)
     if args.json == "-":
         print(json.dumps(rows, default=float))

@@ -5,8 +5,11 @@ viewport's own view and projection matrices (core Camera.from_view_projection) i
 GPU texture with the method's compute shader and draws it over the viewport with Blender's
 builtin image shader, premultiplied ("ALPHA_PREMULT": the image holds the in-scattered
 radiance with a black background and alpha = 1 - T, so the scene behind shows through).
-While the view moves the preview renders at ``moving_scale`` of the region's size; a timer
-redraws it at ``scale`` once the view has been still for ``SETTLE_SECONDS``.
+While the view moves the preview renders at ``moving_scale`` of the region's size with its
+own lighter step counts (``moving_steps``, ``moving_light_steps``: defaults ``MOVING``,
+chosen by ``cli.py bench --latency``'s study of frames per second against the error of the
+still view), drawn bilinearly filtered up to the region; a timer redraws it at ``scale``
+with ``steps`` and ``light_steps`` once the view has been still for ``SETTLE_SECONDS``.
 
 The two halves are plain functions, ``preview_texture`` (scene + matrices -> texture) and
 ``draw_preview`` (texture -> the bound framebuffer), so tests run them offscreen with given
@@ -31,6 +34,10 @@ from ..core.errors import InputError
 from ..core.model.camera import Camera
 
 SETTLE_SECONDS = 0.3
+#: the moving view's settings (the panel's defaults; ``cli.py bench --latency`` measures them)
+MOVING = {"scale": 0.3, "steps": 32, "light_steps": 8}
+#: the still view's
+STILL = {"scale": 0.5, "steps": 64, "light_steps": 8}
 
 _state: dict = {"handle": None, "scene": None, "scene_warnings": [], "dirty": True, "view_key": None,
                 "last_move": 0.0, "texture": None, "texture_key": None, "keep": None, "message": "",
@@ -66,11 +73,13 @@ def preview_texture(scene, view_matrix, window_matrix, width: int, height: int, 
 
 def draw_preview(texture, width: int, height: int, display_srgb: bool = True) -> None:
     """Draw ``texture`` over the bound framebuffer's [0, width] x [0, height] pixels,
-    premultiplied. In a POST_PIXEL handler Blender has set the pixel projection; elsewhere
+    premultiplied, bilinearly filtered (a reduced-resolution render is upsampled smoothly, not
+    in blocks). In a POST_PIXEL handler Blender has set the pixel projection; elsewhere
     (offscreen) call ``draw_offscreen``."""
     import gpu
     from gpu_extras.presets import draw_texture_2d
 
+    texture.filter_mode(True)
     gpu.state.blend_set("ALPHA_PREMULT")
     draw_texture_2d(texture, (0, 0), width, height, is_scene_linear_with_rec709_srgb_target=display_srgb)
     gpu.state.blend_set("NONE")
@@ -115,16 +124,17 @@ def _settings(context):
     return context.window_manager.pm_viewport_preview
 
 
-def _params(context, settings) -> dict:
+def _params(context, settings, moving: bool = False) -> dict:
     """The method's parameters as the panel sets them, with the preview's own (lighter)
-    step counts for the methods that march."""
+    step counts for the methods that march: ``moving_steps`` and ``moving_light_steps``
+    while the view moves."""
     from .properties import panel_params
 
     spec = methods.get(settings.method)
     params = panel_params(context.scene, spec.name)
     for k in ("steps", "light_steps"):
         if k in spec.defaults:
-            params[k] = getattr(settings, k)
+            params[k] = getattr(settings, f"moving_{k}" if moving else k)
     return params
 
 
@@ -178,7 +188,7 @@ def _draw_callback():
         moving = now - _state["last_move"] < SETTLE_SECONDS
         scale = settings.moving_scale if moving else settings.scale
         w, h = max(1, int(region.width * scale)), max(1, int(region.height * scale))
-        params = _params(context, settings)
+        params = _params(context, settings, moving)
         key = (view_key, w, h, settings.method, tuple(sorted(params.items())))
         if key != _state["texture_key"]:
             tex, keep, note = preview_texture(_state["scene"], view, win, w, h, settings.method, params)
@@ -229,12 +239,18 @@ def previewable_items(self, context):
 class PM_PreviewSettings(bpy.types.PropertyGroup):
     method: bpy.props.EnumProperty(name="Method", items=previewable_items,
                                    description="method the preview draws with (its fallback where it does not apply)")
-    steps: bpy.props.IntProperty(name="Steps", default=64, min=1, max=1024)
-    light_steps: bpy.props.IntProperty(name="Light Steps", default=8, min=1, max=256)
-    scale: bpy.props.FloatProperty(name="Resolution", default=0.5, min=0.05, max=1.0,
+    steps: bpy.props.IntProperty(name="Steps", default=STILL["steps"], min=1, max=1024,
+                                 description="camera-ray steps when the view is still")
+    light_steps: bpy.props.IntProperty(name="Light Steps", default=STILL["light_steps"], min=1, max=256,
+                                       description="light-ray steps when the view is still")
+    scale: bpy.props.FloatProperty(name="Resolution", default=STILL["scale"], min=0.05, max=1.0,
                                    description="fraction of the viewport's pixels when the view is still")
-    moving_scale: bpy.props.FloatProperty(name="While Moving", default=0.2, min=0.02, max=1.0,
+    moving_scale: bpy.props.FloatProperty(name="While Moving", default=MOVING["scale"], min=0.02, max=1.0,
                                           description="fraction of the viewport's pixels while the view moves")
+    moving_steps: bpy.props.IntProperty(name="Moving Steps", default=MOVING["steps"], min=1, max=1024,
+                                        description="camera-ray steps while the view moves")
+    moving_light_steps: bpy.props.IntProperty(name="Moving Light Steps", default=MOVING["light_steps"], min=1,
+                                              max=256, description="light-ray steps while the view moves")
 
 
 class PM_OT_viewport_preview(bpy.types.Operator):
@@ -268,6 +284,8 @@ def draw_panel_section(layout, context) -> None:
     col.prop(settings, "light_steps")
     col.prop(settings, "scale")
     col.prop(settings, "moving_scale")
+    col.prop(settings, "moving_steps")
+    col.prop(settings, "moving_light_steps")
     if _state["message"]:
         row = box.row()
         row.alert = _state["message"].startswith("error")

@@ -76,6 +76,36 @@ def test_offscreen_draw_in_display_space_and_reduced_resolution(preview):
     assert 1e-4 < err < 0.5
 
 
+def test_a_reduced_render_is_drawn_bilinearly_upsampled(preview):
+    """Two texels (black, white) drawn over 8 pixels ramp between them, as GL LINEAR
+    filtering does (centres at pixels 2 and 6), instead of two blocks of 4."""
+    import gpu
+    from mathutils import Matrix
+
+    texels = np.array([[0, 0, 0, 1], [1, 1, 1, 1]], np.float32)
+    tex = gpu.types.GPUTexture((2, 1), format="RGBA32F", data=gpu.types.Buffer("FLOAT", 8, texels.ravel().tolist()))
+    off = gpu.types.GPUOffScreen(8, 1, format="RGBA32F")
+    with off.bind():
+        fb = gpu.state.active_framebuffer_get()
+        fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+        with gpu.matrix.push_pop():
+            gpu.matrix.load_matrix(Matrix.Identity(4))
+            gpu.matrix.load_projection_matrix(Matrix(((2 / 8, 0, 0, -1), (0, 2, 0, -1), (0, 0, 1, 0), (0, 0, 0, 1))))
+            preview.draw_preview(tex, 8, 1, display_srgb=False)
+        red = np.asarray(fb.read_color(0, 0, 8, 1, 4, 0, "FLOAT"), np.float32).reshape(8, 4)[:, 0]
+    off.free()
+    x = (np.arange(8) + 0.5) / 8 * 2 - 0.5  # texel coordinate of each pixel centre, minus the first centre
+    np.testing.assert_allclose(red, np.clip(x, 0, 1), atol=1e-3)
+
+
+def test_moving_settings_are_lighter_than_the_still_view(preview):
+    """The moving view renders fewer pixels and camera steps than the still one (the
+    panel's defaults, test_operator_toggles_the_draw_handler)."""
+    m, s = preview.MOVING, preview.STILL
+    assert m["scale"] <= s["scale"] and m["steps"] <= s["steps"] and m["light_steps"] <= s["light_steps"]
+    assert m["scale"] ** 2 * m["steps"] < s["scale"] ** 2 * s["steps"]
+
+
 def test_operator_toggles_the_draw_handler(preview):
     import bpy
 
@@ -91,7 +121,11 @@ def test_operator_toggles_the_draw_handler(preview):
         assert not preview.is_enabled()
         assert preview._on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post
         settings = bpy.context.window_manager.pm_viewport_preview
-        assert settings.method == "raymarch" and settings.steps == 64
+        assert settings.method == "raymarch"
+        # the panel's defaults are the settings bench --latency measures
+        for key in ("scale", "steps", "light_steps"):
+            assert getattr(settings, key) == pytest.approx(preview.STILL[key])
+            assert getattr(settings, f"moving_{key}") == pytest.approx(preview.MOVING[key])
     finally:
         preview.unregister_extra()
         for cls in reversed(preview.CLASSES):
