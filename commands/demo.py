@@ -1,15 +1,19 @@
 """``cli.py demo``: the gallery of the built-in scenes (the project's main job).
 
-Renders every built-in scene with every image method that is valid for it (references
-and external renderers only when asked), writes scene-linear EXRs, PNG previews
-(display-referred: exposure-normalised, sRGB-encoded, for looking only) and a Markdown
-index with devices, timings and warnings.
+Renders each built-in scene with the methods made for it (``GALLERY``; every method appears
+at least once, ``raymarch`` beside them as the common baseline; ``--methods`` renders the
+given methods on every scene instead), writes scene-linear EXRs, PNG previews
+(display-referred: exposure-normalised, sRGB-encoded, for looking only), a contact sheet and
+a Markdown index with devices, timings and warnings.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import resource
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -18,18 +22,40 @@ from ..core import methods
 from ..core.errors import InputError, MethodRangeError
 from ..core.model import builtin_scenes
 
+#: scene -> the methods the gallery shows on it, the ones made for it: fog with point lights,
+#: analytic (street's glow on the wall and ground too) and VPLs for its multiple scattering;
+#: the plumes and the cloud, raymarch (the common baseline), slicing, billboards, half-angle
+#: slicing and Wang's billboard clouds; occluders, the shadow-map family (raymarch ignores
+#: mesh shadows on light rays, so it is not shown there); the room, LPV's bounce beside the
+#: shadow map's direct light. Every image method appears at least once (tests/test_demo.py).
+GALLERY = {
+    "fog_point": ("analytic", "vpl"),
+    "smoke": ("raymarch", "absorption", "slicing", "billboards"),
+    "shafts": ("shadowmap",),
+    "cloud": ("halfangle", "wang", "raymarch"),
+    "smoke_occluded": ("dsm", "tfm"),
+    "street": ("analytic",),
+    "smoke_detail": ("raymarch", "auto"),
+    "room": ("lpv", "shadowmap"),
+}
+
 
 def add_parser(sub):
     p = sub.add_parser("demo", help="render the demo gallery of the built-in scenes")
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     p.add_argument("--scenes", nargs="+", default=list(builtin_scenes.BUILTIN))
-    p.add_argument("--methods", nargs="+", help="methods to run (default: every image method but references)")
-    p.add_argument("--size", type=int, default=128, help="image width in pixels (height follows the scene)")
+    p.add_argument("--methods", nargs="+",
+                   help="methods to run on every scene (default: the gallery's methods made for each scene)")
+    p.add_argument("--size", type=int, default=512, help="image width in pixels (height follows the scene)")
     p.add_argument("--device", choices=["gpu", "cpu", "auto"], default="auto")
     p.add_argument("--skies", nargs="*", default=["preetham", "precomputed"],
                    help="sky methods to add (default both; none to skip)")
     p.add_argument("--compare", action="store_true",
                    help="measure each method against its reference (computed once, then cached)")
+    p.add_argument("--compare-quality", choices=["quick", "standard"], default="quick",
+                   help="quality of the references the errors are measured against (default quick: the path "
+                        "tracer at 256 spp or 5%% noise, its noise floor stated beside each error; standard is the "
+                        "benchmark's 8192 spp or 2%%, minutes per scene on a dense cloud)")
     p.add_argument("--compare-size", type=int, default=32,
                    help="image width at which the errors are measured (default 32: the converged references "
                         "with mesh shadows and surface scattering take minutes at the gallery's size)")
@@ -100,13 +126,18 @@ def contact_sheet(rows: list[dict], previews: dict, path: Path) -> Path:
     return path
 
 
-def default_methods() -> list[str]:
-    """Every image method but the ground truths (slow by design: rendered by the benchmark
-    and ``render --compare``, not here)."""
+def gallery_methods(scene_name: str) -> tuple[str, ...]:
+    """The methods the gallery shows on a scene (raymarch on a scene it does not list)."""
+    return GALLERY.get(scene_name, ("raymarch",))
+
+
+def missing_from_gallery() -> list[str]:
+    """Image methods (ground truths aside) that no gallery scene shows."""
     from ..operators import pipeline
 
     pipeline.load_blender_methods()
-    return methods.rendering_methods("image")
+    shown = {m for ms in GALLERY.values() for m in ms}
+    return [m for m in methods.rendering_methods("image") if m not in shown]
 
 
 def measured_error(scene_name: str, method: str, args) -> dict:
@@ -116,13 +147,18 @@ def measured_error(scene_name: str, method: str, args) -> dict:
     from ..operators.compare import compare_result
 
     small = builtin_scenes.build(scene_name, width=min(args.compare_size, args.size))
-    return compare_result(small, pipeline.render(small, method, args.device), with_flip=False)
+    return compare_result(small, pipeline.render(small, method, args.device), quality=args.compare_quality,
+                          with_flip=False)
 
 
 def _error_text(info: dict) -> str:
     if info.get("rel_rmse") is None:
         return "-"
-    return f"{100 * info['rel_rmse']:.3g}% rel. RMSE vs {info['reference']}"
+    floor = float(info.get("noise_floor") or 0.0)
+    text = f"{100 * info['rel_rmse']:.3g}% rel. RMSE vs {info['reference']}"
+    if floor >= 1e-3:  # a stochastic reference's noise: errors below it are not resolved
+        text += f" (noise {100 * floor:.2g}%)"
+    return text
 
 
 def run(args) -> int:
@@ -133,9 +169,13 @@ def run(args) -> int:
     def say(text: str) -> None:  # with --json, stdout carries the JSON line only
         print(text, file=sys.stderr if args.json else sys.stdout, flush=True)
 
+    wall0, cpu0, load0 = time.perf_counter(), _cpu_seconds(), os.getloadavg()[0]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    names = args.methods or default_methods()
+    pipeline.load_blender_methods()
+    unknown = [m for m in args.methods or () if m not in methods.all_methods()]
+    if unknown:
+        raise InputError(f"unknown method(s) {', '.join(unknown)}; see cli.py methods")
     rows = []
     previews: dict = {}
     for scene_name in args.scenes:
@@ -143,15 +183,18 @@ def run(args) -> int:
         # one exposure per scene (its first image's), so that the methods' previews compare by
         # brightness: street's glow on the wall and the ground, which raymarch lacks
         scene_scale = None
-        for method in names:
+        for method in args.methods or gallery_methods(scene_name):
             try:
                 result = pipeline.render(scene, method, args.device)
             except (MethodRangeError, InputError) as exc:
                 rows.append({"scene": scene_name, "method": method, "skipped": str(exc)})
                 say(f"{scene_name:10s} {method:18s} skipped: {exc}")
                 continue
+            compare_seconds = None
             if args.compare:
+                t = time.perf_counter()
                 result.info.update(measured_error(scene_name, method, args))
+                compare_seconds = time.perf_counter() - t
             stem = f"{scene_name}_{method}"
             film, _ = make_film(scene, result, transparent=False)  # RGB with the world, alpha 1
             write_exr(out / f"{stem}.exr", film.image)
@@ -162,7 +205,11 @@ def run(args) -> int:
             rows.append(row)
             error = _error_text(result.info)
             row["error"] = error
+            if compare_seconds is not None:
+                row["compare_seconds"] = compare_seconds
+                row["reference_cached"] = bool(result.info.get("reference_cached"))
             say(f"{scene_name:10s} {method:18s} {result.device:3s} {result.seconds:8.3f} s  {error}"
+                + (f" (measured in {compare_seconds:.1f} s)" if compare_seconds is not None else "")
                 + (f"  ({'; '.join(result.warnings)})" if result.warnings else ""))
     for sky in args.skies:
         result = pipeline.render(None, sky, args.device, {"width": 2 * args.size})
@@ -175,13 +222,17 @@ def run(args) -> int:
             + (f"  ({'; '.join(result.warnings)})" if result.warnings else ""))
     (out / "demo.json").write_text(json.dumps(rows, indent=1, default=float))
     sheet = contact_sheet(rows, previews, out / "contact_sheet.png")
+    wall, cpu = time.perf_counter() - wall0, _cpu_seconds() - cpu0
+    load = f"{load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"
+    timing = (f"This run: {sum('skipped' not in r for r in rows)} images in {wall:.0f} s of wall time and {cpu:.0f} s "
+              f"of CPU time (this process, every thread; the machine's load average {load}).")
     lines = ["# Participating Media demo gallery", "",
              ("Scene-linear EXRs beside this file; the PNGs are display previews (sRGB, one exposure per scene: "
               "its first image's 99.5th percentile maps to white)."),
              f"The whole gallery on one page: [{sheet.name}]({sheet.name}).",
              *([(f"The errors are measured at {min(args.compare_size, args.size)} pixels wide (method and reference "
                  "with the gallery's settings on a smaller camera), so that the converged references take seconds.")]
-               if args.compare else []), "",
+               if args.compare else []), timing, "",
              "| scene | method | device | seconds | error vs reference | preview | notes |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -196,4 +247,10 @@ def run(args) -> int:
                          default=float))
     else:
         print(f"gallery: {out / 'index.md'}")
+    say(timing)
     return 0
+
+
+def _cpu_seconds() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
