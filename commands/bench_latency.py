@@ -161,8 +161,9 @@ def run(args) -> int:
          f"{ff['later_shaders_compiled']} shaders, uploaded {ff['later_textures_uploaded']} textures")
     for v in rows["viewport"]:
         _log(f"[latency] viewport {v['region']} {v['settings']:28s} rendered at {v['rendered']:7s}: "
-             f"{v['frames_per_second']:5.1f} frames/s, error {100 * v['error_vs_still_target']:.1f}% "
-             "against 128/16 steps at full size")
+             f"{v['frames_per_second']:5.1f} frames/s ({1000 * v['cpu_seconds_per_frame']:.1f} ms of CPU a frame: "
+             f"{v['idle_frames_per_second_estimate']:.0f} frames/s on one idle core), error "
+             f"{100 * v['error_vs_still_target']:.2f}% against 128/16 steps at full size")
     _log(f"[latency] load average {rows['load average']} (1, 5, 15 min; mean of start and end)")
     text = json.dumps(rows, indent=1, default=float)
     if args.json == "-":

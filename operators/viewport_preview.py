@@ -35,7 +35,7 @@ from ..core.model.camera import Camera
 
 SETTLE_SECONDS = 0.3
 #: the moving view's settings (the panel's defaults; ``cli.py bench --latency`` measures them)
-MOVING = {"scale": 0.3, "steps": 32, "light_steps": 8}
+MOVING = {"scale": 0.25, "steps": 32, "light_steps": 8}
 #: the still view's
 STILL = {"scale": 0.5, "steps": 64, "light_steps": 8}
 
