@@ -23,21 +23,26 @@ from ..core.errors import InputError, MethodRangeError
 from ..core.model import builtin_scenes
 
 #: scene -> the methods the gallery shows on it, the ones made for it: fog with point lights,
-#: analytic (street's glow on the wall and ground too) and VPLs for its multiple scattering;
-#: the plumes and the cloud, raymarch (the common baseline), slicing, billboards, half-angle
-#: slicing and Wang's billboard clouds; occluders, the shadow-map family (raymarch ignores
-#: mesh shadows on light rays, so it is not shown there); the room, LPV's bounce beside the
-#: shadow map's direct light. Every image method appears at least once (tests/test_demo.py).
+#: analytic (street's glow on the wall and ground too); the plumes and the cloud, raymarch
+#: (the common baseline), slicing, billboards, half-angle slicing, Wang's billboard clouds and
+#: VPLs for the cloud's multiple scattering; occluders, the shadow-map family (raymarch ignores
+#: mesh shadows on light rays, so it is not shown there) and auto's choice; the room, LPV's
+#: bounce beside the shadow map's direct light. Every image method appears at least once
+#: (tests/test_demo.py).
 GALLERY = {
-    "fog_point": ("analytic", "vpl"),
+    "fog_point": ("analytic",),
     "smoke": ("raymarch", "absorption", "slicing", "billboards"),
-    "shafts": ("shadowmap",),
-    "cloud": ("halfangle", "wang", "raymarch"),
+    "shafts": ("shadowmap", "auto"),
+    "cloud": ("halfangle", "wang", "raymarch", "vpl"),
     "smoke_occluded": ("dsm", "tfm"),
     "street": ("analytic",),
-    "smoke_detail": ("raymarch", "auto"),
+    "smoke_detail": ("raymarch",),
     "room": ("lpv", "shadowmap"),
 }
+#: (scene, method) -> the gallery's parameters where they are not the method's defaults, said
+#: in the index and under the image: vpl's gather costs about 1024 VPLs x 16 steps a pixel, two
+#: minutes of CPU for the cloud at 512 pixels wide
+GALLERY_PARAMS = {("cloud", "vpl"): {"vpls": 256}}
 
 
 def add_parser(sub):
@@ -115,6 +120,7 @@ def contact_sheet(rows: list[dict], previews: dict, path: Path) -> Path:
             ax.imshow(previews[r["png"]])
             error = r.get("error", "-").replace(" rel. RMSE vs ", " vs ")
             name = r["method"] if r.get("requested", r["method"]) == r["method"] else f"{r['requested']} -> {r['method']}"
+            name = _label(name, r.get("gallery_params", {}))
             ax.set_title(f"{name} ({r['device']}) {r['seconds']:.2f} s\n{error}", fontsize=6)
         axes[i][0].text(-0.06, 0.5, scene, rotation=90, ha="right", va="center", fontsize=8,
                         transform=axes[i][0].transAxes)
@@ -131,6 +137,16 @@ def gallery_methods(scene_name: str) -> tuple[str, ...]:
     return GALLERY.get(scene_name, ("raymarch",))
 
 
+def gallery_params(scene_name: str, method: str, args) -> dict:
+    """The parameters a cell renders with: the method's defaults but GALLERY_PARAMS (not
+    applied with --methods, which renders the defaults)."""
+    return {} if args.methods else dict(GALLERY_PARAMS.get((scene_name, method), {}))
+
+
+def _label(method: str, params: dict) -> str:
+    return method + (f" ({', '.join(f'{k}={v}' for k, v in params.items())})" if params else "")
+
+
 def missing_from_gallery() -> list[str]:
     """Image methods (ground truths aside) that no gallery scene shows."""
     from ..operators import pipeline
@@ -140,14 +156,14 @@ def missing_from_gallery() -> list[str]:
     return [m for m in methods.rendering_methods("image") if m not in shown]
 
 
-def measured_error(scene_name: str, method: str, args) -> dict:
+def measured_error(scene_name: str, method: str, args, params: dict | None = None) -> dict:
     """The method's error against its reference, both rendered at ``--compare-size`` pixels
     wide (the same settings as the gallery's image, a smaller camera)."""
     from ..operators import pipeline
     from ..operators.compare import compare_result
 
     small = builtin_scenes.build(scene_name, width=min(args.compare_size, args.size))
-    return compare_result(small, pipeline.render(small, method, args.device), quality=args.compare_quality,
+    return compare_result(small, pipeline.render(small, method, args.device, params), quality=args.compare_quality,
                           with_flip=False)
 
 
@@ -184,16 +200,19 @@ def run(args) -> int:
         # brightness: street's glow on the wall and the ground, which raymarch lacks
         scene_scale = None
         for method in args.methods or gallery_methods(scene_name):
+            params = gallery_params(scene_name, method, args)
+            cpu = _cpu_seconds()
             try:
-                result = pipeline.render(scene, method, args.device)
+                result = pipeline.render(scene, method, args.device, params)
             except (MethodRangeError, InputError) as exc:
                 rows.append({"scene": scene_name, "method": method, "skipped": str(exc)})
                 say(f"{scene_name:10s} {method:18s} skipped: {exc}")
                 continue
+            cpu = _cpu_seconds() - cpu
             compare_seconds = None
             if args.compare:
                 t = time.perf_counter()
-                result.info.update(measured_error(scene_name, method, args))
+                result.info.update(measured_error(scene_name, method, args, params))
                 compare_seconds = time.perf_counter() - t
             stem = f"{scene_name}_{method}"
             film, _ = make_film(scene, result, transparent=False)  # RGB with the world, alpha 1
@@ -201,14 +220,17 @@ def run(args) -> int:
             scene_scale = preview_scale(result.image) if scene_scale is None else scene_scale
             previews[f"{stem}.png"] = preview_png(result.image, out / f"{stem}.png", scene_scale)
             row = {"scene": scene_name, **result.summary(), "requested": method, "exr": f"{stem}.exr",
-                   "png": f"{stem}.png"}
+                   "png": f"{stem}.png", "cpu_seconds": cpu}
+            if params:
+                row["gallery_params"] = params
             rows.append(row)
             error = _error_text(result.info)
             row["error"] = error
             if compare_seconds is not None:
                 row["compare_seconds"] = compare_seconds
                 row["reference_cached"] = bool(result.info.get("reference_cached"))
-            say(f"{scene_name:10s} {method:18s} {result.device:3s} {result.seconds:8.3f} s  {error}"
+            say(f"{scene_name:10s} {_label(method, params):18s} {result.device:3s} {result.seconds:8.3f} s "
+                f"({cpu:.1f} s CPU)  {error}"
                 + (f" (measured in {compare_seconds:.1f} s)" if compare_seconds is not None else "")
                 + (f"  ({'; '.join(result.warnings)})" if result.warnings else ""))
     for sky in args.skies:
@@ -230,16 +252,24 @@ def run(args) -> int:
              ("Scene-linear EXRs beside this file; the PNGs are display previews (sRGB, one exposure per scene: "
               "its first image's 99.5th percentile maps to white)."),
              f"The whole gallery on one page: [{sheet.name}]({sheet.name}).",
+             *([("Each scene with the methods made for it, at the methods' defaults but where the method column "
+                 "names a parameter (chosen to keep `make demo` within its budget).")] if not args.methods else []),
              *([(f"The errors are measured at {min(args.compare_size, args.size)} pixels wide (method and reference "
                  "with the gallery's settings on a smaller camera), so that the converged references take seconds.")]
-               if args.compare else []), timing, "",
+               if args.compare else []),
+             *([(f"The references are at quality '{args.compare_quality}'"
+                 + (" (the path tracer at up to 256 spp or 5% noise: its noise is stated beside each error it "
+                    "measured; an error near that noise is not resolved)" if args.compare_quality == "quick" else "")
+                 + ".")] if args.compare else []), timing, "",
              "| scene | method | device | seconds | error vs reference | preview | notes |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:
         if "skipped" in r:
             lines.append(f"| {r['scene']} | {r['method']} | - | - | - | - | skipped: {r['skipped']} |")
         else:
-            lines.append(f"| {r['scene']} | {r['method']} | {r['device']} | {r['seconds']:.3f} | {r['error']} | "
+            method = _label(r["method"] if r.get("requested", r["method"]) == r["method"]
+                            else f"{r['requested']} -> {r['method']}", r.get("gallery_params", {}))
+            lines.append(f"| {r['scene']} | {method} | {r['device']} | {r['seconds']:.3f} | {r['error']} | "
                          f"![]({r['png']}) | {'; '.join(r['warnings'])} |")
     (out / "index.md").write_text("\n".join(lines) + "\n")
     if args.json:

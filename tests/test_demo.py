@@ -24,11 +24,21 @@ def test_each_gallery_method_renders_its_scene_itself(scene_name):
 
     scene = builtin_scenes.build(scene_name, width=16)
     for name in demo.gallery_methods(scene_name):
-        spec, _, _, requested = pipeline.resolve(scene, name, {})
+        spec, _, _, requested = pipeline.resolve(scene, name, demo.GALLERY_PARAMS.get((scene_name, name), {}))
         if methods.get(name).choose is None:
             assert spec.name == name and requested is None, (scene_name, name, spec.name)
         else:  # auto renders the method it chose
             assert requested == name
+
+
+def test_the_gallerys_own_parameters_are_valid_and_cheaper():
+    for (scene, name), params in demo.GALLERY_PARAMS.items():
+        assert name in demo.GALLERY[scene], (scene, name)
+        spec = methods.get(name)
+        spec.params(params)  # raises on an unknown name or a value out of range
+        for key, value in params.items():  # only ever cheaper than the defaults: a budget, not a look
+            cost = next(p.cost for p in spec.parameters if p.name == key)
+            assert cost * (value - spec.defaults[key]) < 0, (scene, name, key)
 
 
 def test_an_unknown_method_is_one_clear_error(tmp_path, capsys):
