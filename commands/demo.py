@@ -26,9 +26,9 @@ from ..core.model import builtin_scenes
 #: analytic (street's glow on the wall and ground too); the plumes and the cloud, raymarch
 #: (the common baseline), slicing, billboards, half-angle slicing, Wang's billboard clouds and
 #: VPLs for the cloud's multiple scattering; occluders, the shadow-map family (raymarch ignores
-#: mesh shadows on light rays, so it is not shown there) and auto's choice; the room, LPV's
-#: bounce beside the shadow map's direct light. Every image method appears at least once
-#: (tests/test_demo.py).
+#: mesh shadows on light rays, so it is not shown there) and auto's choice (LPV's bounce off
+#: the ground; LPV in the room costs a minute of CPU at 512 pixels wide). Every image method
+#: appears at least once, by name or as auto's choice (tests/test_demo.py).
 GALLERY = {
     "fog_point": ("analytic",),
     "smoke": ("raymarch", "absorption", "slicing", "billboards"),
@@ -37,7 +37,7 @@ GALLERY = {
     "smoke_occluded": ("dsm", "tfm"),
     "street": ("analytic",),
     "smoke_detail": ("raymarch",),
-    "room": ("lpv", "shadowmap"),
+    "room": ("shadowmap",),
 }
 #: (scene, method) -> the gallery's parameters where they are not the method's defaults, said
 #: in the index and under the image: vpl's gather costs about 1024 VPLs x 16 steps a pixel, two
@@ -148,11 +148,17 @@ def _label(method: str, params: dict) -> str:
 
 
 def missing_from_gallery() -> list[str]:
-    """Image methods (ground truths aside) that no gallery scene shows."""
+    """Image methods (ground truths aside) that no gallery scene shows, by name or as the
+    method a chooser (auto) picks there."""
     from ..operators import pipeline
 
     pipeline.load_blender_methods()
     shown = {m for ms in GALLERY.values() for m in ms}
+    for scene_name, names in GALLERY.items():
+        for name in names:
+            if methods.get(name).choose is not None:
+                scene = builtin_scenes.build(scene_name, width=16)
+                shown.add(pipeline.resolve(scene, name, GALLERY_PARAMS.get((scene_name, name), {}))[0].name)
     return [m for m in methods.rendering_methods("image") if m not in shown]
 
 
