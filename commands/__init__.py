@@ -18,7 +18,7 @@ import sys
 
 from ..core.errors import InputError
 
-COMMANDS = ["info", "render", "demo", "export", "sky", "bench", "stability", "auto_fit", "clouds"]
+COMMANDS = ["info", "render", "demo", "export", "sky", "bench", "stability", "auto_fit", "auto_validate", "clouds"]
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -2,16 +2,34 @@
 
 Data, not code: ``auto_model.json`` beside this file holds the training rows, one per
 benchmark record (scene x method x quality setting): the scene's features
-(scene_features.analyse, as the vector FEATURES), the frame time and pixel count, and the
+(scene_features.analyse, as the vector FEATURES), the frame time and pixel count, the
 error against the full solution (the path tracer ``reference``, all orders;
-core/evaluation/benchmark.error_against). ``cli.py auto-fit BENCH.json`` refits it from a
-``cli.py bench`` document; a method joins ``auto`` by having rows there, with no code here.
+core/evaluation/benchmark.error_against) and against the method's own reference. ``cli.py
+auto-fit BENCH.json`` refits it from a ``cli.py bench`` document; a method joins ``auto`` by
+having rows there, with no code here.
 
-Prediction for a new scene, per candidate (method, parameters) with rows:
+Errors are taken beyond the references' noise: a row's error e against a reference of noise
+floor f counts as sqrt(e^2 - f^2) (in quadrature), and a row at the floor (e <= f: its error
+is unknown below it) as f / 2 (``beyond_floor``).
 
-- error: the inverse-square-distance weighted geometric mean of its rows' errors, the
-  distance taken between feature vectors scaled by each feature's spread over the
-  training scenes (nearest scenes dominate; a scene like a training scene gets its error);
+Prediction for a new scene, per candidate (method, parameters) with rows, from weights
+w_i = 1 / (d_i^2 + 1e-3) over its rows, d_i the distance between feature vectors scaled by
+each feature's spread over the training scenes (at least ``MIN_SPREAD`` of the feature's
+range, so a scene unlike all of them does not hang on one feature):
+
+- error, a method measured against the full solution (multiple scattering: vpl, lpv,
+  halfangle, ...): k gap, k the weighted geometric mean of its rows' error_j / gap_j (the
+  fraction of the higher orders it gets wrong) and gap this scene's predicted gap (below);
+- error, a method measured against another reference (absorption): the weighted geometric
+  mean of its rows' errors against the full solution;
+- error, a method measured against ``single_reference`` (single scattering): it misses the
+  higher orders, so e = e_own (1 - gap) + gap, e_own the weighted geometric mean of its own
+  errors (against single_reference) and gap the predicted relative RMSE of single
+  scattering against all orders: gap = c s / (1 + c s), s the scene's
+  multiple_scattering feature and c the weighted geometric mean, over the training scenes,
+  of c_j = gap_j / (s_j (1 - gap_j)) (gap_j: their measured single_reference against
+  reference). So a darker or thinner scene than any training scene gets a smaller gap
+  through s, with the calibration of the scenes like it;
 - seconds: the same weighting of its rows' seconds x (pixels / row pixels) x (lights /
   row lights) (the scaling study's exponents are about 1 in both), so time follows the
   view size;
@@ -35,6 +53,14 @@ FEATURES = ("log_camera_tau", "log_camera_tau_p90", "log_light_tau", "albedo", "
             "homogeneous", "lights_inside", "occluded", "grid_loss_4")
 
 
+#: the least spread of each feature used in distances: a quarter of its usual range
+MIN_SPREAD = (0.5, 0.5, 0.5, 0.25, 0.25, 0.25, 0.5, 0.5, 0.5, 0.1)
+#: the reference of single-scattering methods: rows measured against it get the gap model
+SINGLE = "single_reference"
+#: the full solution: rows measured against it (multiple scattering) scale with the gap
+FULL = "reference"
+
+
 def feature_vector(f) -> list[float]:
     """SceneFeatures -> the FEATURES vector."""
     return [math.log1p(f.camera_tau[0]), math.log1p(f.camera_tau[1]), math.log1p(f.light_tau[0]), f.albedo, f.g,
@@ -46,27 +72,54 @@ def params_key(params: dict) -> str:
     return json.dumps(params, sort_keys=True, default=str)
 
 
+def beyond_floor(e: float, floor: float) -> float:
+    """A measured error beyond its reference's noise floor (in quadrature); f / 2 at the floor."""
+    e, floor = float(e), float(floor or 0.0)
+    if floor > 0 and e <= floor * 1.0000001:
+        return 0.5 * floor
+    return math.sqrt(max(0.0, e * e - floor * floor))
+
+
 def fit(records: list[dict], features_by_scene: dict, meta: dict | None = None) -> dict:
     """The model from benchmark records (dicts as cli.py bench writes them) and the
     SceneFeatures of their scenes at the benchmark's size. Rows without an error against
-    the full solution, references and peers (Cycles) are left out."""
-    from ..evaluation.benchmark import error_against
+    the full solution, references and peers (Cycles) are left out as candidates; the
+    most accurate single_reference row of a scene gives its multiple-scattering gap."""
+    from ..evaluation.benchmark import FULL_SOLUTION, error_against
 
-    rows = []
+    full_floor = {r["scene"]: float(r["noise_floor"]) for r in records
+                  if r.get("reference") == FULL_SOLUTION and r.get("noise_floor") and not r.get("peer")}
+    rows, gaps = [], {}
     for r in records:
         err = error_against(r, "full")
         if r.get("peer") or err is None or r["scene"] not in features_by_scene or r["method"] == "auto":
             continue
         f = features_by_scene[r["scene"]]
-        rows.append({"method": r["method"], "params": r["params"], "scene": r["scene"],
-                     "features": feature_vector(f), "seconds": float(r["seconds"]),
-                     "pixels": int(r["width"]) * int(r["height"]), "lights": max(1, f.lights),
-                     "error": float(err), "device": r["device"]})
+        own = r.get("rel_rmse_scored", r.get("rel_rmse"))
+        row = {"method": r["method"], "params": r["params"], "scene": r["scene"],
+               "features": feature_vector(f), "seconds": float(r["seconds"]),
+               "pixels": int(r["width"]) * int(r["height"]), "lights": max(1, f.lights),
+               "error": beyond_floor(err, full_floor.get(r["scene"], 0.0)), "measured_error": float(err),
+               "own_reference": r.get("reference"),
+               "own_error": None if own is None else beyond_floor(own, r.get("noise_floor", 0.0)),
+               "device": r["device"]}
+        rows.append(row)
+        if r["method"] == SINGLE and row["own_error"] is not None:
+            best = gaps.get(r["scene"])
+            if best is None or row["own_error"] < best[0]:
+                gaps[r["scene"]] = (row["own_error"], row["error"])
     vectors = np.array([feature_vector(f) for f in features_by_scene.values()], float)
     spread = vectors.std(axis=0) if len(vectors) > 1 else np.ones(len(FEATURES))
-    spread = np.where(spread > 1e-6, spread, 1.0)
-    return {"version": 1, "features": list(FEATURES), "spread": spread.tolist(),
-            "scenes": sorted(features_by_scene), "rows": rows, "fitted_from": meta or {}}
+    spread = np.maximum(np.where(spread > 1e-6, spread, 1.0), MIN_SPREAD)
+    scene_gaps = {}
+    for name, (_, gap) in gaps.items():
+        ms = features_by_scene[name].multiple_scattering
+        if ms > 0 and 0 < gap < 1:
+            scene_gaps[name] = {"features": feature_vector(features_by_scene[name]), "gap": gap,
+                                "multiple_scattering": ms, "c": gap / (ms * (1.0 - gap))}
+    return {"version": 2, "features": list(FEATURES), "spread": spread.tolist(),
+            "scenes": sorted(features_by_scene), "rows": rows, "scene_gaps": scene_gaps,
+            "fitted_from": meta or {}}
 
 
 def load(path: Path | None = None) -> dict | None:
@@ -96,10 +149,34 @@ class Prediction:
                 "distance": self.distance, "nearest_scene": self.nearest}
 
 
+def _weights(vectors, x, spread) -> tuple[np.ndarray, np.ndarray]:
+    d = np.array([np.linalg.norm((np.asarray(v, float) - x) / spread) for v in vectors])
+    w = 1.0 / (d**2 + 1e-3)
+    return w / w.sum(), d
+
+
+def _geomean(w, values, floor=1e-6) -> float:
+    return float(np.exp(np.sum(w * np.log([max(float(v), floor) for v in values]))))
+
+
+def predicted_gap(model: dict, features) -> float | None:
+    """The predicted relative RMSE of single scattering against all orders (see the module
+    docstring), None without single_reference rows in the model."""
+    gaps = model.get("scene_gaps") or {}
+    if not gaps:
+        return None
+    x = np.array(feature_vector(features), float)
+    w, _ = _weights([g["features"] for g in gaps.values()], x, np.array(model["spread"], float))
+    c = _geomean(w, [g["c"] for g in gaps.values()])
+    s = max(0.0, float(features.multiple_scattering))
+    return c * s / (1.0 + c * s)
+
+
 def predict(model: dict, features, pixels: int, lights: int, methods=None) -> list[Prediction]:
     """One Prediction per (method, parameters) of the model (of ``methods`` when given)."""
     x = np.array(feature_vector(features), float)
     spread = np.array(model["spread"], float)
+    gap = predicted_gap(model, features)
     groups: dict = {}
     for row in model["rows"]:
         if methods is not None and row["method"] not in methods:
@@ -107,10 +184,18 @@ def predict(model: dict, features, pixels: int, lights: int, methods=None) -> li
         groups.setdefault((row["method"], params_key(row["params"])), []).append(row)
     out = []
     for (method, _), rows in groups.items():
-        d = np.array([np.linalg.norm((np.array(r["features"]) - x) / spread) for r in rows])
-        w = 1.0 / (d**2 + 1e-3)
-        w /= w.sum()
-        err = float(np.exp(np.sum(w * np.log([max(r["error"], 1e-6) for r in rows]))))
+        w, d = _weights([r["features"] for r in rows], x, spread)
+        single = gap is not None and all(r.get("own_reference") == SINGLE and r.get("own_error") is not None
+                                         for r in rows)
+        scene_gaps = model.get("scene_gaps") or {}
+        multiple = gap is not None and all(r.get("own_reference") == FULL and r["scene"] in scene_gaps for r in rows)
+        if single:
+            own = _geomean(w, [r["own_error"] for r in rows])
+            err = own * (1.0 - gap) + gap
+        elif multiple:  # the fraction of the higher orders it gets wrong, times this scene's gap
+            err = _geomean(w, [r["error"] / scene_gaps[r["scene"]]["gap"] for r in rows]) * gap
+        else:
+            err = _geomean(w, [r["error"] for r in rows])
         secs = float(np.sum(w * [r["seconds"] * pixels / r["pixels"] * max(1, lights) / max(1, r["lights"])
                                  for r in rows]))
         k = int(np.argmin(d))

@@ -62,19 +62,36 @@ def _in_range(spec, scene, params) -> bool:
 _CHOICES: dict = {}  # (scene fingerprint, budget) -> Choice, the last few
 
 
-def _choose(scene, budget: float) -> Choice:
+def candidate_methods() -> set:
+    """The methods auto may choose: the rendering image methods (not the references, not auto)."""
+    from . import all_methods
+
+    return {n for n, s in all_methods().items() if s.kind == "image" and not s.is_reference and s.choose is None}
+
+
+def candidates(scene, model: dict, features=None) -> list:
+    """auto_model.Prediction per candidate (method, setting) of ``model`` that takes ``scene``
+    (its check passes): what auto chooses among, and what the validation brute-forces."""
     from ..analysis import auto_model
     from ..analysis.scene_features import analyse
     from . import all_methods
 
-    model = auto_model.load()
+    registry = all_methods()
+    features = analyse(scene) if features is None else features
+    preds = auto_model.predict(model, features, scene.camera.width * scene.camera.height, len(scene.lights),
+                               candidate_methods())
+    return [p for p in preds if _in_range(registry[p.method], scene, p.params)]
+
+
+def _choose(scene, budget: float, model: dict | None = None) -> Choice:
+    from ..analysis import auto_model
+    from ..analysis.scene_features import analyse
+
+    model = auto_model.load() if model is None else model
     if model is None or not model["rows"]:
         raise InputError("auto has no fitted model (core/analysis/auto_model.json); run cli.py auto-fit BENCH.json")
-    registry = all_methods()
-    allowed = {n for n, s in registry.items() if s.kind == "image" and not s.is_reference and s.choose is None}
     features = analyse(scene)
-    preds = auto_model.predict(model, features, scene.camera.width * scene.camera.height, len(scene.lights), allowed)
-    preds = [p for p in preds if _in_range(registry[p.method], scene, p.params)]
+    preds = candidates(scene, model, features)
     if not preds:
         raise InputError("auto: no method with benchmark rows takes this scene")
     feasible = sorted((p for p in preds if p.error <= SAFETY * budget), key=lambda p: p.seconds)
@@ -101,8 +118,11 @@ def _choose(scene, budget: float) -> Choice:
     return Choice(pick.method, pick.params, pick.error, pick.seconds, met, why, rejected)
 
 
-def choose(scene, params: dict) -> Choice:
-    """The Choice for ``scene`` under ``params['budget']`` (cached per scene and budget)."""
+def choose(scene, params: dict, model: dict | None = None) -> Choice:
+    """The Choice for ``scene`` under ``params['budget']`` (cached per scene and budget);
+    ``model``: another fitted model than core/analysis/auto_model.json (not cached)."""
+    if model is not None:
+        return _choose(scene, float(params["budget"]), model)
     key = (scene.fingerprint(), float(params["budget"]))
     if key not in _CHOICES:
         if len(_CHOICES) >= 16:

@@ -1,0 +1,258 @@
+"""``cli.py auto-validate``: auto on held-out scene variants, against brute force.
+
+    cli.py auto-validate --json RUN.json [--variants NAME ...] [--vdb PATH] [--spp N] [--noise F]
+    cli.py auto-validate --from RUN.json [--json OUT.json] [--model MODEL.json]
+
+For every variant of core/analysis/validation.py (the built-in scenes with other densities,
+albedos, anisotropies, lights, grid sizes and view sizes, and the imported VDB), it renders
+the full solution (``reference``: two seeds, at most --spp samples per pixel or --noise
+relative noise), ``single_reference`` (to tell where multiple scattering adds less than
+1%), and every candidate of auto's model (every method and setting with rows that takes
+the scene), each timed (a second frame when the first took under a second: shaders
+compiled) and measured against the full solution beyond its noise (in quadrature). Then
+auto chooses for each budget (5%, 20%, and 1% where multiple scattering adds < 1%) and the
+choice is judged against the brute force (core/analysis/validation.py verdict).
+
+The document is rewritten after every variant (a long run keeps what it measured).
+``--from`` judges a saved run again with the current (or --model) model without rendering:
+auto's choice is one of the brute-forced settings as long as the model's candidates are.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from ..core.errors import InputError
+
+DEFAULT_SPP = 2048
+DEFAULT_NOISE = 0.02
+
+
+def add_parser(sub):
+    p = sub.add_parser("auto-validate", help="auto on held-out scene variants against brute force over every setting")
+    p.add_argument("--json", metavar="FILE", help="write the run (candidates, choices, verdicts) here")
+    p.add_argument("--from", dest="from_run", metavar="RUN.json", help="judge a saved run again without rendering")
+    p.add_argument("--model", metavar="MODEL.json", help="auto's model to judge with (default: core/analysis/auto_model.json)")
+    p.add_argument("--variants", nargs="+", help="only these variants (default: all)")
+    p.add_argument("--vdb", metavar="PATH", help="the OpenVDB file of the vdb variants (default: ../shared/data/smoke.vdb)")
+    p.add_argument("--spp", type=int, default=DEFAULT_SPP, help="most samples per pixel of the full solution (two seeds)")
+    p.add_argument("--noise", type=float, default=DEFAULT_NOISE, help="relative noise the full solution may stop at")
+    p.add_argument("--table", metavar="FILE.md", help="write the Markdown table here")
+    p.set_defaults(func=run)
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _key(method: str, params: dict) -> str:
+    from ..core.analysis.auto_model import params_key
+
+    return f"{method} {params_key(params)}"
+
+
+def _vdb_medium(path):
+    from ..core.model.media import Medium
+    from ..operators.vdb_io import read_vdb
+
+    loaded = read_vdb(path)
+    return Medium.from_principled(loaded.grid, color=0.9, density_scale=2.0, name="vdb")
+
+
+def default_vdb() -> Path:
+    return Path(__file__).resolve().parents[1].parent / "shared" / "data" / "smoke.vdb"
+
+
+def selected(names):
+    from ..core.analysis import validation
+
+    if not names:
+        return list(validation.VARIANTS)
+    by_name = {v.name: v for v in validation.VARIANTS}
+    unknown = [n for n in names if n not in by_name]
+    if unknown:
+        raise InputError(f"unknown variant(s) {', '.join(unknown)}; variants: {', '.join(by_name)}")
+    return [by_name[n] for n in names]
+
+
+_SEEN: set = set()  # (method, params) keys run in this process: their shaders are compiled
+
+#: a candidate is not rendered when every budget already has a measured setting meeting it
+#: and it is predicted (times scaled by this run's measured / predicted) this many times
+#: slower than the slowest of those: it cannot be the cheapest unless its time is mispredicted
+#: by that factor
+PRUNE = 4.0
+
+
+def _timed(scene, method, params, key):
+    """(result, seconds) of a frame after the one-time costs: the first run of a setting in
+    this process is a warm-up (shader compiles); later a frame under a second is run twice."""
+    from ..operators import pipeline
+
+    def once():
+        t = time.perf_counter()
+        r = pipeline.render(scene, method, "auto", params)
+        return r, time.perf_counter() - t
+
+    result, seconds = once()
+    if key not in _SEEN or seconds < 1.0:
+        _SEEN.add(key)
+        result, seconds = once()
+    return result, seconds
+
+
+def measure_variant(variant, vdb_medium, model, spp: int, noise: float) -> dict:
+    """Render the full solution, single_reference and every candidate for one variant
+    (cheapest predicted first; those PRUNE x slower than settings already meeting every
+    budget are listed as pruned, not rendered)."""
+    import statistics
+
+    from ..core.analysis import validation
+    from ..core.analysis.scene_features import analyse
+    from ..core.evaluation import metrics as M
+    from ..core.methods import auto
+    from ..operators import compare
+
+    scene = validation.build_variant(variant, vdb_medium)
+    t = time.perf_counter()
+    ref, ref_info, floor, cached = compare.reference_image(scene, "reference", "standard",
+                                                           extra={"spp": spp, "target_noise": noise})
+    _log(f"[auto-validate] {variant.name}: reference {'cached' if cached else f'{time.perf_counter() - t:.1f} s'}, "
+         f"{ref_info.get('spp')} spp, noise floor {floor:.3g}")
+    mask = M.medium_mask(ref)
+    single, _, single_floor, _ = compare.reference_image(scene, "single_reference", "standard")
+    ms_gap = validation.beyond_noise(M.rel_rmse(single, ref, mask), floor)
+    budgets = validation.budgets_for(ms_gap)
+    t = time.perf_counter()
+    features = analyse(scene)
+    analysis_seconds = time.perf_counter() - t
+    preds = sorted(auto.candidates(scene, model, features), key=lambda p: p.seconds)
+    # auto's own choices are always measured
+    must = {_key(c.method, c.params) for c in (auto.choose(scene, {"budget": b}, model) for b in budgets)}
+    rows, pruned, ratios = [], [], []
+    for p in preds:
+        key = _key(p.method, p.params)
+        best = [validation.cheapest_meeting(rows, b) for b in budgets]
+        scale = statistics.median(ratios) if ratios else 1.0
+        if key not in must and all(best) and p.seconds * scale > PRUNE * max(b["seconds"] for b in best):
+            pruned.append({"key": key, "predicted_seconds": p.seconds * scale})
+            continue
+        try:
+            result, seconds = _timed(scene, p.method, p.params, key)
+        except InputError as exc:
+            _log(f"[auto-validate] {variant.name} {p.method} {p.params}: refused ({exc})")
+            continue
+        if result.method != p.method:
+            _log(f"[auto-validate] {variant.name} {p.method}: rendered by {result.method} (fallback): left out")
+            continue
+        ratios.append(seconds / max(p.seconds, 1e-6))
+        measured = M.rel_rmse(result.image, ref, mask)
+        rows.append({"key": key, "method": p.method, "params": p.params, "device": result.device,
+                     "seconds": seconds, "predicted_seconds": p.seconds, "measured": measured,
+                     "error": validation.beyond_noise(measured, floor)})
+        _log(f"[auto-validate] {variant.name} {p.method} {p.params}: {seconds:.3f} s, {100 * rows[-1]['error']:.3g}% "
+             f"({result.device})")
+    _log(f"[auto-validate] {variant.name}: {len(rows)} settings measured, {len(pruned)} pruned, "
+         f"multiple scattering adds {100 * ms_gap:.2g}%")
+    return {"name": variant.name, "description": variant.describe(), "width": scene.camera.width,
+            "height": scene.camera.height, "reference": {"spp": ref_info.get("spp"), "noise_floor": floor,
+                                                          "seconds": ref_info.get("seconds")},
+            "ms_gap": ms_gap, "single_floor": single_floor, "features": features.to_json(),
+            "analysis_seconds": analysis_seconds, "candidates": rows, "pruned": pruned}
+
+
+def judge(entry: dict, scene, model) -> list[dict]:
+    """auto's choice per budget on one measured variant, judged against its brute force."""
+    from ..core.analysis import validation
+    from ..core.methods import auto
+
+    cases = []
+    for budget in validation.budgets_for(entry["ms_gap"]):
+        c = auto.choose(scene, {"budget": budget}, model)
+        v = validation.verdict(entry["candidates"], _key(c.method, c.params), c.met, budget,
+                               pruned={p["key"] for p in entry.get("pruned", [])})
+        v.update(variant=entry["name"], predicted_error=c.predicted_error, predicted_seconds=c.predicted_seconds)
+        cases.append(v)
+    return cases
+
+
+def table(doc: dict) -> str:
+    """The Markdown table of a judged run."""
+    from ..core.analysis import validation
+
+    s = doc["summary"]
+    lines = [f"| variant | budget | chosen (predicted) | measured error / s | cheapest meeting the budget (brute force) "
+             f"| within budget | time ratio |", "|---|---|---|---|---|---|---|"]
+    for c in doc["cases"]:
+        best = (f"{c['best']} {100 * c['best_error']:.2g}% / {c['best_seconds']:.3g} s" if c["best"]
+                else "none meets it")
+        ratio = "-" if c["time_ratio"] is None else f"{c['time_ratio']:.2g}"
+        err = "-" if c["chosen_error"] is None else f"{100 * c['chosen_error']:.2g}% / {c['chosen_seconds']:.3g} s"
+        lines.append(f"| {c['variant']} | {100 * c['budget']:g}% | {c['chosen']} ({100 * c['predicted_error']:.2g}%"
+                     f"{'' if c['chosen_predicted_met'] else ', said not met'}) | {err} | {best} | "
+                     f"{'yes' if c['within_budget'] else 'no'} | {ratio}{'' if c['time_ok'] or c['best'] is None else ' (over 2)'} |")
+    lines += ["", f"Right (within budget, or a budget nothing meets said so): {s['right']} of {s['cases']} "
+              f"({100 * s['right_fraction']:.0f}%; target 90%). Time within {validation.TIME_FACTOR:g}x of the cheapest "
+              f"setting meeting the budget: {s['time_ok']} of {s['meetable']} ({100 * s['time_ok_fraction']:.0f}%). "
+              f"Budgets no setting meets: {s['unmeetable']} ({s['unmeetable_said']} said so)."]
+    return "\n".join(lines)
+
+
+def judge_run(doc: dict, model, vdb_medium) -> dict:
+    from ..core.analysis import validation
+
+    by_name = {v.name: v for v in validation.VARIANTS}
+    cases = []
+    for entry in doc["variants"]:
+        v = by_name.get(entry["name"])
+        if v is None:
+            raise InputError(f"the run holds variant '{entry['name']}', which core/analysis/validation.py no longer defines")
+        cases += judge(entry, validation.build_variant(v, vdb_medium if v.base == "vdb" else None), model)
+    return {**doc, "cases": cases, "summary": validation.summary(cases)}
+
+
+def run(args) -> int:
+    from ..core.analysis import auto_model
+    from ..operators import pipeline
+
+    if not args.json and not args.from_run:
+        raise InputError("give --json FILE (a new run) or --from RUN.json (judge a saved run)")
+    model = auto_model.load(args.model) if args.model else auto_model.load()
+    if model is None:
+        raise InputError(f"no fitted model at {args.model or auto_model.MODEL_PATH}; run cli.py auto-fit BENCH.json")
+    pipeline.load_blender_methods()
+    variants = selected(args.variants)
+    needs_vdb = any(v.base == "vdb" for v in variants)
+    vdb_path = Path(args.vdb) if args.vdb else default_vdb()
+    vdb_medium = _vdb_medium(vdb_path) if needs_vdb else None
+    if args.from_run:
+        try:
+            doc = json.loads(Path(args.from_run).read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read the run '{args.from_run}': {exc}") from None
+        doc = judge_run(doc, model, vdb_medium)
+    else:
+        if args.spp < 2:
+            raise InputError("--spp must be at least 2 (two seeds)")
+        doc = {"meta": {"spp": args.spp, "noise": args.noise, "vdb": str(vdb_path),
+                        "model": model.get("fitted_from", {}).get("bench"), "started": time.strftime("%Y-%m-%d %H:%M:%S")},
+               "variants": []}
+        out = Path(args.json)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        for v in variants:
+            doc["variants"].append(measure_variant(v, vdb_medium, model, args.spp, args.noise))
+            doc["meta"]["seconds"] = round(time.perf_counter() - t0, 1)
+            out.write_text(json.dumps(doc, indent=1, default=float))
+        doc = judge_run(doc, model, vdb_medium)
+    doc["meta"]["gpu"] = str(pipeline.gpu_status().describe() if hasattr(pipeline.gpu_status(), "describe") else "")
+    if args.json:
+        Path(args.json).write_text(json.dumps(doc, indent=1, default=float))
+    text = table(doc)
+    if args.table:
+        Path(args.table).write_text(text + "\n")
+    print(text)
+    return 0

@@ -1,0 +1,203 @@
+"""auto's held-out validation: scene variants the model was not fitted on, and the verdict.
+
+``VARIANTS`` are generated from the built-in scenes by changing what the model's features
+measure: density (optical depth), albedo, anisotropy, light position or sun direction, grid
+size (block averaging), view size, and an imported OpenVDB grid (``vdb``: the command
+reads the file and hands the grid in; core does not read files). None of them is a
+training scene (the model is fitted on the built-in scenes as they are).
+
+For every variant the command (commands/auto_validate.py) renders the full solution
+(``reference``, two seeds; its noise floor f = rel_rmse(a, b) / 2) and brute-forces every
+candidate of the model (every method and setting with rows, in its valid range). A
+candidate's error is measured beyond the reference's noise, removed in quadrature:
+e = sqrt(max(0, e_measured^2 - f^2)) (``beyond_noise``).
+
+``verdict`` then judges auto's choice per (variant, budget):
+
+- *met*: the chosen setting's measured error is within the budget;
+- *time ok*: its measured time is within ``TIME_FACTOR`` x the time of the cheapest
+  brute-force setting whose measured error meets the budget;
+- when no setting meets the budget, the case is right when auto said so (not met);
+- ``budgets_for``: 5% and 20% everywhere, 1% where multiple scattering adds less than 1%
+  (single_reference against reference, beyond the noise).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..model import builtin_scenes
+from ..model.lights import PointLight, SunLight
+
+#: the chosen setting's time may be this many times the cheapest setting meeting the budget
+TIME_FACTOR = 2.0
+#: budgets on every variant, and the tight one where multiple scattering adds less than it
+BUDGETS = (0.05, 0.20)
+TIGHT_BUDGET = 0.01
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A scene variant: ``base`` (a built-in scene, or "vdb") with changes.
+
+    density: factor on sigma_s and sigma_a; albedo: sigma_s / sigma_t (sigma_t kept); g: the
+    phase asymmetry; sun: (elevation, azimuth) degrees of every sun; move: metres added to
+    every point light's position; block: the grid block-averaged by this factor; width:
+    image width (height keeps the aspect)."""
+
+    name: str
+    base: str
+    density: float = 1.0
+    albedo: float | None = None
+    g: float | None = None
+    sun: tuple | None = None
+    move: tuple | None = None
+    block: int = 1
+    width: int = 24
+
+    def describe(self) -> str:
+        parts = [self.base]
+        if self.density != 1.0:
+            parts.append(f"density x{self.density:g}")
+        if self.albedo is not None:
+            parts.append(f"albedo {self.albedo:g}")
+        if self.g is not None:
+            parts.append(f"g {self.g:g}")
+        if self.sun is not None:
+            parts.append(f"sun at {self.sun[0]:g} deg elevation, {self.sun[1]:g} azimuth")
+        if self.move is not None:
+            parts.append(f"lights moved by {tuple(self.move)} m")
+        if self.block > 1:
+            parts.append(f"grid /{self.block}")
+        parts.append(f"{self.width} px wide")
+        return ", ".join(parts)
+
+
+VARIANTS = (
+    Variant("fog_thin", "fog_point", density=0.3),
+    Variant("smoke_half", "smoke", density=0.5),
+    Variant("vdb_grey", "vdb", albedo=0.5),
+    Variant("smoke_albedo_05", "smoke", albedo=0.5),
+    Variant("shafts_thin", "shafts", density=0.5),
+    Variant("street_dark", "street", albedo=0.4),
+    Variant("fog_dark", "fog_point", albedo=0.3),
+    Variant("smoke_faint", "smoke", albedo=0.05, density=0.3),
+    Variant("smoke_forward", "smoke", g=0.7),
+    Variant("smoke_grid32", "smoke", block=2),
+    Variant("fog_faint", "fog_point", albedo=0.05, density=0.5),
+    Variant("smoke_high_sun", "smoke", sun=(70.0, 200.0)),
+    Variant("smoke_occluded_dark", "smoke_occluded", albedo=0.6),
+    Variant("smoke_detail_thin", "smoke_detail", density=0.5, albedo=0.7),
+    Variant("cloud_thin", "cloud", density=0.25),
+    Variant("fog_moved_32px", "fog_point", move=(1.0, -1.5, 0.5), width=32),
+    Variant("smoke_double", "smoke", density=2.0),
+    Variant("smoke_albedo_01", "smoke", albedo=0.1),
+    Variant("shafts_forward", "shafts", g=0.7, albedo=0.5),
+    Variant("street_lamp_moved", "street", move=(-2.0, -1.0, 0.8), density=0.6),
+    Variant("smoke_32px", "smoke", width=32, albedo=0.7),
+    Variant("smoke_detail_grid64", "smoke_detail", block=2, width=16),
+    Variant("vdb_dense", "vdb", density=4.0, albedo=0.9),
+    Variant("cloud_grey", "cloud", albedo=0.8, g=0.5),
+    Variant("smoke_albedo_002", "smoke", albedo=0.02),
+)
+
+
+def _medium(m, v: Variant):
+    sigma_s, sigma_a = m.sigma_s * v.density, m.sigma_a * v.density
+    if v.albedo is not None:
+        t = sigma_s + sigma_a
+        sigma_s, sigma_a = v.albedo * t, (1.0 - v.albedo) * t
+    density = m.density
+    if v.block > 1:
+        density = density.block_averaged(v.block)
+    return replace(m, density=density, sigma_s=sigma_s, sigma_a=sigma_a, g=m.g if v.g is None else float(v.g))
+
+
+def _light(light, v: Variant):
+    if isinstance(light, SunLight) and v.sun is not None:
+        return replace(light, direction=builtin_scenes.sun_direction(*v.sun))
+    if isinstance(light, PointLight) and v.move is not None:
+        return replace(light, position=np.asarray(light.position, float) + np.asarray(v.move, float))
+    return light
+
+
+def build_variant(v: Variant, vdb_medium=None):
+    """The Scene of ``v``; ``vdb_medium`` (a Medium on the imported grid) for base "vdb"."""
+    from ..errors import InputError
+    from ..model.framing import framed_scene
+
+    if v.base == "vdb":
+        if vdb_medium is None:
+            raise InputError(f"variant {v.name} needs the imported VDB grid (--vdb)")
+        scene = framed_scene([vdb_medium], 64, 64, name="vdb")
+    else:
+        scene = builtin_scenes.build(v.base)
+    cam = scene.camera
+    scene = scene.with_resolution(v.width, max(1, round(v.width * cam.height / cam.width)))
+    return replace(scene, media=tuple(_medium(m, v) for m in scene.media),
+                   lights=tuple(_light(light, v) for light in scene.lights), name=v.name,
+                   description=v.describe())
+
+
+def beyond_noise(measured: float, floor: float) -> float:
+    """The error beyond the reference's own noise, removed in quadrature."""
+    return math.sqrt(max(0.0, measured * measured - floor * floor))
+
+
+def budgets_for(ms_gap: float | None) -> tuple:
+    """5% and 20%, and 1% where multiple scattering adds less than 1% (ms_gap: the error of
+    the converged single scattering against the full solution, beyond the noise)."""
+    return ((TIGHT_BUDGET,) if ms_gap is not None and ms_gap < TIGHT_BUDGET else ()) + BUDGETS
+
+
+def cheapest_meeting(candidates: list[dict], budget: float) -> dict | None:
+    """The brute-force winner: the fastest candidate whose measured error meets the budget."""
+    ok = [c for c in candidates if c["error"] <= budget]
+    return min(ok, key=lambda c: c["seconds"]) if ok else None
+
+
+def verdict(candidates: list[dict], chosen_key: str, chosen_met: bool, budget: float, pruned=()) -> dict:
+    """One case: the chosen candidate (by key) against brute force. ``candidates``: dicts with
+    key, error (beyond noise), seconds. ``right`` is the 9-in-10 criterion: error within
+    budget (or, when nothing meets it, auto saying so); ``time_ok``: within TIME_FACTOR of the
+    cheapest meeting the budget. A chosen setting that was not measured (``pruned``: predicted
+    far slower than settings meeting every budget) counts as a failure on both."""
+    by_key = {c["key"]: c for c in candidates}
+    best = cheapest_meeting(candidates, budget)
+    mine = by_key.get(chosen_key)
+    out = {"budget": budget, "chosen": chosen_key, "chosen_predicted_met": bool(chosen_met),
+           "best": best["key"] if best else None, "best_error": best["error"] if best else None,
+           "best_seconds": best["seconds"] if best else None,
+           "chosen_error": mine["error"] if mine else None, "chosen_seconds": mine["seconds"] if mine else None}
+    if mine is None:
+        out.update(right=False, within_budget=False, time_ok=False, time_ratio=None,
+                   note="the chosen setting was pruned (predicted far slower): a failure" if chosen_key in pruned
+                   else "the chosen setting was not measured: a failure")
+        return out
+    within = mine["error"] <= budget
+    if best is None:
+        out.update(within_budget=within, right=not chosen_met, time_ok=True, time_ratio=None,
+                   note="no setting meets the budget" + (": auto said so" if not chosen_met else
+                                                          ": auto predicted it met"))
+        return out
+    ratio = mine["seconds"] / best["seconds"] if best["seconds"] > 0 else float("inf")
+    out.update(within_budget=within, right=within, time_ok=within and ratio <= TIME_FACTOR, time_ratio=ratio,
+               note="")
+    return out
+
+
+def summary(cases: list[dict]) -> dict:
+    """Counts over the cases: right (within budget, or a budget nothing meets said so), time
+    within TIME_FACTOR of brute force (of the cases where some setting meets the budget)."""
+    n = len(cases)
+    right = sum(c["right"] for c in cases)
+    meetable = [c for c in cases if c["best"] is not None]
+    time_ok = sum(c["time_ok"] for c in meetable)
+    return {"cases": n, "right": right, "right_fraction": right / n if n else 0.0,
+            "meetable": len(meetable), "time_ok": time_ok,
+            "time_ok_fraction": time_ok / len(meetable) if meetable else 0.0,
+            "unmeetable": n - len(meetable),
+            "unmeetable_said": sum(1 for c in cases if c["best"] is None and c["right"])}
