@@ -36,6 +36,8 @@ def add_parser(sub):
     p.add_argument("--json", metavar="FILE", help="write the run (candidates, choices, verdicts) here")
     p.add_argument("--from", dest="from_run", metavar="RUN.json", help="judge a saved run again without rendering")
     p.add_argument("--model", metavar="MODEL.json", help="auto's model to judge with (default: core/analysis/auto_model.json)")
+    p.add_argument("--also-model", nargs="+", default=[], metavar="MODEL.json",
+                   help="models whose choices are measured too (so that --from can judge them)")
     p.add_argument("--variants", nargs="+", help="only these variants (default: all)")
     p.add_argument("--vdb", metavar="PATH", help="the OpenVDB file of the vdb variants (default: ../shared/data/smoke.vdb)")
     p.add_argument("--spp", type=int, default=DEFAULT_SPP, help="most samples per pixel of the full solution (two seeds)")
@@ -79,6 +81,9 @@ def selected(names):
 
 
 _SEEN: set = set()  # (method, params) keys run in this process: their shaders are compiled
+#: measured / predicted seconds per (method, homogeneous) in this run: the run's own load and
+#: what the training rows did not see (a method far slower on grids at this load)
+_RATIOS: dict = {}
 
 #: a candidate is not rendered when every budget already has a measured setting meeting it
 #: and it is predicted (times scaled by this run's measured / predicted) this many times
@@ -104,12 +109,20 @@ def _timed(scene, method, params, key):
     return result, seconds
 
 
-def measure_variant(variant, vdb_medium, model, spp: int, noise: float) -> dict:
+def _scale(method: str, homogeneous: bool) -> float:
+    import statistics
+
+    own = _RATIOS.get((method, homogeneous))
+    if own:
+        return statistics.median(own)
+    every = [r for v in _RATIOS.values() for r in v]
+    return statistics.median(every) if every else 1.0
+
+
+def measure_variant(variant, vdb_medium, model, spp: int, noise: float, also=()) -> dict:
     """Render the full solution, single_reference and every candidate for one variant
     (cheapest predicted first; those PRUNE x slower than settings already meeting every
     budget are listed as pruned, not rendered)."""
-    import statistics
-
     from ..core.analysis import validation
     from ..core.analysis.scene_features import analyse
     from ..core.evaluation import metrics as M
@@ -129,14 +142,16 @@ def measure_variant(variant, vdb_medium, model, spp: int, noise: float) -> dict:
     t = time.perf_counter()
     features = analyse(scene)
     analysis_seconds = time.perf_counter() - t
-    preds = sorted(auto.candidates(scene, model, features), key=lambda p: p.seconds)
-    # auto's own choices are always measured
-    must = {_key(c.method, c.params) for c in (auto.choose(scene, {"budget": b}, model) for b in budgets)}
-    rows, pruned, ratios = [], [], []
+    hom = bool(features.homogeneous)
+    preds = sorted(auto.candidates(scene, model, features), key=lambda p: p.seconds * _scale(p.method, hom))
+    # the choices of auto (with this model and the ``also`` models) are always measured
+    must = {_key(c.method, c.params) for m in (model, *also) for c in (auto.choose(scene, {"budget": b}, m)
+                                                                       for b in budgets)}
+    rows, pruned = [], []
     for p in preds:
         key = _key(p.method, p.params)
         best = [validation.cheapest_meeting(rows, b) for b in budgets]
-        scale = statistics.median(ratios) if ratios else 1.0
+        scale = _scale(p.method, hom)
         if key not in must and all(best) and p.seconds * scale > PRUNE * max(b["seconds"] for b in best):
             pruned.append({"key": key, "predicted_seconds": p.seconds * scale})
             continue
@@ -148,7 +163,7 @@ def measure_variant(variant, vdb_medium, model, spp: int, noise: float) -> dict:
         if result.method != p.method:
             _log(f"[auto-validate] {variant.name} {p.method}: rendered by {result.method} (fallback): left out")
             continue
-        ratios.append(seconds / max(p.seconds, 1e-6))
+        _RATIOS.setdefault((p.method, hom), []).append(seconds / max(p.seconds, 1e-6))
         measured = M.rel_rmse(result.image, ref, mask)
         rows.append({"key": key, "method": p.method, "params": p.params, "device": result.device,
                      "seconds": seconds, "predicted_seconds": p.seconds, "measured": measured,
@@ -223,6 +238,12 @@ def run(args) -> int:
     model = auto_model.load(args.model) if args.model else auto_model.load()
     if model is None:
         raise InputError(f"no fitted model at {args.model or auto_model.MODEL_PATH}; run cli.py auto-fit BENCH.json")
+    also = []
+    for path in args.also_model:
+        m = auto_model.load(path)
+        if m is None:
+            raise InputError(f"no fitted model at {path}")
+        also.append(m)
     pipeline.load_blender_methods()
     variants = selected(args.variants)
     needs_vdb = any(v.base == "vdb" for v in variants)
@@ -244,7 +265,7 @@ def run(args) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
         for v in variants:
-            doc["variants"].append(measure_variant(v, vdb_medium, model, args.spp, args.noise))
+            doc["variants"].append(measure_variant(v, vdb_medium, model, args.spp, args.noise, also))
             doc["meta"]["seconds"] = round(time.perf_counter() - t0, 1)
             out.write_text(json.dumps(doc, indent=1, default=float))
         doc = judge_run(doc, model, vdb_medium)

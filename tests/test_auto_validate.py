@@ -1,0 +1,127 @@
+"""auto's held-out validation (core/analysis/validation.py, commands/auto_validate.py) and the
+model's multiple-scattering gap (core/analysis/auto_model.py)."""
+
+import json
+
+import numpy as np
+import pytest
+from participating_media.core.analysis import auto_model, validation
+from participating_media.core.analysis.scene_features import analyse
+from participating_media.core.model import builtin_scenes
+
+
+def _c(key, error, seconds):
+    return {"key": key, "error": error, "seconds": seconds}
+
+
+def test_noise_is_removed_in_quadrature_and_the_tight_budget_needs_little_multiple_scattering():
+    assert validation.beyond_noise(0.05, 0.03) == pytest.approx(0.04)
+    assert validation.beyond_noise(0.02, 0.03) == 0.0
+    assert validation.budgets_for(0.004) == (0.01, 0.05, 0.2)
+    assert validation.budgets_for(0.03) == (0.05, 0.2)
+    # a training row at its reference's floor is unknown below it: half the floor
+    assert auto_model.beyond_floor(0.05, 0.05) == pytest.approx(0.025)
+    assert auto_model.beyond_floor(0.10, 0.06) == pytest.approx(0.08)
+
+
+def test_verdict_against_brute_force():
+    cands = [_c("fast", 0.30, 0.01), _c("mid", 0.04, 0.10), _c("slow", 0.01, 1.0)]
+    ok = validation.verdict(cands, "mid", True, 0.05)
+    assert ok["right"] and ok["time_ok"] and ok["best"] == "mid" and ok["time_ratio"] == pytest.approx(1.0)
+    slow = validation.verdict(cands, "slow", True, 0.05)  # within budget, 10x the cheapest meeting it
+    assert slow["right"] and not slow["time_ok"] and slow["time_ratio"] == pytest.approx(10.0)
+    over = validation.verdict(cands, "fast", True, 0.05)
+    assert not over["right"] and not over["time_ok"]
+    # nothing meets 0.5%: right only when auto said the budget is not met
+    assert validation.verdict(cands, "slow", False, 0.005)["right"]
+    assert not validation.verdict(cands, "slow", True, 0.005)["right"]
+    # a chosen setting that was not measured is a failure
+    gone = validation.verdict(cands, "other", True, 0.05, pruned={"other"})
+    assert not gone["right"] and "pruned" in gone["note"]
+    s = validation.summary([ok, slow, over, validation.verdict(cands, "slow", False, 0.005)])
+    assert (s["cases"], s["right"], s["meetable"], s["time_ok"], s["unmeetable_said"]) == (4, 3, 3, 1, 1)
+
+
+def test_variants_change_what_they_say_and_are_not_training_scenes():
+    names = [v.name for v in validation.VARIANTS]
+    assert len(names) >= 20 and len(set(names)) == len(names)
+    assert not set(names) & set(builtin_scenes.BUILTIN)
+    assert any(v.base == "vdb" for v in validation.VARIANTS)
+    smoke = builtin_scenes.build("smoke")
+    dark = validation.build_variant(validation.Variant("d", "smoke", albedo=0.3, density=0.5, g=0.6, width=20))
+    m0, m1 = smoke.media[0], dark.media[0]
+    assert m1.sigma_s / (m1.sigma_s + m1.sigma_a) == pytest.approx(np.full(3, 0.3))
+    assert (m1.sigma_s + m1.sigma_a) == pytest.approx(0.5 * (m0.sigma_s + m0.sigma_a))
+    assert m1.g == 0.6 and dark.camera.width == 20 and dark.camera.height == 20
+    coarse = validation.build_variant(validation.Variant("c", "smoke", block=2, sun=(70.0, 200.0)))
+    assert coarse.media[0].density.voxels.shape == (34, 34, 34)  # 32^3 and the padding
+    assert coarse.lights[0].direction == pytest.approx(builtin_scenes.sun_direction(70.0, 200.0))
+    moved = validation.build_variant(validation.Variant("m", "fog_point", move=(1.0, 0.0, 0.0)))
+    assert moved.lights[0].position[0] == pytest.approx(-0.5)
+    with pytest.raises(Exception, match="needs the imported VDB"):
+        validation.build_variant(validation.Variant("v", "vdb"))
+
+
+def test_the_gap_follows_the_scene_and_single_scattering_is_chosen_where_it_is_small():
+    """With the committed model: a darker smoke has a smaller predicted multiple-scattering
+    gap, so a loose budget takes a single-scattering method there and not on the smoke."""
+    from participating_media.core.methods import all_methods, auto
+
+    model = auto_model.load()
+    gaps = []
+    for albedo in (0.9, 0.3, 0.02):
+        scene = validation.build_variant(validation.Variant("a", "smoke", albedo=albedo, width=12))
+        gaps.append(auto_model.predicted_gap(model, analyse(scene)))
+    assert all(a > b for a, b in zip(gaps, gaps[1:])) and gaps[-1] < 0.02 < 0.3 < gaps[0]
+    dark = validation.build_variant(validation.Variant("a", "smoke", albedo=0.05, width=12))
+    pick = auto.choose(dark, {"budget": 0.2}, model)
+    assert pick.met and all_methods()[pick.method].role == "single"
+    smoke = auto.choose(builtin_scenes.build("smoke", 12), {"budget": 0.2}, model)
+    assert all_methods()[smoke.method].role == "multiple"
+
+
+def test_fit_calibrates_the_gap_on_single_reference_rows():
+    def row(scene, method, ref, err, own=None, floor=0.0, extra=None):
+        return {"scene": scene, "method": method, "device": "cpu", "params": {}, "seconds": 0.01,
+                "rel_rmse_scored": own if own is not None else err, "reference": ref, "noise_floor": floor,
+                "width": 8, "height": 8, "extra": extra or {}}
+
+    features = {"smoke": analyse(builtin_scenes.build("smoke", 16))}
+    records = [row("smoke", "vpl", "reference", 0.10, floor=0.06),
+               row("smoke", "single_reference", "single_reference", None, own=0.001, extra={"rel_rmse_vs_reference": 0.4}),
+               row("smoke", "raymarch", "single_reference", None, own=0.05, extra={"rel_rmse_vs_reference": 0.42})]
+    m = auto_model.fit(records, features)
+    s = features["smoke"].multiple_scattering
+    gap = m["scene_gaps"]["smoke"]
+    # the gap beyond the full solution's noise (0.06): sqrt(0.4^2 - 0.06^2)
+    assert gap["gap"] == pytest.approx(np.sqrt(0.4**2 - 0.06**2))
+    assert gap["c"] * s / (1 + gap["c"] * s) == pytest.approx(gap["gap"])
+    preds = {p.method: p for p in auto_model.predict(m, features["smoke"], 64, 1)}
+    assert preds["raymarch"].error == pytest.approx(0.05 * (1 - gap["gap"]) + gap["gap"])
+    assert preds["vpl"].error == pytest.approx(0.08)  # its own scene: the fraction times the same gap
+
+
+def test_judging_a_saved_run_again_uses_the_brute_force_it_holds(tmp_path):
+    """--from: auto's choice (with the committed model) judged against a stored brute force."""
+    from participating_media.commands import auto_validate
+    from participating_media.core.methods import auto
+
+    v = validation.VARIANTS[0]
+    scene = validation.build_variant(v)
+    model = auto_model.load()
+    cands = auto.candidates(scene, model)
+    rows = [{"key": auto_validate._key(p.method, p.params), "error": 0.5, "seconds": 1.0} for p in cands]
+    chosen = auto.choose(scene, {"budget": 0.2}, model)
+    for r in rows:  # the chosen setting met 20% at twice the time of the cheapest meeting it
+        if r["key"] == auto_validate._key(chosen.method, chosen.params):
+            r.update(error=0.1, seconds=2.0)
+    rows.append({"key": "cheap", "error": 0.15, "seconds": 1.0})
+    doc = {"meta": {}, "variants": [{"name": v.name, "ms_gap": 0.2, "candidates": rows}]}
+    out = auto_validate.judge_run(doc, model, None)
+    by_budget = {c["budget"]: c for c in out["cases"]}
+    assert set(by_budget) == {0.05, 0.2}
+    c20 = by_budget[0.2]
+    assert c20["right"] and c20["time_ratio"] == pytest.approx(2.0) and c20["time_ok"] and c20["best"] == "cheap"
+    assert by_budget[0.05]["best"] is None  # nothing measured meets 5%
+    assert "Right (within budget" in auto_validate.table(out)
+    json.dumps(out, default=float)
