@@ -43,6 +43,9 @@ def add_parser(sub):
     p.add_argument("--spp", type=int, default=DEFAULT_SPP, help="most samples per pixel of the full solution (two seeds)")
     p.add_argument("--noise", type=float, default=DEFAULT_NOISE, help="relative noise the full solution may stop at")
     p.add_argument("--table", metavar="FILE.md", help="write the Markdown table here")
+    p.add_argument("--savings", type=int, metavar="WIDTH",
+                   help="instead: per built-in scene, auto's choice at 1/5/20%% and the time it saves against "
+                        "the chosen method's defaults, both measured at this width, interleaved")
     p.set_defaults(func=run)
 
 
@@ -229,10 +232,61 @@ def judge_run(doc: dict, model, vdb_medium) -> dict:
     return {**doc, "cases": cases, "summary": validation.summary(cases)}
 
 
+def savings(model, width: int, scenes=None) -> list[dict]:
+    """Per built-in scene and budget (1%, 5%, 20%): auto's choice and the measured seconds of
+    the chosen setting and of the chosen method at its defaults (same scene, one after the
+    other: a warm-up, then one timed frame each)."""
+    from ..core.methods import auto
+    from ..core.model import builtin_scenes
+
+    out, timed = [], {}
+    for name in scenes or builtin_scenes.BUILTIN:
+        scene = builtin_scenes.build(name, width)
+        for budget in (0.01, 0.05, 0.20):
+            c = auto.choose(scene, {"budget": budget}, model)
+            for what, params in (("chosen", c.params), ("defaults", {})):
+                key = (name, _key(c.method, params))
+                if key not in timed:
+                    _SEEN.discard(_key(c.method, params))  # a warm-up on every scene: its state is new
+                    _, timed[key] = _timed(scene, c.method, params, _key(c.method, params))
+                    _log(f"[auto-validate] savings {name} {c.method} {what} {params}: {timed[key]:.3f} s")
+            chosen_s, default_s = timed[(name, _key(c.method, c.params))], timed[(name, _key(c.method, {}))]
+            out.append({"scene": name, "budget": budget, "method": c.method, "params": c.params,
+                        "predicted_error": c.predicted_error, "predicted_seconds": c.predicted_seconds, "met": c.met,
+                        "seconds": chosen_s, "default_seconds": default_s, "why": c.why})
+    return out
+
+
+def savings_table(rows: list[dict], width: int) -> str:
+    lines = [f"| scene ({width} px) | budget | chosen | predicted error | budget met (predicted) | measured s | "
+             f"the method at its defaults, s | saved |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        params = ", ".join(f"{k}={v}" for k, v in r["params"].items())
+        saved = r["default_seconds"] / r["seconds"] if r["seconds"] > 0 else float("inf")
+        lines.append(f"| {r['scene']} | {100 * r['budget']:g}% | {r['method']} {params} | {100 * r['predicted_error']:.2g}% | "
+                     f"{'yes' if r['met'] else 'no'} | {r['seconds']:.3g} | {r['default_seconds']:.3g} | {saved:.2g}x |")
+    return "\n".join(lines)
+
+
 def run(args) -> int:
     from ..core.analysis import auto_model
     from ..operators import pipeline
 
+    if args.savings:
+        if args.savings < 4:
+            raise InputError("--savings WIDTH must be at least 4")
+        model = auto_model.load(args.model) if args.model else auto_model.load()
+        if model is None:
+            raise InputError("no fitted model; run cli.py auto-fit BENCH.json")
+        pipeline.load_blender_methods()
+        rows = savings(model, args.savings)
+        if args.json:
+            Path(args.json).write_text(json.dumps({"width": args.savings, "rows": rows}, indent=1, default=float))
+        text = savings_table(rows, args.savings)
+        if args.table:
+            Path(args.table).write_text(text + "\n")
+        print(text)
+        return 0
     if not args.json and not args.from_run:
         raise InputError("give --json FILE (a new run) or --from RUN.json (judge a saved run)")
     model = auto_model.load(args.model) if args.model else auto_model.load()

@@ -89,7 +89,8 @@ def test_fit_calibrates_the_gap_on_single_reference_rows():
     features = {"smoke": analyse(builtin_scenes.build("smoke", 16))}
     records = [row("smoke", "vpl", "reference", 0.10, floor=0.06),
                row("smoke", "single_reference", "single_reference", None, own=0.001, extra={"rel_rmse_vs_reference": 0.4}),
-               row("smoke", "raymarch", "single_reference", None, own=0.05, extra={"rel_rmse_vs_reference": 0.42})]
+               row("smoke", "raymarch", "single_reference", None, own=0.05, extra={"rel_rmse_vs_reference": 0.42}),
+               row("smoke", "a_new_method", "reference", 0.2)]  # a method auto has no code for joins by its rows
     m = auto_model.fit(records, features)
     s = features["smoke"].multiple_scattering
     gap = m["scene_gaps"]["smoke"]
@@ -99,6 +100,7 @@ def test_fit_calibrates_the_gap_on_single_reference_rows():
     preds = {p.method: p for p in auto_model.predict(m, features["smoke"], 64, 1)}
     assert preds["raymarch"].error == pytest.approx(0.05 * (1 - gap["gap"]) + gap["gap"])
     assert preds["vpl"].error == pytest.approx(0.08)  # its own scene: the fraction times the same gap
+    assert preds["a_new_method"].error == pytest.approx(np.sqrt(0.2**2 - 0.06**2))
 
 
 def test_judging_a_saved_run_again_uses_the_brute_force_it_holds(tmp_path):
@@ -125,3 +127,27 @@ def test_judging_a_saved_run_again_uses_the_brute_force_it_holds(tmp_path):
     assert by_budget[0.05]["best"] is None  # nothing measured meets 5%
     assert "Right (within budget" in auto_validate.table(out)
     json.dumps(out, default=float)
+
+
+@pytest.mark.slow
+def test_held_out_variants_reduced_auto_meets_the_budget_and_the_time_of_brute_force():
+    """A reduced held-out validation (3 variants at 12 px, a quicker full solution): auto's
+    choices measured against brute force over every candidate. The full run (25 variants)
+    is in the README's auto section."""
+    from dataclasses import replace
+
+    from participating_media.commands import auto_validate
+    from participating_media.operators import pipeline
+
+    pipeline.load_blender_methods()
+    model = auto_model.load()
+    by_name = {v.name: v for v in validation.VARIANTS}
+    doc = {"meta": {}, "variants": []}
+    for name in ("fog_faint", "smoke_faint", "fog_dark"):
+        doc["variants"].append(auto_validate.measure_variant(replace(by_name[name], width=12), None, model, 512, 0.03))
+    small = {v["name"]: replace(by_name[v["name"]], width=12) for v in doc["variants"]}
+    cases = [c for e in doc["variants"] for c in auto_validate.judge(e, validation.build_variant(small[e["name"]]), model)]
+    s = validation.summary(cases)
+    assert s["cases"] >= 6
+    assert s["right_fraction"] >= 0.9, auto_validate.table({**doc, "cases": cases, "summary": s})
+    assert s["time_ok_fraction"] >= 0.9, auto_validate.table({**doc, "cases": cases, "summary": s})
