@@ -127,12 +127,15 @@ def _light(light, v: Variant):
 def build_variant(v: Variant, vdb_medium=None):
     """The Scene of ``v``; ``vdb_medium`` (a Medium on the imported grid) for base "vdb"."""
     from ..errors import InputError
-    from ..model.framing import framed_scene
+    from ..model.framing import framed_scene, framing_camera
 
     if v.base == "vdb":
         if vdb_medium is None:
             raise InputError(f"variant {v.name} needs the imported VDB grid (--vdb)")
-        scene = framed_scene([vdb_medium], 64, 64, name="vdb")
+        # framed on the grid's non-zero voxels: the file's grid box is mostly empty
+        lo, hi = vdb_medium.density.support()
+        base = framed_scene([vdb_medium], 64, 64, name="vdb")
+        scene = replace(base, camera=framing_camera(lo, hi, 64, 64))
     else:
         scene = builtin_scenes.build(v.base)
     cam = scene.camera
