@@ -235,7 +235,7 @@ def judge_run(doc: dict, model, vdb_medium) -> dict:
 def savings(model, width: int, scenes=None) -> list[dict]:
     """Per built-in scene and budget (1%, 5%, 20%): auto's choice and the measured seconds of
     the chosen setting and of the chosen method at its defaults (same scene, one after the
-    other: a warm-up, then one timed frame each)."""
+    other, timed as _timed: a frame over a second once, with its scene's one-time costs)."""
     from ..core.methods import auto
     from ..core.model import builtin_scenes
 
@@ -247,7 +247,6 @@ def savings(model, width: int, scenes=None) -> list[dict]:
             for what, params in (("chosen", c.params), ("defaults", {})):
                 key = (name, _key(c.method, params))
                 if key not in timed:
-                    _SEEN.discard(_key(c.method, params))  # a warm-up on every scene: its state is new
                     _, timed[key] = _timed(scene, c.method, params, _key(c.method, params))
                     _log(f"[auto-validate] savings {name} {c.method} {what} {params}: {timed[key]:.3f} s")
             chosen_s, default_s = timed[(name, _key(c.method, c.params))], timed[(name, _key(c.method, {}))]
