@@ -43,6 +43,11 @@ def add_parser(sub):
     p.add_argument("--spp", type=int, default=DEFAULT_SPP, help="most samples per pixel of the full solution (two seeds)")
     p.add_argument("--noise", type=float, default=DEFAULT_NOISE, help="relative noise the full solution may stop at")
     p.add_argument("--table", metavar="FILE.md", help="write the Markdown table here")
+    p.add_argument("--cap", type=float, metavar="SECONDS",
+                   help="do not render settings predicted (calibrated in the run) slower than this, but auto's "
+                        "choices: they are listed as capped, and 'none meets the budget' then means none under the cap")
+    p.add_argument("--calibrate", nargs="+", default=[], metavar="RUN.json",
+                   help="seed the run's time calibration from earlier runs")
     p.add_argument("--savings", type=int, metavar="WIDTH",
                    help="instead: per built-in scene, auto's choice at 1/5/20%% and the time it saves against "
                         "the chosen method's defaults, both measured at this width, interleaved")
@@ -122,7 +127,21 @@ def _scale(method: str, homogeneous: bool) -> float:
     return statistics.median(every) if every else 1.0
 
 
-def measure_variant(variant, vdb_medium, model, spp: int, noise: float, also=()) -> dict:
+def calibrate(paths) -> None:
+    """Seed the run's measured / predicted seconds from earlier runs (their candidates)."""
+    for path in paths:
+        try:
+            doc = json.loads(Path(path).read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read the run '{path}': {exc}") from None
+        for entry in doc.get("variants", []):
+            hom = bool(entry.get("features", {}).get("homogeneous"))
+            for c in entry.get("candidates", []):
+                if c.get("predicted_seconds"):
+                    _RATIOS.setdefault((c["method"], hom), []).append(c["seconds"] / max(c["predicted_seconds"], 1e-6))
+
+
+def measure_variant(variant, vdb_medium, model, spp: int, noise: float, also=(), cap: float | None = None) -> dict:
     """Render the full solution, single_reference and every candidate for one variant
     (cheapest predicted first; those PRUNE x slower than settings already meeting every
     budget are listed as pruned, not rendered)."""
@@ -158,6 +177,9 @@ def measure_variant(variant, vdb_medium, model, spp: int, noise: float, also=())
         if key not in must and all(best) and p.seconds * scale > PRUNE * max(b["seconds"] for b in best):
             pruned.append({"key": key, "predicted_seconds": p.seconds * scale})
             continue
+        if key not in must and cap is not None and p.seconds * scale > cap:
+            pruned.append({"key": key, "predicted_seconds": p.seconds * scale, "capped": True})
+            continue
         try:
             result, seconds = _timed(scene, p.method, p.params, key)
         except InputError as exc:
@@ -192,7 +214,8 @@ def judge(entry: dict, scene, model) -> list[dict]:
         c = auto.choose(scene, {"budget": budget}, model)
         v = validation.verdict(entry["candidates"], _key(c.method, c.params), c.met, budget,
                                pruned={p["key"] for p in entry.get("pruned", [])})
-        v.update(variant=entry["name"], predicted_error=c.predicted_error, predicted_seconds=c.predicted_seconds)
+        v.update(variant=entry["name"], predicted_error=c.predicted_error, predicted_seconds=c.predicted_seconds,
+                 capped=sum(1 for p in entry.get("pruned", []) if p.get("capped")))
         cases.append(v)
     return cases
 
@@ -206,7 +229,7 @@ def table(doc: dict) -> str:
              f"| within budget | time ratio |", "|---|---|---|---|---|---|---|"]
     for c in doc["cases"]:
         best = (f"{c['best']} {100 * c['best_error']:.2g}% / {c['best_seconds']:.3g} s" if c["best"]
-                else "none meets it")
+                else "none meets it" + (f" ({c['capped']} settings over the cap not run)" if c.get("capped") else ""))
         ratio = "-" if c["time_ratio"] is None else f"{c['time_ratio']:.2g}"
         err = "-" if c["chosen_error"] is None else f"{100 * c['chosen_error']:.2g}% / {c['chosen_seconds']:.3g} s"
         lines.append(f"| {c['variant']} | {100 * c['budget']:g}% | {c['chosen']} ({100 * c['predicted_error']:.2g}%"
@@ -311,14 +334,15 @@ def run(args) -> int:
     else:
         if args.spp < 2:
             raise InputError("--spp must be at least 2 (two seeds)")
-        doc = {"meta": {"spp": args.spp, "noise": args.noise, "vdb": str(vdb_path),
+        calibrate(args.calibrate)
+        doc = {"meta": {"spp": args.spp, "noise": args.noise, "cap_seconds": args.cap, "vdb": str(vdb_path),
                         "model": model.get("fitted_from", {}).get("bench"), "started": time.strftime("%Y-%m-%d %H:%M:%S")},
                "variants": []}
         out = Path(args.json)
         out.parent.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
         for v in variants:
-            doc["variants"].append(measure_variant(v, vdb_medium, model, args.spp, args.noise, also))
+            doc["variants"].append(measure_variant(v, vdb_medium, model, args.spp, args.noise, also, args.cap))
             doc["meta"]["seconds"] = round(time.perf_counter() - t0, 1)
             out.write_text(json.dumps(doc, indent=1, default=float))
         doc = judge_run(doc, model, vdb_medium)
