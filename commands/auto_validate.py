@@ -46,6 +46,8 @@ def add_parser(sub):
     p.add_argument("--cap", type=float, metavar="SECONDS",
                    help="do not render settings predicted (calibrated in the run) slower than this, but auto's "
                         "choices: they are listed as capped, and 'none meets the budget' then means none under the cap")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the variants the --json file already holds and measure only the others")
     p.add_argument("--calibrate", nargs="+", default=[], metavar="RUN.json",
                    help="seed the run's time calibration from earlier runs")
     p.add_argument("--savings", type=int, metavar="WIDTH",
@@ -258,7 +260,8 @@ def judge_run(doc: dict, model, vdb_medium) -> dict:
 def savings(model, width: int, scenes=None) -> list[dict]:
     """Per built-in scene and budget (1%, 5%, 20%): auto's choice and the measured seconds of
     the chosen setting and of the chosen method at its defaults (same scene, one after the
-    other, timed as _timed: a frame over a second once, with its scene's one-time costs)."""
+    other, each a warm-up then a timed frame: without the warm-up, whichever ran first on a
+    scene paid its one-time costs, which a run at load 25 showed as 256 VPLs 4x slower than 1024)."""
     from ..core.methods import auto
     from ..core.model import builtin_scenes
 
@@ -270,6 +273,7 @@ def savings(model, width: int, scenes=None) -> list[dict]:
             for what, params in (("chosen", c.params), ("defaults", {})):
                 key = (name, _key(c.method, params))
                 if key not in timed:
+                    _SEEN.discard(_key(c.method, params))  # a warm-up on every scene: compiles and state are its own
                     _, timed[key] = _timed(scene, c.method, params, _key(c.method, params))
                     _log(f"[auto-validate] savings {name} {c.method} {what} {params}: {timed[key]:.3f} s")
             chosen_s, default_s = timed[(name, _key(c.method, c.params))], timed[(name, _key(c.method, {}))]
@@ -340,8 +344,15 @@ def run(args) -> int:
                "variants": []}
         out = Path(args.json)
         out.parent.mkdir(parents=True, exist_ok=True)
+        if args.resume and out.is_file():
+            try:
+                doc["variants"] = json.loads(out.read_text())["variants"]
+            except (OSError, ValueError, KeyError) as exc:
+                raise InputError(f"cannot resume from '{out}': {exc}") from None
+            calibrate([out])
+        done = {e["name"] for e in doc["variants"]}
         t0 = time.perf_counter()
-        for v in variants:
+        for v in (v for v in variants if v.name not in done):
             doc["variants"].append(measure_variant(v, vdb_medium, model, args.spp, args.noise, also, args.cap))
             doc["meta"]["seconds"] = round(time.perf_counter() - t0, 1)
             out.write_text(json.dumps(doc, indent=1, default=float))
