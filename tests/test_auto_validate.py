@@ -132,7 +132,7 @@ def test_judging_a_saved_run_again_uses_the_brute_force_it_holds(tmp_path):
 @pytest.fixture(scope="module")
 def reduced_run():
     """A reduced held-out validation (3 variants at 12 px, a quicker full solution): auto's
-    choices measured against brute force over every candidate. The full run (24 variants)
+    choices measured against brute force over every candidate. The full run (25 variants)
     is in the README's auto section."""
     from dataclasses import replace
 
