@@ -13,8 +13,10 @@ it leaves out cost less than the budget. For a scene, ``choose``:
    error) and says that the budget is not met.
 
 The pipeline then renders the chosen method (GPU or numpy, with its own fallbacks), and
-reports ``chosen``, ``predicted`` and ``why``. Not yet: simplifications of the medium
-(coarser grids, homogeneous stand-ins) as candidates, and the held-out validation.
+reports ``chosen``, ``predicted`` and ``why``. ``candidates`` is the set it chooses from,
+which the held-out validation (commands/auto_validate.py, core/analysis/validation.py)
+brute-forces. Not yet: simplifications of the medium (coarser grids, homogeneous stand-ins)
+as candidates.
 """
 
 from __future__ import annotations
