@@ -1,0 +1,367 @@
+"""``cli.py auto-validate``: auto on held-out scene variants, against brute force.
+
+    cli.py auto-validate --json RUN.json [--variants NAME ...] [--vdb PATH] [--spp N] [--noise F]
+    cli.py auto-validate --from RUN.json [--json OUT.json] [--model MODEL.json]
+
+For every variant of core/analysis/validation.py (the built-in scenes with other densities,
+albedos, anisotropies, lights, grid sizes and view sizes, and the imported VDB), it renders
+the full solution (``reference``: two seeds, at most --spp samples per pixel or --noise
+relative noise), ``single_reference`` (to tell where multiple scattering adds less than
+1%), and every candidate of auto's model (every method and setting with rows that takes
+the scene), each timed (a second frame when the first took under a second: shaders
+compiled) and measured against the full solution beyond its noise (in quadrature). Then
+auto chooses for each budget (5%, 20%, and 1% where multiple scattering adds < 1%) and the
+choice is judged against the brute force (core/analysis/validation.py verdict).
+
+The document is rewritten after every variant (a long run keeps what it measured).
+``--from`` judges a saved run again with the current (or --model) model without rendering:
+auto's choice is one of the brute-forced settings as long as the model's candidates are.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from ..core.errors import InputError
+
+DEFAULT_SPP = 2048
+DEFAULT_NOISE = 0.02
+
+
+def add_parser(sub):
+    p = sub.add_parser("auto-validate", help="auto on held-out scene variants against brute force over every setting")
+    p.add_argument("--json", metavar="FILE", help="write the run (candidates, choices, verdicts) here")
+    p.add_argument("--from", dest="from_run", metavar="RUN.json", help="judge a saved run again without rendering")
+    p.add_argument("--model", metavar="MODEL.json", help="auto's model to judge with (default: core/analysis/auto_model.json)")
+    p.add_argument("--also-model", nargs="+", default=[], metavar="MODEL.json",
+                   help="models whose choices are measured too (so that --from can judge them)")
+    p.add_argument("--variants", nargs="+", help="only these variants (default: all)")
+    p.add_argument("--vdb", metavar="PATH", help="the OpenVDB file of the vdb variants (default: ../shared/data/smoke.vdb)")
+    p.add_argument("--spp", type=int, default=DEFAULT_SPP, help="most samples per pixel of the full solution (two seeds)")
+    p.add_argument("--noise", type=float, default=DEFAULT_NOISE, help="relative noise the full solution may stop at")
+    p.add_argument("--table", metavar="FILE.md", help="write the Markdown table here")
+    p.add_argument("--cap", type=float, metavar="SECONDS",
+                   help="do not render settings predicted (calibrated in the run) slower than this, but auto's "
+                        "choices: they are listed as capped, and 'none meets the budget' then means none under the cap")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the variants the --json file already holds and measure only the others")
+    p.add_argument("--calibrate", nargs="+", default=[], metavar="RUN.json",
+                   help="seed the run's time calibration from earlier runs")
+    p.add_argument("--savings", type=int, metavar="WIDTH",
+                   help="instead: per built-in scene, auto's choice at 1/5/20%% and the time it saves against "
+                        "the chosen method's defaults, both measured at this width, interleaved")
+    p.set_defaults(func=run)
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _key(method: str, params: dict) -> str:
+    from ..core.analysis.auto_model import params_key
+
+    return f"{method} {params_key(params)}"
+
+
+def _vdb_medium(path):
+    from ..core.model.media import Medium
+    from ..operators.vdb_io import read_vdb
+
+    loaded = read_vdb(path)
+    return Medium.from_principled(loaded.grid, color=0.9, density_scale=2.0, name="vdb")
+
+
+def default_vdb() -> Path:
+    return Path(__file__).resolve().parents[1].parent / "shared" / "data" / "smoke.vdb"
+
+
+def selected(names):
+    from ..core.analysis import validation
+
+    if not names:
+        return list(validation.VARIANTS)
+    by_name = {v.name: v for v in validation.VARIANTS}
+    unknown = [n for n in names if n not in by_name]
+    if unknown:
+        raise InputError(f"unknown variant(s) {', '.join(unknown)}; variants: {', '.join(by_name)}")
+    return [by_name[n] for n in names]
+
+
+_SEEN: set = set()  # (method, params) keys run in this process: their shaders are compiled
+#: measured / predicted seconds per (method, homogeneous) in this run: the run's own load and
+#: what the training rows did not see (a method far slower on grids at this load)
+_RATIOS: dict = {}
+
+#: a candidate is not rendered when every budget already has a measured setting meeting it
+#: and it is predicted (times scaled by this run's measured / predicted) this many times
+#: slower than the slowest of those: it cannot be the cheapest unless its time is mispredicted
+#: by that factor
+PRUNE = 4.0
+
+
+def _timed(scene, method, params, key):
+    """(result, seconds) of a frame after the one-time costs: the first run of a setting in
+    this process is a warm-up (shader compiles); later a frame under a second is run twice."""
+    from ..operators import pipeline
+
+    def once():
+        t = time.perf_counter()
+        r = pipeline.render(scene, method, "auto", params)
+        return r, time.perf_counter() - t
+
+    result, seconds = once()
+    if key not in _SEEN or seconds < 1.0:
+        _SEEN.add(key)
+        result, seconds = once()
+    return result, seconds
+
+
+def _scale(method: str, homogeneous: bool) -> float:
+    import statistics
+
+    own = _RATIOS.get((method, homogeneous))
+    if own:
+        return statistics.median(own)
+    every = [r for v in _RATIOS.values() for r in v]
+    return statistics.median(every) if every else 1.0
+
+
+def calibrate(paths) -> None:
+    """Seed the run's measured / predicted seconds from earlier runs (their candidates)."""
+    for path in paths:
+        try:
+            doc = json.loads(Path(path).read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read the run '{path}': {exc}") from None
+        for entry in doc.get("variants", []):
+            hom = bool(entry.get("features", {}).get("homogeneous"))
+            for c in entry.get("candidates", []):
+                if c.get("predicted_seconds"):
+                    _RATIOS.setdefault((c["method"], hom), []).append(c["seconds"] / max(c["predicted_seconds"], 1e-6))
+
+
+def measure_variant(variant, vdb_medium, model, spp: int, noise: float, also=(), cap: float | None = None) -> dict:
+    """Render the full solution, single_reference and every candidate for one variant
+    (cheapest predicted first; those PRUNE x slower than settings already meeting every
+    budget are listed as pruned, not rendered)."""
+    from ..core.analysis import validation
+    from ..core.analysis.scene_features import analyse
+    from ..core.evaluation import metrics as M
+    from ..core.methods import auto
+    from ..operators import compare
+
+    scene = validation.build_variant(variant, vdb_medium)
+    t = time.perf_counter()
+    ref, ref_info, floor, cached = compare.reference_image(scene, "reference", "standard",
+                                                           extra={"spp": spp, "target_noise": noise})
+    _log(f"[auto-validate] {variant.name}: reference {'cached' if cached else f'{time.perf_counter() - t:.1f} s'}, "
+         f"{ref_info.get('spp')} spp, noise floor {floor:.3g}")
+    mask = M.medium_mask(ref)
+    single, _, single_floor, _ = compare.reference_image(scene, "single_reference", "standard")
+    ms_gap = validation.beyond_noise(M.rel_rmse(single, ref, mask), floor)
+    budgets = validation.budgets_for(ms_gap)
+    t = time.perf_counter()
+    features = analyse(scene)
+    analysis_seconds = time.perf_counter() - t
+    hom = bool(features.homogeneous)
+    preds = sorted(auto.candidates(scene, model, features), key=lambda p: p.seconds * _scale(p.method, hom))
+    # the choices of auto (with this model and the ``also`` models) are always measured
+    must = {_key(c.method, c.params) for m in (model, *also) for c in (auto.choose(scene, {"budget": b}, m)
+                                                                       for b in budgets)}
+    rows, pruned = [], []
+    for p in preds:
+        key = _key(p.method, p.params)
+        best = [validation.cheapest_meeting(rows, b) for b in budgets]
+        scale = _scale(p.method, hom)
+        if key not in must and all(best) and p.seconds * scale > PRUNE * max(b["seconds"] for b in best):
+            pruned.append({"key": key, "predicted_seconds": p.seconds * scale})
+            continue
+        if key not in must and cap is not None and p.seconds * scale > cap:
+            pruned.append({"key": key, "predicted_seconds": p.seconds * scale, "capped": True})
+            continue
+        try:
+            result, seconds = _timed(scene, p.method, p.params, key)
+        except InputError as exc:
+            _log(f"[auto-validate] {variant.name} {p.method} {p.params}: refused ({exc})")
+            continue
+        if result.method != p.method:
+            _log(f"[auto-validate] {variant.name} {p.method}: rendered by {result.method} (fallback): left out")
+            continue
+        _RATIOS.setdefault((p.method, hom), []).append(seconds / max(p.seconds, 1e-6))
+        measured = M.rel_rmse(result.image, ref, mask)
+        rows.append({"key": key, "method": p.method, "params": p.params, "device": result.device,
+                     "seconds": seconds, "predicted_seconds": p.seconds, "measured": measured,
+                     "error": validation.beyond_noise(measured, floor)})
+        _log(f"[auto-validate] {variant.name} {p.method} {p.params}: {seconds:.3f} s, {100 * rows[-1]['error']:.3g}% "
+             f"({result.device})")
+    _log(f"[auto-validate] {variant.name}: {len(rows)} settings measured, {len(pruned)} pruned, "
+         f"multiple scattering adds {100 * ms_gap:.2g}%")
+    return {"name": variant.name, "description": variant.describe(), "width": scene.camera.width,
+            "height": scene.camera.height, "reference": {"spp": ref_info.get("spp"), "noise_floor": floor,
+                                                          "seconds": ref_info.get("seconds")},
+            "ms_gap": ms_gap, "single_floor": single_floor, "features": features.to_json(),
+            "analysis_seconds": analysis_seconds, "candidates": rows, "pruned": pruned}
+
+
+def judge(entry: dict, scene, model) -> list[dict]:
+    """auto's choice per budget on one measured variant, judged against its brute force."""
+    from ..core.analysis import validation
+    from ..core.methods import auto
+
+    cases = []
+    for budget in validation.budgets_for(entry["ms_gap"]):
+        c = auto.choose(scene, {"budget": budget}, model)
+        v = validation.verdict(entry["candidates"], _key(c.method, c.params), c.met, budget,
+                               pruned={p["key"] for p in entry.get("pruned", [])})
+        v.update(variant=entry["name"], predicted_error=c.predicted_error, predicted_seconds=c.predicted_seconds,
+                 capped=sum(1 for p in entry.get("pruned", []) if p.get("capped")))
+        cases.append(v)
+    return cases
+
+
+def table(doc: dict) -> str:
+    """The Markdown table of a judged run."""
+    from ..core.analysis import validation
+
+    s = doc["summary"]
+    lines = [f"| variant | budget | chosen (predicted) | measured error / s | cheapest meeting the budget (brute force) "
+             f"| within budget | time ratio |", "|---|---|---|---|---|---|---|"]
+    for c in doc["cases"]:
+        best = (f"{c['best']} {100 * c['best_error']:.2g}% / {c['best_seconds']:.3g} s" if c["best"]
+                else "none meets it" + (f" ({c['capped']} settings over the cap not run)" if c.get("capped") else ""))
+        ratio = "-" if c["time_ratio"] is None else f"{c['time_ratio']:.2g}"
+        err = "-" if c["chosen_error"] is None else f"{100 * c['chosen_error']:.2g}% / {c['chosen_seconds']:.3g} s"
+        lines.append(f"| {c['variant']} | {100 * c['budget']:g}% | {c['chosen']} ({100 * c['predicted_error']:.2g}%"
+                     f"{'' if c['chosen_predicted_met'] else ', said not met'}) | {err} | {best} | "
+                     f"{'yes' if c['within_budget'] else 'no'} | {ratio}{'' if c['time_ok'] or c['best'] is None else ' (over 2)'} |")
+    lines += ["", f"Right (within budget, or a budget nothing meets said so): {s['right']} of {s['cases']} "
+              f"({100 * s['right_fraction']:.0f}%; target 90%). Time within {validation.TIME_FACTOR:g}x of the cheapest "
+              f"setting meeting the budget: {s['time_ok']} of {s['meetable']} ({100 * s['time_ok_fraction']:.0f}%). "
+              f"Budgets no setting meets: {s['unmeetable']} ({s['unmeetable_said']} said so)."]
+    return "\n".join(lines)
+
+
+def judge_run(doc: dict, model, vdb_medium) -> dict:
+    from ..core.analysis import validation
+
+    by_name = {v.name: v for v in validation.VARIANTS}
+    cases = []
+    for entry in doc["variants"]:
+        v = by_name.get(entry["name"])
+        if v is None:
+            raise InputError(f"the run holds variant '{entry['name']}', which core/analysis/validation.py no longer defines")
+        cases += judge(entry, validation.build_variant(v, vdb_medium if v.base == "vdb" else None), model)
+    return {**doc, "cases": cases, "summary": validation.summary(cases)}
+
+
+def savings(model, width: int, scenes=None) -> list[dict]:
+    """Per built-in scene and budget (1%, 5%, 20%): auto's choice and the measured seconds of
+    the chosen setting and of the chosen method at its defaults (same scene, one after the
+    other, each a warm-up then a timed frame: without the warm-up, whichever ran first on a
+    scene paid its one-time costs, which a run at load 25 showed as 256 VPLs 4x slower than 1024)."""
+    from ..core.methods import auto
+    from ..core.model import builtin_scenes
+
+    out, timed = [], {}
+    for name in scenes or builtin_scenes.BUILTIN:
+        scene = builtin_scenes.build(name, width)
+        for budget in (0.01, 0.05, 0.20):
+            c = auto.choose(scene, {"budget": budget}, model)
+            for what, params in (("chosen", c.params), ("defaults", {})):
+                key = (name, _key(c.method, params))
+                if key not in timed:
+                    _SEEN.discard(_key(c.method, params))  # a warm-up on every scene: compiles and state are its own
+                    _, timed[key] = _timed(scene, c.method, params, _key(c.method, params))
+                    _log(f"[auto-validate] savings {name} {c.method} {what} {params}: {timed[key]:.3f} s")
+            chosen_s, default_s = timed[(name, _key(c.method, c.params))], timed[(name, _key(c.method, {}))]
+            out.append({"scene": name, "budget": budget, "method": c.method, "params": c.params,
+                        "predicted_error": c.predicted_error, "predicted_seconds": c.predicted_seconds, "met": c.met,
+                        "seconds": chosen_s, "default_seconds": default_s, "why": c.why})
+    return out
+
+
+def savings_table(rows: list[dict], width: int) -> str:
+    lines = [f"| scene ({width} px) | budget | chosen | predicted error | budget met (predicted) | measured s | "
+             f"the method at its defaults, s | saved |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        params = ", ".join(f"{k}={v}" for k, v in r["params"].items())
+        saved = r["default_seconds"] / r["seconds"] if r["seconds"] > 0 else float("inf")
+        lines.append(f"| {r['scene']} | {100 * r['budget']:g}% | {r['method']} {params} | {100 * r['predicted_error']:.2g}% | "
+                     f"{'yes' if r['met'] else 'no'} | {r['seconds']:.3g} | {r['default_seconds']:.3g} | {saved:.2g}x |")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    from ..core.analysis import auto_model
+    from ..operators import pipeline
+
+    if args.savings:
+        if args.savings < 4:
+            raise InputError("--savings WIDTH must be at least 4")
+        model = auto_model.load(args.model) if args.model else auto_model.load()
+        if model is None:
+            raise InputError("no fitted model; run cli.py auto-fit BENCH.json")
+        pipeline.load_blender_methods()
+        rows = savings(model, args.savings)
+        if args.json:
+            Path(args.json).write_text(json.dumps({"width": args.savings, "rows": rows}, indent=1, default=float))
+        text = savings_table(rows, args.savings)
+        if args.table:
+            Path(args.table).write_text(text + "\n")
+        print(text)
+        return 0
+    if not args.json and not args.from_run:
+        raise InputError("give --json FILE (a new run) or --from RUN.json (judge a saved run)")
+    model = auto_model.load(args.model) if args.model else auto_model.load()
+    if model is None:
+        raise InputError(f"no fitted model at {args.model or auto_model.MODEL_PATH}; run cli.py auto-fit BENCH.json")
+    also = []
+    for path in args.also_model:
+        m = auto_model.load(path)
+        if m is None:
+            raise InputError(f"no fitted model at {path}")
+        also.append(m)
+    pipeline.load_blender_methods()
+    variants = selected(args.variants)
+    needs_vdb = any(v.base == "vdb" for v in variants)
+    vdb_path = Path(args.vdb) if args.vdb else default_vdb()
+    vdb_medium = _vdb_medium(vdb_path) if needs_vdb else None
+    if args.from_run:
+        try:
+            doc = json.loads(Path(args.from_run).read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read the run '{args.from_run}': {exc}") from None
+        doc = judge_run(doc, model, vdb_medium)
+    else:
+        if args.spp < 2:
+            raise InputError("--spp must be at least 2 (two seeds)")
+        calibrate(args.calibrate)
+        doc = {"meta": {"spp": args.spp, "noise": args.noise, "cap_seconds": args.cap, "vdb": str(vdb_path),
+                        "model": model.get("fitted_from", {}).get("bench"), "started": time.strftime("%Y-%m-%d %H:%M:%S")},
+               "variants": []}
+        out = Path(args.json)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if args.resume and out.is_file():
+            try:
+                doc["variants"] = json.loads(out.read_text())["variants"]
+            except (OSError, ValueError, KeyError) as exc:
+                raise InputError(f"cannot resume from '{out}': {exc}") from None
+            calibrate([out])
+        done = {e["name"] for e in doc["variants"]}
+        t0 = time.perf_counter()
+        for v in (v for v in variants if v.name not in done):
+            doc["variants"].append(measure_variant(v, vdb_medium, model, args.spp, args.noise, also, args.cap))
+            doc["meta"]["seconds"] = round(time.perf_counter() - t0, 1)
+            out.write_text(json.dumps(doc, indent=1, default=float))
+        doc = judge_run(doc, model, vdb_medium)
+    doc["meta"]["gpu"] = str(pipeline.gpu_status().describe() if hasattr(pipeline.gpu_status(), "describe") else "")
+    if args.json:
+        Path(args.json).write_text(json.dumps(doc, indent=1, default=float))
+    text = table(doc)
+    if args.table:
+        Path(args.table).write_text(text + "\n")
+    print(text)
+    return 0
