@@ -39,7 +39,13 @@ PEER_REFERENCE = benchmark.FULL_SOLUTION
 SINGLE_REFERENCE = "single_reference"
 #: the equal-error study: Cycles spp to match, Cycles referee spp (with --equal-error-referee cycles)
 EQUAL_ERROR_SPP = (16, 64, 256)
+#: the default sweep: image width, path-tracer reference width, budget, sweep points per method
+WIDTH, QUICK_WIDTH, REFERENCE_WIDTH, BUDGET_MINUTES, SWEEP_POINTS = 256, 24, 64, 20.0, 5
+#: the equal-error study times numpy beside the GPU only while a numpy frame takes less than this
+NUMPY_SECONDS = 20.0
 REFEREE_SPP = 4096
+#: the seed of every Cycles row (the benchmark's and the equal-error study's are the same renders)
+PEER_SEED = 7
 
 
 def add_parser(sub):
@@ -50,12 +56,20 @@ def add_parser(sub):
     p.add_argument("--json", required=True, metavar="FILE", help="write the records here ('-': one JSON line on stdout)")
     p.add_argument("--chart", metavar="FILE.png", help="log-log error against time (required but with --latency)")
     p.add_argument("--report", metavar="FILE.md", help="a Markdown report with one table per scene")
-    p.add_argument("--width", type=int, help="image width (default 48, --quick 24); height keeps the scene's aspect")
+    p.add_argument("--width", type=int, help=f"image width (default {WIDTH}, --quick {QUICK_WIDTH}); height keeps "
+                                             "the scene's aspect")
+    p.add_argument("--reference-width", type=int,
+                   help=f"width of the path-tracer reference (all orders); images are box-filtered to it "
+                        f"(default {REFERENCE_WIDTH}, --quick: the image width)")
+    p.add_argument("--budget-minutes", type=float,
+                   help=f"time budget of the sweep with references cached, shared out over scene x method "
+                        f"(default {BUDGET_MINUTES:g}, --quick: none; 0: none)")
     p.add_argument("--device", choices=["auto", "gpu", "cpu"], default="auto")
     p.add_argument("--repeats", type=int, default=1, help="timed frames per point after the warm-up (median)")
     p.add_argument("--sweep-points", type=int, help="at most this many sweep points per method (spread over the sweep)")
     p.add_argument("--cycles-spp", type=int, nargs="+", help="samples per pixel of the Cycles peer curve")
     p.add_argument("--no-flip", action="store_true", help="skip HDR-FLIP")
+    p.add_argument("--no-cycles", action="store_true", help="no Cycles peer curves in the sweep")
     p.add_argument("--equal-error", action=argparse.BooleanOptionalAction, default=None,
                    help="every single-scattering method against Cycles with one bounce at equal error, one "
                         "referee (default: on, off with --quick)")
@@ -65,6 +79,12 @@ def add_parser(sub):
     p.add_argument("--equal-error-referee", choices=["single_reference", "cycles"], default="single_reference",
                    help="what both sides are measured against: the converged single_reference (default) or "
                         "Cycles with one bounce at --referee-spp")
+    p.add_argument("--equal-error-variants", nargs="+", metavar="CHOICE",
+                   help=f"the {VARIANT_PARAM} choices the study runs per method that has them (default: all)")
+    p.add_argument("--equal-error-only", action="store_true",
+                   help="only the equal-error study (no sweep of every method; --chart then draws nothing)")
+    p.add_argument("--equal-error-numpy-seconds", type=float, default=NUMPY_SECONDS,
+                   help="time numpy beside the GPU in the study while a numpy frame takes less than this (0: never)")
     p.add_argument("--referee-spp", type=int, default=REFEREE_SPP, help="Cycles samples per pixel of the referee")
     p.add_argument("--latency", action="store_true",
                    help="instead of error against time: the first frame's one-time costs and the viewport "
@@ -90,10 +110,63 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+class Budget:
+    """The run's time budget, shared out as it goes: each slot (one scene x method sweep, or
+    one Cycles curve) may spend the remaining budget over the remaining slots, so cheap
+    slots leave time to later ones. Time spent computing references is not counted (the
+    budget is what a run with the references cached costs). A sweep stops before a point
+    when the slot's time so far plus its last point's would exceed the slot's share (the
+    sweep runs cheapest first, so the next point costs at least as much); the first point
+    of a slot always runs."""
+
+    def __init__(self, seconds: float | None, slots: int):
+        self.seconds, self.slots_left, self.spent = seconds, max(1, slots), 0.0
+
+    def share(self) -> float:
+        if self.seconds is None:
+            return float("inf")
+        return max(0.0, self.seconds - self.spent) / max(1, self.slots_left)
+
+    def close_slot(self) -> None:
+        self.slots_left = max(1, self.slots_left - 1)
+
+
+#: one Cycles run per (scene, width, parameters) in a process: the equal-error study reuses
+#: the benchmark's Cycles rows (the same render call, timed once)
+_PEER_RUNS: dict = {}
+
+
+def peer_render(scene, params: dict):
+    """(result, timing) of Cycles with ``params`` on ``scene``, timed once as its render call
+    (scene sync included); memoised per scene fingerprint and parameters."""
+    from ..operators import pipeline
+
+    key = (scene.fingerprint(), tuple(sorted(params.items())))
+    if key not in _PEER_RUNS:
+        _PEER_RUNS[key] = time_frames(lambda: pipeline.render(scene, PEER, "auto", dict(params)), warmup=0, repeats=1)
+    return _PEER_RUNS[key]
+
+
+def reduced_width(spec, width: int, reference_width: int | None) -> int:
+    """The width a reference runs at: a stochastic reference (the path tracer) at
+    ``reference_width`` when that is smaller than the image, else the image's width."""
+    if reference_width and spec.stochastic and reference_width < width:
+        return reference_width
+    return width
+
+
 def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto", repeats: int = 1,
-              sweep_points: int | None = None, cycles_spp=None, with_flip: bool = True, progress=None):
+              sweep_points: int | None = None, cycles_spp=None, with_flip: bool = True, progress=None,
+              reference_width: int | None = None, budget_seconds: float | None = None, with_peer: bool = True):
     """The benchmark loop; returns (records as dicts, notes). progress(fraction) is called
-    after every row (a modal operator can raise core.marching.Cancelled from it)."""
+    after every row (a modal operator can raise core.marching.Cancelled from it).
+
+    reference_width: stochastic references (the path tracer ``reference``, all orders) are
+    computed at this width when it is smaller than ``width``, and every image measured
+    against one is box-filtered to its size first (metrics.box_downsample); the error is
+    then never scored below the resampling floor (the converged single_reference at full
+    size box-filtered, against itself at the reduced size; extra["resample_floor"]).
+    budget_seconds: the run's time budget (Budget), None for no limit."""
     from ..core.numerics.marching import report
     from ..operators import compare, pipeline
 
@@ -102,6 +175,9 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
     registry = methods.all_methods()
     notes: list[str] = []
     names = list(method_names) if method_names else [n for n in registry if n != PEER]
+    if not with_peer:
+        registry = {n: s for n, s in registry.items() if n != PEER}
+        notes.append(f"no {PEER} peer curves (--no-cycles)")
     for n in names:
         if n not in registry:
             raise InputError(f"unknown method '{n}'; known methods: {', '.join(registry)}")
@@ -109,7 +185,7 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
     for n in names:
         spec = registry[n]
         if spec.kind != "image":
-            notes.append(f"{n}: kind '{spec.kind}' is not benchmarked by this runner yet (skipped)")
+            notes.append(f"{n}: kind '{spec.kind}' is benchmarked by the sky study, not as an image row")
         elif n == PEER:
             notes.append(f"{n} is the peer curve; it runs at --cycles-spp, not as a method row")
         else:
@@ -119,20 +195,52 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
     spps = cycles_spp or ((4, 16) if quick else (1, 4, 16, 64, 256))
     total = max(1, len(scenes) * (sum(len(pick(s.sweep or ({},), k)) for s in chosen)
                                   + (2 * len(spps) if PEER in registry else 0)))
+    budget = Budget(budget_seconds, len(scenes) * (len(chosen) + (2 if PEER in registry else 0)))
     done = 0
+
+    def timed_reference(scene, name, extra=None):
+        """compare.reference_image; called outside the slots, so the budget does not count it."""
+        return compare.reference_image(scene, name, quality, extra=extra)
+
     for scene_name in scenes:
         scene = builtin_scenes.build(scene_name, width)
         w, h = scene.camera.width, scene.camera.height
+        full_spec = registry.get(PEER_REFERENCE)
+        small_w = reduced_width(full_spec, width, reference_width) if full_spec else width
+        small = builtin_scenes.build(scene_name, small_w) if small_w != width else scene
+        resample_floor = 0.0
+        if small is not scene:
+            # what measuring a box-filtered image against a point-sampled smaller reference costs
+            # by itself: the converged single scattering at both sizes
+            try:
+                s_full = timed_reference(scene, SINGLE_REFERENCE)[0]
+                s_small = timed_reference(small, SINGLE_REFERENCE)[0]
+                f_small = timed_reference(small, PEER_REFERENCE)[0]
+                resample_floor = M.rms_difference(M.box_downsample(s_full, *s_small.shape[:2]), s_small, f_small)
+                notes.append(f"{scene_name}: {PEER_REFERENCE} at {small.camera.width}x{small.camera.height}, images "
+                             f"box-filtered to it; resampling floor {resample_floor:.3g}")
+            except InputError as exc:
+                notes.append(f"{scene_name}: no resampling floor for the reduced {PEER_REFERENCE} ({exc})")
+
+        def measure(image, ref, floor, resample_floor=resample_floor):
+            """M.compare of ``image`` against ``ref``, box-filtered to its size when smaller."""
+            if image.shape[:2] != ref.shape[:2]:
+                image = M.box_downsample(image, *ref.shape[:2])
+                floor = max(floor, resample_floor)
+            return M.compare(image, ref, floor=floor, with_flip=with_flip)
+
         # Ground truth with every scattering order: what a single-scattering method's image
         # is also measured against, so the report shows when one bounce is not enough.
         try:
-            full_ref, _, full_floor, _ = compare.reference_image(scene, PEER_REFERENCE, quality)
+            full_ref, _, full_floor, _ = timed_reference(small, PEER_REFERENCE)
         except InputError as exc:
             full_ref, full_floor = None, 0.0
             notes.append(f"{scene_name}: no {PEER_REFERENCE} ({exc}); no multiple-scattering column")
 
-        def vs_full(image, ref=full_ref, floor=full_floor):
+        def vs_full(image, ref=full_ref, floor=full_floor, resample_floor=resample_floor):
             """The error against the full solution (the chart's main row), scored like the rest."""
+            if image.shape[:2] != ref.shape[:2]:
+                image, floor = M.box_downsample(image, *ref.shape[:2]), max(floor, resample_floor)
             return M.compare(image, ref, floor=floor, with_flip=False)["rel_rmse_scored"]
 
         for spec in chosen:
@@ -143,10 +251,13 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
             points = spec.sweep or ({},)
             if ref_name == spec.name and not spec.sweep:
                 continue  # a reference without a sweep is only the ground truth of others
+            # a reference's own sweep runs where it is measured; a stochastic one at the reduced size
+            run_scene = small if spec.is_reference and spec.stochastic else scene
+            ref_scene = small if registry[ref_name].stochastic else scene
             try:
                 t = time.perf_counter()
-                ref, ref_info, floor, cached = compare.reference_image(
-                    scene, ref_name, quality, extra=compare.measuring_params(spec.name, scene))
+                ref, ref_info, floor, cached = timed_reference(ref_scene, ref_name,
+                                                               compare.measuring_params(spec.name, scene))
                 _log(f"[bench] {scene_name}: reference {ref_name} {'(cached)' if cached else f'computed in {time.perf_counter() - t:.1f} s'}, noise floor {floor:.2g}")
             except InputError as exc:
                 notes.append(f"{scene_name}/{spec.name}: reference {ref_name} failed ({exc}); skipped")
@@ -154,60 +265,87 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
             for msg in ref_info.get("warnings", []):
                 notes.append(f"{scene_name}: reference {ref_name}: {msg}")
             is_ref = spec.is_reference
-            for params in pick(points, k):
+            share, slot_t0, last = budget.share(), time.perf_counter(), 0.0
+            sweep = pick(points, k)
+            for i, params in enumerate(sweep):
+                if i and time.perf_counter() - slot_t0 + last > share:
+                    notes.append(f"{scene_name}/{spec.name}: budget share {share:.0f} s reached after "
+                                 f"{i} of {len(sweep)} sweep points")
+                    done += len(sweep) - i
+                    break
                 done += 1
                 report(progress, done / total)
+                t_point = time.perf_counter()
                 try:
-                    result, timing = time_frames(lambda p=params, sc=scene, nm=spec.name: pipeline.render(sc, nm, device, p),
+                    result, timing = time_frames(lambda p=params, sc=run_scene, nm=spec.name: pipeline.render(sc, nm, device, p),
                                                  warmup=0 if is_ref else 1, repeats=1 if is_ref else repeats)
                 except InputError as exc:
                     notes.append(f"{scene_name}/{spec.name} {params}: refused ({exc})")
                     continue
-                m = M.compare(result.image, ref, floor=floor, with_flip=with_flip)
+                finally:
+                    last = time.perf_counter() - t_point
+                m = measure(result.image, ref, floor)
+                rw, rh = run_scene.camera.width, run_scene.camera.height
                 rec = benchmark.Record(
                     scene=scene_name, method=spec.name, device=result.device, params=dict(params),
                     seconds=timing["seconds"], rel_rmse=m["rel_rmse"], p95=m["p95"], flip=m["flip"],
-                    reference=ref_name, bias=m["bias"], noise_floor=floor, rel_rmse_scored=m["rel_rmse_scored"],
+                    reference=ref_name, bias=m["bias"], noise_floor=m["noise_floor"], rel_rmse_scored=m["rel_rmse_scored"],
                     first_seconds=timing["first_seconds"], one_time_seconds=timing["one_time_seconds"],
-                    shaders_compiled=int(timing.get("shaders_compiled", 0)), width=w, height=h,
+                    shaders_compiled=int(timing.get("shaders_compiled", 0)), width=rw, height=rh,
                     warnings=list(result.warnings),
                     extra={**{k: v for k, v in timing.items() if k.endswith("_seconds") and k not in
                               ("seconds", "first_seconds", "one_time_seconds")},
                            **({"rel_rmse_vs_reference": vs_full(result.image)}
-                              if full_ref is not None and ref_name != PEER_REFERENCE else {})})
+                              if full_ref is not None and ref_name != PEER_REFERENCE else {}),
+                           **({"reference_width": ref.shape[1], "resample_floor": resample_floor}
+                              if ref.shape[1] != rw else {})})
                 records.append(rec.to_json())
                 _log(f"[bench] {scene_name} {spec.name} {params}: {timing['seconds']:.3f} s, rel RMSE {m['rel_rmse']:.3g} ({result.device})")
+            budget.spent += time.perf_counter() - slot_t0
+            budget.close_slot()
         # the peer curves: Cycles with all bounces against the full solution, and with one
         # volume bounce against single_reference (the single-scattering methods' referee)
         if PEER not in registry or full_ref is None:
             continue
         peer_refs = {False: (PEER_REFERENCE, full_ref, full_floor)}
         try:
-            single_ref, _, single_floor, _ = compare.reference_image(scene, SINGLE_REFERENCE, quality)
+            single_ref, _, single_floor, _ = timed_reference(scene, SINGLE_REFERENCE)
             peer_refs[True] = (SINGLE_REFERENCE, single_ref, single_floor)
         except InputError as exc:
             notes.append(f"{scene_name}: no {SINGLE_REFERENCE} ({exc}); no one-bounce Cycles curve")
         for single, (ref_name, ref, floor) in peer_refs.items():
-            for spp in spps:
+            share, slot_t0, last = budget.share(), time.perf_counter(), 0.0
+            for i, spp in enumerate(spps):
+                if i and time.perf_counter() - slot_t0 + last > share:
+                    notes.append(f"{scene_name}/{PEER}{' single' if single else ''}: budget share {share:.0f} s "
+                                 f"reached after {i} of {len(spps)} spp settings")
+                    done += len(spps) - i
+                    break
                 done += 1
                 report(progress, done / total)
-                params = {"spp": spp, **({"single": True} if single else {})}
+                params = {"spp": spp, "seed": PEER_SEED, **({"single": True} if single else {})}
+                t_point = time.perf_counter()
                 try:
-                    result, timing = time_frames(lambda p=params, sc=scene: pipeline.render(sc, PEER, "auto", p),
-                                                 warmup=0, repeats=1)
+                    result, timing = peer_render(scene, params)
                 except InputError as exc:
                     notes.append(f"{scene_name}: {PEER} {params} refused ({exc})")
                     continue
-                m = M.compare(result.image, ref, floor=floor, with_flip=with_flip)
+                finally:
+                    last = time.perf_counter() - t_point
+                m = measure(result.image, ref, floor)
                 records.append(benchmark.Record(
                     scene=scene_name, method=PEER, device=result.device, params=params,
                     seconds=timing["seconds"], rel_rmse=m["rel_rmse"], p95=m["p95"], flip=m["flip"],
-                    reference=ref_name, bias=m["bias"], noise_floor=floor, rel_rmse_scored=m["rel_rmse_scored"],
+                    reference=ref_name, bias=m["bias"], noise_floor=m["noise_floor"], rel_rmse_scored=m["rel_rmse_scored"],
                     first_seconds=timing["first_seconds"], one_time_seconds=None, width=w, height=h, peer=True,
                     warnings=list(result.warnings),
-                    extra={"rel_rmse_vs_reference": vs_full(result.image)} if single else {}).to_json())
+                    extra={**({"rel_rmse_vs_reference": vs_full(result.image)} if single else {}),
+                           **({"reference_width": ref.shape[1], "resample_floor": resample_floor}
+                              if ref.shape[1] != w else {})}).to_json())
                 _log(f"[bench] {scene_name} {PEER} {params}: {timing['seconds']:.2f} s, rel RMSE {m['rel_rmse']:.3g} vs {ref_name}")
-    if PEER not in registry:
+            budget.spent += time.perf_counter() - slot_t0
+            budget.close_slot()
+    if PEER not in registry and with_peer:
         note = f"the '{PEER}' method is not registered: no Cycles peer curve"
         print(f"note: {note}", file=sys.stderr)
         notes.append(note)
@@ -244,13 +382,31 @@ def equal_error_methods(scene) -> list[str]:
             if methods.get(n).role == "single" and pipeline.resolve(scene, n)[3] is None]
 
 
+#: the parameter whose choices the equal-error study runs as variants of a method (how the
+#: light's transmittance reaches each sample: its own march, a deep shadow map, ...)
+VARIANT_PARAM = "light_transmittance"
+
+
+def method_variants(spec, only=None) -> list[dict]:
+    """[{VARIANT_PARAM: choice}, ...] for a method with that parameter (the choices in
+    ``only`` when given), else [{}]."""
+    for prm in spec.parameters:
+        if prm.name == VARIANT_PARAM and prm.choices:
+            return [{VARIANT_PARAM: c} for c in prm.choices if only is None or c in only] or [{}]
+    return [{}]
+
+
 def equal_error_study(scene_name: str, width: int, peer_spps=EQUAL_ERROR_SPP, referee: str = "single_reference",
-                      referee_spp: int = REFEREE_SPP, method_names=None, repeats: int = 3, quality: str = "standard") -> dict:
+                      referee_spp: int = REFEREE_SPP, method_names=None, repeats: int = 3, quality: str = "standard",
+                      variants=None, numpy_seconds: float = NUMPY_SECONDS) -> dict:
     """Every single-scattering method that takes the scene (those of ``method_names``) against
     Cycles with one volume bounce, all measured against ONE referee: the converged
     ``single_reference`` (default; at a user's size Cycles' own 4096-spp referee is not
-    needed) or Cycles at ``referee_spp`` (core/evaluation/equal_error.py). Each method runs
-    its quality sweep on the GPU (numpy timed too, for the GPU/numpy ratio)."""
+    needed) or Cycles at ``referee_spp`` (core/evaluation/equal_error.py). Cycles runs once
+    per setting, timed as its render call (the benchmark's own Cycles rows when it ran them).
+    Each method runs its quality sweep on the GPU once per choice of its light transmittance
+    (method_variants; ``variants`` limits the choices), with numpy timed too for the
+    GPU/numpy ratio while a numpy frame takes under ``numpy_seconds``."""
     from ..core.evaluation import equal_error
     from ..operators import compare, pipeline
 
@@ -265,28 +421,35 @@ def equal_error_study(scene_name: str, width: int, peer_spps=EQUAL_ERROR_SPP, re
     mask = M.medium_mask(ref)
     peer = []
     for spp in peer_spps:
-        result, timing = time_frames(lambda s=spp: pipeline.render(scene, PEER, "auto", {"spp": s, "single": True, "seed": 7}),
-                                     warmup=0, repeats=1)
+        result, timing = peer_render(scene, {"spp": spp, "seed": PEER_SEED, "single": True})
         peer.append((f"{spp}", timing["seconds"], M.rel_rmse(result.image, ref, mask)))
         _log(f"[bench] equal-error {scene_name} cycles {spp} spp: {timing['seconds']:.2f} s, error {peer[-1][2]:.3g}")
     rows = []
     chosen = equal_error_methods(scene)
     for method in [m for m in chosen if m in method_names] if method_names else chosen:
-        points = []
-        for params in methods.get(method).sweep or ({},):
-            gpu_result, gpu_t = time_frames(lambda p=params, m=method: pipeline.render(scene, m, "auto", p), warmup=1,
-                                            repeats=repeats)
-            cpu_t = None
-            if gpu_result.device == "gpu":
-                _, cpu_t = time_frames(lambda p=params, m=method: pipeline.render(scene, m, "cpu", p), warmup=0,
-                                       repeats=1)
-            points.append({"params": dict(params), "seconds": gpu_t["seconds"], "device": gpu_result.device,
-                           "cpu_seconds": cpu_t["seconds"] if cpu_t else None,
-                           "error": M.rel_rmse(gpu_result.image, ref, mask)})
-            _log(f"[bench] equal-error {scene_name} {method} {params}: {gpu_result.device} {gpu_t['seconds']:.3f} s, "
-                 f"error {points[-1]['error']:.3g}")
-        rows.append({"method": method, "points": points,
-                     "speedups": equal_error.speedups([(p["seconds"], p["error"]) for p in points], peer)})
+        spec = methods.get(method)
+        for variant in method_variants(spec, variants):
+            points, numpy_ok = [], numpy_seconds > 0
+            for sweep_params in spec.sweep or ({},):
+                params = {**sweep_params, **variant}
+                try:
+                    gpu_result, gpu_t = time_frames(lambda p=params, m=method: pipeline.render(scene, m, "auto", p),
+                                                    warmup=1, repeats=repeats)
+                except InputError as exc:
+                    _log(f"[bench] equal-error {scene_name} {method} {params}: refused ({exc})")
+                    continue
+                cpu_t = None
+                if gpu_result.device == "gpu" and numpy_ok:
+                    _, cpu_t = time_frames(lambda p=params, m=method: pipeline.render(scene, m, "cpu", p), warmup=0,
+                                           repeats=1)
+                    numpy_ok = cpu_t["seconds"] < numpy_seconds
+                points.append({"params": dict(params), "seconds": gpu_t["seconds"], "device": gpu_result.device,
+                               "cpu_seconds": cpu_t["seconds"] if cpu_t else None,
+                               "error": M.rel_rmse(gpu_result.image, ref, mask)})
+                _log(f"[bench] equal-error {scene_name} {method} {params}: {gpu_result.device} {gpu_t['seconds']:.3f} s, "
+                     f"error {points[-1]['error']:.3g}")
+            rows.append({"method": method, "light_transmittance": variant.get(VARIANT_PARAM, "-"), "points": points,
+                         "speedups": equal_error.speedups([(p["seconds"], p["error"]) for p in points], peer)})
     return {"scene": scene_name, "width": scene.camera.width, "height": scene.camera.height,
             "referee": referee_text, "referee_floor": floor,
             "peer_points": [{"spp": lbl, "seconds": t, "error": e} for lbl, t, e in peer], "methods": rows}
@@ -303,19 +466,24 @@ def run(args) -> int:
         from .bench_latency import run as run_latency
 
         return run_latency(args)
-    if not args.chart:
-        raise InputError("--chart FILE.png is required (but with --latency)")
+    if not args.chart and not args.equal_error_only:
+        raise InputError("--chart FILE.png is required (but with --latency, --scaling or --equal-error-only)")
     if args.width is not None and args.width < 4:
         raise InputError("--width must be at least 4")
     if args.repeats < 1:
         raise InputError("--repeats must be at least 1")
     scenes = args.scenes or (QUICK_SCENES if args.quick else tuple(builtin_scenes.BUILTIN))
-    width = args.width or (24 if args.quick else 48)
-    t0 = time.perf_counter()
-    records, notes = run_bench(scenes, args.methods, args.quick, width, args.device, args.repeats,
-                               args.sweep_points, args.cycles_spp, not args.no_flip)
+    width = args.width or (QUICK_WIDTH if args.quick else WIDTH)
+    ref_width = args.reference_width if args.reference_width is not None else (None if args.quick else REFERENCE_WIDTH)
+    minutes = args.budget_minutes if args.budget_minutes is not None else (None if args.quick else BUDGET_MINUTES)
+    sweep_points = args.sweep_points if args.sweep_points is not None else (None if args.quick else SWEEP_POINTS)
+    t0, load0 = time.perf_counter(), __import__("os").getloadavg()
+    records, notes = ([], []) if args.equal_error_only else run_bench(
+        scenes, args.methods, args.quick, width, args.device, args.repeats, sweep_points, args.cycles_spp,
+        not args.no_flip, reference_width=ref_width, budget_seconds=60.0 * minutes if minutes else None,
+        with_peer=not args.no_cycles)
     studies = []
-    want_study = (not args.quick) if args.equal_error is None else args.equal_error
+    want_study = args.equal_error_only or ((not args.quick) if args.equal_error is None else args.equal_error)
     if want_study:
         if PEER not in methods.all_methods():
             notes.append("equal-error study skipped: it needs the cycles method")
@@ -323,13 +491,21 @@ def run(args) -> int:
             for scene_name in args.equal_error_scenes or scenes:
                 studies.append(equal_error_study(scene_name, args.equal_error_width, referee=args.equal_error_referee,
                                                  referee_spp=args.referee_spp, method_names=args.methods,
-                                                 quality="quick" if args.quick else "standard"))
+                                                 quality="quick" if args.quick else "standard",
+                                                 variants=args.equal_error_variants,
+                                                 numpy_seconds=args.equal_error_numpy_seconds))
     if not args.no_flip and any(r.get("flip") is None for r in records):
         notes.append("HDR-FLIP was unavailable for some rows (see flip_note in the metrics)")
     gpu = pipeline.gpu_status()
-    meta = {"quick": bool(args.quick), "width": width, "scenes": list(scenes), "device": args.device,
+    import os
+
+    meta = {"quick": bool(args.quick), "width": width, "reference_width": ref_width or width,
+            "budget_minutes": minutes, "sweep_points": sweep_points, "scenes": list(scenes), "device": args.device,
+            "load average (start, end)": " ".join(f"{v:.1f}" for v in load0) + ", "
+                                         + " ".join(f"{v:.1f}" for v in os.getloadavg()),
             "gpu": gpu.describe() if hasattr(gpu, "describe") else str(gpu),
-            "reference_cache": str(benchmark.reference_dir()), "total_seconds": round(time.perf_counter() - t0, 2)}
+            "reference_cache": str(benchmark.reference_dir()), "total_seconds": round(time.perf_counter() - t0, 2),
+            **({"equal_error_width": args.equal_error_width} if studies else {})}
     doc = {"meta": meta, "records": records, "notes": notes, "equal_error": studies}
     if args.json == "-":  # the JSON document is then the only thing on stdout
         out = "stdout"
@@ -338,7 +514,7 @@ def run(args) -> int:
         out = Path(args.json)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(doc, indent=1, default=float))
-    chart = benchmark.draw_chart(records, args.chart)
+    chart = benchmark.draw_chart(records, args.chart) if args.chart else None
     if args.report:
         rp = Path(args.report)
         rp.parent.mkdir(parents=True, exist_ok=True)
@@ -351,6 +527,6 @@ def run(args) -> int:
         rp.write_text(text)
     for n in notes:
         print(f"note: {n}", file=sys.stderr)
-    print(f"bench: {len(records)} rows in {meta['total_seconds']} s -> {out}, {chart}"
+    print(f"bench: {len(records)} rows, {len(studies)} equal-error studies in {meta['total_seconds']} s -> {out}, {chart}"
           + (f", {args.report}" if args.report else ""), file=sys.stderr)
     return 0

@@ -116,8 +116,10 @@ def test_equal_error_study_measures_methods_and_cycles_against_one_referee(cache
     if "cycles" not in methods.all_methods():
         pytest.skip("no cycles method here")
     study = equal_error_study("fog_point", 16, peer_spps=(4,), method_names=["raymarch", "analytic"], repeats=1,
-                              quality="quick")
-    assert [r["method"] for r in study["methods"]] == ["raymarch", "analytic"]
+                              quality="quick", variants=["march"])
+    assert [(r["method"], r["light_transmittance"]) for r in study["methods"]] == [("raymarch", "march"),
+                                                                                   ("analytic", "-")]
+    assert all(p["params"]["light_transmittance"] == "march" for p in study["methods"][0]["points"])
     assert study["referee"].startswith("single_reference")
     raymarch = study["methods"][0]
     errors = [p["error"] for p in raymarch["points"]]
@@ -126,3 +128,43 @@ def test_equal_error_study_measures_methods_and_cycles_against_one_referee(cache
     assert raymarch["speedups"][0]["method_seconds"] is not None
     text = "\n".join(report_rows(study))
     assert "| raymarch |" in text and "speed-up at Cycles 4 spp" in text
+
+
+def test_variants_are_the_choices_of_the_light_transmittance_parameter():
+    from participating_media.commands.bench import VARIANT_PARAM, method_variants
+
+    raymarch, analytic = methods.get("raymarch"), methods.get("analytic")
+    choices = next(p.choices for p in raymarch.parameters if p.name == VARIANT_PARAM)
+    assert method_variants(raymarch) == [{VARIANT_PARAM: c} for c in choices] and len(choices) > 1
+    assert method_variants(raymarch, ["march"]) == [{VARIANT_PARAM: "march"}]
+    assert method_variants(analytic) == [{}]
+
+
+def test_budget_shares_what_is_left_over_the_slots_left():
+    from participating_media.commands.bench import Budget
+
+    b = Budget(100.0, 4)
+    assert b.share() == 25.0
+    b.spent += 10.0  # a cheap slot leaves time to the others
+    b.close_slot()
+    assert b.share() == 30.0
+    assert Budget(None, 3).share() == float("inf")
+
+
+def test_a_reduced_reference_is_compared_on_box_filtered_images(cache, tmp_path):
+    """The path tracer at a smaller width: every image measured against it is box-filtered to
+    its size and scored no lower than the resampling floor, which the notes state."""
+    js = tmp_path / "b.json"
+    argv = ["bench", "--quick", "--scenes", "smoke", "--methods", "absorption", "reference", "--width", "16",
+            "--reference-width", "8", "--sweep-points", "1", "--no-cycles", "--device", "cpu", "--no-flip",
+            "--json", str(js), "--chart", str(tmp_path / "c.png")]
+    assert main(argv) == 0
+    data = json.loads(js.read_text())
+    row = next(r for r in data["records"] if r["method"] == "absorption")
+    assert row["width"] == 16 and "reference_width" not in row["extra"]  # its own reference is full size
+    full = row["extra"]["rel_rmse_vs_reference"]
+    floor = next(float(n.rsplit(" ", 1)[1]) for n in data["notes"] if "resampling floor" in n)
+    assert floor > 0 and full >= floor
+    path_row = next(r for r in data["records"] if r["method"] == "reference")
+    assert path_row["width"] == 8  # the path tracer's own sweep runs at the reduced size
+    assert not any(r["peer"] for r in data["records"])

@@ -50,19 +50,22 @@ def speedups(method_points, peer_points) -> list[dict]:
 
 def report_rows(study: dict) -> list[str]:
     """Markdown lines for one scene's study (see commands/bench.py equal_error_study): per
-    method, its time to each Cycles point's error and the speed-up; then every sweep point."""
+    method (and light transmittance: "-" for a method without that choice), its time to each
+    Cycles point's error and the speed-up; then every sweep point."""
     peers = study["peer_points"]
     lines = [(f"### {study['scene']} ({study['width']}x{study['height']}), referee: {study['referee']} "
               f"(noise floor {study['referee_floor']:.2g})"), "",
              "Cycles with one volume bounce: " + ", ".join(
                  f"{p['spp']} spp {p['seconds']:.3g} s, error {p['error']:.3g}" for p in peers) + ".", "",
-             "| method | best error | " + " | ".join(f"speed-up at Cycles {p['spp']} spp" for p in peers) + " |",
-             "|---|---|" + "---|" * len(peers)]
+             "| method | light transmittance | best error | "
+             + " | ".join(f"speed-up at Cycles {p['spp']} spp" for p in peers) + " |",
+             "|---|---|---|" + "---|" * len(peers)]
     for row in study["methods"]:
         best = min((p["error"] for p in row["points"]), default=float("nan"))
         cells = [f"{r['speedup']:.0f}x ({r['method_seconds']:.3g} s)" if r["speedup"] else "not reached"
                  for r in row["speedups"]]
-        lines.append(f"| {row['method']} | {best:.3g} | " + " | ".join(cells) + " |")
+        lines.append(f"| {row['method']} | {row.get('light_transmittance', '-')} | {best:.3g} | "
+                     + " | ".join(cells) + " |")
     lines += ["", "| method | params | device | s | numpy s | error vs referee |", "|---|---|---|---|---|---|"]
     for row in study["methods"]:
         for p in row["points"]:

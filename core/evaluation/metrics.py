@@ -135,3 +135,39 @@ def output_counts(image) -> dict:
         neg = int(np.sum(finite & (a < 0)))
     return {"nan": int(np.isnan(a).sum()), "inf": int(np.isinf(a).sum()), "negative": neg,
             "out_of_range": oor}
+
+
+def _area_weights(n_in: int, n_out: int) -> np.ndarray:
+    """(n_out, n_in) overlap fractions of output cells over input cells on [0, 1] (rows sum to 1)."""
+    edges_in = np.linspace(0.0, 1.0, n_in + 1)
+    edges_out = np.linspace(0.0, 1.0, n_out + 1)
+    lo = np.maximum(edges_out[:-1, None], edges_in[None, :-1])
+    hi = np.minimum(edges_out[1:, None], edges_in[None, 1:])
+    w = np.clip(hi - lo, 0.0, None)
+    return w / w.sum(axis=1, keepdims=True)
+
+
+def box_downsample(image, height: int, width: int) -> np.ndarray:
+    """``image`` (H, W, C) box-filtered to (height, width): each output pixel is the area-
+    weighted mean of the input pixels it covers (exact block means when the sizes divide).
+    How a large render is measured against a reference computed at a smaller size."""
+    a = np.asarray(image, np.float64)
+    if a.ndim != 3:
+        raise ValueError(f"box_downsample takes an (H, W, C) image, got shape {a.shape}")
+    h, w = a.shape[:2]
+    if height > h or width > w or height < 1 or width < 1:
+        raise ValueError(f"box_downsample only shrinks: {h}x{w} -> {height}x{width}")
+    if (height, width) == (h, w):
+        return a.astype(np.float32)
+    wy, wx = _area_weights(h, height), _area_weights(w, width)
+    return np.einsum("yi,ijc,xj->yxc", wy, a, wx).astype(np.float32)
+
+
+def rms_difference(image, other, norm_reference, mask=None) -> float:
+    """sqrt(mean_M |image - other|^2) / sqrt(mean_M |norm_reference|^2): a difference of two
+    images relative to a third's size (the resampling floor of a reduced-size reference)."""
+    m = _mask(norm_reference, mask)
+    d = _rgb(image)[m] - _rgb(other)[m]
+    r = _rgb(norm_reference)[m]
+    den = float(np.sqrt(np.mean(r * r)))
+    return float(np.sqrt(np.mean(d * d))) / den if den > 0 else float("inf")
