@@ -30,7 +30,7 @@ from ..core import methods
 from ..core.errors import InputError
 from ..core.evaluation import benchmark
 from ..core.evaluation import metrics as M
-from ..core.evaluation.timing import time_frames
+from ..core.evaluation.timing import Budget, time_frames
 from ..core.model import builtin_scenes
 
 QUICK_SCENES = ("fog_point", "smoke")
@@ -108,27 +108,6 @@ def pick(points: tuple, k: int | None) -> list:
 
 def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
-
-
-class Budget:
-    """The run's time budget, shared out as it goes: each slot (one scene x method sweep, or
-    one Cycles curve) may spend the remaining budget over the remaining slots, so cheap
-    slots leave time to later ones. Time spent computing references is not counted (the
-    budget is what a run with the references cached costs). A sweep stops before a point
-    when the slot's time so far plus its last point's would exceed the slot's share (the
-    sweep runs cheapest first, so the next point costs at least as much); the first point
-    of a slot always runs."""
-
-    def __init__(self, seconds: float | None, slots: int):
-        self.seconds, self.slots_left, self.spent = seconds, max(1, slots), 0.0
-
-    def share(self) -> float:
-        if self.seconds is None:
-            return float("inf")
-        return max(0.0, self.seconds - self.spent) / max(1, self.slots_left)
-
-    def close_slot(self) -> None:
-        self.slots_left = max(1, self.slots_left - 1)
 
 
 #: one Cycles run per (scene, width, parameters) in a process: the equal-error study reuses
@@ -485,6 +464,7 @@ def run(args) -> int:
     studies = []
     want_study = args.equal_error_only or ((not args.quick) if args.equal_error is None else args.equal_error)
     if want_study:
+        pipeline.load_blender_methods()
         if PEER not in methods.all_methods():
             notes.append("equal-error study skipped: it needs the cycles method")
         else:

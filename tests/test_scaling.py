@@ -46,3 +46,24 @@ def test_latency_figures_split_the_first_frame_and_time_the_moving_viewport(gpu)
     assert ff["first_frame_seconds"] >= ff["frame_seconds"] > 0
     v = bench_latency.viewport_rate("smoke", 64, 36, 0.5, frames=2)
     assert v["rendered"] == "32x18" and v["frames_per_second"] > 0
+
+
+def test_a_study_stops_at_its_budget_after_two_points_and_says_where():
+    from participating_media.commands import bench_scaling
+    from participating_media.core.model import builtin_scenes
+
+    cases = [(w * w, builtin_scenes.build("smoke", w, w), {"steps": 4}) for w in (4, 6, 8, 10)]
+    study = bench_scaling._study("absorption", "pixels", "cpu", 0, cases, 1, share=0.0)
+    assert [p[0] for p in study.points] == [16, 36]  # an exponent needs two points; the rest is over budget
+    assert study.exponent is not None
+    assert any("stopped before x=64" in n for n in study.notes)
+    full = bench_scaling._study("absorption", "pixels", "cpu", 0, cases, 1)
+    assert len(full.points) == 4 and not full.notes
+
+
+def test_budget_fits_lets_the_first_points_run_then_keeps_to_the_share():
+    from participating_media.core.evaluation.timing import Budget
+
+    assert Budget.fits(0.0, 5.0, 5.0, done=1, least=2)
+    assert not Budget.fits(8.0, 5.0, 5.0, done=2, least=2)
+    assert Budget.fits(10.0, 5.0, 5.0, done=2, least=2)

@@ -48,3 +48,31 @@ def time_frames(render: Callable[[], object], warmup: int = 1, repeats: int = 1)
     timing = {"seconds": frame, "first_seconds": walls[0], "one_time_seconds": max(0.0, walls[0] - frame) if warmup else 0.0,
               "warmup": warmup, "repeats": repeats, **one_time_info(first_info or {})}
     return result, timing
+
+
+class Budget:
+    """The run's time budget, shared out as it goes: each slot (one scene x method sweep, or
+    one Cycles curve) may spend the remaining budget over the remaining slots, so cheap
+    slots leave time to later ones. Time spent computing references is not counted (the
+    budget is what a run with the references cached costs). A sweep stops before a point
+    when the slot's time so far plus its last point's would exceed the slot's share (the
+    sweep runs cheapest first, so the next point costs at least as much); the first point
+    of a slot always runs."""
+
+    def __init__(self, seconds: float | None, slots: int):
+        self.seconds, self.slots_left, self.spent = seconds, max(1, slots), 0.0
+
+    def share(self) -> float:
+        if self.seconds is None:
+            return float("inf")
+        return max(0.0, self.seconds - self.spent) / max(1, self.slots_left)
+
+    def close_slot(self) -> None:
+        self.slots_left = max(1, self.slots_left - 1)
+
+    @staticmethod
+    def fits(share: float, elapsed: float, predicted: float, done: int, least: int = 1) -> bool:
+        """Whether the next point of a slot may start: always for the first ``least`` points,
+        else when the slot's time so far plus the next point's predicted time stays in its share."""
+        return done < least or elapsed + predicted <= share
+
