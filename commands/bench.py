@@ -63,7 +63,8 @@ def add_parser(sub):
                         f"(default {REFERENCE_WIDTH}, --quick: the image width)")
     p.add_argument("--budget-minutes", type=float,
                    help=f"time budget of the sweep with references cached, shared out over scene x method "
-                        f"(default {BUDGET_MINUTES:g}, --quick: none; 0: none)")
+                        f"(default {BUDGET_MINUTES:g}, --quick: none; 0: none); with --scaling: per method, "
+                        f"shared over its studies (default 1.5, --quick: none)")
     p.add_argument("--device", choices=["auto", "gpu", "cpu"], default="auto")
     p.add_argument("--repeats", type=int, default=1, help="timed frames per point after the warm-up (median)")
     p.add_argument("--sweep-points", type=int, help="at most this many sweep points per method (spread over the sweep)")
@@ -92,6 +93,15 @@ def add_parser(sub):
     p.add_argument("--scaling", action="store_true",
                    help="instead of error against time: frame time against pixels, cost parameters, grid size "
                         "and lights, with fitted exponents and the fetch rate against the probe's peak")
+    p.add_argument("--sky", action=argparse.BooleanOptionalAction, default=None,
+                   help="the sky methods' study (commands/bench_sky.py; default: on when they are among the "
+                        "methods, off with --quick)")
+    p.add_argument("--sky-paths", type=int, default=96, help="paths a direction of the brute-force sky reference")
+    p.add_argument("--sky-budget-minutes", type=float, default=10.0,
+                   help="time budget of precomputed's table variants (0: none)")
+    p.add_argument("--keep", metavar="FILE.json",
+                   help="with --scaling: keep the studies of an earlier run's JSON for the methods this run "
+                        "does not measure (their run's settings are listed in the report)")
     p.set_defaults(func=run)
 
 
@@ -457,12 +467,16 @@ def run(args) -> int:
     minutes = args.budget_minutes if args.budget_minutes is not None else (None if args.quick else BUDGET_MINUTES)
     sweep_points = args.sweep_points if args.sweep_points is not None else (None if args.quick else SWEEP_POINTS)
     t0, load0 = time.perf_counter(), __import__("os").getloadavg()
-    records, notes = ([], []) if args.equal_error_only else run_bench(
+    pipeline.load_blender_methods()
+    only_skies = bool(args.methods) and all(n in methods.all_methods() and methods.get(n).kind == "sky"
+                                            for n in args.methods)
+    records, notes = ([], []) if args.equal_error_only or only_skies else run_bench(
         scenes, args.methods, args.quick, width, args.device, args.repeats, sweep_points, args.cycles_spp,
         not args.no_flip, reference_width=ref_width, budget_seconds=60.0 * minutes if minutes else None,
         with_peer=not args.no_cycles)
     studies = []
-    want_study = args.equal_error_only or ((not args.quick) if args.equal_error is None else args.equal_error)
+    want_study = args.equal_error_only or (not only_skies and (
+        (not args.quick) if args.equal_error is None else args.equal_error))
     if want_study:
         pipeline.load_blender_methods()
         if PEER not in methods.all_methods():
@@ -474,6 +488,19 @@ def run(args) -> int:
                                                  quality="quick" if args.quick else "standard",
                                                  variants=args.equal_error_variants,
                                                  numpy_seconds=args.equal_error_numpy_seconds))
+    sky = {}
+    sky_names = [n for n, spec in methods.all_methods().items() if spec.kind == "sky"]
+    want_sky = args.sky if args.sky is not None else (
+        not args.quick and not args.equal_error_only and (not args.methods or any(n in args.methods for n in sky_names)))
+    if want_sky:
+        from . import bench_sky
+
+        if "precomputed" in sky_names and (not args.methods or "precomputed" in args.methods):
+            sky["precomputed"] = bench_sky.precomputed_study(
+                args.sky_paths, device=args.device,
+                budget_seconds=60.0 * args.sky_budget_minutes if args.sky_budget_minutes else None)
+        if "preetham" in sky_names and (not args.methods or "preetham" in args.methods):
+            sky["preetham"] = bench_sky.preetham_study(device=args.device)
     if not args.no_flip and any(r.get("flip") is None for r in records):
         notes.append("HDR-FLIP was unavailable for some rows (see flip_note in the metrics)")
     gpu = pipeline.gpu_status()
@@ -486,7 +513,7 @@ def run(args) -> int:
             "gpu": gpu.describe() if hasattr(gpu, "describe") else str(gpu),
             "reference_cache": str(benchmark.reference_dir()), "total_seconds": round(time.perf_counter() - t0, 2),
             **({"equal_error_width": args.equal_error_width} if studies else {})}
-    doc = {"meta": meta, "records": records, "notes": notes, "equal_error": studies}
+    doc = {"meta": meta, "records": records, "notes": notes, "equal_error": studies, "sky": sky}
     if args.json == "-":  # the JSON document is then the only thing on stdout
         out = "stdout"
         print(json.dumps(doc, default=float))
@@ -495,6 +522,21 @@ def run(args) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(doc, indent=1, default=float))
     chart = benchmark.draw_chart(records, args.chart) if args.chart else None
+    if sky and args.chart:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from .bench_sky import draw_chart as draw_sky
+
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        draw_sky(sky, ax)
+        fig.tight_layout()
+        sky_chart = Path(args.chart).with_name(Path(args.chart).stem + "_sky.png")
+        fig.savefig(sky_chart, dpi=100)
+        plt.close(fig)
+        meta["sky chart"] = str(sky_chart)
     if args.report:
         rp = Path(args.report)
         rp.parent.mkdir(parents=True, exist_ok=True)
@@ -504,6 +546,10 @@ def run(args) -> int:
 
             text += "\n## Equal-error speed-up against Cycles (single scattering)\n\n" + "\n".join(
                 line for st in studies for line in report_rows(st))
+        if sky:
+            from .bench_sky import report_rows as sky_rows
+
+            text += "\n## Skies\n\n" + "\n".join(sky_rows(sky))
         rp.write_text(text)
     for n in notes:
         print(f"note: {n}", file=sys.stderr)
