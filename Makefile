@@ -18,7 +18,9 @@ test-slow: setup
 	bash tools/run_tests.sh -m slow $(PYTEST_ARGS)
 
 bench: setup
-	$(PY) cli.py bench --repeats 3 --json out/bench/bench.json --chart out/bench/chart.png --report out/bench/report.md
+	$(PY) cli.py bench --repeats 3 --budget-minutes 13 --sky-budget-minutes 2 \
+		--equal-error-methods raymarch analytic --equal-error-scenes smoke cloud fog_point smoke_detail shafts \
+		--json out/bench/bench.json --chart out/bench/chart.png --report out/bench/report.md
 
 zip: setup
 	$(PY) tools/build_zip.py --out dist

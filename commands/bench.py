@@ -13,10 +13,20 @@ samples per pixel gives two peer curves: all bounces against ``reference``, one 
 against ``single_reference``.
 
 --quick: scenes fog_point and smoke, 24 px wide, at most three sweep points per method,
-quick-quality references (path tracer: 256 spp or 5% noise), Cycles at 4 and 16 spp.
-Without it: every scene, 48 px wide, the whole sweep, standard references (8192 spp or 2%
-noise), Cycles at 1..256 spp. Sky methods (kind "sky") are skipped with a note.
-"""
+quick-quality references (path tracer: 256 spp or 5% noise), Cycles at 4 and 16 spp, no
+budget. Without it, a user's size: every scene at 256 px wide, at most 5 sweep points per
+method, standard references (8192 spp or 2% noise), Cycles at 1..256 spp once per setting,
+within a 20-minute budget (--budget-minutes; time computing references is not counted)
+shared out over scene x method as the run goes (core/evaluation/timing.py Budget). The path
+tracer, whose 8192 spp at 256^2 would take hours in numpy, runs at --reference-width (64):
+every image measured against it is box-filtered to that size (metrics.box_downsample) and
+scored no lower than the resampling floor (the converged single_reference at 256 px
+box-filtered, against itself at 64 px), which the notes give per scene; the deterministic
+references (single_reference, the emission-absorption reference) run at the full size.
+
+The equal-error study (equal_error_study, on by default but with --quick) and the sky study
+(commands/bench_sky.py, --sky) follow the sweep; --scaling and --latency replace it.
+""""""
 
 from __future__ import annotations
 
@@ -80,6 +90,9 @@ def add_parser(sub):
     p.add_argument("--equal-error-referee", choices=["single_reference", "cycles"], default="single_reference",
                    help="what both sides are measured against: the converged single_reference (default) or "
                         "Cycles with one bounce at --referee-spp")
+    p.add_argument("--equal-error-methods", nargs="+", metavar="METHOD",
+                   help="methods of the equal-error study (default: --methods, else every single-scattering "
+                        "method that takes the scene)")
     p.add_argument("--equal-error-variants", nargs="+", metavar="CHOICE",
                    help=f"the {VARIANT_PARAM} choices the study runs per method that has them (default: all)")
     p.add_argument("--equal-error-only", action="store_true",
@@ -484,7 +497,8 @@ def run(args) -> int:
         else:
             for scene_name in args.equal_error_scenes or scenes:
                 studies.append(equal_error_study(scene_name, args.equal_error_width, referee=args.equal_error_referee,
-                                                 referee_spp=args.referee_spp, method_names=args.methods,
+                                                 referee_spp=args.referee_spp,
+                                                 method_names=args.equal_error_methods or args.methods,
                                                  quality="quick" if args.quick else "standard",
                                                  variants=args.equal_error_variants,
                                                  numpy_seconds=args.equal_error_numpy_seconds))
