@@ -26,7 +26,7 @@ references (single_reference, the emission-absorption reference) run at the full
 
 The equal-error study (equal_error_study, on by default but with --quick) and the sky study
 (commands/bench_sky.py, --sky) follow the sweep; --scaling and --latency replace it.
-""""""
+"""
 
 from __future__ import annotations
 
