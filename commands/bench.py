@@ -112,6 +112,8 @@ def add_parser(sub):
     p.add_argument("--sky-paths", type=int, default=96, help="paths a direction of the brute-force sky reference")
     p.add_argument("--sky-budget-minutes", type=float, default=10.0,
                    help="time budget of precomputed's table variants (0: none)")
+    p.add_argument("--sky-tables", nargs="+", choices=("reduced", "medium", "full"),
+                   default=("reduced", "medium", "full"), help="precomputed's table sizes the sky study runs")
     p.add_argument("--keep", metavar="FILE.json",
                    help="with --scaling: keep the studies of an earlier run's JSON for the methods this run "
                         "does not measure (their run's settings are listed in the report)")
@@ -512,6 +514,7 @@ def run(args) -> int:
         if "precomputed" in sky_names and (not args.methods or "precomputed" in args.methods):
             sky["precomputed"] = bench_sky.precomputed_study(
                 args.sky_paths, device=args.device,
+                variants=[v for v in bench_sky.PRECOMPUTED_VARIANTS if v[0] in args.sky_tables],
                 budget_seconds=60.0 * args.sky_budget_minutes if args.sky_budget_minutes else None)
         if "preetham" in sky_names and (not args.methods or "preetham" in args.methods):
             sky["preetham"] = bench_sky.preetham_study(device=args.device)
