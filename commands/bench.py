@@ -202,6 +202,14 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
     budget = Budget(budget_seconds, len(scenes) * (len(chosen) + (2 if PEER in registry else 0)))
     done = 0
 
+    def stopped(what: str, n: int, kind: str):
+        """Budget.slot's on_stop: a note, and the progress counted past what is skipped."""
+        def on_stop(i: int, share: float) -> None:
+            nonlocal done
+            notes.append(f"{what}: budget share {share:.0f} s reached after {i} of {n} {kind}")
+            done += n - i
+        return on_stop
+
     def timed_reference(scene, name, extra=None):
         """compare.reference_image; called outside the slots, so the budget does not count it."""
         return compare.reference_image(scene, name, quality, extra=extra)
@@ -269,25 +277,16 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
             for msg in ref_info.get("warnings", []):
                 notes.append(f"{scene_name}: reference {ref_name}: {msg}")
             is_ref = spec.is_reference
-            share, slot_t0, last = budget.share(), time.perf_counter(), 0.0
             sweep = pick(points, k)
-            for i, params in enumerate(sweep):
-                if i and time.perf_counter() - slot_t0 + last > share:
-                    notes.append(f"{scene_name}/{spec.name}: budget share {share:.0f} s reached after "
-                                 f"{i} of {len(sweep)} sweep points")
-                    done += len(sweep) - i
-                    break
+            for params in budget.slot(sweep, stopped(f"{scene_name}/{spec.name}", len(sweep), "sweep points")):
                 done += 1
                 report(progress, done / total)
-                t_point = time.perf_counter()
                 try:
                     result, timing = time_frames(lambda p=params, sc=run_scene, nm=spec.name: pipeline.render(sc, nm, device, p),
                                                  warmup=0 if is_ref else 1, repeats=1 if is_ref else repeats)
                 except InputError as exc:
                     notes.append(f"{scene_name}/{spec.name} {params}: refused ({exc})")
                     continue
-                finally:
-                    last = time.perf_counter() - t_point
                 m = measure(result.image, ref, floor)
                 rw, rh = run_scene.camera.width, run_scene.camera.height
                 rec = benchmark.Record(
@@ -305,8 +304,6 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
                               if ref.shape[1] != rw else {})})
                 records.append(rec.to_json())
                 _log(f"[bench] {scene_name} {spec.name} {params}: {timing['seconds']:.3f} s, rel RMSE {m['rel_rmse']:.3g} ({result.device})")
-            budget.spent += time.perf_counter() - slot_t0
-            budget.close_slot()
         # the peer curves: Cycles with all bounces against the full solution, and with one
         # volume bounce against single_reference (the single-scattering methods' referee)
         if PEER not in registry or full_ref is None:
@@ -318,24 +315,16 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
         except InputError as exc:
             notes.append(f"{scene_name}: no {SINGLE_REFERENCE} ({exc}); no one-bounce Cycles curve")
         for single, (ref_name, ref, floor) in peer_refs.items():
-            share, slot_t0, last = budget.share(), time.perf_counter(), 0.0
-            for i, spp in enumerate(spps):
-                if i and time.perf_counter() - slot_t0 + last > share:
-                    notes.append(f"{scene_name}/{PEER}{' single' if single else ''}: budget share {share:.0f} s "
-                                 f"reached after {i} of {len(spps)} spp settings")
-                    done += len(spps) - i
-                    break
+            for spp in budget.slot(spps, stopped(f"{scene_name}/{PEER}{' single' if single else ''}", len(spps),
+                                                 "spp settings")):
                 done += 1
                 report(progress, done / total)
                 params = {"spp": spp, "seed": PEER_SEED, **({"single": True} if single else {})}
-                t_point = time.perf_counter()
                 try:
                     result, timing = peer_render(scene, params)
                 except InputError as exc:
                     notes.append(f"{scene_name}: {PEER} {params} refused ({exc})")
                     continue
-                finally:
-                    last = time.perf_counter() - t_point
                 m = measure(result.image, ref, floor)
                 records.append(benchmark.Record(
                     scene=scene_name, method=PEER, device=result.device, params=params,
@@ -347,8 +336,6 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
                            **({"reference_width": ref.shape[1], "resample_floor": resample_floor}
                               if ref.shape[1] != w else {})}).to_json())
                 _log(f"[bench] {scene_name} {PEER} {params}: {timing['seconds']:.2f} s, rel RMSE {m['rel_rmse']:.3g} vs {ref_name}")
-            budget.spent += time.perf_counter() - slot_t0
-            budget.close_slot()
     if PEER not in registry and with_peer:
         note = f"the '{PEER}' method is not registered: no Cycles peer curve"
         print(f"note: {note}", file=sys.stderr)

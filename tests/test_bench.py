@@ -168,3 +168,17 @@ def test_a_reduced_reference_is_compared_on_box_filtered_images(cache, tmp_path)
     path_row = next(r for r in data["records"] if r["method"] == "reference")
     assert path_row["width"] == 8  # the path tracer's own sweep runs at the reduced size
     assert not any(r["peer"] for r in data["records"])
+
+
+def test_a_budget_slot_stops_where_its_share_is_spent_and_counts_its_time():
+    import time
+
+    from participating_media.core.evaluation.timing import Budget
+
+    b, stops = Budget(0.05, 2), []
+    ran = []
+    for x in b.slot([1, 2, 3], lambda i, share: stops.append((i, share))):
+        time.sleep(0.03)  # each point takes longer than the slot's 0.025 s share
+        ran.append(x)
+    assert ran == [1] and stops == [(1, 0.025)] and b.spent >= 0.03
+    assert list(Budget(None, 1).slot([1, 2, 3])) == [1, 2, 3]

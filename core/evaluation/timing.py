@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 
 
 def one_time_info(one_time: dict) -> dict:
@@ -75,4 +75,23 @@ class Budget:
         """Whether the next point of a slot may start: always for the first ``least`` points,
         else when the slot's time so far plus the next point's predicted time stays in its share."""
         return done < least or elapsed + predicted <= share
+
+    def slot(self, items: Iterable, on_stop: Callable[[int, float], None] | None = None) -> Iterator:
+        """Yield one slot's items (sweep points, cheapest first) while they fit its share: the
+        next starts when the time so far plus the last item's stays within it (the first always
+        starts); on_stop(index, share) is called where it stops. The slot's wall time is added
+        to ``spent`` and the slot closed when the loop ends."""
+        share, t0, last = self.share(), time.perf_counter(), 0.0
+        try:
+            for i, item in enumerate(items):
+                if not self.fits(share, time.perf_counter() - t0, last, i):
+                    if on_stop:
+                        on_stop(i, share)
+                    return
+                t = time.perf_counter()
+                yield item
+                last = time.perf_counter() - t
+        finally:
+            self.spent += time.perf_counter() - t0
+            self.close_slot()
 
