@@ -397,7 +397,9 @@ def equal_error_study(scene_name: str, width: int, peer_spps=EQUAL_ERROR_SPP, re
     per setting, timed as its render call (the benchmark's own Cycles rows when it ran them).
     Each method runs its quality sweep on the GPU once per choice of its light transmittance
     (method_variants; ``variants`` limits the choices), with numpy timed too for the
-    GPU/numpy ratio while a numpy frame takes under ``numpy_seconds``."""
+    GPU/numpy ratio while a numpy frame takes under ``numpy_seconds``. A sweep stops once
+    its error is below every Cycles point's (its later, costlier points would change no
+    speed-up: the time to an error is read off the cheapest point that reaches it)."""
     from ..core.evaluation import equal_error
     from ..operators import compare, pipeline
 
@@ -420,8 +422,10 @@ def equal_error_study(scene_name: str, width: int, peer_spps=EQUAL_ERROR_SPP, re
     for method in [m for m in chosen if m in method_names] if method_names else chosen:
         spec = methods.get(method)
         for variant in method_variants(spec, variants):
-            points, numpy_ok = [], numpy_seconds > 0
+            points, numpy_ok, target = [], numpy_seconds > 0, min(e for _, _, e in peer)
             for sweep_params in spec.sweep or ({},):
+                if points and min(p["error"] for p in points) <= target:
+                    break  # below every Cycles point's error: the costlier points change no speed-up
                 params = {**sweep_params, **variant}
                 try:
                     gpu_result, gpu_t = time_frames(lambda p=params, m=method: pipeline.render(scene, m, "auto", p),

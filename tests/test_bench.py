@@ -113,6 +113,9 @@ def test_equal_error_study_measures_methods_and_cycles_against_one_referee(cache
     from participating_media.commands.bench import equal_error_study
     from participating_media.core.evaluation.equal_error import report_rows
 
+    from participating_media.operators import pipeline
+
+    pipeline.load_blender_methods()
     if "cycles" not in methods.all_methods():
         pytest.skip("no cycles method here")
     study = equal_error_study("fog_point", 16, peer_spps=(4,), method_names=["raymarch", "analytic"], repeats=1,
@@ -123,8 +126,11 @@ def test_equal_error_study_measures_methods_and_cycles_against_one_referee(cache
     assert study["referee"].startswith("single_reference")
     raymarch = study["methods"][0]
     errors = [p["error"] for p in raymarch["points"]]
-    assert errors[0] > min(errors) and all(np.isfinite(errors))  # the sweep converges toward the referee
-    assert study["peer_points"][0]["error"] > min(errors)  # 4 spp Cycles is noisier than the converged sweep
+    target = study["peer_points"][0]["error"]
+    assert all(np.isfinite(errors)) and target > min(errors)  # 4 spp Cycles is noisier than the converged sweep
+    # the sweep stops at its first point below Cycles' error: the costlier ones would change no speed-up
+    assert errors[-1] <= target and all(e > target for e in errors[:-1])
+    assert len(errors) < len(methods.get("raymarch").sweep)
     assert raymarch["speedups"][0]["method_seconds"] is not None
     text = "\n".join(report_rows(study))
     assert "| raymarch |" in text and "speed-up at Cycles 4 spp" in text
