@@ -531,20 +531,9 @@ def run(args) -> int:
         out.write_text(json.dumps(doc, indent=1, default=float))
     chart = benchmark.draw_chart(records, args.chart) if args.chart else None
     if sky and args.chart:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
         from .bench_sky import draw_chart as draw_sky
 
-        fig, ax = plt.subplots(figsize=(6, 4.5))
-        draw_sky(sky, ax)
-        fig.tight_layout()
-        sky_chart = Path(args.chart).with_name(Path(args.chart).stem + "_sky.png")
-        fig.savefig(sky_chart, dpi=100)
-        plt.close(fig)
-        meta["sky chart"] = str(sky_chart)
+        meta["sky chart"] = str(draw_sky(sky, Path(args.chart).with_name(Path(args.chart).stem + "_sky.png")))
     if args.report:
         rp = Path(args.report)
         rp.parent.mkdir(parents=True, exist_ok=True)

@@ -22,6 +22,7 @@ import json
 import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -199,20 +200,39 @@ def report_rows(sky: dict) -> list[str]:
     return lines
 
 
-def draw_chart(sky: dict, ax) -> None:
-    """precomputed's error against texture time (build time in the labels) on ``ax``."""
+def draw_chart(sky: dict, path) -> Path:
+    """Two log-log panels: precomputed's error against its table build time and against
+    the time of one texture (a marker per table size x wavelengths x orders, the
+    reference's noise dotted), preetham's error against Blender's beside its texture time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
     pre = sky.get("precomputed") or {"rows": []}
     for r in pre["rows"]:
-        ax.plot([r["texture_seconds"]], [max(r["error"], 1e-5)], "o")
-        ax.annotate(f"{r['tables']}/{r['wavelengths']}wl/{r['orders']}o\nbuild {r['build_seconds']:.0f} s",
-                    (r["texture_seconds"], max(r["error"], 1e-5)), fontsize=6)
-    if pre.get("reference_floor"):
-        ax.axhline(pre["reference_floor"], ls=":", color="grey", lw=1)
+        label = f"precomputed {r['tables']}, {r['wavelengths']} wl, {r['orders']} orders"
+        for ax, x in zip(axes, (r["build_seconds"], r["texture_seconds"]), strict=True):
+            ax.plot([x], [max(r["error"], 1e-5)], "o", label=label)
     for r in (sky.get("preetham") or {"rows": []})["rows"]:
-        ax.plot([r["seconds"]], [max(r["error"], 1e-5)], "s", color="black")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_title("skies: precomputed vs brute force (o), preetham vs Blender (s)", fontsize=9)
-    ax.set_xlabel("seconds per texture", fontsize=8)
-    ax.set_ylabel("relative RMSE", fontsize=8)
-    ax.grid(True, which="both", alpha=0.3)
+        label = f"preetham vs Blender, elevation {r['sun_elevation']:g}, T {r['turbidity']:g}"
+        axes[1].plot([r["seconds"]], [max(r["error"], 1e-5)], "s", label=label)
+        axes[1].plot([r["blender_bake_seconds"]], [max(r["error"], 1e-5)], "x", color="black")
+    for ax, xlabel in zip(axes, ("table build seconds (once, then cached)",
+                                 "seconds per texture (x: Blender's own PREETHAM bake)"), strict=True):
+        if pre.get("reference_floor"):
+            ax.axhline(pre["reference_floor"], ls=":", color="grey", lw=1)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(xlabel, fontsize=8)
+        ax.set_ylabel("relative RMSE (RGB)", fontsize=8)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=6)
+    fig.suptitle(f"Skies: precomputed against the brute-force sky (sun zenith {pre.get('sun_zenith', SUN_ZENITH):g} "
+                 "deg; dotted: its noise), preetham against Blender's PREETHAM")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
