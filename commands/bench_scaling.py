@@ -221,6 +221,19 @@ def run(args) -> int:
     meta = {"quick": bool(args.quick), "scene": BASE_SCENE, "device": args.device, "repeats": args.repeats,
             "budget per method (s)": cfg["method_seconds"] if per_method == -1.0 else per_method,
             "load average": " ".join(f"{v:.1f}" for v in os.getloadavg()), "total_seconds": round(time.perf_counter() - t0, 1)}
+    keep = getattr(args, "keep", None)
+    if keep:
+        try:
+            old = json.loads(Path(keep).read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"--keep {keep}: cannot read it ({exc})") from None
+        ran = {s.method for s in studies}
+        kept = [scaling.Study(**{k: v for k, v in d.items() if not k.startswith("exponent")})
+                for d in old.get("studies", []) if d["method"] not in ran]
+        studies = kept + studies
+        eff = [e for e in old.get("efficiency", []) if e["method"] not in ran] + eff
+        meta["kept from " + keep] = (f"{sorted({s.method for s in kept})} ("
+                                     + ", ".join(f"{k}: {v}" for k, v in old.get("meta", {}).items()) + ")")
     doc = {"meta": meta, "studies": [s.to_json() for s in studies], "efficiency": eff}
     if args.json == "-":
         print(json.dumps(doc, default=float))

@@ -16,6 +16,11 @@ def test_the_fitted_exponent_of_a_power_law_is_its_exponent():
     assert scaling.fit_exponent(pts) < scaling.fit_exponent(pts, 128**2)
     assert scaling.fit_exponent([(x, 2.0 * x**1.5) for x in xs]) == pytest.approx(1.5)
     assert scaling.fit_exponent([(4, 1.0)]) is None
+    # a study stopped by its budget below fit_from is fitted over all its points, marked with '*'
+    short = scaling.Study("m", "pixels", "cpu", points=[(64**2, 1.0), (128**2, 2.0)], fit_from=128**2)
+    assert short.exponent is None and short.exponent_all_points == pytest.approx(0.5)
+    assert short.exponent_text() == "0.50*"
+    assert scaling.Study("m", "pixels", "cpu", points=pts, fit_from=128**2).exponent_all_points is None
 
 
 def test_march_fetches_counts_every_density_fetch():

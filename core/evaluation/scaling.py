@@ -36,8 +36,20 @@ class Study:
     def exponent(self) -> float | None:
         return fit_exponent(self.points, self.fit_from)
 
+    @property
+    def exponent_all_points(self) -> float | None:
+        """b over every point, for a study that reached fewer than two points above
+        ``fit_from`` (a budget stopped it): fixed costs bias it low; None otherwise."""
+        return fit_exponent(self.points) if self.exponent is None else None
+
+    def exponent_text(self) -> str:
+        """'0.98'; '0.45*' when only the all-points fit exists; '-' with fewer than two points."""
+        if self.exponent is not None:
+            return f"{self.exponent:.2f}"
+        return "-" if self.exponent_all_points is None else f"{self.exponent_all_points:.2f}*"
+
     def to_json(self) -> dict:
-        return {**asdict(self), "exponent": self.exponent}
+        return {**asdict(self), "exponent": self.exponent, "exponent_all_points": self.exponent_all_points}
 
 
 def fit_exponent(points, fit_from: float = 0.0) -> float | None:
@@ -61,13 +73,15 @@ def report_text(studies: list[Study], meta: dict, efficiency: list[dict]) -> str
              ("Each study times one method (median wall time per frame after a warm-up, GPU "
               "times with the readback) while one quantity changes, and fits t = c x^b on the "
               "points at or above `fit from` (fixed costs flatten the small sizes). b = 1 is "
-              "linear; the chart draws every study on log-log axes."), ""]
+              "linear; the chart draws every study on log-log axes. `b*`: the study reached fewer "
+              "than two points above `fit from` (its time budget stopped it), so b is fitted over all "
+              "its points, where fixed costs bias it low."), ""]
     lines += [f"- {k}: {v}" for k, v in meta.items()] + [""]
     lines += ["| method | quantity | device | fit from | exponent b | points (x: seconds) | notes |",
               "|---|---|---|---|---|---|---|"]
     for s in studies:
         pts = ", ".join(f"{x:g}: {t:.3g}" for x, t in s.points)
-        b = "-" if s.exponent is None else f"{s.exponent:.2f}"
+        b = s.exponent_text()
         lines.append(f"| {s.method} | {s.quantity} | {s.device} | {s.fit_from:g} | {b} | {pts} | {'; '.join(s.notes)} |")
     if efficiency:
         lines += ["", "## Fetch rate against the probe's peak", "",
@@ -93,7 +107,7 @@ def draw_chart(studies: list[Study], path) -> Path:
     fig, axes = plt.subplots(rows, cols, figsize=(5.0 * cols, 3.8 * rows), squeeze=False)
     for ax, q in zip(axes.flat, quantities):
         for s in (s for s in studies if s.quantity == q and s.points):
-            b = "" if s.exponent is None else f" (b = {s.exponent:.2f})"
+            b = "" if s.exponent_text() == "-" else f" (b = {s.exponent_text()})"
             ax.plot([p[0] for p in s.points], [p[1] for p in s.points], marker="o", ms=3,
                     label=f"{s.method} ({s.device}){b}")
         ax.set_xscale("log")
