@@ -13,9 +13,19 @@ samples per pixel gives two peer curves: all bounces against ``reference``, one 
 against ``single_reference``.
 
 --quick: scenes fog_point and smoke, 24 px wide, at most three sweep points per method,
-quick-quality references (path tracer: 256 spp or 5% noise), Cycles at 4 and 16 spp.
-Without it: every scene, 48 px wide, the whole sweep, standard references (8192 spp or 2%
-noise), Cycles at 1..256 spp. Sky methods (kind "sky") are skipped with a note.
+quick-quality references (path tracer: 256 spp or 5% noise), Cycles at 4 and 16 spp, no
+budget. Without it, a user's size: every scene at 256 px wide, at most 5 sweep points per
+method, standard references (8192 spp or 2% noise), Cycles at 1..256 spp once per setting,
+within a 20-minute budget (--budget-minutes; time computing references is not counted)
+shared out over scene x method as the run goes (core/evaluation/timing.py Budget). The path
+tracer, whose 8192 spp at 256^2 would take hours in numpy, runs at --reference-width (64):
+every image measured against it is box-filtered to that size (metrics.box_downsample) and
+scored no lower than the resampling floor (the converged single_reference at 256 px
+box-filtered, against itself at 64 px), which the notes give per scene; the deterministic
+references (single_reference, the emission-absorption reference) run at the full size.
+
+The equal-error study (equal_error_study, on by default but with --quick) and the sky study
+(commands/bench_sky.py, --sky) follow the sweep; --scaling and --latency replace it.
 """
 
 from __future__ import annotations
@@ -30,7 +40,7 @@ from ..core import methods
 from ..core.errors import InputError
 from ..core.evaluation import benchmark
 from ..core.evaluation import metrics as M
-from ..core.evaluation.timing import time_frames
+from ..core.evaluation.timing import Budget, time_frames
 from ..core.model import builtin_scenes
 
 QUICK_SCENES = ("fog_point", "smoke")
@@ -39,7 +49,13 @@ PEER_REFERENCE = benchmark.FULL_SOLUTION
 SINGLE_REFERENCE = "single_reference"
 #: the equal-error study: Cycles spp to match, Cycles referee spp (with --equal-error-referee cycles)
 EQUAL_ERROR_SPP = (16, 64, 256)
+#: the default sweep: image width, path-tracer reference width, budget, sweep points per method
+WIDTH, QUICK_WIDTH, REFERENCE_WIDTH, BUDGET_MINUTES, SWEEP_POINTS = 256, 24, 64, 20.0, 5
+#: the equal-error study times numpy beside the GPU only while a numpy frame takes less than this
+NUMPY_SECONDS = 20.0
 REFEREE_SPP = 4096
+#: the seed of every Cycles row (the benchmark's and the equal-error study's are the same renders)
+PEER_SEED = 7
 
 
 def add_parser(sub):
@@ -50,12 +66,21 @@ def add_parser(sub):
     p.add_argument("--json", required=True, metavar="FILE", help="write the records here ('-': one JSON line on stdout)")
     p.add_argument("--chart", metavar="FILE.png", help="log-log error against time (required but with --latency)")
     p.add_argument("--report", metavar="FILE.md", help="a Markdown report with one table per scene")
-    p.add_argument("--width", type=int, help="image width (default 48, --quick 24); height keeps the scene's aspect")
+    p.add_argument("--width", type=int, help=f"image width (default {WIDTH}, --quick {QUICK_WIDTH}); height keeps "
+                                             "the scene's aspect")
+    p.add_argument("--reference-width", type=int,
+                   help=f"width of the path-tracer reference (all orders); images are box-filtered to it "
+                        f"(default {REFERENCE_WIDTH}, --quick: the image width)")
+    p.add_argument("--budget-minutes", type=float,
+                   help=f"time budget of the sweep with references cached, shared out over scene x method "
+                        f"(default {BUDGET_MINUTES:g}, --quick: none; 0: none); with --scaling: per method, "
+                        f"shared over its studies (default 1.5, --quick: none)")
     p.add_argument("--device", choices=["auto", "gpu", "cpu"], default="auto")
     p.add_argument("--repeats", type=int, default=1, help="timed frames per point after the warm-up (median)")
     p.add_argument("--sweep-points", type=int, help="at most this many sweep points per method (spread over the sweep)")
     p.add_argument("--cycles-spp", type=int, nargs="+", help="samples per pixel of the Cycles peer curve")
     p.add_argument("--no-flip", action="store_true", help="skip HDR-FLIP")
+    p.add_argument("--no-cycles", action="store_true", help="no Cycles peer curves in the sweep")
     p.add_argument("--equal-error", action=argparse.BooleanOptionalAction, default=None,
                    help="every single-scattering method against Cycles with one bounce at equal error, one "
                         "referee (default: on, off with --quick)")
@@ -65,6 +90,15 @@ def add_parser(sub):
     p.add_argument("--equal-error-referee", choices=["single_reference", "cycles"], default="single_reference",
                    help="what both sides are measured against: the converged single_reference (default) or "
                         "Cycles with one bounce at --referee-spp")
+    p.add_argument("--equal-error-methods", nargs="+", metavar="METHOD",
+                   help="methods of the equal-error study (default: --methods, else every single-scattering "
+                        "method that takes the scene)")
+    p.add_argument("--equal-error-variants", nargs="+", metavar="CHOICE",
+                   help=f"the {VARIANT_PARAM} choices the study runs per method that has them (default: all)")
+    p.add_argument("--equal-error-only", action="store_true",
+                   help="only the equal-error study (no sweep of every method; --chart then draws nothing)")
+    p.add_argument("--equal-error-numpy-seconds", type=float, default=NUMPY_SECONDS,
+                   help="time numpy beside the GPU in the study while a numpy frame takes less than this (0: never)")
     p.add_argument("--referee-spp", type=int, default=REFEREE_SPP, help="Cycles samples per pixel of the referee")
     p.add_argument("--latency", action="store_true",
                    help="instead of error against time: the first frame's one-time costs and the viewport "
@@ -72,6 +106,17 @@ def add_parser(sub):
     p.add_argument("--scaling", action="store_true",
                    help="instead of error against time: frame time against pixels, cost parameters, grid size "
                         "and lights, with fitted exponents and the fetch rate against the probe's peak")
+    p.add_argument("--sky", action=argparse.BooleanOptionalAction, default=None,
+                   help="the sky methods' study (commands/bench_sky.py; default: on when they are among the "
+                        "methods, off with --quick)")
+    p.add_argument("--sky-paths", type=int, default=96, help="paths a direction of the brute-force sky reference")
+    p.add_argument("--sky-budget-minutes", type=float, default=10.0,
+                   help="time budget of precomputed's table variants (0: none)")
+    p.add_argument("--sky-tables", nargs="+", choices=("reduced", "medium", "full"),
+                   default=("reduced", "medium", "full"), help="precomputed's table sizes the sky study runs")
+    p.add_argument("--keep", metavar="FILE.json",
+                   help="with --scaling: keep the studies of an earlier run's JSON for the methods this run "
+                        "does not measure (their run's settings are listed in the report)")
     p.set_defaults(func=run)
 
 
@@ -90,10 +135,42 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+#: one Cycles run per (scene, width, parameters) in a process: the equal-error study reuses
+#: the benchmark's Cycles rows (the same render call, timed once)
+_PEER_RUNS: dict = {}
+
+
+def peer_render(scene, params: dict):
+    """(result, timing) of Cycles with ``params`` on ``scene``, timed once as its render call
+    (scene sync included); memoised per scene fingerprint and parameters."""
+    from ..operators import pipeline
+
+    key = (scene.fingerprint(), tuple(sorted(params.items())))
+    if key not in _PEER_RUNS:
+        _PEER_RUNS[key] = time_frames(lambda: pipeline.render(scene, PEER, "auto", dict(params)), warmup=0, repeats=1)
+    return _PEER_RUNS[key]
+
+
+def reduced_width(spec, width: int, reference_width: int | None) -> int:
+    """The width a reference runs at: a stochastic reference (the path tracer) at
+    ``reference_width`` when that is smaller than the image, else the image's width."""
+    if reference_width and spec.stochastic and reference_width < width:
+        return reference_width
+    return width
+
+
 def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto", repeats: int = 1,
-              sweep_points: int | None = None, cycles_spp=None, with_flip: bool = True, progress=None):
+              sweep_points: int | None = None, cycles_spp=None, with_flip: bool = True, progress=None,
+              reference_width: int | None = None, budget_seconds: float | None = None, with_peer: bool = True):
     """The benchmark loop; returns (records as dicts, notes). progress(fraction) is called
-    after every row (a modal operator can raise core.marching.Cancelled from it)."""
+    after every row (a modal operator can raise core.marching.Cancelled from it).
+
+    reference_width: stochastic references (the path tracer ``reference``, all orders) are
+    computed at this width when it is smaller than ``width``, and every image measured
+    against one is box-filtered to its size first (metrics.box_downsample); the error is
+    then never scored below the resampling floor (the converged single_reference at full
+    size box-filtered, against itself at the reduced size; extra["resample_floor"]).
+    budget_seconds: the run's time budget (Budget), None for no limit."""
     from ..core.numerics.marching import report
     from ..operators import compare, pipeline
 
@@ -102,6 +179,9 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
     registry = methods.all_methods()
     notes: list[str] = []
     names = list(method_names) if method_names else [n for n in registry if n != PEER]
+    if not with_peer:
+        registry = {n: s for n, s in registry.items() if n != PEER}
+        notes.append(f"no {PEER} peer curves (--no-cycles)")
     for n in names:
         if n not in registry:
             raise InputError(f"unknown method '{n}'; known methods: {', '.join(registry)}")
@@ -109,7 +189,7 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
     for n in names:
         spec = registry[n]
         if spec.kind != "image":
-            notes.append(f"{n}: kind '{spec.kind}' is not benchmarked by this runner yet (skipped)")
+            notes.append(f"{n}: kind '{spec.kind}' is benchmarked by the sky study, not as an image row")
         elif n == PEER:
             notes.append(f"{n} is the peer curve; it runs at --cycles-spp, not as a method row")
         else:
@@ -119,20 +199,60 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
     spps = cycles_spp or ((4, 16) if quick else (1, 4, 16, 64, 256))
     total = max(1, len(scenes) * (sum(len(pick(s.sweep or ({},), k)) for s in chosen)
                                   + (2 * len(spps) if PEER in registry else 0)))
+    budget = Budget(budget_seconds, len(scenes) * (len(chosen) + (2 if PEER in registry else 0)))
     done = 0
+
+    def stopped(what: str, n: int, kind: str):
+        """Budget.slot's on_stop: a note, and the progress counted past what is skipped."""
+        def on_stop(i: int, share: float) -> None:
+            nonlocal done
+            notes.append(f"{what}: budget share {share:.0f} s reached after {i} of {n} {kind}")
+            done += n - i
+        return on_stop
+
+    def timed_reference(scene, name, extra=None):
+        """compare.reference_image; called outside the slots, so the budget does not count it."""
+        return compare.reference_image(scene, name, quality, extra=extra)
+
     for scene_name in scenes:
         scene = builtin_scenes.build(scene_name, width)
         w, h = scene.camera.width, scene.camera.height
+        full_spec = registry.get(PEER_REFERENCE)
+        small_w = reduced_width(full_spec, width, reference_width) if full_spec else width
+        small = builtin_scenes.build(scene_name, small_w) if small_w != width else scene
+        resample_floor = 0.0
+        if small is not scene:
+            # what measuring a box-filtered image against a point-sampled smaller reference costs
+            # by itself: the converged single scattering at both sizes
+            try:
+                s_full = timed_reference(scene, SINGLE_REFERENCE)[0]
+                s_small = timed_reference(small, SINGLE_REFERENCE)[0]
+                f_small = timed_reference(small, PEER_REFERENCE)[0]
+                resample_floor = M.rms_difference(M.box_downsample(s_full, *s_small.shape[:2]), s_small, f_small)
+                notes.append(f"{scene_name}: {PEER_REFERENCE} at {small.camera.width}x{small.camera.height}, images "
+                             f"box-filtered to it; resampling floor {resample_floor:.3g}")
+            except InputError as exc:
+                notes.append(f"{scene_name}: no resampling floor for the reduced {PEER_REFERENCE} ({exc})")
+
+        def measure(image, ref, floor, resample_floor=resample_floor):
+            """M.compare of ``image`` against ``ref``, box-filtered to its size when smaller."""
+            if image.shape[:2] != ref.shape[:2]:
+                image = M.box_downsample(image, *ref.shape[:2])
+                floor = max(floor, resample_floor)
+            return M.compare(image, ref, floor=floor, with_flip=with_flip)
+
         # Ground truth with every scattering order: what a single-scattering method's image
         # is also measured against, so the report shows when one bounce is not enough.
         try:
-            full_ref, _, full_floor, _ = compare.reference_image(scene, PEER_REFERENCE, quality)
+            full_ref, _, full_floor, _ = timed_reference(small, PEER_REFERENCE)
         except InputError as exc:
             full_ref, full_floor = None, 0.0
             notes.append(f"{scene_name}: no {PEER_REFERENCE} ({exc}); no multiple-scattering column")
 
-        def vs_full(image, ref=full_ref, floor=full_floor):
+        def vs_full(image, ref=full_ref, floor=full_floor, resample_floor=resample_floor):
             """The error against the full solution (the chart's main row), scored like the rest."""
+            if image.shape[:2] != ref.shape[:2]:
+                image, floor = M.box_downsample(image, *ref.shape[:2]), max(floor, resample_floor)
             return M.compare(image, ref, floor=floor, with_flip=False)["rel_rmse_scored"]
 
         for spec in chosen:
@@ -143,10 +263,13 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
             points = spec.sweep or ({},)
             if ref_name == spec.name and not spec.sweep:
                 continue  # a reference without a sweep is only the ground truth of others
+            # a reference's own sweep runs where it is measured; a stochastic one at the reduced size
+            run_scene = small if spec.is_reference and spec.stochastic else scene
+            ref_scene = small if registry[ref_name].stochastic else scene
             try:
                 t = time.perf_counter()
-                ref, ref_info, floor, cached = compare.reference_image(
-                    scene, ref_name, quality, extra=compare.measuring_params(spec.name, scene))
+                ref, ref_info, floor, cached = timed_reference(ref_scene, ref_name,
+                                                               compare.measuring_params(spec.name, scene))
                 _log(f"[bench] {scene_name}: reference {ref_name} {'(cached)' if cached else f'computed in {time.perf_counter() - t:.1f} s'}, noise floor {floor:.2g}")
             except InputError as exc:
                 notes.append(f"{scene_name}/{spec.name}: reference {ref_name} failed ({exc}); skipped")
@@ -154,27 +277,31 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
             for msg in ref_info.get("warnings", []):
                 notes.append(f"{scene_name}: reference {ref_name}: {msg}")
             is_ref = spec.is_reference
-            for params in pick(points, k):
+            sweep = pick(points, k)
+            for params in budget.slot(sweep, stopped(f"{scene_name}/{spec.name}", len(sweep), "sweep points")):
                 done += 1
                 report(progress, done / total)
                 try:
-                    result, timing = time_frames(lambda p=params, sc=scene, nm=spec.name: pipeline.render(sc, nm, device, p),
+                    result, timing = time_frames(lambda p=params, sc=run_scene, nm=spec.name: pipeline.render(sc, nm, device, p),
                                                  warmup=0 if is_ref else 1, repeats=1 if is_ref else repeats)
                 except InputError as exc:
                     notes.append(f"{scene_name}/{spec.name} {params}: refused ({exc})")
                     continue
-                m = M.compare(result.image, ref, floor=floor, with_flip=with_flip)
+                m = measure(result.image, ref, floor)
+                rw, rh = run_scene.camera.width, run_scene.camera.height
                 rec = benchmark.Record(
                     scene=scene_name, method=spec.name, device=result.device, params=dict(params),
                     seconds=timing["seconds"], rel_rmse=m["rel_rmse"], p95=m["p95"], flip=m["flip"],
-                    reference=ref_name, bias=m["bias"], noise_floor=floor, rel_rmse_scored=m["rel_rmse_scored"],
+                    reference=ref_name, bias=m["bias"], noise_floor=m["noise_floor"], rel_rmse_scored=m["rel_rmse_scored"],
                     first_seconds=timing["first_seconds"], one_time_seconds=timing["one_time_seconds"],
-                    shaders_compiled=int(timing.get("shaders_compiled", 0)), width=w, height=h,
+                    shaders_compiled=int(timing.get("shaders_compiled", 0)), width=rw, height=rh,
                     warnings=list(result.warnings),
                     extra={**{k: v for k, v in timing.items() if k.endswith("_seconds") and k not in
                               ("seconds", "first_seconds", "one_time_seconds")},
                            **({"rel_rmse_vs_reference": vs_full(result.image)}
-                              if full_ref is not None and ref_name != PEER_REFERENCE else {})})
+                              if full_ref is not None and ref_name != PEER_REFERENCE else {}),
+                           **({"reference_width": ref.shape[1], "resample_floor": resample_floor}
+                              if ref.shape[1] != rw else {})})
                 records.append(rec.to_json())
                 _log(f"[bench] {scene_name} {spec.name} {params}: {timing['seconds']:.3f} s, rel RMSE {m['rel_rmse']:.3g} ({result.device})")
         # the peer curves: Cycles with all bounces against the full solution, and with one
@@ -183,31 +310,33 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
             continue
         peer_refs = {False: (PEER_REFERENCE, full_ref, full_floor)}
         try:
-            single_ref, _, single_floor, _ = compare.reference_image(scene, SINGLE_REFERENCE, quality)
+            single_ref, _, single_floor, _ = timed_reference(scene, SINGLE_REFERENCE)
             peer_refs[True] = (SINGLE_REFERENCE, single_ref, single_floor)
         except InputError as exc:
             notes.append(f"{scene_name}: no {SINGLE_REFERENCE} ({exc}); no one-bounce Cycles curve")
         for single, (ref_name, ref, floor) in peer_refs.items():
-            for spp in spps:
+            for spp in budget.slot(spps, stopped(f"{scene_name}/{PEER}{' single' if single else ''}", len(spps),
+                                                 "spp settings")):
                 done += 1
                 report(progress, done / total)
-                params = {"spp": spp, **({"single": True} if single else {})}
+                params = {"spp": spp, "seed": PEER_SEED, **({"single": True} if single else {})}
                 try:
-                    result, timing = time_frames(lambda p=params, sc=scene: pipeline.render(sc, PEER, "auto", p),
-                                                 warmup=0, repeats=1)
+                    result, timing = peer_render(scene, params)
                 except InputError as exc:
                     notes.append(f"{scene_name}: {PEER} {params} refused ({exc})")
                     continue
-                m = M.compare(result.image, ref, floor=floor, with_flip=with_flip)
+                m = measure(result.image, ref, floor)
                 records.append(benchmark.Record(
                     scene=scene_name, method=PEER, device=result.device, params=params,
                     seconds=timing["seconds"], rel_rmse=m["rel_rmse"], p95=m["p95"], flip=m["flip"],
-                    reference=ref_name, bias=m["bias"], noise_floor=floor, rel_rmse_scored=m["rel_rmse_scored"],
+                    reference=ref_name, bias=m["bias"], noise_floor=m["noise_floor"], rel_rmse_scored=m["rel_rmse_scored"],
                     first_seconds=timing["first_seconds"], one_time_seconds=None, width=w, height=h, peer=True,
                     warnings=list(result.warnings),
-                    extra={"rel_rmse_vs_reference": vs_full(result.image)} if single else {}).to_json())
+                    extra={**({"rel_rmse_vs_reference": vs_full(result.image)} if single else {}),
+                           **({"reference_width": ref.shape[1], "resample_floor": resample_floor}
+                              if ref.shape[1] != w else {})}).to_json())
                 _log(f"[bench] {scene_name} {PEER} {params}: {timing['seconds']:.2f} s, rel RMSE {m['rel_rmse']:.3g} vs {ref_name}")
-    if PEER not in registry:
+    if PEER not in registry and with_peer:
         note = f"the '{PEER}' method is not registered: no Cycles peer curve"
         print(f"note: {note}", file=sys.stderr)
         notes.append(note)
@@ -244,13 +373,33 @@ def equal_error_methods(scene) -> list[str]:
             if methods.get(n).role == "single" and pipeline.resolve(scene, n)[3] is None]
 
 
+#: the parameter whose choices the equal-error study runs as variants of a method (how the
+#: light's transmittance reaches each sample: its own march, a deep shadow map, ...)
+VARIANT_PARAM = "light_transmittance"
+
+
+def method_variants(spec, only=None) -> list[dict]:
+    """[{VARIANT_PARAM: choice}, ...] for a method with that parameter (the choices in
+    ``only`` when given), else [{}]."""
+    for prm in spec.parameters:
+        if prm.name == VARIANT_PARAM and prm.choices:
+            return [{VARIANT_PARAM: c} for c in prm.choices if only is None or c in only] or [{}]
+    return [{}]
+
+
 def equal_error_study(scene_name: str, width: int, peer_spps=EQUAL_ERROR_SPP, referee: str = "single_reference",
-                      referee_spp: int = REFEREE_SPP, method_names=None, repeats: int = 3, quality: str = "standard") -> dict:
+                      referee_spp: int = REFEREE_SPP, method_names=None, repeats: int = 3, quality: str = "standard",
+                      variants=None, numpy_seconds: float = NUMPY_SECONDS) -> dict:
     """Every single-scattering method that takes the scene (those of ``method_names``) against
     Cycles with one volume bounce, all measured against ONE referee: the converged
     ``single_reference`` (default; at a user's size Cycles' own 4096-spp referee is not
-    needed) or Cycles at ``referee_spp`` (core/evaluation/equal_error.py). Each method runs
-    its quality sweep on the GPU (numpy timed too, for the GPU/numpy ratio)."""
+    needed) or Cycles at ``referee_spp`` (core/evaluation/equal_error.py). Cycles runs once
+    per setting, timed as its render call (the benchmark's own Cycles rows when it ran them).
+    Each method runs its quality sweep on the GPU once per choice of its light transmittance
+    (method_variants; ``variants`` limits the choices), with numpy timed too for the
+    GPU/numpy ratio while a numpy frame takes under ``numpy_seconds``. A sweep stops once
+    its error is below every Cycles point's (its later, costlier points would change no
+    speed-up: the time to an error is read off the cheapest point that reaches it)."""
     from ..core.evaluation import equal_error
     from ..operators import compare, pipeline
 
@@ -265,28 +414,37 @@ def equal_error_study(scene_name: str, width: int, peer_spps=EQUAL_ERROR_SPP, re
     mask = M.medium_mask(ref)
     peer = []
     for spp in peer_spps:
-        result, timing = time_frames(lambda s=spp: pipeline.render(scene, PEER, "auto", {"spp": s, "single": True, "seed": 7}),
-                                     warmup=0, repeats=1)
+        result, timing = peer_render(scene, {"spp": spp, "seed": PEER_SEED, "single": True})
         peer.append((f"{spp}", timing["seconds"], M.rel_rmse(result.image, ref, mask)))
         _log(f"[bench] equal-error {scene_name} cycles {spp} spp: {timing['seconds']:.2f} s, error {peer[-1][2]:.3g}")
     rows = []
     chosen = equal_error_methods(scene)
     for method in [m for m in chosen if m in method_names] if method_names else chosen:
-        points = []
-        for params in methods.get(method).sweep or ({},):
-            gpu_result, gpu_t = time_frames(lambda p=params, m=method: pipeline.render(scene, m, "auto", p), warmup=1,
-                                            repeats=repeats)
-            cpu_t = None
-            if gpu_result.device == "gpu":
-                _, cpu_t = time_frames(lambda p=params, m=method: pipeline.render(scene, m, "cpu", p), warmup=0,
-                                       repeats=1)
-            points.append({"params": dict(params), "seconds": gpu_t["seconds"], "device": gpu_result.device,
-                           "cpu_seconds": cpu_t["seconds"] if cpu_t else None,
-                           "error": M.rel_rmse(gpu_result.image, ref, mask)})
-            _log(f"[bench] equal-error {scene_name} {method} {params}: {gpu_result.device} {gpu_t['seconds']:.3f} s, "
-                 f"error {points[-1]['error']:.3g}")
-        rows.append({"method": method, "points": points,
-                     "speedups": equal_error.speedups([(p["seconds"], p["error"]) for p in points], peer)})
+        spec = methods.get(method)
+        for variant in method_variants(spec, variants):
+            points, numpy_ok, target = [], numpy_seconds > 0, min(e for _, _, e in peer)
+            for sweep_params in spec.sweep or ({},):
+                if points and min(p["error"] for p in points) <= target:
+                    break  # below every Cycles point's error: the costlier points change no speed-up
+                params = {**sweep_params, **variant}
+                try:
+                    gpu_result, gpu_t = time_frames(lambda p=params, m=method: pipeline.render(scene, m, "auto", p),
+                                                    warmup=1, repeats=repeats)
+                except InputError as exc:
+                    _log(f"[bench] equal-error {scene_name} {method} {params}: refused ({exc})")
+                    continue
+                cpu_t = None
+                if gpu_result.device == "gpu" and numpy_ok:
+                    _, cpu_t = time_frames(lambda p=params, m=method: pipeline.render(scene, m, "cpu", p), warmup=0,
+                                           repeats=1)
+                    numpy_ok = cpu_t["seconds"] < numpy_seconds
+                points.append({"params": dict(params), "seconds": gpu_t["seconds"], "device": gpu_result.device,
+                               "cpu_seconds": cpu_t["seconds"] if cpu_t else None,
+                               "error": M.rel_rmse(gpu_result.image, ref, mask)})
+                _log(f"[bench] equal-error {scene_name} {method} {params}: {gpu_result.device} {gpu_t['seconds']:.3f} s, "
+                     f"error {points[-1]['error']:.3g}")
+            rows.append({"method": method, "light_transmittance": variant.get(VARIANT_PARAM, "-"), "points": points,
+                         "speedups": equal_error.speedups([(p["seconds"], p["error"]) for p in points], peer)})
     return {"scene": scene_name, "width": scene.camera.width, "height": scene.camera.height,
             "referee": referee_text, "referee_floor": floor,
             "peer_points": [{"spp": lbl, "seconds": t, "error": e} for lbl, t, e in peer], "methods": rows}
@@ -303,34 +461,67 @@ def run(args) -> int:
         from .bench_latency import run as run_latency
 
         return run_latency(args)
-    if not args.chart:
-        raise InputError("--chart FILE.png is required (but with --latency)")
+    if not args.chart and not args.equal_error_only:
+        raise InputError("--chart FILE.png is required (but with --latency, --scaling or --equal-error-only)")
     if args.width is not None and args.width < 4:
         raise InputError("--width must be at least 4")
     if args.repeats < 1:
         raise InputError("--repeats must be at least 1")
     scenes = args.scenes or (QUICK_SCENES if args.quick else tuple(builtin_scenes.BUILTIN))
-    width = args.width or (24 if args.quick else 48)
-    t0 = time.perf_counter()
-    records, notes = run_bench(scenes, args.methods, args.quick, width, args.device, args.repeats,
-                               args.sweep_points, args.cycles_spp, not args.no_flip)
+    width = args.width or (QUICK_WIDTH if args.quick else WIDTH)
+    ref_width = args.reference_width if args.reference_width is not None else (None if args.quick else REFERENCE_WIDTH)
+    minutes = args.budget_minutes if args.budget_minutes is not None else (None if args.quick else BUDGET_MINUTES)
+    sweep_points = args.sweep_points if args.sweep_points is not None else (None if args.quick else SWEEP_POINTS)
+    t0, load0 = time.perf_counter(), __import__("os").getloadavg()
+    pipeline.load_blender_methods()
+    only_skies = bool(args.methods) and all(n in methods.all_methods() and methods.get(n).kind == "sky"
+                                            for n in args.methods)
+    records, notes = ([], []) if args.equal_error_only or only_skies else run_bench(
+        scenes, args.methods, args.quick, width, args.device, args.repeats, sweep_points, args.cycles_spp,
+        not args.no_flip, reference_width=ref_width, budget_seconds=60.0 * minutes if minutes else None,
+        with_peer=not args.no_cycles)
     studies = []
-    want_study = (not args.quick) if args.equal_error is None else args.equal_error
+    want_study = args.equal_error_only or (not only_skies and (
+        (not args.quick) if args.equal_error is None else args.equal_error))
     if want_study:
+        pipeline.load_blender_methods()
         if PEER not in methods.all_methods():
             notes.append("equal-error study skipped: it needs the cycles method")
         else:
             for scene_name in args.equal_error_scenes or scenes:
                 studies.append(equal_error_study(scene_name, args.equal_error_width, referee=args.equal_error_referee,
-                                                 referee_spp=args.referee_spp, method_names=args.methods,
-                                                 quality="quick" if args.quick else "standard"))
+                                                 referee_spp=args.referee_spp,
+                                                 method_names=args.equal_error_methods or args.methods,
+                                                 quality="quick" if args.quick else "standard",
+                                                 variants=args.equal_error_variants,
+                                                 numpy_seconds=args.equal_error_numpy_seconds))
+    sky = {}
+    sky_names = [n for n, spec in methods.all_methods().items() if spec.kind == "sky"]
+    want_sky = args.sky if args.sky is not None else (
+        not args.quick and not args.equal_error_only and (not args.methods or any(n in args.methods for n in sky_names)))
+    if want_sky:
+        from . import bench_sky
+
+        if "precomputed" in sky_names and (not args.methods or "precomputed" in args.methods):
+            sky["precomputed"] = bench_sky.precomputed_study(
+                args.sky_paths, device=args.device,
+                variants=[v for v in bench_sky.PRECOMPUTED_VARIANTS if v[0] in args.sky_tables],
+                budget_seconds=60.0 * args.sky_budget_minutes if args.sky_budget_minutes else None)
+        if "preetham" in sky_names and (not args.methods or "preetham" in args.methods):
+            sky["preetham"] = bench_sky.preetham_study(device=args.device)
     if not args.no_flip and any(r.get("flip") is None for r in records):
         notes.append("HDR-FLIP was unavailable for some rows (see flip_note in the metrics)")
     gpu = pipeline.gpu_status()
-    meta = {"quick": bool(args.quick), "width": width, "scenes": list(scenes), "device": args.device,
+    import os
+
+    meta = {"quick": bool(args.quick), "width": width, "reference_width": ref_width or width,
+            "budget_minutes": minutes, "sweep_points": sweep_points, "scenes": list(scenes), "device": args.device,
+            "load average (start, end)": " ".join(f"{v:.1f}" for v in load0) + ", "
+                                         + " ".join(f"{v:.1f}" for v in os.getloadavg()),
             "gpu": gpu.describe() if hasattr(gpu, "describe") else str(gpu),
-            "reference_cache": str(benchmark.reference_dir()), "total_seconds": round(time.perf_counter() - t0, 2)}
-    doc = {"meta": meta, "records": records, "notes": notes, "equal_error": studies}
+            "reference_cache": str(benchmark.reference_dir()), "total_seconds": round(time.perf_counter() - t0, 2),
+            **({"equal_error_width": args.equal_error_width} if studies else {})}
+    doc = {"meta": meta, "records": records, "notes": notes, "equal_error": studies, "sky": sky}
     if args.json == "-":  # the JSON document is then the only thing on stdout
         out = "stdout"
         print(json.dumps(doc, default=float))
@@ -338,7 +529,11 @@ def run(args) -> int:
         out = Path(args.json)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(doc, indent=1, default=float))
-    chart = benchmark.draw_chart(records, args.chart)
+    chart = benchmark.draw_chart(records, args.chart) if args.chart else None
+    if sky and args.chart:
+        from .bench_sky import draw_chart as draw_sky
+
+        meta["sky chart"] = str(draw_sky(sky, Path(args.chart).with_name(Path(args.chart).stem + "_sky.png")))
     if args.report:
         rp = Path(args.report)
         rp.parent.mkdir(parents=True, exist_ok=True)
@@ -348,9 +543,13 @@ def run(args) -> int:
 
             text += "\n## Equal-error speed-up against Cycles (single scattering)\n\n" + "\n".join(
                 line for st in studies for line in report_rows(st))
+        if sky:
+            from .bench_sky import report_rows as sky_rows
+
+            text += "\n## Skies\n\n" + "\n".join(sky_rows(sky))
         rp.write_text(text)
     for n in notes:
         print(f"note: {n}", file=sys.stderr)
-    print(f"bench: {len(records)} rows in {meta['total_seconds']} s -> {out}, {chart}"
+    print(f"bench: {len(records)} rows, {len(studies)} equal-error studies in {meta['total_seconds']} s -> {out}, {chart}"
           + (f", {args.report}" if args.report else ""), file=sys.stderr)
     return 0

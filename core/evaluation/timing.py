@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 
 
 def one_time_info(one_time: dict) -> dict:
@@ -48,3 +48,50 @@ def time_frames(render: Callable[[], object], warmup: int = 1, repeats: int = 1)
     timing = {"seconds": frame, "first_seconds": walls[0], "one_time_seconds": max(0.0, walls[0] - frame) if warmup else 0.0,
               "warmup": warmup, "repeats": repeats, **one_time_info(first_info or {})}
     return result, timing
+
+
+class Budget:
+    """The run's time budget, shared out as it goes: each slot (one scene x method sweep, or
+    one Cycles curve) may spend the remaining budget over the remaining slots, so cheap
+    slots leave time to later ones. Time spent computing references is not counted (the
+    budget is what a run with the references cached costs). A sweep stops before a point
+    when the slot's time so far plus its last point's would exceed the slot's share (the
+    sweep runs cheapest first, so the next point costs at least as much); the first point
+    of a slot always runs."""
+
+    def __init__(self, seconds: float | None, slots: int):
+        self.seconds, self.slots_left, self.spent = seconds, max(1, slots), 0.0
+
+    def share(self) -> float:
+        if self.seconds is None:
+            return float("inf")
+        return max(0.0, self.seconds - self.spent) / max(1, self.slots_left)
+
+    def close_slot(self) -> None:
+        self.slots_left = max(1, self.slots_left - 1)
+
+    @staticmethod
+    def fits(share: float, elapsed: float, predicted: float, done: int, least: int = 1) -> bool:
+        """Whether the next point of a slot may start: always for the first ``least`` points,
+        else when the slot's time so far plus the next point's predicted time stays in its share."""
+        return done < least or elapsed + predicted <= share
+
+    def slot(self, items: Iterable, on_stop: Callable[[int, float], None] | None = None) -> Iterator:
+        """Yield one slot's items (sweep points, cheapest first) while they fit its share: the
+        next starts when the time so far plus the last item's stays within it (the first always
+        starts); on_stop(index, share) is called where it stops. The slot's wall time is added
+        to ``spent`` and the slot closed when the loop ends."""
+        share, t0, last = self.share(), time.perf_counter(), 0.0
+        try:
+            for i, item in enumerate(items):
+                if not self.fits(share, time.perf_counter() - t0, last, i):
+                    if on_stop:
+                        on_stop(i, share)
+                    return
+                t = time.perf_counter()
+                yield item
+                last = time.perf_counter() - t
+        finally:
+            self.spent += time.perf_counter() - t0
+            self.close_slot()
+
