@@ -29,6 +29,7 @@ import numpy as np
 from ..errors import InputError
 from ..numerics import billboards as splatting
 from ..numerics.marching import light_segment, optical_depth, surface_hit, tight_bounds
+from ..numerics.particle_fit import cell_means
 from .contract import MethodSpec, Param, StabilityCase
 
 SPRITE = splatting.tent_sprite(32)
@@ -58,15 +59,7 @@ def prepare(scene, params, progress=None):
     terms sum_l E_l exp(-tau_l) per light (the phase is applied per view)."""
     cells, steps = int(params["cells"]), int(params["light_steps"])
     centres, h = lattice(scene, cells)
-    sub = (np.array(np.meshgrid(*([(-0.25, 0.25)] * 3), indexing="ij")).reshape(3, -1).T) * h
-    sig_t = np.zeros((len(centres), 3))
-    sig_s = np.zeros((len(centres), 3))
-    for off in sub:
-        x = centres + off
-        for m in scene.media:
-            dens = m.density.sample(x)
-            sig_t += dens[:, None] * m.sigma_t / len(sub)
-            sig_s += dens[:, None] * m.sigma_s / len(sub)
+    sig_t, sig_s = cell_means(scene, centres, h, sub=2)
     keep = sig_t.mean(axis=1) > 0
     centres, sig_t, sig_s = centres[keep], sig_t[keep], sig_s[keep]
     tau = sig_t.mean(axis=1) * h

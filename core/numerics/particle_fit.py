@@ -80,8 +80,9 @@ class Particles:
         return out
 
 
-def _cell_means(scene, centres: np.ndarray, h: float, sub: int = 2):
-    """(sigma_t (n, 3), sigma_s (n, 3)) averaged over sub^3 points of each cell."""
+def cell_means(scene, centres: np.ndarray, h: float, sub: int = 2):
+    """(sigma_t (n, 3), sigma_s (n, 3)) in 1/m, averaged over sub^3 points of each cell of side
+    h (m) centred at ``centres``: the cells' mean coefficients (particles and billboards)."""
     offs = ((np.arange(sub) + 0.5) / sub - 0.5) * h
     grid = np.stack(np.meshgrid(offs, offs, offs, indexing="ij"), axis=-1).reshape(-1, 3)
     sig_t = np.zeros((len(centres), 3))
@@ -132,14 +133,14 @@ def from_grid(scene, n: int) -> Particles:
     h = float(ext.max()) / 32.0
     for _ in range(5):
         centres = _lattice(lo, hi, h)
-        occupied = int(np.count_nonzero(_cell_means(scene, centres, h)[0].mean(axis=1) > 0))
+        occupied = int(np.count_nonzero(cell_means(scene, centres, h)[0].mean(axis=1) > 0))
         frac = max(occupied, 1) * h**3 / vol
         h_new = (frac * vol / n) ** (1.0 / 3.0)
         if abs(h_new / h - 1.0) < 0.02:
             break
         h = h_new
     centres = _lattice(lo, hi, h)
-    sig_t, sig_s = _cell_means(scene, centres, h)
+    sig_t, sig_s = cell_means(scene, centres, h)
     grey = sig_t.mean(axis=1)
     keep = grey > 0
     centres, sig_t, sig_s, grey = centres[keep], sig_t[keep], sig_s[keep], grey[keep]
