@@ -99,16 +99,22 @@ def indirect_image(scene, params, vpls, progress=None):
     return L, depth
 
 
-def finish(direct, indirect, depth, params, vpls, info, scene, low):
-    """The image: direct + (blurred) indirect, the indirect gathered in scene ``low``
-    (indirect_scene) upsampled to ``scene``'s pixels; info with the VPL counts."""
+def finished_indirect(direct, indirect, depth, params, scene, low):
+    """(h, w, 3) float32: the indirect light gathered in scene ``low`` (indirect_scene),
+    blurred and upsampled to ``scene``'s pixels, as finish adds it to ``direct``."""
     if params["blur"] and int(params["interleave"]) > 1:
         indirect = vpl_gather.geometry_blur(indirect, depth, int(params["interleave"]))
     if low is not scene:
         alpha_low = vpl_gather.opacity(low, int(params["gather_steps"]))
         indirect = vpl_gather.upsample(indirect, alpha_low, low.camera, scene.camera, direct[..., 3])
+    return indirect.astype(np.float32)
+
+
+def finish(direct, indirect, depth, params, vpls, info, scene, low):
+    """The image: direct + (blurred) indirect, the indirect gathered in scene ``low``
+    (indirect_scene) upsampled to ``scene``'s pixels; info with the VPL counts."""
     img = np.array(direct, np.float32)
-    img[..., :3] += indirect.astype(np.float32)
+    img[..., :3] += finished_indirect(direct, indirect, depth, params, scene, low)
     info = dict(info, vpl_count=len(vpls), light_paths=vpls.paths, truncated_paths=vpls.truncated)
     return img, info
 
@@ -125,6 +131,52 @@ def render(scene, params, progress=None, state=None):
     t_gather = time.perf_counter() - start - t_direct
     return finish(direct, indirect, depth, params, vpls, {"direct_seconds": t_direct, "gather_seconds": t_gather},
                   scene, low)
+
+
+def batch_seed(vpl_seed: int, k: int) -> int:
+    """The light paths' seed of progressive batch k (0-based): batch 0 uses ``vpl_seed``
+    itself (so one batch is the plain render), later ones a hash of (vpl_seed, k)."""
+    if k == 0:
+        return int(vpl_seed)
+    return int(np.random.SeedSequence([int(vpl_seed), int(k)]).generate_state(1)[0]) & 0x7FFFFFFF
+
+
+def progressive(scene, params, batches: int, progress=None):
+    """Progressive mode: yields (k, image, info) after batch k = 1..``batches``. Batch k
+    draws a fresh VPL set (seed batch_seed(vpl_seed, k - 1)) and gathers it; the image is
+    the direct light (raymarch's, computed once) plus the mean of the batches' finished
+    indirect light, i.e. the image of k x vpls VPLs. Deterministic for a seed; after one
+    batch it equals ``render`` with the same parameters. ``progress`` gets the overall
+    fraction (it may raise Cancelled between and inside batches)."""
+    from ..errors import InputError
+
+    batches = int(batches)
+    if batches < 1:
+        raise InputError(f"vpl progressive: batches must be at least 1, got {batches}")
+    params = METHOD.params(params)
+    start = time.perf_counter()
+    direct = raymarch.render(scene, raymarch_params(params), None, raymarch.prepare(scene, raymarch_params(params))[0])
+    t_direct = time.perf_counter() - start
+    base = np.array(direct, np.float32)
+    low = indirect_scene(scene, params)
+    total = np.zeros(base.shape[:2] + (3,))
+    vpl_count = paths = truncated = 0
+    t_gen = t_gather = 0.0
+    for k in range(1, batches + 1):
+        t0 = time.perf_counter()
+        vpls = vpl_generation.generate(scene, int(params["vpls"]), batch_seed(params["vpl_seed"], k - 1),
+                                       int(params["max_depth"]))
+        t1 = time.perf_counter()
+        sub = (lambda f, k=k: report(progress, (k - 1 + f) / batches)) if progress else None
+        indirect, depth = indirect_image(low, params, vpls, sub)
+        total += finished_indirect(direct, indirect, depth, params, scene, low)
+        t_gen, t_gather = t_gen + t1 - t0, t_gather + time.perf_counter() - t1
+        vpl_count, paths, truncated = vpl_count + len(vpls), paths + vpls.paths, truncated + vpls.truncated
+        img = base.copy()
+        img[..., :3] += (total / k).astype(np.float32)
+        yield k, img, {"batch": k, "batches": batches, "vpl_count": vpl_count, "light_paths": paths,
+                       "truncated_paths": truncated, "direct_seconds": t_direct, "generation_seconds": t_gen,
+                       "gather_seconds": t_gather}
 
 
 def check(scene, params):
