@@ -5,7 +5,7 @@ Modules that define bpy classes list them in CLASSES; register() walks them in o
 
 import importlib
 
-_CLASS_MODULES = ["properties", "import_volume", "render", "long_task", "viewport_preview", "panel", "sky", "clouds"]
+_CLASS_MODULES = ["properties", "import_volume", "render", "long_task", "viewport_preview", "panel", "sky", "clouds", "vpl_progressive"]
 
 
 def _classes():
