@@ -31,7 +31,7 @@ def test_same_seed_gives_the_same_images_and_another_seed_differs():
 def test_one_batch_equals_a_plain_render_with_the_same_seed():
     p = SPEC.params(dict(FAST, vpl_seed=7))
     plain, _ = vpl.render(scene(), p)
-    (k, img, info), = run(1, vpl_seed=7)
+    (_k, img, info), = run(1, vpl_seed=7)
     assert np.array_equal(img, plain)
     assert info["vpl_count"] >= 64 and info["batch"] == 1
 
