@@ -5,7 +5,8 @@ direct light once, then a fresh VPL set per batch, the indirect light averaged).
 In the UI the batches run in a worker thread (operators/modal_job.Job, numpy core); the
 timer on the main thread writes the newest image into the method's result Image (the same
 Image a plain ``vpl`` render fills, operators/render_output.finish) after every batch, and
-the run stops after N batches or on Esc, keeping the batches done so far. In background
+the run stops after N batches, on Esc or when the view (camera, lens, render size: view_key)
+changes, keeping the batches done so far. In background
 mode (scripts, ``blender -b``) ``execute`` runs the batches inline, updating the Image after
 each. The film is the opaque one: a transparent film would need two more progressive runs
 to separate the background (operators/film.py), so it is refused with a clear error.
@@ -26,6 +27,18 @@ from .render_output import STORAGE_ITEMS
 
 METHOD = "vpl"
 SETTING = "pm_vpl_progressive_batches"
+
+
+def view_key(context) -> tuple:
+    """What the progressive image depends on from the view: the scene camera's placement and
+    lens, and the render size. A change stops a running accumulation (its batches no longer
+    belong to the same image)."""
+    cam = context.scene.camera
+    r = context.scene.render
+    if cam is None:
+        return ()
+    return (tuple(round(v, 7) for row in cam.matrix_world for v in row), cam.data.type, round(cam.data.lens, 7),
+            round(cam.data.ortho_scale, 7), r.resolution_x, r.resolution_y, r.resolution_percentage)
 
 
 def plan(context, width=0, height=0, only_selected=False, filepath="", storage="PACK"):
@@ -123,6 +136,8 @@ class PM_OT_render_progressive(bpy.types.Operator):
         self._lock = threading.Lock()
         self._latest = self._shown = None
         self._start = time.perf_counter()
+        self._view = view_key(context)
+        self._view_changed = False
 
         def work(progress):
             for k, img, info in vpl.progressive(scene, params, batches, progress):
@@ -147,6 +162,9 @@ class PM_OT_render_progressive(bpy.types.Operator):
     def modal(self, context, event):
         if event.type == "ESC":
             self._job.cancel()
+        elif event.type == "TIMER" and not self._job.done and view_key(context) != self._view:
+            self._view_changed = True  # the accumulation holds for the view it started with
+            self._job.cancel()
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         latest = self._show_latest(context)
@@ -164,6 +182,8 @@ class PM_OT_render_progressive(bpy.types.Operator):
                 self.report({"ERROR"}, str(job.error))
                 return {"CANCELLED"}
             raise job.error
+        if self._view_changed:
+            self.report({"WARNING"}, "vpl progressive: the view changed, accumulation stopped (render again)")
         self._finished_report(latest[2] if latest else None, self._plan[3], isinstance(job.error, Cancelled))
         return {"FINISHED"}
 

@@ -68,3 +68,21 @@ def test_progress_reaches_one_and_bad_batches_are_refused():
     assert seen == sorted(seen)
     with pytest.raises(InputError, match="batches must be at least 1"):
         next(vpl.progressive(scene(), FAST, 0))
+
+
+def test_a_cancel_inside_a_batch_keeps_the_batches_already_done():
+    from participating_media.core.numerics.marching import Cancelled
+
+    calls = []
+
+    def progress(f):
+        calls.append(f)
+        if f > 0.5:
+            raise Cancelled()
+
+    done = []
+    with pytest.raises(Cancelled):
+        for k, img, _ in vpl.progressive(scene(), FAST, 4, progress=progress):
+            done.append((k, img))
+    assert [k for k, _ in done] == [1, 2]
+    assert np.array_equal(done[1][1], run(2)[1][1])

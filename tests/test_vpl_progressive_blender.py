@@ -79,3 +79,18 @@ def test_panel_draws_the_progressive_setting_only_for_vpl(blank):
     lay = Layout()
     vpl_progressive.draw_panel_section(lay, blank)
     assert lay.props == [] and lay.ops == []
+
+
+def test_view_key_changes_with_the_camera_and_not_otherwise(blank):
+    from participating_media.operators.vpl_progressive import view_key
+
+    fog_scene(blank)
+    before = view_key(blank)
+    blank.scene.participating_media.width = 99  # a panel setting is not the view
+    assert view_key(blank) == before
+    blank.scene.camera.rotation_euler[2] += 0.01
+    blank.view_layer.update()
+    moved = view_key(blank)
+    assert moved != before
+    blank.scene.camera.data.lens += 1.0
+    assert view_key(blank) != moved
