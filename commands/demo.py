@@ -24,25 +24,28 @@ from ..core.model import builtin_scenes
 
 #: scene -> the methods the gallery shows on it, the ones made for it: fog with point lights,
 #: analytic (street's glow on the wall and ground too); the plumes and the cloud, raymarch
-#: (the common baseline), slicing, billboards, half-angle slicing, Wang's billboard clouds and
-#: VPLs for the cloud's multiple scattering; occluders, the shadow-map family (raymarch ignores
-#: mesh shadows on light rays, so it is not shown there) and auto's choice (LPV's bounce off
-#: the ground; LPV in the room costs a minute of CPU at 512 pixels wide). Every image method
-#: appears at least once, by name or as auto's choice (tests/test_demo.py).
+#: (the common baseline), slicing, billboards, VPLs for the smoke's multiple scattering,
+#: half-angle slicing, Wang's billboard clouds and illumination networks for the cloud's;
+#: occluders, the shadow-map family (raymarch ignores mesh shadows on light rays, so it is not
+#: shown there) and auto's choice (LPV's bounce off the ground; LPV in the room costs a minute
+#: of CPU at 512 pixels wide). Every image method appears at least once, by name or as auto's
+#: choice (tests/test_demo.py).
 GALLERY = {
     "fog_point": ("analytic",),
-    "smoke": ("raymarch", "absorption", "slicing", "billboards"),
+    "smoke": ("raymarch", "absorption", "slicing", "billboards", "vpl"),
     "shafts": ("shadowmap", "auto"),
-    "cloud": ("halfangle", "wang", "raymarch", "vpl"),
+    "cloud": ("halfangle", "wang", "raymarch", "illumnet"),
     "smoke_occluded": ("dsm", "tfm"),
     "street": ("analytic",),
     "smoke_detail": ("raymarch",),
     "room": ("shadowmap",),
 }
 #: (scene, method) -> the gallery's parameters where they are not the method's defaults, said
-#: in the index and under the image: vpl's gather costs about 1024 VPLs x 16 steps a pixel, two
-#: minutes of CPU for the cloud at 512 pixels wide
-GALLERY_PARAMS = {("cloud", "vpl"): {"vpls": 256}}
+#: in the index and under the image: vpl's gather costs about 1024 VPLs x 16 steps a pixel, so
+#: the gallery gathers at a quarter of the resolution (6.7 s on smoke at 512 px, load 2; at full
+#: resolution, minutes). VPLs are shown on the dense smoke, where they are accurate (a few % from
+#: the path tracer); on the cloud (albedo 0.99, g 0.8) they are 40-190% off and illumnet is shown.
+GALLERY_PARAMS = {("smoke", "vpl"): {"indirect_scale": 4}}
 
 
 def add_parser(sub):
