@@ -49,7 +49,9 @@ def test_latency_figures_split_the_first_frame_and_time_the_moving_viewport(gpu)
     ff = bench_latency.first_frame("smoke", "raymarch", 24, frames=1)
     assert ff["later_shaders_compiled"] == 0 and ff["later_textures_uploaded"] == 0
     assert ff["first_frame_seconds"] >= ff["frame_seconds"] > 0
-    v = bench_latency.viewport_rate("smoke", 64, 36, 0.5, frames=2)
+    # the viewport study's own checks are in tests/test_bench_latency.py
+    (v,) = bench_latency.viewport_study("smoke", 64, 36, [("moving", 0.5, {"steps": 8, "light_steps": 2})],
+                                        frames=2, rounds=1)
     assert v["rendered"] == "32x18" and v["frames_per_second"] > 0
 
 
