@@ -242,6 +242,17 @@ def output_image(width: int, height: int):
     return gpu.types.GPUTexture((width, height), format="RGBA32F")
 
 
+def image_texture(image_hw4: np.ndarray):
+    """A new (uncached: it changes every frame) RGBA32F texture of an (h, w, 4) image with
+    row 0 at the TOP (the project's convention), flipped to GL orientation; the inverse
+    of ``read_image``."""
+    import gpu
+
+    h, w, c = image_hw4.shape
+    assert c == 4
+    return gpu.types.GPUTexture((w, h), format="RGBA32F", data=_buffer(np.ascontiguousarray(image_hw4[::-1])))
+
+
 def uniform_buffer(floats: np.ndarray):
     import gpu
 

@@ -249,16 +249,24 @@ def render(scene, method: str, device: str = "auto", params: dict | None = None,
 
 
 def dispatch_preview(scene, method: str, params: dict, out):
-    """For the viewport preview: render into the RGBA32F texture ``out`` (GL orientation)
-    with the method (or its fallback) on the GPU, reusing the prepared state. Returns
-    (objects to keep alive until ``out`` is drawn, note on a fallback or "")."""
+    """For the viewport preview: the method's (or its fallback's) GPU image of ``scene`` as
+    an RGBA32F texture in GL orientation, reusing the prepared state. A family with
+    ``dispatch`` draws into ``out`` without a readback; any other GPU family renders its
+    image as the Render operator does and the image is uploaded (one readback and one
+    upload of a viewport-sized image, a few ms). Returns (texture, objects to keep alive
+    until it is drawn, note on a fallback or "")."""
     spec, p, warnings, requested = resolve(scene, method, params)
     impl, why = gpu_implementation(spec)
-    if impl is None or impl.dispatch is None:
-        raise DeviceError(f"the viewport preview needs {spec.name} on the GPU ({why or 'it cannot draw there'})")
-    from ..gpu_shaders import grid_budget
+    if impl is None:
+        raise DeviceError(f"the viewport preview needs {spec.name} on the GPU ({why or 'it has no GPU implementation'})")
+    from ..gpu_shaders import grid_budget, runtime
 
+    note = warnings[0] if requested else ""
+    if impl.dispatch is None:
+        image, _, _, _, _ = _gpu_run(spec, impl, scene, p, None)
+        image = guard_image(image, [])
+        return runtime.image_texture(image), None, note
     scene, _ = grid_budget.fit_scene(scene)  # the preview draws the coarser level of a grid too large
     state = STATES.get("gpu", spec, _prepare_for("gpu", spec, impl), scene, p)[0] if impl.prepare is not None else None
     keep = impl.dispatch(scene, p, out, state)
-    return (keep, state), (warnings[0] if requested else "")
+    return out, (keep, state), note

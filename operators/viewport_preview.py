@@ -1,4 +1,5 @@
-"""Live preview of the selected volumes in the 3D viewport (raymarch or analytic, GPU).
+"""Live preview of the selected volumes in the 3D viewport (every method marked
+``previewable``, on the GPU).
 
 A POST_PIXEL draw handler, toggled by PM_OT_viewport_preview, renders the volume with the
 viewport's own view and projection matrices (core Camera.from_view_projection) into a
@@ -67,8 +68,7 @@ def preview_texture(scene, view_matrix, window_matrix, width: int, height: int, 
         raise InputError(f"the viewport preview needs the GPU ({status.describe()})")
     s = preview_scene(scene, view_matrix, window_matrix, width, height)
     out = runtime.output_image(width, height)
-    keep, note = pipeline.dispatch_preview(s, method, dict(params or {}), out)
-    return out, keep, note
+    return pipeline.dispatch_preview(s, method, dict(params or {}), out)
 
 
 def draw_preview(texture, width: int, height: int, display_srgb: bool = True) -> None:
@@ -231,8 +231,10 @@ _PREVIEW_ITEMS: list = []  # Blender needs the enum item strings to stay referen
 
 
 def previewable_items(self, context):
-    """The methods fast enough for the viewport (MethodSpec.previewable)."""
-    _PREVIEW_ITEMS[:] = [(n, n, s.summary) for n, s in methods.all_methods().items() if s.previewable]
+    """The methods fast enough for the viewport (MethodSpec.previewable), raymarch first (a
+    dynamic enum's default is its first item)."""
+    offered = [(n, n, s.summary) for n, s in methods.all_methods().items() if s.previewable]
+    _PREVIEW_ITEMS[:] = sorted(offered, key=lambda item: item[0] != "raymarch")
     return _PREVIEW_ITEMS
 
 

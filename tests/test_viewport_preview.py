@@ -42,13 +42,21 @@ def preview(gpu):
     return viewport_preview
 
 
+PREVIEW_PARAMS = {"raymarch": {"steps": 48, "light_steps": 6}, "analytic": {}, "absorption": {"steps": 48},
+                  "billboards": {"cells": 12, "light_steps": 6}, "wang": {"sprites": 20}}
+
+
 @pytest.mark.parametrize("method,scene_name", [("raymarch", "smoke"), ("analytic", "fog_point"),
-                                               ("analytic", "smoke")])
+                                               ("analytic", "smoke"), ("absorption", "smoke"),
+                                               ("billboards", "cloud"), ("wang", "cloud")])
 def test_offscreen_draw_matches_the_render_path(preview, method, scene_name):
+    """A family with ``dispatch`` (raymarch, analytic) draws straight into the texture;
+    the others (absorption, billboards, wang) are rendered and uploaded: both must draw the
+    Render path's image."""
     from participating_media.operators import pipeline
 
     scene, view, proj = view_and_projection(40, 30, scene_name)
-    params = {"steps": 48, "light_steps": 6}
+    params = PREVIEW_PARAMS[method]
     drawn = preview.draw_offscreen(scene, view, proj, 40, 30, method, params)
     seen = preview.preview_scene(scene, view, proj, 40, 30)
     result = pipeline.render(seen, method, "gpu", params)
@@ -174,3 +182,14 @@ def test_preview_of_a_blender_scene(preview):
             assert rel_rmse(drawn, ref.image, mask) < 1e-5, method
     finally:
         pm.unregister()
+
+
+def test_every_previewable_method_has_a_gpu_family():
+    from participating_media.core import methods
+    from participating_media.operators import pipeline
+
+    offered = [n for n, s in methods.all_methods().items() if s.previewable]
+    assert {"raymarch", "analytic", "absorption", "billboards", "wang"} <= set(offered)
+    for name in offered:
+        impl, why = pipeline.gpu_implementation(methods.get(name))
+        assert impl is not None, (name, why)

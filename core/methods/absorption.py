@@ -125,6 +125,7 @@ METHOD = MethodSpec(
     models=('emission', 'phase_functions', 'environment'),
     summary="Emission-absorption (L = 1 - T), midpoint ray march",
     render=render,
+    previewable=True,
     parameters=(STEPS,),
     check=check,
     role="emission",

@@ -158,6 +158,7 @@ METHOD = MethodSpec(
     name="billboards",
     summary="The medium as camera-facing billboards (tent puffs carrying its optical depth), soft particles",
     render=render,
+    previewable=True,
     prepare=prepare,
     state_params=("cells", "light_steps"),
     parameters=(

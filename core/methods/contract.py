@@ -190,8 +190,9 @@ class MethodSpec:
     is_reference: ground truth (its benchmark rows measure its own convergence; it is not
         a candidate for the demo gallery or ``auto``).
     stochastic: its images carry Monte Carlo noise (two seeds give its noise floor).
-    previewable: fast enough for the viewport preview (needs a GPU implementation with
-        ``dispatch``).
+    previewable: a warm frame at viewport size (160x90) well under a second on the GPU, so
+        the viewport preview offers it (needs a GPU implementation; one with ``dispatch``
+        draws without a readback).
     reference: name of the method whose image is this method's ground truth.
     reference_params: parameters that reference runs with when it measures this method
         inside the method's range (analytic: the referee's surface_scattering).

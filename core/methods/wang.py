@@ -387,6 +387,7 @@ METHOD = MethodSpec(
     name="wang",
     summary="Wang's billboard clouds: boxes filled with sprites, artistic shading, impostors far away",
     render=render,
+    previewable=True,
     prepare=prepare,
     state_params=("sprites", "seed", "sprite_size", "impostor_angle", "impostor_size"),
     parameters=(
