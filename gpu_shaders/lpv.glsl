@@ -14,6 +14,7 @@
 // r_b = Y1 s_b / (2 sqrt(1.25)); each face's emission lobe dW/pi (C0, C1 n_f) has two
 // non-zero coefficients.
 
+#ifndef LPV_GATHER
 const float Y00 = 0.28209479177387814;
 const float Y1 = 0.4886025119029199;
 const float RS = 0.8944271909999159;  // 1 / sqrt(1.25)
@@ -99,3 +100,130 @@ void main()
   imageStore(acc, cg, imageLoad(acc, cg) + out_g);
   imageStore(acc, cb, imageLoad(acc, cb) + out_b);
 }
+#endif
+
+#ifdef LPV_GATHER
+/* The indirect gather of core/methods/lpv.py indirect_rays, the same samples in float32.
+ * Per pixel: `steps` uniform samples t = t0 + (i + off) dt on the medium interval (clipped by
+ * the first opaque hit), off the pixel's offset (pixel_off: numpy's noise.pixel_offsets, one
+ * texel per pixel); T before each sample from the sum of sigma_t dt, stopping below
+ * `threshold`. A sample with media adds
+ *
+ *   T sum_m dens_m sigma_s,m max(0, L_0 Y00 + g_m L_1 . Y1 d) step_weight(sigma_t, dt)
+ *
+ * (sh.phase_convolved), L the radiance SH of the cascades blended finest first
+ * (lpv.radiance_sh: trilinear over the cell centres, zero outside, divided by h^2); a
+ * surface hit p with normal n and albedo rho adds rho / pi max(0, lobe(-n) . L(p + h0 / 2 n)) T.
+ * sh_r/g/b: the accumulated intensities per channel, cascade k at z in [k n, (k + 1) n);
+ * cascade_info texel k: (origin, h). */
+
+const float Y00 = 0.28209479177387814;
+const float Y1 = 0.4886025119029199;
+const float COS_C0 = 0.886226925452758;
+const float COS_C1 = 1.0233267079464885;
+
+vec4 cell_sh(int channel, ivec3 p)
+{
+  if (channel == 0) return texelFetch(sh_r, p, 0);
+  if (channel == 1) return texelFetch(sh_g, p, 0);
+  return texelFetch(sh_b, p, 0);
+}
+
+/* lpv_propagation.sample of cascade k at x for the three channels (Lr, Lg, Lb), scaled by s */
+void sample_cascade(int k, vec3 u, float s, inout vec4 lr, inout vec4 lg, inout vec4 lb)
+{
+  vec3 v = clamp(u + 0.5, vec3(0.0), vec3(float(n) + 1.0 - 1e-6));  /* padded coordinates */
+  ivec3 i0 = ivec3(floor(v));
+  vec3 f = v - vec3(i0);
+  for (int corner = 0; corner < 8; corner++) {
+    ivec3 c = ivec3(corner & 1, (corner >> 1) & 1, (corner >> 2) & 1);
+    ivec3 cell = min(i0 + c, ivec3(n + 1)) - 1;
+    if (any(lessThan(cell, ivec3(0))) || any(greaterThanEqual(cell, ivec3(n)))) {
+      continue;
+    }
+    vec3 wv = mix(1.0 - f, f, vec3(c));
+    float w = s * wv.x * wv.y * wv.z;
+    ivec3 at = ivec3(cell.xy, cell.z + k * n);
+    lr += w * cell_sh(0, at);
+    lg += w * cell_sh(1, at);
+    lb += w * cell_sh(2, at);
+  }
+}
+
+/* lpv.radiance_sh: the radiance SH (I / h^2) at x, cascades blended finest first */
+void radiance_sh(vec3 x, out vec4 lr, out vec4 lg, out vec4 lb)
+{
+  lr = vec4(0.0);
+  lg = vec4(0.0);
+  lb = vec4(0.0);
+  float left = 1.0;
+  for (int k = 0; k < cascades; k++) {
+    vec4 info = texelFetch(cascade_info, ivec2(k, 0), 0);
+    vec3 u = (x - info.xyz) / info.w;
+    float w = left;
+    if (k < cascades - 1) {
+      vec3 m = min(u, float(n) - u);
+      w = left * clamp((min(min(m.x, m.y), m.z) - blend_start) / blend_width, 0.0, 1.0);
+    }
+    if (w > 0.0) {
+      sample_cascade(k, u, w / (info.w * info.w), lr, lg, lb);
+    }
+    left -= w;
+  }
+}
+
+void main()
+{
+  ivec2 gid = ivec2(gl_GlobalInvocationID.xy);
+  if (gid.x >= int(scene.resolution.x) || gid.y >= int(scene.resolution.y)) {
+    return;
+  }
+  float off = texelFetch(pixel_off, gid, 0).r;
+  vec3 o, d;
+  camera_ray(invocation_pixel(gid, vec2(0.5)), o, d);
+  vec3 normal, albedo;
+  float t_hit = opaque_surface(o, d, normal, albedo);
+  vec2 ti = medium_interval(o, d, t_hit);
+  int n_media = int(scene.counts.x);
+  vec3 L = vec3(0.0);
+  vec3 tau = vec3(0.0);
+  vec4 lr, lg, lb;
+  if (ti.y > ti.x) {
+    float dt = (ti.y - ti.x) / float(steps);
+    vec4 b = vec4(Y00, Y1 * d);
+    for (int i = 0; i < steps; i++) {
+      vec3 x = o + (ti.x + (float(i) + off) * dt) * d;
+      float dens[MAX_MEDIA];
+      float dsum = 0.0;
+      vec3 sig_t = vec3(0.0);
+      for (int m = 0; m < n_media; m++) {
+        dens[m] = medium_density(m, x);
+        dsum += dens[m];
+        sig_t += dens[m] * (scene.media[m].sigma_s.rgb + scene.media[m].sigma_a.rgb);
+      }
+      vec3 T = exp(-tau);
+      if (max3(T) < threshold) {
+        break;
+      }
+      tau += sig_t * dt;
+      if (dsum <= 0.0) {
+        continue;
+      }
+      radiance_sh(x, lr, lg, lb);
+      vec3 S = vec3(0.0);
+      for (int m = 0; m < n_media; m++) {
+        vec4 bg = vec4(b.x, scene.media[m].kind.y * b.yzw);
+        S += dens[m] * scene.media[m].sigma_s.rgb * max(vec3(dot(bg, lr), dot(bg, lg), dot(bg, lb)), vec3(0.0));
+      }
+      L += T * S * step_weight(sig_t, dt);
+    }
+  }
+  if (t_hit < 0.5 * INF) {
+    radiance_sh(o + t_hit * d + 0.5 * surface_offset * normal, lr, lg, lb);
+    vec4 lobe = vec4(COS_C0, -COS_C1 * normal);
+    vec3 e = max(vec3(dot(lobe, lr), dot(lobe, lg), dot(lobe, lb)), vec3(0.0));
+    L += albedo / PI * e * exp(-tau);
+  }
+  imageStore(out_img, gid, vec4(L, 1.0));
+}
+#endif

@@ -3,11 +3,12 @@
 cascade and colour channel in one dispatch per iteration, read back once at the end, and
 the direct light by the ``shadowmap`` family's march (shadow maps rasterised on the GPU).
 
-The numpy core's prepared state (RSMs, injection, the RSM's geometry volume) is built once
-for both devices (``uses_core_state``); the camera's part of the geometry volume and the
-indirect gather along the camera rays (core/methods/lpv.py indirect_rays) run in numpy on
-the GPU's propagated volume, read back (32^3 x 12 floats). Not yet on the GPU: the RSM
-rasterisation and the indirect gather.
+The suns' reflective shadow maps are rasterised on the GPU (gpu_shaders/rsm.py, the numpy
+core's prepare with that RSM and no numpy shadow maps); the injection, the geometry volumes
+and the camera_side test run in numpy on its surfels. The indirect gather along the camera
+rays (core/methods/lpv.py indirect_rays) is lpv.glsl's LPV_GATHER kernel over the propagated
+volumes: propagate_many reads them back once and the gather uploads them again as its
+samplers (n^3 x 12 floats per cascade, well under a millisecond at 32^3).
 """
 
 from __future__ import annotations
@@ -20,9 +21,12 @@ import numpy as np
 
 from ..core.methods import lpv as core_lpv
 from ..core.numerics import lpv_propagation as lpv
+from . import rsm as gpu_rsm
 from . import runtime
 from . import shadowmap as gpu_shadowmap
 from .family import GPUImplementation
+from .raymarch import add_march_resources
+from .scene_block import FIRST_FREE_SLOT, add_scene_resources, scene_resources
 
 #: workgroup size (x, y, z): x along the images' rows (llvmpipe's 8-wide SIMD runs along
 #: them); 16x4x1 spent the least CPU of 4x4x4, 8x4x2, 8x8x1, 16x2x2, 32x2x1 (README)
@@ -135,18 +139,81 @@ def propagate(injected: np.ndarray, iterations: int, gv=None, clamp: bool = Fals
     return propagate_many([(injected, gv, medium)], iterations, clamp, timings)[0]
 
 
+def _gather_info():
+    info = gpu.types.GPUShaderCreateInfo()
+    add_scene_resources(info)
+    info.sampler(FIRST_FREE_SLOT, "FLOAT_2D", "pixel_off")
+    add_march_resources(info)  # blue_tile, surface_albedo at FIRST_FREE_SLOT + 1, + 2
+    for k, name in enumerate(("sh_r", "sh_g", "sh_b")):
+        info.sampler(FIRST_FREE_SLOT + 3 + k, "FLOAT_3D", name)
+    info.sampler(FIRST_FREE_SLOT + 6, "FLOAT_2D", "cascade_info")
+    info.image(0, "RGBA32F", "FLOAT_2D", "out_img", qualifiers={"WRITE"})
+    for name in ("steps", "cascades", "n"):
+        info.push_constant("INT", name)
+    for name in ("threshold", "surface_offset", "blend_start", "blend_width"):
+        info.push_constant("FLOAT", name)
+    info.define("LPV_GATHER", "1")
+    info.local_group_size(8, 8)
+    info.compute_source(runtime.glsl("common/scene.glsl", "common/phase.glsl", "common/march.glsl", "lpv.glsl"))
+    return info
+
+
+def gather(scene, vols: list, params, shadow) -> np.ndarray:
+    """(H, W, 3) indirect radiance, row 0 at the top: core_lpv.indirect_image on the GPU over
+    the propagated cascades ``vols`` (core_lpv.Cascade, one size); ``shadow`` the shadowmap
+    family's uploads (the scene's textures, the meshes' albedo)."""
+    from ..core.numerics.noise import pixel_offsets
+
+    cam = scene.camera
+    n, k = vols[0].grid.n, len(vols)
+    if any(v.grid.n != n for v in vols):
+        raise ValueError("lpv gather: the cascades differ in size")
+    stacked = np.concatenate([v.volume for v in vols], axis=2)  # (n, n, k n, 4, 3)
+    sh_tex = [_texture(stacked[..., c]) for c in range(3)]
+    info_rows = np.array([[*v.grid.origin, v.grid.h] for v in vols], np.float32)
+    off = pixel_offsets(params["offset"], cam.width, cam.height, int(params["seed"]), cam.tile_origin,
+                        cam.full_size[0]).astype(np.float32)
+    off4 = np.repeat(off[::-1, :, None], 4, axis=2)  # GL row 0 at the bottom
+    shader = runtime.cached_shader(("lpv_gather",), _gather_info)
+    res = scene_resources(scene, shadow.scene)
+    out = runtime.output_image(cam.width, cam.height)
+    shader.bind()
+    res.bind(shader)
+    shader.uniform_sampler("pixel_off", runtime.texture_2d(off4))
+    shader.uniform_sampler("blue_tile", shadow.blue)
+    shader.uniform_sampler("surface_albedo", shadow.albedo)
+    for c, name in enumerate(("sh_r", "sh_g", "sh_b")):
+        shader.uniform_sampler(name, sh_tex[c])
+    shader.uniform_sampler("cascade_info", runtime.texture_1d_rows(info_rows))
+    shader.image("out_img", out)
+    shader.uniform_int("steps", int(params["steps"]))
+    shader.uniform_int("cascades", k)
+    shader.uniform_int("n", n)
+    shader.uniform_float("threshold", float(params["threshold"]))
+    shader.uniform_float("surface_offset", float(vols[0].grid.h))
+    shader.uniform_float("blend_start", float(core_lpv.BLEND_START))
+    shader.uniform_float("blend_width", float(core_lpv.BLEND_WIDTH))
+    runtime.dispatch(shader, cam.width, cam.height)
+    img = runtime.read_image(out, cam.width, cam.height)
+    del res
+    return img[..., :3].astype(np.float64)
+
+
 @dataclass
 class LPVUploads:
     core: core_lpv.LPVState
     shadow: object
 
 
-def prepare(scene, params, progress=None, core_state=None):
-    """(LPVUploads, info): the numpy core's state and the shadowmap family's uploads."""
+def prepare(scene, params, progress=None):
+    """(LPVUploads, info): the numpy core's state over the rasterised RSMs (no numpy shadow
+    maps) and the shadowmap family's uploads."""
     t = time.perf_counter()
-    core = core_state if core_state is not None else core_lpv.prepare(scene, params)[0]
+    core, info_core = core_lpv.prepare(scene, params, rsm_build=gpu_rsm.build, with_maps=False)
+    t_core = time.perf_counter() - t
     shadow, info = gpu_shadowmap.prepare(scene, {**params, "stepping": "uniform"})
-    return LPVUploads(core, shadow), {**info, "gpu_prepare_seconds": round(time.perf_counter() - t, 6)}
+    return LPVUploads(core, shadow), {**info, "surfels": info_core["surfels"], "rsm_prepare_seconds": round(t_core, 6),
+                                      "gpu_prepare_seconds": round(time.perf_counter() - t, 6)}
 
 
 def render(scene, params, progress=None, state=None):
@@ -156,8 +223,8 @@ def render(scene, params, progress=None, state=None):
     t_prop = time.perf_counter() - t
     direct = gpu_shadowmap.render(scene, {**params, "stepping": "uniform"}, None, state.shadow)
     img = direct.copy()
-    img[..., :3] += core_lpv.indirect_image(scene, vols, params, progress)
+    img[..., :3] += gather(scene, vols, params, state.shadow)
     return img, core_lpv.info_of(vols, t_prop, state.core)
 
 
-GPU = GPUImplementation("lpv", render=render, prepare=prepare, uses_core_state=True)
+GPU = GPUImplementation("lpv", render=render, prepare=prepare)

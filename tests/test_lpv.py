@@ -223,3 +223,41 @@ def test_camera_crossing_a_cascade_snap_makes_no_seam():
     assert a.mean() > 0
     print(f"cascade snap: indirect image changes by {100 * rel_rmse(b, a):.2f}% (relative RMSE)")
     assert rel_rmse(b, a) < 0.05
+
+
+def test_gpu_rsm_matches_the_numpy_rsm(gpu):
+    """The RSM rasterised on the GPU (gpu_shaders/rsm.py) against rsm.build's rays through
+    the texel centres: the same texels hit, positions, normals and flux equal, on >= 99.5%
+    of the texels (triangle edges through a texel centre may go either way)."""
+    from participating_media.gpu_shaders import rsm as gpu_rsm
+
+    scene = builtin_scenes.build("room", 8, 6)
+    sun = scene.lights[0]
+    for size in (64, 200):
+        a, b = rsm.build(scene, sun, size), gpu_rsm.build(scene, sun, size)
+        assert a.position.shape == b.position.shape and a.texel_area == pytest.approx(b.texel_area)
+        pos_ok = np.linalg.norm(a.position - b.position, axis=1) <= 1e-4 * (1 + np.linalg.norm(a.position, axis=1))
+        n_ok = np.abs(a.normal - b.normal).max(axis=1) < 1e-5
+        f_ok = np.abs(a.flux - b.flux).max(axis=1) <= 1e-5 * (1 + np.abs(a.flux).max(axis=1))
+        same = (a.hit == b.hit) & (~a.hit | (pos_ok & n_ok & f_ok))
+        assert 0.3 < a.hit.mean() < 0.99  # walls, floor and the ground outside, some sky
+        assert same.mean() >= 0.995, (size, same.mean())
+        assert b.flux.sum(axis=0) == pytest.approx(a.flux.sum(axis=0), rel=0.01)
+
+
+@pytest.mark.parametrize("extra", [{}, {"cascades": 3}])
+def test_gpu_gather_matches_numpy(gpu, extra):
+    """The indirect gather in lpv.glsl (LPV_GATHER) against core/methods/lpv.py
+    indirect_image on the same propagated volumes: within 1% relative RMSE (float32)."""
+    from participating_media.core.methods import lpv as core_lpv
+    from participating_media.gpu_shaders import lpv as gpu_lpv
+
+    scene = builtin_scenes.build("room", 20, 15)
+    p = methods.get("lpv").params({"steps": 16, "rsm_size": 64, "offset": "blue", **extra})
+    state, _ = core_lpv.prepare(scene, p)
+    vols = core_lpv.cascades(scene, state, p)
+    want = core_lpv.indirect_image(scene, vols, p)
+    uploads, _ = gpu_lpv.prepare(scene, p)
+    got = gpu_lpv.gather(scene, vols, p, uploads.shadow)
+    assert want.mean() > 0 and want.shape == got.shape
+    assert rel_rmse(got, want) < 0.01

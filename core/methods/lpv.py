@@ -110,13 +110,14 @@ def scene_box(scene):
     return lo, hi
 
 
-def reflective_maps(scene, params):
-    """Per sun its RSM with the flux attenuated by the medium between surface and sun."""
+def reflective_maps(scene, params, rsm_build=rsm_mod.build):
+    """Per sun its RSM (``rsm_build``: numpy's rsm.build or the GPU family's rasterised
+    one, same signature) with the flux attenuated by the medium between surface and sun."""
     out = []
     for light in scene.lights:
         if light.kind != "sun":
             continue
-        r = rsm_mod.build(scene, light, int(params["rsm_size"]))
+        r = rsm_build(scene, light, int(params["rsm_size"]))
         x = r.position[r.hit]
         if len(x):
             to_light, _, _, ta, tb = light_segment(scene, x, light)
@@ -129,12 +130,14 @@ def reflective_maps(scene, params):
     return out
 
 
-def prepare(scene, params, progress=None):
-    """(LPVState, info): shadow maps and the RSM surfels (neither depends on the camera)."""
+def prepare(scene, params, progress=None, rsm_build=rsm_mod.build, with_maps=True):
+    """(LPVState, info): shadow maps and the RSM surfels (neither depends on the camera).
+    The GPU family passes its rasterised ``rsm_build`` and no numpy shadow maps
+    (``with_maps`` False: it draws the direct light with its own)."""
     t = time.perf_counter()
-    maps = shadow_maps.build(scene, int(params["map_size"]))
+    maps = shadow_maps.build(scene, int(params["map_size"])) if with_maps else None
     parts = [[], [], [], []]
-    for r in reflective_maps(scene, params):
+    for r in reflective_maps(scene, params, rsm_build):
         p, n, f = r.position[r.hit], r.normal[r.hit], r.flux[r.hit]
         cos = np.maximum(-(n @ r.direction), 0.1)
         for acc, v in zip(parts, (p, n, f, r.texel_area / cos)):
@@ -249,12 +252,6 @@ def camera_side(scene, x: np.ndarray, normal: np.ndarray, h: float) -> np.ndarra
         idx = np.flatnonzero(todo)
         keep[idx] = t >= dist * (1.0 - 1e-6)
     return keep
-
-
-def propagate_all(items, iterations: int, clamp: bool) -> list[np.ndarray]:
-    """numpy's propagation of (injected, gv, medium) volumes one after the other (the GPU
-    family's gpu_shaders/lpv.py propagate_many does them in one batch)."""
-    return [lpv.propagate(injected, iterations, gv, clamp, medium) for injected, gv, medium in items]
 
 
 def injected_surfels(scene, state: LPVState, params):
