@@ -43,6 +43,7 @@ from ..numerics import rsm as rsm_mod
 from ..numerics import sh, shadow_maps
 from ..numerics.marching import light_segment, march_camera, resolution_warnings, surface_hit
 from . import shadowmap
+from ..errors import InputError
 from .contract import MethodSpec, Param, StabilityCase
 from .raymarch import MARCH_PARAMETERS, step_weight
 
@@ -53,6 +54,12 @@ DEPTH_WIDTH = 64
 #: view, each VIEWPOINT_PULL of the way from the camera to the surface its ray hits
 VIEWPOINT_GRID, VIEWPOINT_PULL = 4, 0.9
 MIN_CELLS = 16
+MAX_CASCADES = 8
+#: numpy's propagation holds per cascade about this many float64 per cell (injected, sum,
+#: two ping-pong volumes and a step's temporaries of 12 each, the geometry volume and its
+#: six face occlusions of 4 each); more than MEMORY_LIMIT bytes is refused before it is taken
+BYTES_PER_CELL = 8 * (12 * 6 + 4 * 7)
+MEMORY_LIMIT = 2 * 1024**3
 
 PARAMETERS = (
     *MARCH_PARAMETERS[:2],
@@ -69,7 +76,10 @@ PARAMETERS = (
           "surfaces (seen from the camera or from points it sees; light of the others would only leak through "
           "walls thinner than a cell)", choices=INJECT, cost=+1),
     Param("cascades", 1, "nested volumes around the camera (cell sizes h/2, h, 2h, ...; 1: one volume fitted "
-          "to the scene)", min=1, max=4, cost=+1),
+          "to the scene)", min=1, max=MAX_CASCADES, cost=+1),
+    Param("cell_size", 0.0, "cell side of the finest cascade (0: from the scene, its size / (cells - 2)); set, "
+          "the cascades (cell_size, 2 cell_size, ...) are centred on the camera", unit="m", min=0.0, max=100.0,
+          cost=-1),
     Param("clamp", False, "clamp negative SH intensities to 0 in propagation (adds flux)"),
     Param("medium_propagation", False, "attenuate and scatter the propagated light in the medium "
           "(Billeter et al. 2012)"),
@@ -148,19 +158,45 @@ def prepare(scene, params, progress=None, rsm_build=rsm_mod.build, with_maps=Tru
     return LPVState(maps, p, n, f, a, fitted), info
 
 
+def memory_estimate(params) -> int:
+    """Bytes numpy's propagation takes for ``cascades`` volumes of ``cells``^3 (BYTES_PER_CELL)."""
+    return int(params["cascades"]) * int(params["cells"]) ** 3 * BYTES_PER_CELL
+
+
+def require_memory(params) -> None:
+    """InputError when memory_estimate exceeds MEMORY_LIMIT (checked before anything is allocated)."""
+    need = memory_estimate(params)
+    if need > MEMORY_LIMIT:
+        raise InputError(f"lpv: {params['cascades']} cascade(s) of {params['cells']}^3 cells need about "
+                         f"{need / 1024**3:.1f} GiB (limit {MEMORY_LIMIT / 1024**3:.0f} GiB): use fewer cells or cascades")
+
+
+def finest_cell(scene, params) -> float:
+    """The finest cascade's cell side (m): ``cell_size``, or from the scene's box (LPVGrid.around;
+    with several cascades half of it)."""
+    if float(params["cell_size"]) > 0:
+        return float(params["cell_size"])
+    lo, hi = scene_box(scene)
+    h = float((hi - lo).max()) / (int(params["cells"]) - 2.0)
+    return h if int(params["cascades"]) == 1 else 0.5 * h
+
+
 def cascade_grids(scene, state: LPVState, params) -> list[lpv.LPVGrid]:
-    """The volumes' placements, finest first. One cascade: the grid fitted around the
-    scene. Several: cell sizes h_fit 2^(k - 1) (k = 0 .. cascades - 1), each n^3 grid
-    centred on the camera with its origin snapped to a multiple of its own cell size (the
-    grids move in whole cells, so a moving camera does not make them flicker)."""
+    """The volumes' placements, finest first. One cascade without ``cell_size``: the grid
+    fitted around the scene. Otherwise cell sizes h0 2^k (k = 0 .. cascades - 1; h0 =
+    ``cell_size``, or half the fitted grid's cell), each n^3 grid centred on the camera with
+    its origin snapped to a multiple of its own cell size (the grids move in whole cells, so
+    a moving camera does not make them flicker)."""
     k = int(params["cascades"])
-    if k == 1:
+    cell = float(params["cell_size"])
+    if k == 1 and cell <= 0:
         return [state.fitted]
     n = state.fitted.n
+    h0 = cell if cell > 0 else 0.5 * state.fitted.h
     cam = scene.camera.position
     out = []
     for level in range(k):
-        h = state.fitted.h * 2.0 ** (level - 1)
+        h = h0 * 2.0**level
         origin = np.floor((cam - 0.5 * n * h) / h + 0.5) * h
         out.append(lpv.LPVGrid(origin, h, n))
     return out
@@ -265,6 +301,7 @@ def injected_surfels(scene, state: LPVState, params):
 def cascades(scene, state: LPVState, params, propagate_many=propagate_all) -> list[Cascade]:
     """Every cascade injected and propagated; ``propagate_many`` (propagate_all's
     signature) is numpy's or the GPU family's."""
+    require_memory(params)
     grids = cascade_grids(scene, state, params)
     position, normal, flux = injected_surfels(scene, state, params)
     items = []
@@ -404,13 +441,27 @@ def check(scene, params):
     if int(params["cells"]) < MIN_CELLS:
         warnings.append(f"lpv cells={params['cells']} is coarse (< {MIN_CELLS} per side): light leaks through "
                         "walls and spreads sideways over whole cells")
+    require_memory(params)
     if scene.meshes:
         lo, hi = scene_box(scene)
-        h = float((hi - lo).max()) / (int(params["cells"]) - 2)
+        size = float((hi - lo).max())
+        n, k = int(params["cells"]), int(params["cascades"])
+        h0 = finest_cell(scene, params)
+        h = h0 * 2.0 ** (k - 1)  # the coarsest cascade carries the light furthest
         reach = h * int(params["iterations"])
-        if reach < 0.25 * float((hi - lo).max()):
+        if reach < 0.25 * size:
             warnings.append(f"lpv: light travels at most {reach:.2f} m (iterations x cell {h:.2f} m), "
-                            f"less than a quarter of the scene's {float((hi - lo).max()):.2f} m")
+                            f"less than a quarter of the scene's {size:.2f} m")
+        if n * h0 < 0.25 * size:
+            # a point inside a cascade takes its light from that cascade alone, so only
+            # surfaces within the finest cascade light the points nearest the camera
+            warnings.append(f"lpv: the finest cascade spans {n * h0:.2f} m (cells x cell {h0:.3f} m), less than a "
+                            f"quarter of the scene's {size:.2f} m: near the camera only surfaces inside it give light")
+        if float(params["cell_size"]) > 0:
+            far = np.max(np.abs(np.stack([lo, hi]) - scene.camera.position))
+            if 0.5 * n * h < far:
+                warnings.append(f"lpv: the coarsest cascade ({n * h:.2f} m across, centred on the camera) does not "
+                                f"hold the scene (up to {far:.2f} m from the camera): light beyond it is dropped")
     return warnings
 
 
@@ -424,6 +475,14 @@ def _stability():
     cases += [StabilityCase(f"cells={n}", room, {"cells": n, "iterations": 16, "steps": 16}, MIN_CELLS <= n <= 64)
               for n in (8, 32, 64, 96)]
     cases.append(StabilityCase("cascades=3", room, {"cascades": 3, "steps": 16}, True))
+    # the finest cell from a tenth (0.01 m) to twice (0.2 m) the room's 10 cm walls, enough cascades
+    # (doubling) for the coarsest to hold the room around the camera; below 0.05 m the finest cascade
+    # spans less than a quarter of the room (warned: near the camera only surfaces inside it give light)
+    for cell, n, k in ((0.01, 32, 8), (0.02, 32, 6), (0.05, 32, 4), (0.1, 16, 4), (0.2, 16, 3)):
+        cases.append(StabilityCase(f"cell_size={cell}, cells={n}, cascades={k}", room,
+                                   {"cell_size": cell, "cells": n, "cascades": k, "steps": 16}, cell >= 0.05))
+    # refused before anything is allocated (memory_estimate: about 5.6 GiB)
+    cases.append(StabilityCase("cells=96, cascades=8", room, {"cells": 96, "cascades": 8, "steps": 16}, False))
     return cases
 
 
