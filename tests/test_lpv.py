@@ -261,3 +261,31 @@ def test_gpu_gather_matches_numpy(gpu, extra):
     got = gpu_lpv.gather(scene, vols, p, uploads.shadow)
     assert want.mean() > 0 and want.shape == got.shape
     assert rel_rmse(got, want) < 0.01
+
+
+def test_cell_size_sets_the_finest_cascade_and_memory_is_refused_first():
+    """cell_size: cascades of cell_size 2^k centred on the camera, snapped to their cells; a
+    tenth of the room's 10 cm walls renders finite; too much memory is refused by check and
+    by the render before anything is allocated, in one line."""
+    from participating_media.core.errors import InputError
+    from participating_media.core.methods import lpv as core_lpv
+
+    spec = methods.get("lpv")
+    scene = builtin_scenes.build("room", 8, 6)
+    p = spec.params({"cell_size": 0.01, "cells": 16, "cascades": 8, "steps": 8, "rsm_size": 32})
+    assert core_lpv.check(scene, p) == []
+    state, _ = core_lpv.prepare(scene, p)
+    grids = core_lpv.cascade_grids(scene, state, p)
+    assert [g.h for g in grids] == pytest.approx([0.01 * 2**k for k in range(8)])
+    for g in grids:
+        assert np.allclose(np.round(g.origin / g.h), g.origin / g.h, atol=1e-6)
+        assert np.all(np.abs(g.origin + 0.5 * g.n * g.h - scene.camera.position) <= g.h)
+    img, info = methods.run_numpy(spec, scene, p)
+    assert np.all(np.isfinite(img)) and info["cell_sizes"][0] == pytest.approx(0.01)
+    few = spec.params({"cell_size": 0.01, "cells": 16, "cascades": 4})
+    assert any("coarsest cascade" in w for w in core_lpv.check(scene, few))
+    big = spec.params({"cells": 96, "cascades": 8})
+    for call in (lambda: core_lpv.check(scene, big), lambda: core_lpv.cascades(scene, state, big)):
+        with pytest.raises(InputError, match=r"need about 5\.\d GiB") as err:
+            call()
+        assert "\n" not in str(err.value)

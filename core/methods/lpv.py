@@ -447,16 +447,14 @@ def check(scene, params):
         size = float((hi - lo).max())
         n, k = int(params["cells"]), int(params["cascades"])
         h0 = finest_cell(scene, params)
+        # not warned: a point inside a cascade takes its light from that cascade alone (only surfaces
+        # inside the finest light the points nearest the camera), but on room finest cells of 0.01 to
+        # 0.2 m came as near Cycles as one fitted volume (README, "Light propagation volumes")
         h = h0 * 2.0 ** (k - 1)  # the coarsest cascade carries the light furthest
         reach = h * int(params["iterations"])
         if reach < 0.25 * size:
             warnings.append(f"lpv: light travels at most {reach:.2f} m (iterations x cell {h:.2f} m), "
                             f"less than a quarter of the scene's {size:.2f} m")
-        if n * h0 < 0.25 * size:
-            # a point inside a cascade takes its light from that cascade alone, so only
-            # surfaces within the finest cascade light the points nearest the camera
-            warnings.append(f"lpv: the finest cascade spans {n * h0:.2f} m (cells x cell {h0:.3f} m), less than a "
-                            f"quarter of the scene's {size:.2f} m: near the camera only surfaces inside it give light")
         if float(params["cell_size"]) > 0:
             far = np.max(np.abs(np.stack([lo, hi]) - scene.camera.position))
             if 0.5 * n * h < far:
@@ -476,11 +474,12 @@ def _stability():
               for n in (8, 32, 64, 96)]
     cases.append(StabilityCase("cascades=3", room, {"cascades": 3, "steps": 16}, True))
     # the finest cell from a tenth (0.01 m) to twice (0.2 m) the room's 10 cm walls, enough cascades
-    # (doubling) for the coarsest to hold the room around the camera; below 0.05 m the finest cascade
-    # spans less than a quarter of the room (warned: near the camera only surfaces inside it give light)
-    for cell, n, k in ((0.01, 32, 8), (0.02, 32, 6), (0.05, 32, 4), (0.1, 16, 4), (0.2, 16, 3)):
+    # (doubling) for the coarsest to hold the room around the camera (on room 48x36 against Cycles
+    # 33.8-37.3% excess RMSE, one fitted volume 37.4%: README); too few to hold it is warned
+    for cell, n, k, inside in ((0.01, 32, 8, True), (0.02, 32, 6, True), (0.05, 32, 4, True), (0.1, 16, 4, True),
+                               (0.2, 16, 3, True), (0.01, 16, 4, False)):
         cases.append(StabilityCase(f"cell_size={cell}, cells={n}, cascades={k}", room,
-                                   {"cell_size": cell, "cells": n, "cascades": k, "steps": 16}, cell >= 0.05))
+                                   {"cell_size": cell, "cells": n, "cascades": k, "steps": 16}, inside))
     # refused before anything is allocated (memory_estimate: about 5.6 GiB)
     cases.append(StabilityCase("cells=96, cascades=8", room, {"cells": 96, "cascades": 8, "steps": 16}, False))
     return cases
