@@ -198,14 +198,14 @@ def draw(rows, meta, path: Path) -> None:
 
 def table(rows, meta) -> str:
     lines = [f"# `room` error against time ({meta['width']}x{meta['height']})", "",
-             f"Reference: {meta['reference']} (its own noise {100 * meta['reference_noise']:.1f}% on the whole image, "
+             (f"Reference: {meta['reference']} (its own noise {100 * meta['reference_noise']:.1f}% on the whole image, "
              f"{100 * meta['fog_reference_noise']:.1f}% on the fog, removed in quadrature). Error: {meta['error']}. "
              f"Load {meta['load'][0]:.1f}-{meta['load'][1]:.1f} (2 cores, shared). Made by "
-             "`.venv/bin/python tools/lpv_room_chart.py`; chart: room_chart.png, rows: room_chart.json.", "",
-             "Equal error: the cheapest Cycles count whose whole-image excess RMSE is no larger than the "
-             "row's, and Cycles' seconds over the row's cold seconds (> 1: the row is faster).", "",
-             "| curve | params | cold s | warm s | excess RMSE | fog excess RMSE | fog mean / Cycles' | "
-             "Cycles at equal error |",
+             "`.venv/bin/python tools/lpv_room_chart.py`; chart: room_chart.png, rows: room_chart.json."), "",
+             ("Equal error: the cheapest Cycles count whose whole-image excess RMSE is no larger than the "
+             "row's, and Cycles' seconds over the row's cold seconds (> 1: the row is faster)."), "",
+             ("| curve | params | cold s | warm s | excess RMSE | fog excess RMSE | fog mean / Cycles' | "
+             "Cycles at equal error |"),
              "|---|---|---|---|---|---|---|---|"]
     cyc = sorted((r for r in rows if r["method"] == "cycles"), key=lambda r: r["params"]["spp"])
     for r in [r for r in rows if r["method"] != "cycles"] + cyc:  # (timed interleaved, listed by curve)

@@ -38,12 +38,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
 from ..numerics import lpv_propagation as lpv
 from ..numerics import rsm as rsm_mod
 from ..numerics import sh, shadow_maps
 from ..numerics.marching import light_segment, march_camera, resolution_warnings, surface_hit
 from . import shadowmap
-from ..errors import InputError
 from .contract import MethodSpec, Param, StabilityCase
 from .raymarch import MARCH_PARAMETERS, step_weight
 
