@@ -14,7 +14,7 @@
 // r_b = Y1 s_b / (2 sqrt(1.25)); each face's emission lobe dW/pi (C0, C1 n_f) has two
 // non-zero coefficients.
 
-#ifndef LPV_GATHER
+#if !defined(LPV_GATHER) && !defined(LPV_CAMERA_SIDE)
 const float Y00 = 0.28209479177387814;
 const float Y1 = 0.4886025119029199;
 const float RS = 0.8944271909999159;  // 1 / sqrt(1.25)
@@ -225,5 +225,37 @@ void main()
     L += albedo / PI * e * exp(-tau);
   }
   imageStore(out_img, gid, vec4(L, 1.0));
+}
+#endif
+
+#ifdef LPV_CAMERA_SIDE
+/* core/methods/lpv.py camera_side, per surfel (one invocation each, surfel k at texel
+ * (k % ROW_SURFELS, k / ROW_SURFELS) of surfel_pos / surfel_nrm): kept (1) when for some
+ * viewpoint v (view_points texel j) in front of it (dot(v - x, n) > 0) the segment from v to
+ * q = x + h / 2 n meets no opaque triangle before q (t >= |q - v| (1 - 1e-6)). */
+void main()
+{
+  ivec2 at = ivec2(gl_GlobalInvocationID.xy);
+  int k = at.y * ROW_SURFELS + at.x;
+  if (at.x >= ROW_SURFELS || k >= surfels) {
+    return;
+  }
+  vec3 x = texelFetch(surfel_pos, at, 0).xyz;
+  vec3 nrm = texelFetch(surfel_nrm, at, 0).xyz;
+  vec3 q = x + 0.5 * half_offset * nrm;
+  float keep = 0.0;
+  for (int j = 0; j < viewpoints && keep == 0.0; j++) {
+    vec3 v = texelFetch(view_points, ivec2(j, 0), 0).xyz;
+    if (dot(v - x, nrm) <= 0.0) {
+      continue;
+    }
+    vec3 d = q - v;
+    float dist = length(d);
+    dist = dist > 0.0 ? dist : 1.0;
+    if (opaque_hit(v, d / dist) >= dist * (1.0 - 1e-6)) {
+      keep = 1.0;
+    }
+  }
+  imageStore(kept, at, vec4(keep));
 }
 #endif

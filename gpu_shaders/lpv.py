@@ -4,8 +4,9 @@ cascade and colour channel in one dispatch per iteration, read back once at the 
 the direct light by the ``shadowmap`` family's march (shadow maps rasterised on the GPU).
 
 The suns' reflective shadow maps are rasterised on the GPU (gpu_shaders/rsm.py, the numpy
-core's prepare with that RSM and no numpy shadow maps); the injection, the geometry volumes
-and the camera_side test run in numpy on its surfels. The indirect gather along the camera
+core's prepare with that RSM and no numpy shadow maps); the injection and the geometry
+volumes (the RSM's and the camera's depth buffer's) run in numpy on its surfels; the
+camera_side test is lpv.glsl's LPV_CAMERA_SIDE kernel. The indirect gather along the camera
 rays (core/methods/lpv.py indirect_rays) is lpv.glsl's LPV_GATHER kernel over the propagated
 volumes: propagate_many reads them back once and the gather uploads them again as its
 samplers (n^3 x 12 floats per cascade, well under a millisecond at 32^3).
@@ -199,6 +200,61 @@ def gather(scene, vols: list, params, shadow) -> np.ndarray:
     return img[..., :3].astype(np.float64)
 
 
+#: surfels per texture row of the camera_side test
+ROW_SURFELS = 1024
+
+
+def _camera_side_info():
+    info = gpu.types.GPUShaderCreateInfo()
+    add_scene_resources(info)
+    for k, name in enumerate(("surfel_pos", "surfel_nrm", "view_points")):
+        info.sampler(FIRST_FREE_SLOT + k, "FLOAT_2D", name)
+    info.image(0, "RGBA32F", "FLOAT_2D", "kept", qualifiers={"WRITE"})
+    for name in ("surfels", "viewpoints"):
+        info.push_constant("INT", name)
+    info.push_constant("FLOAT", "half_offset")
+    info.define("LPV_CAMERA_SIDE", "1")
+    info.define("ROW_SURFELS", str(ROW_SURFELS))
+    info.local_group_size(64, 1)
+    info.compute_source(runtime.glsl("common/scene.glsl", "lpv.glsl"))
+    return info
+
+
+def _rows(a: np.ndarray) -> np.ndarray:
+    """(K, 3) as (rows, ROW_SURFELS, 4) float32, element k at [k // ROW_SURFELS, k % ROW_SURFELS]."""
+    rows = max(1, -(-len(a) // ROW_SURFELS))
+    out = np.zeros((rows * ROW_SURFELS, 4), np.float32)
+    out[: len(a), :3] = a
+    return out.reshape(rows, ROW_SURFELS, 4)
+
+
+def camera_side(scene, x: np.ndarray, normal: np.ndarray, h: float, uploads=None) -> np.ndarray:
+    """core_lpv.camera_side on the GPU: (K,) whether a viewpoint in front of each surfel sees
+    the point half a cell ``h`` along its normal; ``uploads`` the scene's (SceneUploads) or
+    None to upload them."""
+    if not len(x):
+        return np.zeros(0, bool)
+    views = core_lpv.viewpoints(scene)
+    pos, nrm = _rows(x), _rows(normal)
+    rows = pos.shape[0]
+    shader = runtime.cached_shader(("lpv_camera_side", ROW_SURFELS), _camera_side_info)
+    res = scene_resources(scene, uploads)
+    out = gpu.types.GPUTexture((ROW_SURFELS, rows), format="RGBA32F")
+    shader.bind()
+    res.bind(shader)
+    shader.uniform_sampler("surfel_pos", runtime.texture_2d(pos))
+    shader.uniform_sampler("surfel_nrm", runtime.texture_2d(nrm))
+    shader.uniform_sampler("view_points", runtime.texture_1d_rows(np.c_[views, np.zeros(len(views))]))
+    shader.image("kept", out)
+    shader.uniform_int("surfels", len(x))
+    shader.uniform_int("viewpoints", len(views))
+    shader.uniform_float("half_offset", float(h))
+    gpu.compute.dispatch(shader, ROW_SURFELS // 64, rows, 1)
+    kept = np.asarray(out.read(), dtype=np.float32).reshape(rows * ROW_SURFELS, 4)[: len(x), 0]
+    del res
+    return kept > 0.5
+
+
 @dataclass
 class LPVUploads:
     core: core_lpv.LPVState
@@ -219,7 +275,8 @@ def prepare(scene, params, progress=None):
 def render(scene, params, progress=None, state=None):
     state = state if state is not None else prepare(scene, params)[0]
     t = time.perf_counter()
-    vols = core_lpv.cascades(scene, state.core, params, propagate_many=propagate_many)
+    vols = core_lpv.cascades(scene, state.core, params, propagate_many=propagate_many,
+                             camera_side=lambda *a: camera_side(*a, uploads=state.shadow.scene))
     t_prop = time.perf_counter() - t
     direct = gpu_shadowmap.render(scene, {**params, "stepping": "uniform"}, None, state.shadow)
     img = direct.copy()

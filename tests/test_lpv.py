@@ -289,3 +289,19 @@ def test_cell_size_sets_the_finest_cascade_and_memory_is_refused_first():
         with pytest.raises(InputError, match=r"need about 5\.\d GiB") as err:
             call()
         assert "\n" not in str(err.value)
+
+
+def test_gpu_camera_side_matches_numpy(gpu):
+    """camera_side in lpv.glsl (LPV_CAMERA_SIDE) against numpy's on room's RSM surfels: the
+    same surfels kept (>= 99.5%; rays grazing an edge may go either way), the same flux."""
+    from participating_media.core.methods import lpv as core_lpv
+    from participating_media.gpu_shaders import lpv as gpu_lpv
+
+    scene = builtin_scenes.build("room", 16, 12)
+    state, _ = core_lpv.prepare(scene, methods.get("lpv").params({"rsm_size": 96}))
+    a = core_lpv.camera_side(scene, state.position, state.normal, state.fitted.h)
+    b = gpu_lpv.camera_side(scene, state.position, state.normal, state.fitted.h)
+    assert 0.01 < a.mean() < 0.5  # the inside's surfels out of the sunlit outside's
+    assert (a == b).mean() >= 0.995
+    f = state.flux[:, 0]
+    assert f[b].sum() == pytest.approx(f[a].sum(), rel=0.01)

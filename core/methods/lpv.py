@@ -290,20 +290,21 @@ def camera_side(scene, x: np.ndarray, normal: np.ndarray, h: float) -> np.ndarra
     return keep
 
 
-def injected_surfels(scene, state: LPVState, params):
-    """(position, normal, flux) of the surfels the ``inject`` parameter keeps."""
+def injected_surfels(scene, state: LPVState, params, side=camera_side):
+    """(position, normal, flux) of the surfels the ``inject`` parameter keeps (``side``:
+    camera_side's signature, numpy's or the GPU family's)."""
     if params["inject"] == "all" or not len(state.position):
         return state.position, state.normal, state.flux
-    keep = camera_side(scene, state.position, state.normal, state.fitted.h)
+    keep = side(scene, state.position, state.normal, state.fitted.h)
     return state.position[keep], state.normal[keep], state.flux[keep]
 
 
-def cascades(scene, state: LPVState, params, propagate_many=propagate_all) -> list[Cascade]:
+def cascades(scene, state: LPVState, params, propagate_many=propagate_all, camera_side=camera_side) -> list[Cascade]:
     """Every cascade injected and propagated; ``propagate_many`` (propagate_all's
-    signature) is numpy's or the GPU family's."""
+    signature) and ``camera_side`` are numpy's or the GPU family's."""
     require_memory(params)
     grids = cascade_grids(scene, state, params)
-    position, normal, flux = injected_surfels(scene, state, params)
+    position, normal, flux = injected_surfels(scene, state, params, camera_side)
     items = []
     for grid in grids:
         injected = lpv.inject(grid, position, normal, flux)
