@@ -4,9 +4,9 @@ cascade and colour channel in one dispatch per iteration, read back once at the 
 the direct light by the ``shadowmap`` family's march (shadow maps rasterised on the GPU).
 
 The suns' reflective shadow maps are rasterised on the GPU (gpu_shaders/rsm.py, the numpy
-core's prepare with that RSM and no numpy shadow maps); the injection and the geometry
-volumes (the RSM's and the camera's depth buffer's) run in numpy on its surfels; the
-camera_side test is lpv.glsl's LPV_CAMERA_SIDE kernel. The indirect gather along the camera
+core's prepare with that RSM and no numpy shadow maps), and so is the camera's depth buffer
+(gpu_shaders/rsm.py depth_surfels); the injection and the geometry volumes run in numpy on
+those surfels; the camera_side test is lpv.glsl's LPV_CAMERA_SIDE kernel. The indirect gather along the camera
 rays (core/methods/lpv.py indirect_rays) is lpv.glsl's LPV_GATHER kernel over the propagated
 volumes: propagate_many reads them back once and the gather uploads them again as its
 samplers (n^3 x 12 floats per cascade, well under a millisecond at 32^3).
@@ -276,7 +276,8 @@ def render(scene, params, progress=None, state=None):
     state = state if state is not None else prepare(scene, params)[0]
     t = time.perf_counter()
     vols = core_lpv.cascades(scene, state.core, params, propagate_many=propagate_many,
-                             camera_side=lambda *a: camera_side(*a, uploads=state.shadow.scene))
+                             camera_side=lambda *a: camera_side(*a, uploads=state.shadow.scene),
+                             depth_surfels=gpu_rsm.depth_surfels)
     t_prop = time.perf_counter() - t
     direct = gpu_shadowmap.render(scene, {**params, "stepping": "uniform"}, None, state.shadow)
     img = direct.copy()

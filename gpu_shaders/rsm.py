@@ -55,40 +55,71 @@ def shader():
     return runtime.cached_shader("rsm_raster", _info)
 
 
-def triangle_attributes(scene, light, area: float):
+def triangle_attributes(scene, toward, flux_of=None):
     """(positions (3F, 3), normals (3F, 3), flux (3F, 3)) per vertex of the scene's
-    triangles: each triangle's unit normal turned toward the sun and its flux albedo E area."""
+    triangles: each triangle's unit normal turned toward ``toward`` (a direction the light
+    travels, (3,), or a point (4,) in homogeneous form (x, 1)), and ``flux_of(albedo)`` per
+    triangle (zeros when None)."""
     tris, owner = scene_triangles(scene.meshes)
-    d = np.asarray(light.direction, float)
     nn = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     length = np.linalg.norm(nn, axis=-1, keepdims=True)
     nn = nn / np.where(length > 0, length, 1.0)
-    nn *= -np.sign(nn @ d + 1e-300)[:, None]
+    toward = np.asarray(toward, float)
+    # surface_hit's two-sided normal: against the ray's direction (from the point, or the sun's)
+    d = tris[:, 0] - toward[:3] if len(toward) == 4 else np.broadcast_to(toward, nn.shape)
+    nn *= -np.sign(np.sum(nn * d, axis=-1) + 1e-300)[:, None]
     albedo = np.stack([scene.meshes[i].albedo for i in owner]) if len(owner) else np.zeros((0, 3))
-    e = np.broadcast_to(np.asarray(light.irradiance, float), (3,))
-    flux = albedo * e * area
+    flux = flux_of(albedo) if flux_of is not None else np.zeros_like(albedo)
     return tris.reshape(-1, 3), np.repeat(nn, 3, axis=0), np.repeat(flux, 3, axis=0)
+
+
+def rasterise(attributes, view_proj, width: int, height: int):
+    """(position, normal, flux, hit) per texel (width x height, row 0 at the bottom) of
+    triangle_attributes drawn through ``view_proj``, the nearest triangle kept."""
+    target = raster.render_target(width, height, ("RGBA32F", "RGBA32F", "RGBA32F"), depth=True)
+    target.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+    pos, nrm, flux = attributes
+    if len(pos):
+        sh = shader()
+        batch = raster.vertex_batch(sh, {"pos": pos, "nrm": nrm, "flux": flux})
+
+        def uniforms(s):
+            s.uniform_float("view_proj", raster.matrix_uniform(view_proj))
+
+        target.draw(sh, batch, depth_test="LESS", uniforms=uniforms)
+    p, n, f = (target.read_color(k).reshape(-1, 4).astype(np.float64) for k in range(3))
+    return p[:, :3], n[:, :3], f[:, :3], p[:, 3] > 0.5
 
 
 def build(scene, light, size: int) -> rsm_mod.ReflectiveShadowMap:
     """rsm.build's map of ``light`` (a sun) at ``size`` x ``size`` texels, rasterised."""
     lp = light_projection(scene, light, size)
     area = float(lp.texel**2)
-    target = raster.render_target(size, size, ("RGBA32F", "RGBA32F", "RGBA32F"), depth=True)
-    target.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-    pos, nrm, flux = triangle_attributes(scene, light, area)
-    if len(pos):
-        sh = shader()
-        batch = raster.vertex_batch(sh, {"pos": pos, "nrm": nrm, "flux": flux})
+    e = np.broadcast_to(np.asarray(light.irradiance, float), (3,))
+    attributes = triangle_attributes(scene, light.direction, lambda albedo: albedo * e * area)
+    p, n, f, hit = rasterise(attributes, lp.view_proj, size, size)
+    position = np.where(hit[:, None], p, rsm_mod.texel_rays(lp, size))  # rsm.build: the near-plane point on a miss
+    return rsm_mod.ReflectiveShadowMap(position, np.where(hit[:, None], n, 0.0), np.where(hit[:, None], f, 0.0), hit,
+                                       area, np.asarray(light.direction, float))
 
-        def uniforms(s):
-            s.uniform_float("view_proj", raster.matrix_uniform(lp.view_proj))
 
-        target.draw(sh, batch, depth_test="LESS", uniforms=uniforms)
-    p, n, f = (target.read_color(k).reshape(-1, 4).astype(np.float64) for k in range(3))
-    hit = p[:, 3] > 0.5
-    o = rsm_mod.texel_rays(lp, size)
-    position = np.where(hit[:, None], p[:, :3], o)  # rsm.build: the near-plane point on a miss
-    normal = np.where(hit[:, None], n[:, :3], 0.0)
-    return rsm_mod.ReflectiveShadowMap(position, normal, np.where(hit[:, None], f[:, :3], 0.0), hit, area,
-                                       np.asarray(light.direction, float))
+#: the camera's near plane for its rasterised depth buffer (m): closer surfaces are clipped
+DEPTH_NEAR = 0.01
+
+
+def depth_surfels(scene):
+    """core/methods/lpv.py depth_surfels rasterised: the camera's view at DEPTH_WIDTH pixels
+    wide, the nearest triangle's point and normal (turned toward the camera) per pixel
+    centre, depth test LESS (perspective, near DEPTH_NEAR, far beyond the scene)."""
+    from ..core.methods import lpv as core_lpv
+
+    cam = scene.camera
+    w = core_lpv.DEPTH_WIDTH
+    h = max(1, round(w * cam.full_size[1] / cam.full_size[0]))
+    depth_cam = cam.with_resolution(w, h)
+    far = 1.0 + 2.0 * max((float(np.linalg.norm(m.vertices - cam.position, axis=1).max())
+                           for m in scene.meshes if len(m.vertices)), default=1.0)
+    view_proj = depth_cam.projection_matrix(DEPTH_NEAR, far) @ depth_cam.view_matrix()
+    p, n, _, hit = rasterise(triangle_attributes(scene, np.r_[cam.position, 1.0]), view_proj, w, h)
+    x, nrm = p[hit], n[hit]
+    return x, nrm, core_lpv.depth_areas(scene, x, nrm)

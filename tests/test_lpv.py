@@ -305,3 +305,20 @@ def test_gpu_camera_side_matches_numpy(gpu):
     assert (a == b).mean() >= 0.995
     f = state.flux[:, 0]
     assert f[b].sum() == pytest.approx(f[a].sum(), rel=0.01)
+
+
+def test_gpu_depth_buffer_matches_numpy(gpu):
+    """The camera's depth buffer rasterised (gpu_shaders/rsm.py depth_surfels) against
+    numpy's rays through the same pixel centres: the same pixels hit (>= 99.5%), and the
+    geometry volume they make within 1% relative RMSE."""
+    from participating_media.core.methods import lpv as core_lpv
+    from participating_media.gpu_shaders import rsm as gpu_rsm
+
+    scene = builtin_scenes.build("room", 16, 12)
+    a, b = core_lpv.depth_surfels(scene), gpu_rsm.depth_surfels(scene)
+    pixels = core_lpv.DEPTH_WIDTH * 48
+    assert len(a[0]) > 0.9 * pixels  # the closed room: nearly every pixel hits
+    assert abs(len(a[0]) - len(b[0])) <= 0.005 * pixels
+    grid = lpv.LPVGrid.around(*core_lpv.scene_box(scene), 16)
+    ga, gb = lpv.geometry_volume(grid, *a), lpv.geometry_volume(grid, *b)
+    assert rel_rmse(gb, ga) < 0.01

@@ -202,8 +202,9 @@ def cascade_grids(scene, state: LPVState, params) -> list[lpv.LPVGrid]:
     return out
 
 
-def camera_geometry(scene, grid) -> np.ndarray:
-    """Blocking potentials of the camera's depth buffer (DEPTH_WIDTH pixels wide)."""
+def depth_surfels(scene):
+    """(x (K, 3), normal (K, 3), blocking area (K,)) of the camera's depth buffer, DEPTH_WIDTH
+    pixels wide: area t^2 (2 tan(fov_x/2)/W)^2 / (cos^3 a |n . d|) per pixel that hits."""
     cam = scene.camera
     w = DEPTH_WIDTH
     h = max(1, round(w * cam.full_size[1] / cam.full_size[0]))
@@ -212,15 +213,25 @@ def camera_geometry(scene, grid) -> np.ndarray:
     o, d = o.reshape(-1, 3), d.reshape(-1, 3)
     t, n, _ = surface_hit(scene, o, d)
     hit = np.isfinite(t)
+    x = o[hit] + t[hit, None] * d[hit]
+    return x, n[hit], depth_areas(scene, x, n[hit])
+
+
+def depth_areas(scene, x: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """(K,) blocking areas of depth-buffer surfels at x with normals (depth_surfels)."""
+    cam = scene.camera
+    v = x - cam.position
+    t = np.linalg.norm(v, axis=1)
+    d = v / np.maximum(t, 1e-30)[:, None]
     forward = -cam.to_world[:3, 2] / np.linalg.norm(cam.to_world[:3, 2])
-    cos_a = np.maximum(d[hit] @ forward, 1e-3)
-    pix = 2.0 * np.tan(0.5 * cam.fov_x) / w
-    area = (t[hit] * pix) ** 2 / cos_a**3 / np.maximum(np.abs(np.sum(n[hit] * d[hit], -1)), 0.1)
-    return lpv.geometry_volume(grid, o[hit] + t[hit, None] * d[hit], n[hit], area)
+    cos_a = np.maximum(d @ forward, 1e-3)
+    pix = 2.0 * np.tan(0.5 * cam.fov_x) / DEPTH_WIDTH
+    return (t * pix) ** 2 / cos_a**3 / np.maximum(np.abs(np.sum(normal * d, -1)), 0.1)
 
 
-def geometry_volume(scene, state: LPVState, grid, params):
-    """The geometry volume of ``grid`` the ``geometry`` parameter asks for (None for "none")."""
+def geometry_volume(scene, state: LPVState, grid, params, depth=None):
+    """The geometry volume of ``grid`` the ``geometry`` parameter asks for (None for "none");
+    ``depth`` depth_surfels' (x, normal, area) for "rsm_camera"."""
     mode = params["geometry"]
     if mode == "none":
         return None
@@ -228,7 +239,7 @@ def geometry_volume(scene, state: LPVState, grid, params):
     if mode == "rsm_camera":
         # a surface both the sun and the camera see is in both: per cell the source that
         # covers more (larger band 0), not their sum (which blocks it twice)
-        cam = camera_geometry(scene, grid)
+        cam = lpv.geometry_volume(grid, *(depth if depth is not None else depth_surfels(scene)))
         gv = np.where((cam[..., :1] > gv[..., :1]), cam, gv)
     return gv
 
@@ -299,12 +310,14 @@ def injected_surfels(scene, state: LPVState, params, side=camera_side):
     return state.position[keep], state.normal[keep], state.flux[keep]
 
 
-def cascades(scene, state: LPVState, params, propagate_many=propagate_all, camera_side=camera_side) -> list[Cascade]:
+def cascades(scene, state: LPVState, params, propagate_many=propagate_all, camera_side=camera_side,
+             depth_surfels=depth_surfels) -> list[Cascade]:
     """Every cascade injected and propagated; ``propagate_many`` (propagate_all's
-    signature) and ``camera_side`` are numpy's or the GPU family's."""
+    signature), ``camera_side`` and ``depth_surfels`` are numpy's or the GPU family's."""
     require_memory(params)
     grids = cascade_grids(scene, state, params)
     position, normal, flux = injected_surfels(scene, state, params, camera_side)
+    depth = depth_surfels(scene) if params["geometry"] == "rsm_camera" else None
     items = []
     for grid in grids:
         injected = lpv.inject(grid, position, normal, flux)
@@ -312,7 +325,7 @@ def cascades(scene, state: LPVState, params, propagate_many=propagate_all, camer
         if params["medium_propagation"]:
             st, alb, g = medium_cells(scene, grid)
             medium = (st, alb, g, grid.h)
-        items.append((injected, geometry_volume(scene, state, grid, params), medium))
+        items.append((injected, geometry_volume(scene, state, grid, params, depth), medium))
     vols = propagate_many(items, int(params["iterations"]), bool(params["clamp"]))
     return [Cascade(grid, v, flux.sum(axis=0)) for grid, v in zip(grids, vols)]
 
