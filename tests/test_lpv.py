@@ -272,7 +272,7 @@ def test_cell_size_sets_the_finest_cascade_and_memory_is_refused_first():
 
     spec = methods.get("lpv")
     scene = builtin_scenes.build("room", 8, 6)
-    p = spec.params({"cell_size": 0.01, "cells": 16, "cascades": 8, "steps": 8, "rsm_size": 32})
+    p = spec.params({"cell_size": 0.01, "cells": 16, "cascades": 8, "iterations": 8, "steps": 8, "rsm_size": 32})
     assert core_lpv.check(scene, p) == []
     state, _ = core_lpv.prepare(scene, p)
     grids = core_lpv.cascade_grids(scene, state, p)
