@@ -223,3 +223,102 @@ def test_camera_crossing_a_cascade_snap_makes_no_seam():
     assert a.mean() > 0
     print(f"cascade snap: indirect image changes by {100 * rel_rmse(b, a):.2f}% (relative RMSE)")
     assert rel_rmse(b, a) < 0.05
+
+
+def test_gpu_rsm_matches_the_numpy_rsm(gpu):
+    """The RSM rasterised on the GPU (gpu_shaders/rsm.py) against rsm.build's rays through
+    the texel centres: the same texels hit, positions, normals and flux equal, on >= 99.5%
+    of the texels (triangle edges through a texel centre may go either way)."""
+    from participating_media.gpu_shaders import rsm as gpu_rsm
+
+    scene = builtin_scenes.build("room", 8, 6)
+    sun = scene.lights[0]
+    for size in (64, 200):
+        a, b = rsm.build(scene, sun, size), gpu_rsm.build(scene, sun, size)
+        assert a.position.shape == b.position.shape and a.texel_area == pytest.approx(b.texel_area)
+        pos_ok = np.linalg.norm(a.position - b.position, axis=1) <= 1e-4 * (1 + np.linalg.norm(a.position, axis=1))
+        n_ok = np.abs(a.normal - b.normal).max(axis=1) < 1e-5
+        f_ok = np.abs(a.flux - b.flux).max(axis=1) <= 1e-5 * (1 + np.abs(a.flux).max(axis=1))
+        same = (a.hit == b.hit) & (~a.hit | (pos_ok & n_ok & f_ok))
+        assert 0.3 < a.hit.mean() < 0.99  # walls, floor and the ground outside, some sky
+        assert same.mean() >= 0.995, (size, same.mean())
+        assert b.flux.sum(axis=0) == pytest.approx(a.flux.sum(axis=0), rel=0.01)
+
+
+@pytest.mark.parametrize("extra", [{}, {"cascades": 3}])
+def test_gpu_gather_matches_numpy(gpu, extra):
+    """The indirect gather in lpv.glsl (LPV_GATHER) against core/methods/lpv.py
+    indirect_image on the same propagated volumes: within 1% relative RMSE (float32)."""
+    from participating_media.core.methods import lpv as core_lpv
+    from participating_media.gpu_shaders import lpv as gpu_lpv
+
+    scene = builtin_scenes.build("room", 20, 15)
+    p = methods.get("lpv").params({"steps": 16, "rsm_size": 64, "offset": "blue", **extra})
+    state, _ = core_lpv.prepare(scene, p)
+    vols = core_lpv.cascades(scene, state, p)
+    want = core_lpv.indirect_image(scene, vols, p)
+    uploads, _ = gpu_lpv.prepare(scene, p)
+    got = gpu_lpv.gather(scene, vols, p, uploads.shadow)
+    assert want.mean() > 0 and want.shape == got.shape
+    assert rel_rmse(got, want) < 0.01
+
+
+def test_cell_size_sets_the_finest_cascade_and_memory_is_refused_first():
+    """cell_size: cascades of cell_size 2^k centred on the camera, snapped to their cells; a
+    tenth of the room's 10 cm walls renders finite; too much memory is refused by check and
+    by the render before anything is allocated, in one line."""
+    from participating_media.core.errors import InputError
+    from participating_media.core.methods import lpv as core_lpv
+
+    spec = methods.get("lpv")
+    scene = builtin_scenes.build("room", 8, 6)
+    p = spec.params({"cell_size": 0.01, "cells": 16, "cascades": 8, "iterations": 8, "steps": 8, "rsm_size": 32})
+    assert core_lpv.check(scene, p) == []
+    state, _ = core_lpv.prepare(scene, p)
+    grids = core_lpv.cascade_grids(scene, state, p)
+    assert [g.h for g in grids] == pytest.approx([0.01 * 2**k for k in range(8)])
+    for g in grids:
+        assert np.allclose(np.round(g.origin / g.h), g.origin / g.h, atol=1e-6)
+        assert np.all(np.abs(g.origin + 0.5 * g.n * g.h - scene.camera.position) <= g.h)
+    img, info = methods.run_numpy(spec, scene, p)
+    assert np.all(np.isfinite(img)) and info["cell_sizes"][0] == pytest.approx(0.01)
+    few = spec.params({"cell_size": 0.01, "cells": 16, "cascades": 4})
+    assert any("coarsest cascade" in w for w in core_lpv.check(scene, few))
+    big = spec.params({"cells": 96, "cascades": 8})
+    for call in (lambda: core_lpv.check(scene, big), lambda: core_lpv.cascades(scene, state, big)):
+        with pytest.raises(InputError, match=r"need about 5\.\d GiB") as err:
+            call()
+        assert "\n" not in str(err.value)
+
+
+def test_gpu_camera_side_matches_numpy(gpu):
+    """camera_side in lpv.glsl (LPV_CAMERA_SIDE) against numpy's on room's RSM surfels: the
+    same surfels kept (>= 99.5%; rays grazing an edge may go either way), the same flux."""
+    from participating_media.core.methods import lpv as core_lpv
+    from participating_media.gpu_shaders import lpv as gpu_lpv
+
+    scene = builtin_scenes.build("room", 16, 12)
+    state, _ = core_lpv.prepare(scene, methods.get("lpv").params({"rsm_size": 96}))
+    a = core_lpv.camera_side(scene, state.position, state.normal, state.fitted.h)
+    b = gpu_lpv.camera_side(scene, state.position, state.normal, state.fitted.h)
+    assert 0.01 < a.mean() < 0.5  # the inside's surfels out of the sunlit outside's
+    assert (a == b).mean() >= 0.995
+    f = state.flux[:, 0]
+    assert f[b].sum() == pytest.approx(f[a].sum(), rel=0.01)
+
+
+def test_gpu_depth_buffer_matches_numpy(gpu):
+    """The camera's depth buffer rasterised (gpu_shaders/rsm.py depth_surfels) against
+    numpy's rays through the same pixel centres: the same pixels hit (>= 99.5%), and the
+    geometry volume they make within 1% relative RMSE."""
+    from participating_media.core.methods import lpv as core_lpv
+    from participating_media.gpu_shaders import rsm as gpu_rsm
+
+    scene = builtin_scenes.build("room", 16, 12)
+    a, b = core_lpv.depth_surfels(scene), gpu_rsm.depth_surfels(scene)
+    pixels = core_lpv.DEPTH_WIDTH * 48
+    assert len(a[0]) > 0.9 * pixels  # the closed room: nearly every pixel hits
+    assert abs(len(a[0]) - len(b[0])) <= 0.005 * pixels
+    grid = lpv.LPVGrid.around(*core_lpv.scene_box(scene), 16)
+    ga, gb = lpv.geometry_volume(grid, *a), lpv.geometry_volume(grid, *b)
+    assert rel_rmse(gb, ga) < 0.01

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
 from ..numerics import lpv_propagation as lpv
 from ..numerics import rsm as rsm_mod
 from ..numerics import sh, shadow_maps
@@ -53,6 +54,12 @@ DEPTH_WIDTH = 64
 #: view, each VIEWPOINT_PULL of the way from the camera to the surface its ray hits
 VIEWPOINT_GRID, VIEWPOINT_PULL = 4, 0.9
 MIN_CELLS = 16
+MAX_CASCADES = 8
+#: numpy's propagation holds per cascade about this many float64 per cell (injected, sum,
+#: two ping-pong volumes and a step's temporaries of 12 each, the geometry volume and its
+#: six face occlusions of 4 each); more than MEMORY_LIMIT bytes is refused before it is taken
+BYTES_PER_CELL = 8 * (12 * 6 + 4 * 7)
+MEMORY_LIMIT = 2 * 1024**3
 
 PARAMETERS = (
     *MARCH_PARAMETERS[:2],
@@ -69,7 +76,10 @@ PARAMETERS = (
           "surfaces (seen from the camera or from points it sees; light of the others would only leak through "
           "walls thinner than a cell)", choices=INJECT, cost=+1),
     Param("cascades", 1, "nested volumes around the camera (cell sizes h/2, h, 2h, ...; 1: one volume fitted "
-          "to the scene)", min=1, max=4, cost=+1),
+          "to the scene)", min=1, max=MAX_CASCADES, cost=+1),
+    Param("cell_size", 0.0, "cell side of the finest cascade (0: from the scene, its size / (cells - 2)); set, "
+          "the cascades (cell_size, 2 cell_size, ...) are centred on the camera", unit="m", min=0.0, max=100.0,
+          cost=-1),
     Param("clamp", False, "clamp negative SH intensities to 0 in propagation (adds flux)"),
     Param("medium_propagation", False, "attenuate and scatter the propagated light in the medium "
           "(Billeter et al. 2012)"),
@@ -110,13 +120,14 @@ def scene_box(scene):
     return lo, hi
 
 
-def reflective_maps(scene, params):
-    """Per sun its RSM with the flux attenuated by the medium between surface and sun."""
+def reflective_maps(scene, params, rsm_build=rsm_mod.build):
+    """Per sun its RSM (``rsm_build``: numpy's rsm.build or the GPU family's rasterised
+    one, same signature) with the flux attenuated by the medium between surface and sun."""
     out = []
     for light in scene.lights:
         if light.kind != "sun":
             continue
-        r = rsm_mod.build(scene, light, int(params["rsm_size"]))
+        r = rsm_build(scene, light, int(params["rsm_size"]))
         x = r.position[r.hit]
         if len(x):
             to_light, _, _, ta, tb = light_segment(scene, x, light)
@@ -129,12 +140,14 @@ def reflective_maps(scene, params):
     return out
 
 
-def prepare(scene, params, progress=None):
-    """(LPVState, info): shadow maps and the RSM surfels (neither depends on the camera)."""
+def prepare(scene, params, progress=None, rsm_build=rsm_mod.build, with_maps=True):
+    """(LPVState, info): shadow maps and the RSM surfels (neither depends on the camera).
+    The GPU family passes its rasterised ``rsm_build`` and no numpy shadow maps
+    (``with_maps`` False: it draws the direct light with its own)."""
     t = time.perf_counter()
-    maps = shadow_maps.build(scene, int(params["map_size"]))
+    maps = shadow_maps.build(scene, int(params["map_size"])) if with_maps else None
     parts = [[], [], [], []]
-    for r in reflective_maps(scene, params):
+    for r in reflective_maps(scene, params, rsm_build):
         p, n, f = r.position[r.hit], r.normal[r.hit], r.flux[r.hit]
         cos = np.maximum(-(n @ r.direction), 0.1)
         for acc, v in zip(parts, (p, n, f, r.texel_area / cos)):
@@ -145,26 +158,53 @@ def prepare(scene, params, progress=None):
     return LPVState(maps, p, n, f, a, fitted), info
 
 
+def memory_estimate(params) -> int:
+    """Bytes numpy's propagation takes for ``cascades`` volumes of ``cells``^3 (BYTES_PER_CELL)."""
+    return int(params["cascades"]) * int(params["cells"]) ** 3 * BYTES_PER_CELL
+
+
+def require_memory(params) -> None:
+    """InputError when memory_estimate exceeds MEMORY_LIMIT (checked before anything is allocated)."""
+    need = memory_estimate(params)
+    if need > MEMORY_LIMIT:
+        raise InputError(f"lpv: {params['cascades']} cascade(s) of {params['cells']}^3 cells need about "
+                         f"{need / 1024**3:.1f} GiB (limit {MEMORY_LIMIT / 1024**3:.0f} GiB): use fewer cells or cascades")
+
+
+def finest_cell(scene, params) -> float:
+    """The finest cascade's cell side (m): ``cell_size``, or from the scene's box (LPVGrid.around;
+    with several cascades half of it)."""
+    if float(params["cell_size"]) > 0:
+        return float(params["cell_size"])
+    lo, hi = scene_box(scene)
+    h = float((hi - lo).max()) / (int(params["cells"]) - 2.0)
+    return h if int(params["cascades"]) == 1 else 0.5 * h
+
+
 def cascade_grids(scene, state: LPVState, params) -> list[lpv.LPVGrid]:
-    """The volumes' placements, finest first. One cascade: the grid fitted around the
-    scene. Several: cell sizes h_fit 2^(k - 1) (k = 0 .. cascades - 1), each n^3 grid
-    centred on the camera with its origin snapped to a multiple of its own cell size (the
-    grids move in whole cells, so a moving camera does not make them flicker)."""
+    """The volumes' placements, finest first. One cascade without ``cell_size``: the grid
+    fitted around the scene. Otherwise cell sizes h0 2^k (k = 0 .. cascades - 1; h0 =
+    ``cell_size``, or half the fitted grid's cell), each n^3 grid centred on the camera with
+    its origin snapped to a multiple of its own cell size (the grids move in whole cells, so
+    a moving camera does not make them flicker)."""
     k = int(params["cascades"])
-    if k == 1:
+    cell = float(params["cell_size"])
+    if k == 1 and cell <= 0:
         return [state.fitted]
     n = state.fitted.n
+    h0 = cell if cell > 0 else 0.5 * state.fitted.h
     cam = scene.camera.position
     out = []
     for level in range(k):
-        h = state.fitted.h * 2.0 ** (level - 1)
+        h = h0 * 2.0**level
         origin = np.floor((cam - 0.5 * n * h) / h + 0.5) * h
         out.append(lpv.LPVGrid(origin, h, n))
     return out
 
 
-def camera_geometry(scene, grid) -> np.ndarray:
-    """Blocking potentials of the camera's depth buffer (DEPTH_WIDTH pixels wide)."""
+def depth_surfels(scene):
+    """(x (K, 3), normal (K, 3), blocking area (K,)) of the camera's depth buffer, DEPTH_WIDTH
+    pixels wide: area t^2 (2 tan(fov_x/2)/W)^2 / (cos^3 a |n . d|) per pixel that hits."""
     cam = scene.camera
     w = DEPTH_WIDTH
     h = max(1, round(w * cam.full_size[1] / cam.full_size[0]))
@@ -173,15 +213,25 @@ def camera_geometry(scene, grid) -> np.ndarray:
     o, d = o.reshape(-1, 3), d.reshape(-1, 3)
     t, n, _ = surface_hit(scene, o, d)
     hit = np.isfinite(t)
+    x = o[hit] + t[hit, None] * d[hit]
+    return x, n[hit], depth_areas(scene, x, n[hit])
+
+
+def depth_areas(scene, x: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """(K,) blocking areas of depth-buffer surfels at x with normals (depth_surfels)."""
+    cam = scene.camera
+    v = x - cam.position
+    t = np.linalg.norm(v, axis=1)
+    d = v / np.maximum(t, 1e-30)[:, None]
     forward = -cam.to_world[:3, 2] / np.linalg.norm(cam.to_world[:3, 2])
-    cos_a = np.maximum(d[hit] @ forward, 1e-3)
-    pix = 2.0 * np.tan(0.5 * cam.fov_x) / w
-    area = (t[hit] * pix) ** 2 / cos_a**3 / np.maximum(np.abs(np.sum(n[hit] * d[hit], -1)), 0.1)
-    return lpv.geometry_volume(grid, o[hit] + t[hit, None] * d[hit], n[hit], area)
+    cos_a = np.maximum(d @ forward, 1e-3)
+    pix = 2.0 * np.tan(0.5 * cam.fov_x) / DEPTH_WIDTH
+    return (t * pix) ** 2 / cos_a**3 / np.maximum(np.abs(np.sum(normal * d, -1)), 0.1)
 
 
-def geometry_volume(scene, state: LPVState, grid, params):
-    """The geometry volume of ``grid`` the ``geometry`` parameter asks for (None for "none")."""
+def geometry_volume(scene, state: LPVState, grid, params, depth=None):
+    """The geometry volume of ``grid`` the ``geometry`` parameter asks for (None for "none");
+    ``depth`` depth_surfels' (x, normal, area) for "rsm_camera"."""
     mode = params["geometry"]
     if mode == "none":
         return None
@@ -189,7 +239,7 @@ def geometry_volume(scene, state: LPVState, grid, params):
     if mode == "rsm_camera":
         # a surface both the sun and the camera see is in both: per cell the source that
         # covers more (larger band 0), not their sum (which blocks it twice)
-        cam = camera_geometry(scene, grid)
+        cam = lpv.geometry_volume(grid, *(depth if depth is not None else depth_surfels(scene)))
         gv = np.where((cam[..., :1] > gv[..., :1]), cam, gv)
     return gv
 
@@ -251,25 +301,23 @@ def camera_side(scene, x: np.ndarray, normal: np.ndarray, h: float) -> np.ndarra
     return keep
 
 
-def propagate_all(items, iterations: int, clamp: bool) -> list[np.ndarray]:
-    """numpy's propagation of (injected, gv, medium) volumes one after the other (the GPU
-    family's gpu_shaders/lpv.py propagate_many does them in one batch)."""
-    return [lpv.propagate(injected, iterations, gv, clamp, medium) for injected, gv, medium in items]
-
-
-def injected_surfels(scene, state: LPVState, params):
-    """(position, normal, flux) of the surfels the ``inject`` parameter keeps."""
+def injected_surfels(scene, state: LPVState, params, side=camera_side):
+    """(position, normal, flux) of the surfels the ``inject`` parameter keeps (``side``:
+    camera_side's signature, numpy's or the GPU family's)."""
     if params["inject"] == "all" or not len(state.position):
         return state.position, state.normal, state.flux
-    keep = camera_side(scene, state.position, state.normal, state.fitted.h)
+    keep = side(scene, state.position, state.normal, state.fitted.h)
     return state.position[keep], state.normal[keep], state.flux[keep]
 
 
-def cascades(scene, state: LPVState, params, propagate_many=propagate_all) -> list[Cascade]:
+def cascades(scene, state: LPVState, params, propagate_many=propagate_all, camera_side=camera_side,
+             depth_surfels=depth_surfels) -> list[Cascade]:
     """Every cascade injected and propagated; ``propagate_many`` (propagate_all's
-    signature) is numpy's or the GPU family's."""
+    signature), ``camera_side`` and ``depth_surfels`` are numpy's or the GPU family's."""
+    require_memory(params)
     grids = cascade_grids(scene, state, params)
-    position, normal, flux = injected_surfels(scene, state, params)
+    position, normal, flux = injected_surfels(scene, state, params, camera_side)
+    depth = depth_surfels(scene) if params["geometry"] == "rsm_camera" else None
     items = []
     for grid in grids:
         injected = lpv.inject(grid, position, normal, flux)
@@ -277,7 +325,7 @@ def cascades(scene, state: LPVState, params, propagate_many=propagate_all) -> li
         if params["medium_propagation"]:
             st, alb, g = medium_cells(scene, grid)
             medium = (st, alb, g, grid.h)
-        items.append((injected, geometry_volume(scene, state, grid, params), medium))
+        items.append((injected, geometry_volume(scene, state, grid, params, depth), medium))
     vols = propagate_many(items, int(params["iterations"]), bool(params["clamp"]))
     return [Cascade(grid, v, flux.sum(axis=0)) for grid, v in zip(grids, vols)]
 
@@ -407,13 +455,25 @@ def check(scene, params):
     if int(params["cells"]) < MIN_CELLS:
         warnings.append(f"lpv cells={params['cells']} is coarse (< {MIN_CELLS} per side): light leaks through "
                         "walls and spreads sideways over whole cells")
+    require_memory(params)
     if scene.meshes:
         lo, hi = scene_box(scene)
-        h = float((hi - lo).max()) / (int(params["cells"]) - 2)
+        size = float((hi - lo).max())
+        n, k = int(params["cells"]), int(params["cascades"])
+        h0 = finest_cell(scene, params)
+        # not warned: a point inside a cascade takes its light from that cascade alone (only surfaces
+        # inside the finest light the points nearest the camera), but on room finest cells of 0.01 to
+        # 0.2 m came as near Cycles as one fitted volume (README, "Light propagation volumes")
+        h = h0 * 2.0 ** (k - 1)  # the coarsest cascade carries the light furthest
         reach = h * int(params["iterations"])
-        if reach < 0.25 * float((hi - lo).max()):
+        if reach < 0.25 * size:
             warnings.append(f"lpv: light travels at most {reach:.2f} m (iterations x cell {h:.2f} m), "
-                            f"less than a quarter of the scene's {float((hi - lo).max()):.2f} m")
+                            f"less than a quarter of the scene's {size:.2f} m")
+        if float(params["cell_size"]) > 0:
+            far = np.max(np.abs(np.stack([lo, hi]) - scene.camera.position))
+            if 0.5 * n * h < far:
+                warnings.append(f"lpv: the coarsest cascade ({n * h:.2f} m across, centred on the camera) does not "
+                                f"hold the scene (up to {far:.2f} m from the camera): light beyond it is dropped")
     return warnings
 
 
@@ -427,6 +487,15 @@ def _stability():
     cases += [StabilityCase(f"cells={n}", room, {"cells": n, "iterations": 16, "steps": 16}, MIN_CELLS <= n <= 64)
               for n in (8, 32, 64, 96)]
     cases.append(StabilityCase("cascades=3", room, {"cascades": 3, "steps": 16}, True))
+    # the finest cell from a tenth (0.01 m) to twice (0.2 m) the room's 10 cm walls, enough cascades
+    # (doubling) for the coarsest to hold the room around the camera (on room 48x36 against Cycles
+    # 33.8-37.3% excess RMSE, one fitted volume 37.4%: README); too few to hold it is warned
+    for cell, n, k, inside in ((0.01, 32, 8, True), (0.02, 32, 6, True), (0.05, 32, 4, True), (0.1, 16, 4, True),
+                               (0.2, 16, 3, True), (0.01, 16, 4, False)):
+        cases.append(StabilityCase(f"cell_size={cell}, cells={n}, cascades={k}", room,
+                                   {"cell_size": cell, "cells": n, "cascades": k, "steps": 16}, inside))
+    # refused before anything is allocated (memory_estimate: about 5.6 GiB)
+    cases.append(StabilityCase("cells=96, cascades=8", room, {"cells": 96, "cascades": 8, "steps": 16}, False))
     return cases
 
 
