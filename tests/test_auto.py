@@ -93,3 +93,52 @@ def test_a_budget_nothing_meets_is_said_in_the_render_warnings(model):
     assert any(w.startswith("auto: no method is predicted within the 0.1% budget") for w in result.warnings)
     met = pipeline.render(builtin_scenes.build("smoke", 12), "auto", "cpu", {"budget": 0.6})
     assert not any(w.startswith("auto:") for w in met.warnings)
+
+
+def _timed_row(scene, method, params, seconds, one_time, error=0.1):
+    r = _row(scene, method, params, seconds, error)
+    r.update(one_time_seconds=one_time, first_seconds=seconds + one_time, shaders_compiled=0)
+    return r
+
+
+def test_time_counts_the_per_scene_map_build_but_not_the_methods_warm_up():
+    """A method's first frame on each scene pays its warm-up (the median over scenes is left
+    out); a later setting's one-time cost is a per-scene build and is added to its frame."""
+    features = {n: analyse(builtin_scenes.build(n, 24)) for n in ("smoke", "fog_point", "cloud")}
+    small, big = {"map_size": 128}, {"map_size": 512}
+    records = [_timed_row("smoke", "dsm", small, 0.005, 0.7), _timed_row("smoke", "dsm", big, 0.02, 6.0),
+               _timed_row("fog_point", "dsm", small, 0.005, 0.3), _timed_row("fog_point", "dsm", big, 0.02, 0.0),
+               _timed_row("cloud", "dsm", small, 0.005, 0.5), _timed_row("cloud", "dsm", big, 0.02, 7.0)]
+    m = auto_model.fit(records, features)
+    got = {(r["scene"], r["params"]["map_size"]): r["scene_seconds"] for r in m["rows"]}
+    assert got[("smoke", 128)] == pytest.approx(0.2) and got[("fog_point", 128)] == 0.0  # 0.7 - median 0.5
+    assert got[("smoke", 512)] == pytest.approx(6.0) and got[("fog_point", 512)] == 0.0
+    preds = {p.params["map_size"]: p for p in auto_model.predict(m, features["smoke"], 24 * 24, 1)}
+    assert preds[512].seconds == pytest.approx(6.02, rel=1e-6)  # its own scene: frame + build
+    fog = {p.params["map_size"]: p for p in auto_model.predict(m, features["fog_point"], 24 * 18, 2)}
+    assert fog[512].seconds == pytest.approx(0.02 * (24 * 18) / (24 * 24), rel=1e-6)  # no build on fog, its pixels
+
+
+def test_a_single_scattering_methods_own_error_does_not_follow_the_albedo():
+    """At a fixed extinction the albedo scales the single-scattering image uniformly, so the
+    own error of a darker smoke is the smoke's, not a mix with the other scenes'."""
+    from participating_media.core.analysis import validation
+
+    def own_row(scene, own, full):
+        return {"scene": scene, "method": "raymarch", "device": "gpu", "params": {}, "seconds": 0.01,
+                "rel_rmse_scored": own, "reference": "single_reference", "noise_floor": 0.0, "width": 24,
+                "height": 24, "extra": {"rel_rmse_vs_reference": full}}
+
+    features = {n: analyse(builtin_scenes.build(n, 24)) for n in ("smoke", "fog_point")}
+    records = [own_row("smoke", 0.02, 0.45), own_row("fog_point", 0.20, 0.3),
+               {**own_row("smoke", 0.001, 0.44), "method": "single_reference"},
+               {**own_row("fog_point", 0.001, 0.26), "method": "single_reference"}]
+    m = auto_model.fit(records, features)
+    dark = analyse(validation.build_variant(validation.Variant("d", "smoke", albedo=0.1, width=24)))
+    gap = auto_model.predicted_gap(m, dark)
+    (p,) = [p for p in auto_model.predict(m, dark, 24 * 24, 1) if p.method == "raymarch"]
+    own = (p.error - gap) / (1 - gap)
+    assert own == pytest.approx(0.02, rel=0.02)
+    legacy = {k: v for k, v in m.items() if k != "kernel"}  # version 2 weights: every feature
+    (q,) = [q for q in auto_model.predict(legacy, dark, 24 * 24, 1) if q.method == "raymarch"]
+    assert (q.error - auto_model.predicted_gap(legacy, dark)) / (1 - auto_model.predicted_gap(legacy, dark)) > 0.025

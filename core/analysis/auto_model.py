@@ -15,24 +15,39 @@ is unknown below it) as f / 2 (``beyond_floor``).
 Prediction for a new scene, per candidate (method, parameters) with rows, from weights
 w_i = 1 / (d_i^2 + 1e-3) over its rows, d_i the distance between feature vectors scaled by
 each feature's spread over the training scenes (at least ``MIN_SPREAD`` of the feature's
-range, so a scene unlike all of them does not hang on one feature):
+range, so a scene unlike all of them does not hang on one feature). Version 3 weighs each
+quantity by the features it depends on (the model's ``kernel``):
+
+- *layout* weights (the ``GEOMETRY`` features at full weight, the others at
+  ``OTHER_WEIGHT``): for what the layout sets (a point light inside the medium, meshes
+  shadowing it, a grid or a constant density) and the optical depth and albedo do not,
+  because the multiple_scattering feature s already carries those: the gap's calibration
+  c, a multiple-scattering method's share of the higher orders, and time;
+- *own* weights (every feature but ``OWN_IGNORES``): for a single-scattering method's own
+  error, which the albedo does not change (at a fixed extinction it scales the
+  single-scattering image by one factor everywhere);
+- the plain weights (every feature) for the rest.
+
+Per candidate:
 
 - error, a method measured against the full solution (multiple scattering: vpl, lpv,
-  halfangle, ...): k gap, k the weighted geometric mean of its rows' error_j / gap_j (the
-  fraction of the higher orders it gets wrong) and gap this scene's predicted gap (below);
+  halfangle, ...): k gap, k the layout-weighted geometric mean of its rows' error_j / gap_j
+  (the fraction of the higher orders it gets wrong) and gap this scene's predicted gap;
 - error, a method measured against another reference (absorption): the weighted geometric
   mean of its rows' errors against the full solution;
 - error, a method measured against ``single_reference`` (single scattering): it misses the
-  higher orders, so e = e_own (1 - gap) + gap, e_own the weighted geometric mean of its own
-  errors (against single_reference) and gap the predicted relative RMSE of single
+  higher orders, so e = e_own (1 - gap) + gap, e_own the own-weighted geometric mean of its
+  own errors (against single_reference) and gap the predicted relative RMSE of single
   scattering against all orders: gap = c s / (1 + c s), s the scene's
-  multiple_scattering feature and c the weighted geometric mean, over the training scenes,
-  of c_j = gap_j / (s_j (1 - gap_j)) (gap_j: their measured single_reference against
-  reference). So a darker or thinner scene than any training scene gets a smaller gap
-  through s, with the calibration of the scenes like it;
-- seconds: the same weighting of its rows' seconds x (pixels / row pixels) x (lights /
-  row lights) (the scaling study's exponents are about 1 in both), so time follows the
-  view size;
+  multiple_scattering feature and c the layout-weighted geometric mean, over the training
+  scenes, of c_j = gap_j / (s_j (1 - gap_j)) (gap_j: their measured single_reference
+  against reference). So a darker or thinner variant of a scene gets a smaller gap through
+  s, with the calibration of its layout;
+- seconds: the frame a user waits for after changing the medium: the layout-weighted median
+  of its rows' (seconds x pixels / row pixels + scene_seconds) x lights / row lights (the
+  scaling study's exponents are about 1 in both), scene_seconds the row's per-scene
+  one-time cost (map builds, uploads; ``scene_seconds``) without the once-per-session
+  warm-up (shader compiles): so a deep shadow map's build on a new grid is counted;
 - ``distance``: the distance to the nearest training scene, so the *why* says how far
   the prediction reaches.
 """
@@ -55,6 +70,18 @@ FEATURES = ("log_camera_tau", "log_camera_tau_p90", "log_light_tau", "albedo", "
 
 #: the least spread of each feature used in distances: a quarter of its usual range
 MIN_SPREAD = (0.5, 0.5, 0.5, 0.25, 0.25, 0.25, 0.5, 0.5, 0.5, 0.1)
+#: the features that describe the scene's layout rather than its optical depth and albedo
+#: (which the multiple_scattering feature s carries): the gap's calibration c and a
+#: method's share of the higher orders are properties of the layout (a point light inside,
+#: meshes shadowing, a voxel grid and its detail), so their weights use these features,
+#: the others at OTHER_WEIGHT of theirs (a denser or darker variant of a scene keeps its
+#: layout's calibration)
+GEOMETRY = ("homogeneous", "lights_inside", "occluded")
+OTHER_WEIGHT = 0.1
+#: the features a single-scattering method's own error (against single_reference) does not
+#: depend on: changing the albedo at a fixed extinction scales the single-scattering image
+#: by the same factor everywhere, so its relative error is unchanged
+OWN_IGNORES = ("albedo", "multiple_scattering")
 #: the reference of single-scattering methods: rows measured against it get the gap model
 SINGLE = "single_reference"
 #: the full solution: rows measured against it (multiple scattering) scale with the gap
@@ -80,6 +107,32 @@ def beyond_floor(e: float, floor: float) -> float:
     return math.sqrt(max(0.0, e * e - floor * floor))
 
 
+def _warm_ups(records: list[dict]) -> tuple[set, dict]:
+    """The records that were the first frame of their method on their scene (the bench
+    renders a method's settings in order, and that first frame pays the method's warm-up:
+    shader compiles and the driver's first draws, which ``shaders_compiled`` undercounts:
+    0.5 s first frames with 0 counted), and per setting the median one-time cost of those."""
+    first, seen, costs = set(), set(), {}
+    for i, r in enumerate(records):
+        if (r["scene"], r["method"]) in seen or r.get("one_time_seconds") is None:
+            continue
+        seen.add((r["scene"], r["method"]))
+        first.add(i)
+        costs.setdefault((r["method"], params_key(r["params"])), []).append(max(0.0, float(r["one_time_seconds"])))
+    return first, {k: float(np.median(v)) for k, v in costs.items()}
+
+
+def scene_seconds(r: dict, warm_up: float | None = None) -> float:
+    """A record's one-time cost per scene (map builds, uploads: what a user waits for again
+    after changing the medium, beside the frame): its first frame minus its timed frame;
+    for a method's first frame on a scene, less ``warm_up`` (the median of those first
+    frames' one-time costs over the scenes: the warm-up itself, once per session)."""
+    one = r.get("one_time_seconds")
+    if one is None:
+        return 0.0
+    return max(0.0, float(one) - (warm_up or 0.0))
+
+
 def fit(records: list[dict], features_by_scene: dict, meta: dict | None = None) -> dict:
     """The model from benchmark records (dicts as cli.py bench writes them) and the
     SceneFeatures of their scenes at the benchmark's size. Rows without an error against
@@ -90,7 +143,8 @@ def fit(records: list[dict], features_by_scene: dict, meta: dict | None = None) 
     full_floor = {r["scene"]: float(r["noise_floor"]) for r in records
                   if r.get("reference") == FULL_SOLUTION and r.get("noise_floor") and not r.get("peer")}
     rows, gaps = [], {}
-    for r in records:
+    first, warm_ups = _warm_ups(records)
+    for i, r in enumerate(records):
         err = error_against(r, "full")
         if r.get("peer") or err is None or r["scene"] not in features_by_scene or r["method"] == "auto":
             continue
@@ -100,6 +154,7 @@ def fit(records: list[dict], features_by_scene: dict, meta: dict | None = None) 
                "features": feature_vector(f), "seconds": float(r["seconds"]),
                "pixels": int(r["width"]) * int(r["height"]), "lights": max(1, f.lights),
                "error": beyond_floor(err, full_floor.get(r["scene"], 0.0)), "measured_error": float(err),
+               "scene_seconds": scene_seconds(r, warm_ups.get((r["method"], params_key(r["params"]))) if i in first else None),
                "own_reference": r.get("reference"),
                "own_error": None if own is None else beyond_floor(own, r.get("noise_floor", 0.0)),
                "device": r["device"]}
@@ -117,7 +172,8 @@ def fit(records: list[dict], features_by_scene: dict, meta: dict | None = None) 
         if ms > 0 and 0 < gap < 1:
             scene_gaps[name] = {"features": feature_vector(features_by_scene[name]), "gap": gap,
                                 "multiple_scattering": ms, "c": gap / (ms * (1.0 - gap))}
-    return {"version": 2, "features": list(FEATURES), "spread": spread.tolist(),
+    return {"version": 3, "features": list(FEATURES), "spread": spread.tolist(),
+            "kernel": {"geometry": list(GEOMETRY), "other_weight": OTHER_WEIGHT, "own_ignores": list(OWN_IGNORES)},
             "scenes": sorted(features_by_scene), "rows": rows, "scene_gaps": scene_gaps,
             "fitted_from": meta or {}}
 
@@ -149,7 +205,26 @@ class Prediction:
                 "distance": self.distance, "nearest_scene": self.nearest}
 
 
-def _weights(vectors, x, spread) -> tuple[np.ndarray, np.ndarray]:
+def _layout_scale(model: dict) -> np.ndarray | None:
+    """Per-feature factors on the distance for layout-driven quantities (module docstring)."""
+    k = model.get("kernel")
+    if not k:
+        return None
+    names = model.get("features", list(FEATURES))
+    return np.array([1.0 if n in k["geometry"] else math.sqrt(k["other_weight"]) for n in names], float)
+
+
+def _own_scale(model: dict) -> np.ndarray | None:
+    k = model.get("kernel")
+    if not k or not k.get("own_ignores"):
+        return None
+    names = model.get("features", list(FEATURES))
+    return np.array([1e-6 if n in k["own_ignores"] else 1.0 for n in names], float)
+
+
+def _weights(vectors, x, spread, scale=None) -> tuple[np.ndarray, np.ndarray]:
+    if scale is not None:
+        spread = spread / scale
     d = np.array([np.linalg.norm((np.asarray(v, float) - x) / spread) for v in vectors])
     w = 1.0 / (d**2 + 1e-3)
     return w / w.sum(), d
@@ -159,6 +234,12 @@ def _geomean(w, values, floor=1e-6) -> float:
     return float(np.exp(np.sum(w * np.log([max(float(v), floor) for v in values]))))
 
 
+def _weighted_median(w, values) -> float:
+    order = np.argsort(values)
+    cw = np.cumsum(np.asarray(w, float)[order])
+    return float(np.asarray(values, float)[order][np.searchsorted(cw, 0.5 * cw[-1])])
+
+
 def predicted_gap(model: dict, features) -> float | None:
     """The predicted relative RMSE of single scattering against all orders (see the module
     docstring), None without single_reference rows in the model."""
@@ -166,7 +247,7 @@ def predicted_gap(model: dict, features) -> float | None:
     if not gaps:
         return None
     x = np.array(feature_vector(features), float)
-    w, _ = _weights([g["features"] for g in gaps.values()], x, np.array(model["spread"], float))
+    w, _ = _weights([g["features"] for g in gaps.values()], x, np.array(model["spread"], float), _layout_scale(model))
     c = _geomean(w, [g["c"] for g in gaps.values()])
     s = max(0.0, float(features.multiple_scattering))
     return c * s / (1.0 + c * s)
@@ -183,6 +264,7 @@ def predict(model: dict, features, pixels: int, lights: int, methods=None) -> li
             continue
         groups.setdefault((row["method"], params_key(row["params"])), []).append(row)
     out = []
+    layout, own_scale = _layout_scale(model), _own_scale(model)
     for (method, _), rows in groups.items():
         w, d = _weights([r["features"] for r in rows], x, spread)
         single = gap is not None and all(r.get("own_reference") == SINGLE and r.get("own_error") is not None
@@ -190,14 +272,20 @@ def predict(model: dict, features, pixels: int, lights: int, methods=None) -> li
         scene_gaps = model.get("scene_gaps") or {}
         multiple = gap is not None and all(r.get("own_reference") == FULL and r["scene"] in scene_gaps for r in rows)
         if single:
-            own = _geomean(w, [r["own_error"] for r in rows])
+            wo = w if own_scale is None else _weights([r["features"] for r in rows], x, spread, own_scale)[0]
+            own = _geomean(wo, [r["own_error"] for r in rows])
             err = own * (1.0 - gap) + gap
         elif multiple:  # the fraction of the higher orders it gets wrong, times this scene's gap
-            err = _geomean(w, [r["error"] / scene_gaps[r["scene"]]["gap"] for r in rows]) * gap
+            wl = w if layout is None else _weights([r["features"] for r in rows], x, spread, layout)[0]
+            err = _geomean(wl, [r["error"] / scene_gaps[r["scene"]]["gap"] for r in rows]) * gap
         else:
             err = _geomean(w, [r["error"] for r in rows])
-        secs = float(np.sum(w * [r["seconds"] * pixels / r["pixels"] * max(1, lights) / max(1, r["lights"])
-                                 for r in rows]))
+        per_row = [(r["seconds"] * pixels / r["pixels"] + r.get("scene_seconds", 0.0)) * max(1, lights) / max(1, r["lights"])
+                   for r in rows]
+        if layout is None:
+            secs = float(np.sum(w * per_row))
+        else:  # time follows the layout (grid or not, lights), not the albedo: the layout weights' median
+            secs = _weighted_median(_weights([r["features"] for r in rows], x, spread, layout)[0], per_row)
         k = int(np.argmin(d))
         out.append(Prediction(method, dict(rows[0]["params"]), err, secs, float(d[k]), rows[k]["scene"]))
     return out
