@@ -47,7 +47,8 @@ def add_parser(sub):
                    help="do not render settings predicted (calibrated in the run) slower than this, but auto's "
                         "choices: they are listed as capped, and 'none meets the budget' then means none under the cap")
     p.add_argument("--resume", action="store_true",
-                   help="keep the variants the --json file already holds and measure only the others")
+                   help="keep the variants the --json file already holds and measure only the others, and on the "
+                        "kept ones the settings auto now chooses that they lack (marked 'added')")
     p.add_argument("--calibrate", nargs="+", default=[], metavar="RUN.json",
                    help="seed the run's time calibration from earlier runs")
     p.add_argument("--savings", type=int, metavar="WIDTH",
@@ -206,6 +207,49 @@ def measure_variant(variant, vdb_medium, model, spp: int, noise: float, also=(),
             "analysis_seconds": analysis_seconds, "candidates": rows, "pruned": pruned}
 
 
+def fill_missing(entry: dict, variant, vdb_medium, models, spp: int, noise: float) -> list[str]:
+    """Render, on a variant of a saved run, the settings auto now chooses (with ``models``)
+    that the run did not measure, and add them to its candidates marked ``added`` (with the
+    load then: they were timed later than the rest). Returns the keys added."""
+    import os
+
+    from ..core.analysis import validation
+    from ..core.evaluation import metrics as M
+    from ..core.methods import auto
+    from ..operators import compare
+
+    scene = validation.build_variant(variant, vdb_medium)
+    have = {c["key"] for c in entry["candidates"]}
+    want = []
+    for m in models:
+        for budget in validation.budgets_for(entry["ms_gap"]):
+            c = auto.choose(scene, {"budget": budget}, m)
+            key = _key(c.method, c.params)
+            if key not in have and key not in {k for k, _ in want}:
+                want.append((key, c))
+    if not want:
+        return []
+    ref, _, floor, _ = compare.reference_image(scene, "reference", "standard", extra={"spp": spp, "target_noise": noise})
+    if abs(floor - entry["reference"]["noise_floor"]) > 1e-6 * max(1.0, floor):
+        raise InputError(f"{variant.name}: the reference rendered now (noise floor {floor:.4g}) is not the run's "
+                         f"({entry['reference']['noise_floor']:.4g}); cannot add to it")
+    mask = M.medium_mask(ref)
+    added = []
+    for key, c in want:
+        result, seconds = _timed(scene, c.method, c.params, key)
+        measured = M.rel_rmse(result.image, ref, mask)
+        entry["candidates"].append({"key": key, "method": c.method, "params": c.params, "device": result.device,
+                                    "seconds": seconds, "predicted_seconds": c.predicted_seconds, "measured": measured,
+                                    "error": validation.beyond_noise(measured, floor),
+                                    "added": {"when": time.strftime("%Y-%m-%d %H:%M:%S"),
+                                              "load": round(os.getloadavg()[0], 1)}})
+        entry["pruned"] = [p for p in entry.get("pruned", []) if p["key"] != key]
+        _log(f"[auto-validate] {variant.name} {c.method} {c.params} (added): {seconds:.3f} s, "
+             f"{100 * entry['candidates'][-1]['error']:.3g}% ({result.device})")
+        added.append(key)
+    return added
+
+
 def judge(entry: dict, scene, model) -> list[dict]:
     """auto's choice per budget on one measured variant, judged against its brute force."""
     from ..core.analysis import validation
@@ -257,29 +301,48 @@ def judge_run(doc: dict, model, vdb_medium) -> dict:
     return {**doc, "cases": cases, "summary": validation.summary(cases)}
 
 
-def savings(model, width: int, scenes=None) -> list[dict]:
+def savings(model, width: int, scenes=None, repeats: int = 3) -> list[dict]:
     """Per built-in scene and budget (1%, 5%, 20%): auto's choice and the measured seconds of
-    the chosen setting and of the chosen method at its defaults (same scene, one after the
-    other, each a warm-up then a timed frame: without the warm-up, whichever ran first on a
-    scene paid its one-time costs, which a run at load 25 showed as 256 VPLs 4x slower than 1024)."""
+    the chosen setting and of the chosen method at its defaults (same scene, a warm-up of
+    each, then ``repeats`` timed frames of each, alternating; the median: without the
+    warm-up, whichever ran first on a scene paid its one-time costs, which a run at load 25
+    showed as 256 VPLs 4x slower than 1024)."""
+    import os
+    import statistics
+
     from ..core.methods import auto
     from ..core.model import builtin_scenes
+    from ..operators import pipeline
 
-    out, timed = [], {}
+    def frame(scene, method, params):
+        t = time.perf_counter()
+        pipeline.render(scene, method, "auto", params)
+        return time.perf_counter() - t
+
+    out = []
     for name in scenes or builtin_scenes.BUILTIN:
         scene = builtin_scenes.build(name, width)
-        for budget in (0.01, 0.05, 0.20):
-            c = auto.choose(scene, {"budget": budget}, model)
-            for what, params in (("chosen", c.params), ("defaults", {})):
-                key = (name, _key(c.method, params))
-                if key not in timed:
-                    _SEEN.discard(_key(c.method, params))  # a warm-up on every scene: compiles and state are its own
-                    _, timed[key] = _timed(scene, c.method, params, _key(c.method, params))
-                    _log(f"[auto-validate] savings {name} {c.method} {what} {params}: {timed[key]:.3f} s")
-            chosen_s, default_s = timed[(name, _key(c.method, c.params))], timed[(name, _key(c.method, {}))]
+        choices = {b: auto.choose(scene, {"budget": b}, model) for b in (0.01, 0.05, 0.20)}
+        settings = []
+        for c in choices.values():
+            for params in (c.params, {}):
+                if (c.method, _key(c.method, params)) not in {(m, k) for m, k, _ in settings}:
+                    settings.append((c.method, _key(c.method, params), params))
+        for method, _, params in settings:  # warm-ups: compiles, this scene's maps
+            frame(scene, method, params)
+        times = {k: [] for _, k, _ in settings}
+        for _ in range(repeats):
+            for method, k, params in settings:
+                times[k].append(frame(scene, method, params))
+        med = {k: statistics.median(v) for k, v in times.items()}
+        load = round(os.getloadavg()[0], 1)
+        for method, k, params in settings:
+            _log(f"[auto-validate] savings {name} {k}: {med[k]:.3f} s (median of {repeats}, load {load})")
+        for budget, c in choices.items():
             out.append({"scene": name, "budget": budget, "method": c.method, "params": c.params,
                         "predicted_error": c.predicted_error, "predicted_seconds": c.predicted_seconds, "met": c.met,
-                        "seconds": chosen_s, "default_seconds": default_s, "why": c.why})
+                        "seconds": med[_key(c.method, c.params)], "default_seconds": med[_key(c.method, {})],
+                        "load": load, "why": c.why})
     return out
 
 
@@ -346,10 +409,19 @@ def run(args) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         if args.resume and out.is_file():
             try:
-                doc["variants"] = json.loads(out.read_text())["variants"]
+                old = json.loads(out.read_text())
+                doc["variants"] = old["variants"]
             except (OSError, ValueError, KeyError) as exc:
                 raise InputError(f"cannot resume from '{out}': {exc}") from None
+            doc["meta"] = {**old.get("meta", {}), "resumed": doc["meta"]["started"],
+                           "resumed_model": doc["meta"]["model"]}
             calibrate([out])
+            by_name = {v.name: v for v in variants}
+            for entry in doc["variants"]:  # settings auto now picks that the run lacks
+                v = by_name.get(entry["name"])
+                if v is not None and fill_missing(entry, v, vdb_medium if v.base == "vdb" else None,
+                                                  (model, *also), args.spp, args.noise):
+                    out.write_text(json.dumps(doc, indent=1, default=float))
         done = {e["name"] for e in doc["variants"]}
         t0 = time.perf_counter()
         for v in (v for v in variants if v.name not in done):

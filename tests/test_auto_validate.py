@@ -129,6 +129,43 @@ def test_judging_a_saved_run_again_uses_the_brute_force_it_holds(tmp_path):
     json.dumps(out, default=float)
 
 
+def test_resume_adds_only_the_settings_auto_now_picks_that_the_run_lacks(monkeypatch):
+    """--resume on a saved run: auto's current choices missing from a variant are rendered
+    against the same full solution and marked as added; a different full solution is refused."""
+    from dataclasses import replace
+
+    from participating_media.commands import auto_validate
+    from participating_media.core.errors import InputError
+    from participating_media.core.methods import auto
+    from participating_media.operators import compare, pipeline
+
+    pipeline.load_blender_methods()
+    def row(method, params, seconds, error):  # a small model of quick settings (vpl would compile for 12 s)
+        return {"scene": "fog_point", "method": method, "device": "gpu", "params": params, "seconds": seconds,
+                "rel_rmse_scored": error, "reference": "reference", "width": 24, "height": 18, "extra": {}}
+
+    model = auto_model.fit([row("raymarch", {"steps": 16, "light_steps": 4}, 0.01, 0.1),
+                            row("analytic", {}, 0.002, 0.3), row("raymarch", {"steps": 64, "light_steps": 8}, 0.05, 0.005)],
+                           {"fog_point": analyse(builtin_scenes.build("fog_point", 24))})
+    v = replace({x.name: x for x in validation.VARIANTS}["fog_faint"], width=6)
+    scene = validation.build_variant(v)
+    # numpy renders: this checks the bookkeeping (the GPU's first draw costs ~10 s on llvmpipe)
+    monkeypatch.setattr(auto_validate, "_timed", lambda sc, m, p, k: (pipeline.render(sc, m, "cpu", p), 0.01))
+    _, _, floor, _ = compare.reference_image(scene, "reference", "standard", extra={"spp": 8, "target_noise": 0.2})
+    chosen = {auto_validate._key(c.method, c.params) for c in (auto.choose(scene, {"budget": b}, model)
+                                                               for b in (0.01, 0.05, 0.2))}
+    entry = {"name": v.name, "ms_gap": 0.005, "reference": {"noise_floor": floor},
+             "candidates": [{"key": "kept", "error": 0.1, "seconds": 1.0}], "pruned": []}
+    added = auto_validate.fill_missing(entry, v, None, (model,), 8, 0.2)
+    assert set(added) == chosen and entry["candidates"][0]["key"] == "kept"
+    new = entry["candidates"][1:]
+    assert all(c["added"]["when"] and c["seconds"] > 0 and c["error"] >= 0 for c in new)
+    assert auto_validate.fill_missing(entry, v, None, (model,), 8, 0.2) == []  # nothing left to add
+    entry2 = {**entry, "candidates": [], "reference": {"noise_floor": floor + 0.5}}
+    with pytest.raises(InputError, match="not the run's"):
+        auto_validate.fill_missing(entry2, v, None, (model,), 8, 0.2)
+
+
 @pytest.fixture(scope="module")
 def reduced_run():
     """A reduced held-out validation (3 variants at 12 px, a quicker full solution): auto's
@@ -159,8 +196,9 @@ def test_held_out_reduced_the_chosen_error_is_within_the_budget(reduced_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="not met by the full run (README, auto): the model is pessimistic about vpl on thin "
-                          "homogeneous fog and about single scattering at 1%, so it picks slower settings there",
+@pytest.mark.xfail(reason="not met by the full run (README, auto): 19-20 of 31 with model v3; the rest are "
+                          "near-ties of settings under 0.1 s (timing noise at load 25) and errors predicted over "
+                          "0.8 x budget where the cheapest measured just under it",
                    strict=False)
 def test_held_out_reduced_the_chosen_time_is_within_2x_of_brute_force(reduced_run):
     s, text = reduced_run
