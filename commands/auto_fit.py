@@ -1,10 +1,26 @@
 """``cli.py auto-fit BENCH.json``: refit auto's model (core/analysis/auto_model.json) from
-the records of a ``cli.py bench`` run; the scenes' features are measured at the run's size."""
+the records of a ``cli.py bench`` run; the scenes' features are measured at the run's size.
+
+    cli.py auto-fit BENCH.json [--out MODEL.json] [--times TIMES.json]
+    cli.py auto-fit BENCH.json --retime TIMES.json [--under 0.5] [--frames 7]
+
+A bench row's time is one frame. Under a tenth of a second on a loaded machine one frame
+does not rank the settings (the same setting measured 0.005 s and 0.075 s on two scenes of
+one size), so ``--retime`` renders the built-in scenes again, at the bench's sizes, for the
+rows faster than ``--under`` seconds: a warm-up of each, then ``--frames`` frames of it
+(one after the other: interleaved, the pipeline's few prepared states would be evicted and
+every frame would rebuild its maps), and the median; it writes TIMES.json and fits with it.
+``--times`` fits with a saved one. Only the times change (the errors stay the bench's),
+and only built-in scenes are rendered: training data, never the held-out variants.
+"""
 
 from __future__ import annotations
 
 import json
+import os
+import statistics
 import sys
+import time
 from pathlib import Path
 
 from ..core.errors import InputError
@@ -14,7 +30,75 @@ def add_parser(sub):
     p = sub.add_parser("auto-fit", help="refit auto's cost and error model from a bench document")
     p.add_argument("bench", metavar="BENCH.json", help="the --json document of cli.py bench")
     p.add_argument("--out", metavar="MODEL.json", help="write here instead of core/analysis/auto_model.json")
+    p.add_argument("--times", metavar="TIMES.json", help="frame times measured by --retime, in place of the bench's")
+    p.add_argument("--retime", metavar="TIMES.json",
+                   help="measure the fast rows' frame times again (median of --frames) on the built-in scenes, "
+                        "write them here and fit with them")
+    p.add_argument("--under", type=float, default=0.5, help="--retime: rows whose bench time is under this (s)")
+    p.add_argument("--frames", type=int, default=7, help="--retime: timed frames per setting after a warm-up")
     p.set_defaults(func=run)
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _rkey(scene: str, method: str, params: dict) -> str:
+    from ..core.analysis.auto_model import params_key
+
+    return f"{scene} {method} {params_key(params)}"
+
+
+def retime(records: list[dict], under: float, frames: int) -> dict:
+    """Median frame times of the candidate rows under ``under`` seconds, per built-in scene
+    at its bench size (see the module docstring)."""
+    from ..core.methods import all_methods
+    from ..core.model import builtin_scenes
+    from ..operators import pipeline
+
+    pipeline.load_blender_methods()
+    registry = all_methods()
+    by_scene: dict = {}
+    for r in records:
+        spec = registry.get(r["method"])
+        if (r.get("peer") or spec is None or spec.is_reference or spec.choose is not None
+                or r["scene"] not in builtin_scenes.BUILTIN or float(r["seconds"]) >= under):
+            continue
+        by_scene.setdefault((r["scene"], int(r["width"]), int(r["height"])), []).append(r)
+    out = []
+    for (name, w, h), rows in by_scene.items():
+        scene = builtin_scenes.build(name, w, h)
+
+        def frame(r):
+            t = time.perf_counter()
+            result = pipeline.render(scene, r["method"], r["device"], dict(r["params"]))
+            return time.perf_counter() - t, result.device
+
+        devices, times = {}, {}
+        for r in rows:  # a warm-up (compiles, this scene's maps), then the frames one after the other:
+            k = _rkey(name, r["method"], r["params"])  # interleaved, the pipeline's 3 prepared states
+            devices[k] = frame(r)[1]                   # would be evicted and every frame a cold one
+            times[k] = [frame(r)[0] for _ in range(frames)]
+        load = round(os.getloadavg()[0], 1)
+        for r in rows:
+            k = _rkey(name, r["method"], r["params"])
+            out.append({"scene": name, "method": r["method"], "params": r["params"], "device": devices[k],
+                        "bench_seconds": float(r["seconds"]), "seconds": statistics.median(times[k]),
+                        "frames": times[k], "load": load})
+        _log(f"[auto-fit] retimed {len(rows)} settings on {name} ({w}x{h}) at load {load}")
+    return {"meta": {"frames": frames, "under": under, "when": time.strftime("%Y-%m-%d %H:%M:%S")}, "times": out}
+
+
+def with_times(records: list[dict], doc: dict) -> list[dict]:
+    """The records with the retimed medians as their seconds (rows rendered by another
+    device than the bench's are left as they were)."""
+    times = {_rkey(t["scene"], t["method"], t["params"]): t for t in doc.get("times", [])}
+    out = []
+    for r in records:
+        t = times.get(_rkey(r["scene"], r["method"], r["params"]))
+        out.append({**r, "seconds": t["seconds"], "bench_seconds": r["seconds"]}
+                   if t is not None and t.get("device") == r.get("device") else r)
+    return out
 
 
 def run(args) -> int:
@@ -28,10 +112,25 @@ def run(args) -> int:
     except (OSError, ValueError) as exc:
         raise InputError(f"cannot read the bench document '{path}': {exc}") from None
     records = doc.get("records", [])
+    meta = {"bench": path.name, "meta": doc.get("meta", {})}
+    if args.retime and args.times:
+        raise InputError("give --retime (measure) or --times (a saved measurement), not both")
+    if args.retime:
+        if args.frames < 1 or args.under <= 0:
+            raise InputError("--frames must be at least 1 and --under positive")
+        times = retime(records, args.under, args.frames)
+        Path(args.retime).write_text(json.dumps(times, indent=1, default=float) + "\n")
+        records, meta["times"] = with_times(records, times), Path(args.retime).name
+    elif args.times:
+        try:
+            times = json.loads(Path(args.times).read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read the times '{args.times}': {exc}") from None
+        records, meta["times"] = with_times(records, times), Path(args.times).name
     sizes = {r["scene"]: (r["width"], r["height"]) for r in records if r.get("width")}
     unknown = sorted(set(sizes) - set(builtin_scenes.BUILTIN))
     features = {name: analyse(builtin_scenes.build(name, *wh)) for name, wh in sizes.items() if name in builtin_scenes.BUILTIN}
-    model = auto_model.fit(records, features, {"bench": path.name, "meta": doc.get("meta", {})})
+    model = auto_model.fit(records, features, meta)
     out = auto_model.save(model, args.out)
     note = f" (scenes not built in, left out: {', '.join(unknown)})" if unknown else ""
     print(f"auto-fit: {len(model['rows'])} rows over {len(features)} scenes and "

@@ -142,3 +142,15 @@ def test_a_single_scattering_methods_own_error_does_not_follow_the_albedo():
     legacy = {k: v for k, v in m.items() if k != "kernel"}  # version 2 weights: every feature
     (q,) = [q for q in auto_model.predict(legacy, dark, 24 * 24, 1) if q.method == "raymarch"]
     assert (q.error - auto_model.predicted_gap(legacy, dark)) / (1 - auto_model.predicted_gap(legacy, dark)) > 0.025
+
+
+def test_retimed_frames_replace_the_bench_times_only_where_the_device_matches():
+    from participating_media.commands import auto_fit
+
+    records = [_row("smoke", "raymarch", {"steps": 16}, 0.002, 0.4), _row("smoke", "shadowmap", {}, 0.002, 0.4)]
+    times = {"times": [{"scene": "smoke", "method": "raymarch", "params": {"steps": 16}, "device": "gpu", "seconds": 0.013},
+                       {"scene": "smoke", "method": "shadowmap", "params": {}, "device": "cpu", "seconds": 0.5}]}
+    out = auto_fit.with_times(records, times)
+    assert out[0]["seconds"] == 0.013 and out[0]["bench_seconds"] == 0.002
+    assert out[1]["seconds"] == 0.002 and "bench_seconds" not in out[1]  # rendered elsewhere: kept
+    assert records[0]["seconds"] == 0.002  # the bench's records are not changed
