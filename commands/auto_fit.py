@@ -69,7 +69,7 @@ def retime(records: list[dict], under: float, frames: int) -> dict:
     for (name, w, h), rows in by_scene.items():
         scene = builtin_scenes.build(name, w, h)
 
-        def frame(r):
+        def frame(r, scene=scene):
             t = time.perf_counter()
             result = pipeline.render(scene, r["method"], r["device"], dict(r["params"]))
             return time.perf_counter() - t, result.device
