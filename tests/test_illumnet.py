@@ -74,7 +74,7 @@ def test_fibonacci_directions_spread_evenly():
         assert nearest.max() < 2.2 * nearest.min()  # no clumps, no holes
 
 
-def test_phase_matrix_is_normalised_and_reports_what_it_keeps_of_g():
+def test_the_plain_phase_matrix_is_normalised_and_reports_what_it_keeps_of_g():
     d = nw.fibonacci_directions(64)
     P = nw.phase_matrix(d, 0.5)
     np.testing.assert_allclose(P.sum(axis=1) * 4 * np.pi / 64, 1.0)
@@ -83,6 +83,48 @@ def test_phase_matrix_is_normalised_and_reports_what_it_keeps_of_g():
     # 6 directions cannot hold a forward lobe: the matrix keeps far more or less than g
     d6 = nw.fibonacci_directions(6)
     assert abs(nw.effective_g(d6, nw.phase_matrix(d6, 0.8)) - 0.8) > 0.15
+
+
+@pytest.mark.parametrize("g", [0.3, 0.8])
+def test_the_matched_phase_matrix_keeps_the_mean_cosine(cloud, g):
+    for n in (6, 16, 64, 256):
+        d = nw.fibonacci_directions(n)
+        gm = nw.matched_g(d, g)
+        assert 0.0 <= gm <= g
+        P = nw.phase_matrix(d, gm)
+        np.testing.assert_allclose(P.sum(axis=1) * 4 * np.pi / n, 1.0)
+        assert abs(nw.effective_g(d, P) - g) < 1e-3
+    # the plain HG matrix over-keeps a forward lobe; the default network keeps g itself
+    d16 = nw.fibonacci_directions(16)
+    assert nw.effective_g(d16, nw.phase_matrix(d16, 0.8)) > 0.9
+    p = pf.from_grid(cloud, 300)
+    assert abs(nw.effective_g(nw.build(p, 16).directions, nw.build(p, 16).P) - p.g) < 1e-3
+    plain = nw.build(p, 16, phase_fit="none")
+    assert plain.g_matrix == p.g and nw.effective_g(plain.directions, plain.P) > p.g + 0.1
+    with pytest.raises(InputError, match="phase_fit"):
+        nw.build(p, 16, phase_fit="exact")
+
+
+def test_the_mean_radiance_inside_a_particle_solves_its_own_scattering(cloud):
+    """self_shadow: J = albedo (K (f I + (1 - f) J) + f S w) holds per particle and channel;
+    a particle of vanishing optical depth (f = 1) sees the radiance entering it."""
+    p = pf.from_grid(cloud, 300)
+    net = nw.build(p, 16)
+    rng = np.random.default_rng(1)
+    I = rng.uniform(0, 1, (net.n, net.d, 3))
+    sun = np.array([[0.0, 0.0, -1.0]])
+    s = rng.uniform(0, 2, (net.n, 3))
+    f = illumnet.source_mean(p, net, True)[:, None]
+    assert np.all((f > 0) & (f <= 1)) and f.min() < 0.9  # the cloud's core particles are thick
+    mean = illumnet.inside_radiance(p, net, I, [(sun, s)], f)
+    J = (mean - f[:, :, None] * I) / np.maximum(1 - f[:, :, None], 1e-12)
+    K = net.P * net.dw
+    w = nw.phase_column(net.directions, sun, net.g_matrix)
+    rhs = p.albedo[:, None, :] * (np.einsum("nec,ed->ndc", mean, K) + f[:, :, None] * w[:, :, None] * s[:, None, :])
+    thick = f[:, 0] < 0.99
+    np.testing.assert_allclose(J[thick], rhs[thick], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(illumnet.inside_radiance(p, net, I, [(sun, s)], np.ones_like(f)), I)
+    np.testing.assert_array_equal(illumnet.source_mean(p, net, False), 1.0)
 
 
 def test_network_links_and_line_transmittance(cloud):

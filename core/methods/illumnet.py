@@ -32,6 +32,7 @@ the world's light on the medium, emission.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import OrderedDict
 from dataclasses import replace
@@ -59,7 +60,7 @@ MIN_DIRECTIONS, MIN_PARTICLES, GPU_MAX_PARTICLES = 16, 100, 20_000
 #: a discrete phase matrix keeping a mean cosine further than this from g is under-resolved
 G_TOLERANCE = 0.15
 
-NETWORK_PARAMS = ("particles", "directions", "seed", "source", "wang_opacity")
+NETWORK_PARAMS = ("particles", "directions", "seed", "source", "wang_opacity", "phase_fit")
 
 
 def media_key(scene) -> str:
@@ -91,7 +92,7 @@ def network(scene, params):
         return hit[0], hit[1], key, 0.0
     start = time.perf_counter()
     parts = make_particles(scene, params)
-    net = nw.build(parts, int(params["directions"]), int(params["seed"]))
+    net = nw.build(parts, int(params["directions"]), int(params["seed"]), params["phase_fit"])
     seconds = time.perf_counter() - start
     NETWORK_CACHE[key] = (parts, net)
     while len(NETWORK_CACHE) > NETWORK_CACHE_SIZE:
@@ -136,9 +137,9 @@ def solve_state(scene, params, stepper_for=None):
             "network_cached": build_seconds == 0.0, "direct_seconds": t1 - t0, "iterate_seconds": t2 - t1,
             "iterations": sol.iterations, "change": sol.change, "converged": sol.change < float(params["tolerance"]),
             "warm_start": start is not None, "jumps": jumps, "g": net.g,
-            "g_effective": nw.effective_g(net.directions, net.P), "longest_line": net.longest_line,
+            "g_effective": nw.effective_g(net.directions, net.P), "g_matrix": net.g_matrix, "longest_line": net.longest_line,
             "energy_residual": (inj - float(np.sum(bal["absorbed"] + bal["escaped"]))) / inj if inj > 0 else 0.0}
-    state = {"particles": parts, "network": net, "terms": terms, "I": sol.I}
+    state = {"particles": parts, "network": net, "terms": terms, "I": sol.I, "self_shadow": bool(params["self_shadow"])}
     return state, info
 
 
@@ -153,13 +154,52 @@ def particle_colours(scene, state) -> np.ndarray:
         return np.zeros((0, 3))
     toward = scene.camera.position - parts.position
     toward /= np.maximum(np.linalg.norm(toward, axis=-1, keepdims=True), 1e-12)
+    inside = bool(state.get("self_shadow", False))
+    f = source_mean(parts, net, inside)[:, None]
     j = np.zeros((len(parts), 3))
     for travel, s in state["terms"]:
         j += s * henyey_greenstein(np.sum(np.broadcast_to(travel, toward.shape) * toward, axis=-1), net.g)[:, None]
-    ms = np.matmul(np.ascontiguousarray(I.transpose(0, 2, 1)), net.P * net.dw).transpose(0, 2, 1)  # (N, D, 3)
+    j *= f
+    if state.get("single_only", False):  # the single-scattered part alone (tools/illumnet_accuracy.py)
+        return parts.albedo * j
+    mean_i = inside_radiance(parts, net, I, state["terms"], f) if inside else I
+    ms = np.matmul(np.ascontiguousarray(mean_i.transpose(0, 2, 1)), net.P * net.dw).transpose(0, 2, 1)  # (N, D, 3)
     idx, w = nw.interpolation_weights(net.directions, toward)
     j += np.einsum("nk,nkc->nc", w, np.take_along_axis(ms, idx[:, :, None], axis=1))
     return parts.albedo * j
+
+
+def source_mean(parts, net, on: bool) -> np.ndarray:
+    """(N,) f = a / tau, the mean over a particle's line of light entering it and attenuated
+    by it (tau = m / A its line optical depth; 1 when off or tau = 0)."""
+    tau = np.asarray(parts.mass, float) / net.area
+    if not on:
+        return np.ones(len(tau))
+    return np.where(tau > 1e-9, net.a / np.maximum(tau, 1e-12), 1.0)
+
+
+def inside_radiance(parts, net, I, terms, f) -> np.ndarray:
+    """(N, D, 3) the mean radiance over each particle's lines (``self_shadow``): what enters,
+    attenuated (f I), plus what the particle scatters itself ((1 - f) J): a uniform slab of
+    line optical depth tau with source J has mean radiance f I + (1 - f) J along a line. J,
+    the particle's source on the network directions, solves J = albedo (K (f I + (1 - f) J)
+    + f S w) per particle (K the phase matrix times dw, S w the direct light's column), by
+    K's eigenvectors: J = b (1 - c K)^-1, b = albedo f (I K + S w), c = albedo (1 - f)."""
+    kmat = net.P * net.dw
+    sw = np.zeros(I.shape)
+    g_m = net.g if math.isnan(net.g_matrix) else net.g_matrix
+    for travel, s in terms:
+        col = nw.phase_column(net.directions, travel, g_m)
+        sw += np.broadcast_to(col, (net.n, net.d))[:, :, None] * s[:, None, :]
+    alb = parts.albedo[:, None, :]
+    b = alb * f[:, :, None] * (np.matmul(I.transpose(0, 2, 1), kmat).transpose(0, 2, 1) + sw)
+    c = (parts.albedo * (1.0 - f))[:, None, :]  # (N, 1, 3)
+    lam, vec = np.linalg.eig(kmat)
+    inv = np.linalg.inv(vec)
+    bt = np.matmul(b.transpose(0, 2, 1).astype(complex), vec)  # (N, 3, D) in K's eigenbasis
+    bt /= 1.0 - c.transpose(0, 2, 1) * lam[None, None, :]
+    J = np.real(np.matmul(bt, inv)).transpose(0, 2, 1)
+    return f[:, :, None] * I + (1.0 - f[:, :, None]) * J
 
 
 def billboards_for_view(scene, state) -> splatting.Billboards:
@@ -196,10 +236,13 @@ def check(scene, params):
     if params["source"] == "grid" and n < MIN_PARTICLES:
         warnings.append(f"illumnet.particles={n}: under {MIN_PARTICLES} particles the medium is not resolved")
     g = particle_fit.scattering_g(scene)
-    g_d = nw.effective_g(nw.fibonacci_directions(d), nw.phase_matrix(nw.fibonacci_directions(d), g))
+    dirs = nw.fibonacci_directions(d)
+    g_m = nw.matched_g(dirs, g) if params["phase_fit"] == "mean_cosine" else g
+    g_d = nw.effective_g(dirs, nw.phase_matrix(dirs, g_m))
     if abs(g_d - g) > G_TOLERANCE:
         warnings.append(f"illumnet: {d} directions resolve HG g={g:.2f} as a discrete phase matrix with mean "
-                        f"cosine {g_d:.2f} (claimed within {G_TOLERANCE}); more directions keep more of g")
+                        f"cosine {g_d:.2f} (claimed within {G_TOLERANCE}); phase_fit=mean_cosine or more "
+                        "directions keep g")
     if len({round(float(m.g), 6) for m in scene.media}) > 1:
         warnings.append(f"illumnet uses one phase function for all media: HG g={g:.2f} (the scattering-weighted mean)")
     if not scene.lights:
@@ -260,9 +303,13 @@ METHOD = MethodSpec(
         Param("source", "grid", "particles from the density grid or as Wang sprites filling the media's boxes",
               choices=("grid", "wang")),
         Param("wang_opacity", 0.6, "centre opacity of a Wang sprite (source=wang)", min=0.0, max=0.99),
+        Param("self_shadow", True, "draw each particle's direct light as its mean over the particle's line "
+              "(a / tau) instead of its value at the particle's entry"),
+        Param("phase_fit", "mean_cosine", "the discrete phase matrix: HG of the medium's g (none) or of the g' whose "
+              "normalised matrix keeps the mean cosine g (mean_cosine)", choices=("none", "mean_cosine")),
     ),
     state_params=("particles", "directions", "iterations", "tolerance", "transport", "warm_start", "light_steps",
-                  "seed", "source", "wang_opacity"),
+                  "seed", "source", "wang_opacity", "phase_fit", "self_shadow"),
     check=check,
     role="multiple",
     reference="reference",

@@ -116,6 +116,28 @@ def effective_g(directions: np.ndarray, P: np.ndarray) -> float:
     return float(np.mean(np.sum(P * (directions @ directions.T), axis=1) * dw))
 
 
+def matched_g(directions: np.ndarray, g: float, steps: int = 40) -> float:
+    """The HG g' whose normalised discrete matrix keeps the mean cosine g (``phase_fit=
+    mean_cosine``): bisection on g' between 0 and g (g_D grows with g' and g_D(g) > g, since the
+    normalised self-direction term over-keeps a forward lobe). Where even g' = 0 keeps more
+    than g (too few directions) it returns 0; g <= 0 is returned unchanged."""
+    g = float(g)
+    if g <= 0.0 or len(directions) < 2:
+        return g
+    lo, hi = 0.0, g
+    if effective_g(directions, phase_matrix(directions, lo)) >= g:
+        return 0.0
+    if effective_g(directions, phase_matrix(directions, hi)) <= g:
+        return g
+    for _ in range(int(steps)):
+        mid = 0.5 * (lo + hi)
+        if effective_g(directions, phase_matrix(directions, mid)) < g:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
 @dataclass(frozen=True)
 class Network:
     """The links of the module docstring: directions (D, 3), prev (N, D) int64 (-1: none),
@@ -130,6 +152,7 @@ class Network:
     P: np.ndarray
     longest_line: int
     g: float
+    g_matrix: float = math.nan
 
     @property
     def n(self) -> int:
@@ -148,8 +171,11 @@ class Network:
         return max(0, math.ceil(math.log2(max(self.longest_line, 1))))
 
 
-def build(particles, directions: int, seed: int = 0) -> Network:
-    """The network over ``particles`` (particle_fit.Particles) for D Fibonacci directions."""
+def build(particles, directions: int, seed: int = 0, phase_fit: str = "mean_cosine") -> Network:
+    """The network over ``particles`` (particle_fit.Particles) for D Fibonacci directions; its
+    phase matrix from HG g (``phase_fit="none"``) or from ``matched_g`` (``"mean_cosine"``)."""
+    if phase_fit not in ("none", "mean_cosine"):
+        raise InputError(f"illumnet: phase_fit must be 'none' or 'mean_cosine', got {phase_fit!r}")
     n, dcount = len(particles), int(directions)
     if n * dcount > MAX_ENTRIES:
         raise InputError(f"illumnet: {n} particles x {dcount} directions is over {MAX_ENTRIES} network entries")
@@ -170,7 +196,8 @@ def build(particles, directions: int, seed: int = 0) -> Network:
         longest = max(longest, int(np.max(np.diff(np.r_[starts, n]))))
     area = s * s
     a = -np.expm1(-np.asarray(particles.mass, float) / area)
-    return Network(dirs, prev, has_next, a, area, phase_matrix(dirs, particles.g), longest, float(particles.g))
+    g_m = matched_g(dirs, particles.g) if phase_fit == "mean_cosine" else float(particles.g)
+    return Network(dirs, prev, has_next, a, area, phase_matrix(dirs, g_m), longest, float(particles.g), g_m)
 
 
 def sun_transmittance(particles, net: Network, travel: np.ndarray, seed: int = 0) -> np.ndarray:
@@ -197,7 +224,7 @@ def direct_source(net: Network, particles, light_terms) -> tuple[np.ndarray, np.
     q = np.zeros((net.n, net.d, 3))
     s_total = np.zeros((net.n, 3))
     for travel, s in light_terms:
-        w = phase_column(net.directions, travel, net.g)
+        w = phase_column(net.directions, travel, net.g if math.isnan(net.g_matrix) else net.g_matrix)
         if w.shape[0] == 1:
             w = np.broadcast_to(w, (net.n, net.d))
         q += w[:, :, None] * s[:, None, :]
