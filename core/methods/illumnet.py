@@ -59,6 +59,11 @@ LAST_SOLUTION: dict = {}
 MIN_DIRECTIONS, MIN_PARTICLES, GPU_MAX_PARTICLES = 16, 100, 20_000
 #: a discrete phase matrix keeping a mean cosine further than this from g is under-resolved
 G_TOLERANCE = 0.15
+#: the error (over the path tracer's noise) a claimed case is within
+CLAIMED_ERROR = 0.05
+#: claimed up to this 95th percentile of the particles' line optical depth sigma_t h (coarser
+#: particles smear the cloud's edge and darken its lit side: tools/illumnet_stability.py)
+MAX_LINE_DEPTH = 10.0
 
 NETWORK_PARAMS = ("particles", "directions", "seed", "source", "wang_opacity", "phase_fit")
 
@@ -81,6 +86,13 @@ def make_particles(scene, params) -> particle_fit.Particles:
         return particle_fit.from_wang(clouds, float(params["wang_opacity"]), albedo,
                                       particle_fit.scattering_g(scene))
     return particle_fit.from_grid(scene, int(params["particles"]))
+
+
+def line_depth(parts) -> float:
+    """The 95th percentile of the particles' line optical depth m / h^2 = sigma_t h (0: none)."""
+    if len(parts) == 0 or parts.spacing <= 0:
+        return 0.0
+    return float(np.percentile(np.asarray(parts.mass, float) / parts.spacing**2, 95))
 
 
 def network(scene, params):
@@ -126,7 +138,14 @@ def solve_state(scene, params, stepper_for=None):
     t1 = time.perf_counter()
     jumps = net.sweep_jumps if params["transport"] == "sweep" else 0
     start = LAST_SOLUTION.get(key) if params["warm_start"] else None
-    stepper = stepper_for(net, parts.albedo, q_direct, jumps) if stepper_for is not None else None
+    stepper, device, trial = None, "cpu", None  # numpy unless the GPU family passes its stepper
+    known = DEVICE_CHOICE.get(key + (jumps,)) if params["iteration_device"] == "auto" else None
+    if stepper_for is not None and params["iteration_device"] != "cpu" and (known is None or known[0] == "gpu"):
+        stepper = stepper_for(net, parts.albedo, q_direct, jumps)
+        device = "gpu"
+        if params["iteration_device"] == "auto":
+            device, trial = faster_device(key + (jumps,), net, parts.albedo, q_direct, jumps, stepper)
+            stepper = stepper if device == "gpu" else None
     sol = nw.iterate(net, parts.albedo, q_direct, int(params["iterations"]), float(params["tolerance"]), jumps,
                      start=start, stepper=stepper)
     t2 = time.perf_counter()
@@ -138,9 +157,33 @@ def solve_state(scene, params, stepper_for=None):
             "iterations": sol.iterations, "change": sol.change, "converged": sol.change < float(params["tolerance"]),
             "warm_start": start is not None, "jumps": jumps, "g": net.g,
             "g_effective": nw.effective_g(net.directions, net.P), "g_matrix": net.g_matrix, "longest_line": net.longest_line,
+            "iteration_device": device, "device_trial": trial or (known[1] if known else None),
             "energy_residual": (inj - float(np.sum(bal["absorbed"] + bal["escaped"]))) / inj if inj > 0 else 0.0}
     state = {"particles": parts, "network": net, "terms": terms, "I": sol.I, "self_shadow": bool(params["self_shadow"])}
     return state, info
+
+
+#: the faster iteration device per network (key + jumps): (device, trial seconds per iteration)
+DEVICE_CHOICE: dict = {}
+
+
+def faster_device(key, net, albedo, q_direct, jumps, gpu_stepper):
+    """("gpu" or "cpu", {"gpu": s, "cpu": s} per iteration) for this network size: one timed
+    iteration on each (the GPU's after one untimed, which uploads its textures and compiles),
+    measured once per network and kept in DEVICE_CHOICE (iteration_device=auto)."""
+    hit = DEVICE_CHOICE.get(key)
+    if hit is not None:
+        return hit
+    x = np.zeros((net.n, net.d, 3))
+    gpu_stepper(x, 1)
+    t = time.perf_counter()
+    gpu_stepper(x, 1)
+    g = time.perf_counter() - t
+    t = time.perf_counter()
+    nw.step(net, albedo, x, q_direct, jumps)
+    c = time.perf_counter() - t
+    DEVICE_CHOICE[key] = ("gpu" if g < c else "cpu", {"gpu": g, "cpu": c})
+    return DEVICE_CHOICE[key]
 
 
 def prepare(scene, params, progress=None):
@@ -303,17 +346,20 @@ METHOD = MethodSpec(
         Param("source", "grid", "particles from the density grid or as Wang sprites filling the media's boxes",
               choices=("grid", "wang")),
         Param("wang_opacity", 0.6, "centre opacity of a Wang sprite (source=wang)", min=0.0, max=0.99),
+        Param("iteration_device", "auto", "where the GPU family iterates: gpu, cpu (numpy) or auto (the faster "
+              "of one timed iteration each, measured once per network size)", choices=("auto", "gpu", "cpu")),
         Param("self_shadow", True, "draw each particle's direct light as its mean over the particle's line "
               "(a / tau) instead of its value at the particle's entry"),
         Param("phase_fit", "mean_cosine", "the discrete phase matrix: HG of the medium's g (none) or of the g' whose "
               "normalised matrix keeps the mean cosine g (mean_cosine)", choices=("none", "mean_cosine")),
     ),
     state_params=("particles", "directions", "iterations", "tolerance", "transport", "warm_start", "light_steps",
-                  "seed", "source", "wang_opacity", "phase_fit", "self_shadow"),
+                  "seed", "source", "wang_opacity", "phase_fit", "self_shadow", "iteration_device"),
     check=check,
     role="multiple",
     reference="reference",
-    sweep=tuple({"particles": n, "directions": d} for n, d in ((500, 32), (2000, 64), (8000, 128))),
+    sweep=tuple({"particles": n, "directions": d} for n, d in ((500, 16), (2000, 16), (2000, 64), (8000, 16),
+                                                                  (20_000, 16))),
     stability=_stability,
     gpu_tolerance=0.01,
 )
