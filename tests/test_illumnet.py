@@ -193,6 +193,21 @@ def test_hop_and_sweep_reach_the_same_solution_sweep_sooner(cloud):
     assert not np.allclose(nw.step(net, zero, np.zeros_like(q), q, 0), hops)
 
 
+def test_extrapolation_reaches_the_same_fixed_point_in_fewer_iterations(cloud):
+    p, net, q, _ = sun_setup(cloud, 600, 16, albedo=0.99)
+    exact = nw.iterate(net, p.albedo, q, 2000, 1e-9, net.sweep_jumps)
+    plain = nw.iterate(net, p.albedo, q, 2000, 1e-4, net.sweep_jumps)
+    fast = nw.iterate(net, p.albedo, q, 2000, 1e-4, net.sweep_jumps, extrapolate=True)
+    assert any(len(h) == 3 for h in fast.history) and not any(len(h) == 3 for h in plain.history)
+    assert fast.iterations < plain.iterations
+
+    def err(s):
+        return np.abs(s.I - exact.I).sum() / np.abs(exact.I).sum()
+
+    assert err(fast) <= err(plain)
+    assert np.all(fast.I >= 0)
+
+
 def test_the_network_is_cached_by_the_media_and_the_warm_start_saves_iterations(cloud):
     spec = methods.get("illumnet")
     params = spec.params({"particles": 300, "directions": 16, "seed": 5, "tolerance": 1e-4})

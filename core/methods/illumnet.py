@@ -147,14 +147,15 @@ def solve_state(scene, params, stepper_for=None):
             device, trial = faster_device(key + (jumps,), net, parts.albedo, q_direct, jumps, stepper)
             stepper = stepper if device == "gpu" else None
     sol = nw.iterate(net, parts.albedo, q_direct, int(params["iterations"]), float(params["tolerance"]), jumps,
-                     start=start, stepper=stepper)
+                     start=start, stepper=stepper, extrapolate=bool(params["extrapolate"]))
     t2 = time.perf_counter()
     LAST_SOLUTION[key] = sol.I
     bal = nw.energy(net, parts, sol.I, q_direct, s_total)
     inj = float(np.sum(bal["injected"]))
     info = {"particles": len(parts), "directions": net.d, "network_seconds": build_seconds,
             "network_cached": build_seconds == 0.0, "direct_seconds": t1 - t0, "iterate_seconds": t2 - t1,
-            "iterations": sol.iterations, "change": sol.change, "converged": sol.change < float(params["tolerance"]),
+            "iterations": sol.iterations, "extrapolations": sum(1 for h in sol.history if len(h) == 3),
+            "change": sol.change, "converged": sol.change < float(params["tolerance"]),
             "warm_start": start is not None, "jumps": jumps, "g": net.g,
             "g_effective": nw.effective_g(net.directions, net.P), "g_matrix": net.g_matrix, "longest_line": net.longest_line,
             "iteration_device": device, "device_trial": trial or (known[1] if known else None),
@@ -346,6 +347,8 @@ METHOD = MethodSpec(
         Param("source", "grid", "particles from the density grid or as Wang sprites filling the media's boxes",
               choices=("grid", "wang")),
         Param("wang_opacity", 0.6, "centre opacity of a Wang sprite (source=wang)", min=0.0, max=0.99),
+        Param("extrapolate", True, "jump to the geometric limit of the iteration when two successive block "
+              "changes shrink by the same ratio (Lyusternik's extrapolation)"),
         Param("iteration_device", "auto", "where the GPU family iterates: gpu, cpu (numpy) or auto (the faster "
               "of one timed iteration each, measured once per network size)", choices=("auto", "gpu", "cpu")),
         Param("self_shadow", True, "draw each particle's direct light as its mean over the particle's line "
@@ -354,7 +357,8 @@ METHOD = MethodSpec(
               "normalised matrix keeps the mean cosine g (mean_cosine)", choices=("none", "mean_cosine")),
     ),
     state_params=("particles", "directions", "iterations", "tolerance", "transport", "warm_start", "light_steps",
-                  "seed", "source", "wang_opacity", "phase_fit", "self_shadow", "iteration_device"),
+                  "seed", "source", "wang_opacity", "phase_fit", "self_shadow", "iteration_device",
+                  "extrapolate"),
     check=check,
     role="multiple",
     reference="reference",

@@ -280,11 +280,17 @@ def relative_change(new: np.ndarray, old: np.ndarray) -> float:
 
 
 def iterate(net: Network, albedo, q_direct, max_iterations: int, tolerance: float, jumps: int,
-            start=None, check_every: int = 4, stepper=None) -> Solution:
+            start=None, check_every: int = 4, stepper=None, extrapolate: bool = False) -> Solution:
     """Iterate from ``start`` (or 0) in blocks of ``check_every`` steps until the relative
     change between two block ends is under ``tolerance`` or ``max_iterations`` steps ran.
     ``stepper(I, steps) -> I`` runs a block (default: ``step`` in numpy; the GPU passes
-    its own, with the same checks)."""
+    its own, with the same checks).
+
+    ``extrapolate``: the iteration is linear with a positive operator, so its error ends up
+    along the dominant eigenvector, shrinking by rho per step (Perron-Frobenius); with r =
+    rho^k measured as the ratio of two successive block changes (|d_j| / |d_(j-1)|, agreeing
+    within 10% with the ratio before), the limit is I + d_j r / (1 - r) (Lyusternik's
+    extrapolation), taken at most every other block, clipped at 0."""
     I = np.zeros((net.n, net.d, 3)) if start is None else np.array(start, float)
     if stepper is None:
         def stepper(x, k):
@@ -292,15 +298,26 @@ def iterate(net: Network, albedo, q_direct, max_iterations: int, tolerance: floa
                 x = step(net, albedo, x, q_direct, jumps)
             return x
     done, change, history = 0, math.inf, []
+    norms, jumped = [], True
     while done < max_iterations:
         k = min(check_every, max_iterations - done)
         new = stepper(I, k)
         done += k
         change = relative_change(new, I)
         history.append((done, change))
+        d = new - I
         I = new
         if change < tolerance:
             break
+        norms.append(float(np.sum(np.abs(d))) if k == check_every else math.nan)
+        if extrapolate and not jumped and len(norms) >= 3 and norms[-2] > 0 and norms[-3] > 0:
+            r, r_before = norms[-1] / norms[-2], norms[-2] / norms[-3]
+            if 0.0 < r < 0.98 and abs(r - r_before) < 0.1 * r:
+                I = np.maximum(I + d * (r / (1.0 - r)), 0.0)
+                history.append((done, "extrapolated", r))
+                jumped = True
+                continue
+        jumped = False
     return Solution(I, done, change, history)
 
 
