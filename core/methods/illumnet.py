@@ -59,11 +59,10 @@ LAST_SOLUTION: dict = {}
 MIN_DIRECTIONS, MIN_PARTICLES, GPU_MAX_PARTICLES = 16, 100, 20_000
 #: a discrete phase matrix keeping a mean cosine further than this from g is under-resolved
 G_TOLERANCE = 0.15
-#: the error (over the path tracer's noise) a claimed case is within
+#: the error (over the path tracer's noise) a claimed case is within (method-done.md item 4);
+#: no scattering case measured is (tools/illumnet_stability.py, docs/illumnet/stability_errors.md:
+#: 15-48% on cloud, 31-38% on a box of optical depth 5), so check() warns on every scattering medium
 CLAIMED_ERROR = 0.05
-#: claimed up to this 95th percentile of the particles' line optical depth sigma_t h (coarser
-#: particles smear the cloud's edge and darken its lit side: tools/illumnet_stability.py)
-MAX_LINE_DEPTH = 10.0
 
 NETWORK_PARAMS = ("particles", "directions", "seed", "source", "wang_opacity", "phase_fit")
 
@@ -115,16 +114,21 @@ def network(scene, params):
 def light_terms(scene, parts, net, params):
     """[(travel directions (N, 3) or (1, 3), irradiance S (N, 3)), ...] per light."""
     out = []
+    # a march gives the light at the particle's centre, about its mean over the particle; the
+    # network takes the light at the particle's entry (what a = 1 - exp(-tau) intercepts), so the
+    # march's value enters as centre / f (f = a / tau the entry-to-mean factor, source_mean)
+    f = source_mean(parts, net, bool(params["self_shadow"]))
     for k, light in enumerate(scene.lights):
-        if light.kind == "sun":
+        if light.kind == "sun" and params["light_transmittance"] == "bundle":
             t = nw.sun_transmittance(parts, net, light.direction, int(params["seed"]) + k)
             out.append((np.asarray(light.direction, float)[None], t[:, None] * np.asarray(light.irradiance, float)))
             continue
         to_light, dist, e, ta, tb = light_segment(scene, parts.position, light)
         tau = optical_depth(scene.extinction, parts.position, to_light, ta, np.maximum(tb, ta),
                             int(params["light_steps"]))
-        clamp = np.minimum(1.0, (dist / np.maximum(parts.radius, 1e-12)) ** 2)  # r >= R
-        out.append((-to_light, e * clamp[:, None] * np.exp(-tau)))
+        clamp = np.minimum(1.0, (np.where(np.isfinite(dist), dist, np.inf) / np.maximum(parts.radius, 1e-12)) ** 2)
+        travel = np.asarray(light.direction, float)[None] if light.kind == "sun" else -to_light
+        out.append((travel, e * (clamp / f)[:, None] * np.exp(-tau)))
     return out
 
 
@@ -291,6 +295,10 @@ def check(scene, params):
         warnings.append(f"illumnet uses one phase function for all media: HG g={g:.2f} (the scattering-weighted mean)")
     if not scene.lights:
         warnings.append("illumnet: the scene has no lights: the medium is dark")
+    if any(float(np.max(m.sigma_s)) > 0 for m in scene.media):
+        warnings.append(f"illumnet is not claimed within {CLAIMED_ERROR:.0%} of the path tracer on a scattering medium "
+                        "(measured 15-48% on the stability cases, 12% at best on cloud with 8,000 particles: the "
+                        "particles smooth the medium's edges and density)")
     return warnings
 
 
@@ -306,23 +314,22 @@ def _stability():
     # the cloud's g = 0.8 is resolved from about 64 directions; fewer keep less of it
     for d in (6, 16, 64, 128, 256):
         cases.append(StabilityCase(f"cloud, directions={d}", cloud, {**base, "directions": d, "particles": 500,
-                                                                     "warm_start": False},
-                                   d >= MIN_DIRECTIONS))
+                                                                     "warm_start": False}, False))
     for n in (100, 1000, 20_000, 50_000):
         cases.append(StabilityCase(f"cloud, particles={n}", cloud,
                                    {**base, "particles": n, "directions": 64 if n <= 20_000 else 16,
-                                    "iterations": 16}))
+                                    "iterations": 16}, False))
     small = builtin_scenes.build("smoke", 16, 16)
     lo, hi = np.array([-0.5, -0.5, 0.0]), np.array([0.5, 0.5, 1.0])
     for a in (0.0, 0.5, 0.99, 1.0):  # optical depth 5 across a 1 m box, g 0.3
         med = Medium(BoxDensity(lo, hi), sigma_s=5.0 * a, sigma_a=5.0 * (1 - a), g=0.3)
         sc = Scene(small.camera, small.lights, (med,), name=f"box albedo {a}")
-        cases.append(StabilityCase(f"box albedo={a:g}", sc, {"particles": 500, "directions": 32}))
+        cases.append(StabilityCase(f"box albedo={a:g}", sc, {"particles": 500, "directions": 32}, a == 0.0))
     lo, hi = cloud.bounds()
     inside = Scene(cloud.camera, (PointLight(0.5 * (lo + hi), (5.0, 5.0, 5.0)),), cloud.media,
                    name="point light inside the cloud")
-    cases.append(StabilityCase("point light inside the cloud", inside, base))
-    cases.append(StabilityCase("Wang particles in the cloud's box", cloud, {"source": "wang", "particles": 200}))
+    cases.append(StabilityCase("point light inside the cloud", inside, base, False))
+    cases.append(StabilityCase("Wang particles in the cloud's box", cloud, {"source": "wang", "particles": 200}, False))
     return cases
 
 
@@ -341,8 +348,11 @@ METHOD = MethodSpec(
         Param("transport", "sweep", "per iteration: hop (one neighbour, the paper's Jacobi) or sweep (each line "
               "solved by pointer jumping)", choices=("hop", "sweep")),
         Param("warm_start", True, "start from the last solution of the same network (carried over frames)"),
-        Param("light_steps", 32, "samples of the optical depth toward a point or spot light", min=1, max=4096,
-              cost=+1),
+        Param("light_steps", 64, "samples of the grid's optical depth from a particle toward a light (a sun too "
+              "with light_transmittance=march)", min=1, max=4096, cost=+1),
+        Param("light_transmittance", "bundle", "a sun's light at the particles: march (the grid's optical depth "
+              "from each particle's centre) or bundle (the particles before it on a line bundle along the sun)",
+              choices=("march", "bundle")),
         Param("seed", 0, "seed of the line bundles' turns and offsets (and Wang's placement)", min=0, max=2**31 - 1),
         Param("source", "grid", "particles from the density grid or as Wang sprites filling the media's boxes",
               choices=("grid", "wang")),
@@ -358,12 +368,11 @@ METHOD = MethodSpec(
     ),
     state_params=("particles", "directions", "iterations", "tolerance", "transport", "warm_start", "light_steps",
                   "seed", "source", "wang_opacity", "phase_fit", "self_shadow", "iteration_device",
-                  "extrapolate"),
+                  "extrapolate", "light_transmittance"),
     check=check,
     role="multiple",
     reference="reference",
-    sweep=tuple({"particles": n, "directions": d} for n, d in ((500, 16), (2000, 16), (2000, 64), (8000, 16),
-                                                                  (20_000, 16))),
+    sweep=tuple({"particles": n, "directions": 16} for n in (500, 2000, 8000, 20_000)),
     stability=_stability,
     gpu_tolerance=0.01,
 )
