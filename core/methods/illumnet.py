@@ -17,7 +17,11 @@ Umenhoffer 2005; methods.md section 10).
    jumping, "hop" is the paper's one-neighbour Jacobi step) until the relative change over
    4 iterations is under ``tolerance`` or ``iterations`` ran. With ``warm_start`` it starts
    from the last solution of the same network (the frame-to-frame carry-over of the paper:
-   a moved light converges from the old light's solution).
+   a moved light converges from the old light's solution); ``extrapolate`` jumps to the
+   geometric limit once two block changes shrink alike; the GPU family iterates where one
+   timed iteration says it is faster (``iteration_device=auto``; numpy's BLAS on llvmpipe).
+   The phase matrix is HG of the g' whose normalised matrix keeps the medium's mean cosine
+   (``phase_fit=mean_cosine``; the plain HG of g keeps 0.94 of g = 0.8 at 16 directions).
 4. Drawing: each particle a camera-facing billboard of half-size R carrying its Gaussian
    (the ``GAUSSIAN`` sprite, alpha = 1 - exp(-o_k sprite)), emitting the source function
    toward the camera: the single-scattered part exactly (HG of the angle between the
@@ -25,6 +29,9 @@ Umenhoffer 2005; methods.md section 10).
    P(d', d) I(i, d') dw interpolated at the direction toward the camera between the 4
    nearest network directions (illumination_network.interpolation_weights); sorted back
    to front over the backdrop (core/numerics/billboards.py, the billboard pass on the GPU).
+   With ``self_shadow`` each particle carries the mean light over its lines rather than the
+   light at its entry: the direct light times f = a / tau, and the scattered light the mean
+   radiance f I + (1 - f) J of a slab with its own source J (``inside_radiance``).
 
 Not modelled: opaque meshes in the transport (they are drawn behind, lit without shadows),
 the world's light on the medium, emission.
@@ -61,7 +68,7 @@ MIN_DIRECTIONS, MIN_PARTICLES, GPU_MAX_PARTICLES = 16, 100, 20_000
 G_TOLERANCE = 0.15
 #: the error (over the path tracer's noise) a claimed case is within (method-done.md item 4);
 #: no scattering case measured is (tools/illumnet_stability.py, docs/illumnet/stability_errors.md:
-#: 15-48% on cloud, 31-38% on a box of optical depth 5), so check() warns on every scattering medium
+#: 9-48% on cloud, 31-38% on a box of optical depth 5), so check() warns on every scattering medium
 CLAIMED_ERROR = 0.05
 
 NETWORK_PARAMS = ("particles", "directions", "seed", "source", "wang_opacity", "phase_fit")
@@ -297,8 +304,8 @@ def check(scene, params):
         warnings.append("illumnet: the scene has no lights: the medium is dark")
     if any(float(np.max(m.sigma_s)) > 0 for m in scene.media):
         warnings.append(f"illumnet is not claimed within {CLAIMED_ERROR:.0%} of the path tracer on a scattering medium "
-                        "(measured 15-48% on the stability cases, 12% at best on cloud with 8,000 particles: the "
-                        "particles smooth the medium's edges and density)")
+                        "(measured 9-48% on cloud and 31-38% on a box of optical depth 5, docs/illumnet/stability_errors.md: "
+                        "the particles smooth the medium's edges and density)")
     return warnings
 
 

@@ -24,7 +24,8 @@ The transfer, with I(i, d) the radiance reaching particle i along direction d (i
 
 P is the discrete HG matrix normalised per column, P(d', d) = p(d' . d) / sum_d p(d' . d) dw,
 so that sum_d P(d', d) dw = 1 for every d' (every scattered watt goes somewhere); what it
-keeps of g is g_D = mean_d' sum_d P(d', d) (d' . d) dw (``effective_g``). The direct light is
+keeps of g is g_D = mean_d' sum_d P(d', d) (d' . d) dw (``effective_g``); ``build`` takes P of
+HG g' (``matched_g``, g' < g) so that g_D = g (``phase_fit="none"``: of g itself). The direct light is
 the irradiance S_il = E_l T_il of light l at particle i (T_il its transmittance to the light)
 scattered into d with the column w_il(d) = p(w_l . d) / sum_d p(w_l . d) dw of the light's
 exact direction w_l.
