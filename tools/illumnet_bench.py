@@ -151,12 +151,17 @@ def main(argv=None):
             curve.append({"start": start, "iterations": k, "seconds": sec, "error": e})
             log(f"[illumnet] light change, {start} start, {k} iterations: {sec:.3f} s, error {e:.4f}")
     out["light_change"] = curve
+    out["transport"] = illumnet.METHOD.params({})["transport"]
+    out["iteration_device"] = conv.one_time.get("iteration_device")
+    out["device_trial"] = conv.one_time.get("device_trial")
+    other = "sweep" if out["transport"] == "hop" else "hop"
     pipeline.STATES.clear()
-    hop = pipeline.render(moved, "illumnet", args.device, {**base, "tolerance": 1e-4, "iterations": 400,
-                                                           "warm_start": False, "transport": "hop"})
-    out["hop"] = {"iterations": hop.one_time["iterations"], "seconds": hop.one_time["iterate_seconds"],
-                  "error": err_m(hop.image)}
-    log(f"[illumnet] hop (Jacobi) to 1e-4 cold: {out['hop']}")
+    alt = pipeline.render(moved, "illumnet", args.device, {**base, "tolerance": 1e-4, "iterations": 400,
+                                                           "warm_start": False, "transport": other})
+    out["other_transport"] = {"transport": other, "iterations": alt.one_time["iterations"],
+                              "seconds": alt.one_time["iterate_seconds"], "error": err_m(alt.image)}
+    log(f"[illumnet] {other} to 1e-4 cold: {out['other_transport']}; iterating on {out['iteration_device']} "
+        f"(one timed iteration each: {out['device_trial']})")
     for start in ("warm", "cold"):
         ok = [c for c in curve if c["start"] == start and c["error"] <= 2.0 * e_conv]
         out[f"within_2x_{start}"] = min(ok, key=lambda c: c["seconds"]) if ok else None
@@ -218,15 +223,16 @@ def write_md(out, path):
               + (f"(best of the table: {out['best']['particles']} x {out['best']['directions']})." if out["best"]
                  else "."),
               f"Network build: {out['network_seconds']:.2f} s.",
-              (f"Light change (sun 5 deg over) to convergence (sweep, cold, tolerance 1e-4): {c['seconds']:.2f} s, "
-               f"{c['iterations']} iterations, error {c['error']:.3f}."), ""]
+              (f"Light change (sun 5 deg over) to convergence ({out['transport']}, cold, tolerance 1e-4): "
+               f"{c['seconds']:.2f} s, {c['iterations']} iterations, error {c['error']:.3f}; iterated on "
+               f"{out['iteration_device']} (one timed iteration each: {out['device_trial']})."), ""]
     for start in ("warm", "cold"):
         w = out[f"within_2x_{start}"]
         lines.append(f"Within 2x of the converged error, {start} start: "
                      + (f"{w['seconds']:.3f} s ({w['iterations']} iterations, error {w['error']:.3f})" if w else "not reached"))
-    h = out["hop"]
-    lines.append(f"The paper's hop (Jacobi) iteration instead, cold, to 1e-4: {h['iterations']} iterations, "
-                 f"{h['seconds']:.2f} s (sweep: {c['iterations']}).")
+    h = out["other_transport"]
+    lines.append(f"transport={h['transport']} instead, cold, to 1e-4: {h['iterations']} iterations, "
+                 f"{h['seconds']:.2f} s iterating (default {out['transport']}: {c['iterations']}).")
     lines += ["", "| Cycles spp | seconds | rel RMSE |", "|---|---|---|"]
     lines += [f"| {x['spp']} | {x['seconds']:.1f} | {x['error']:.3f} |" for x in out["cycles"]]
     t = out["cycles_seconds_to_converged_error"]

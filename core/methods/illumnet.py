@@ -352,8 +352,8 @@ METHOD = MethodSpec(
         Param("iterations", 200, "most iterations per light change", min=1, max=100_000, cost=+1),
         Param("tolerance", 1e-3, "stop when the relative change over 4 iterations is under this", min=0.0, max=1.0,
               cost=-1),
-        Param("transport", "sweep", "per iteration: hop (one neighbour, the paper's Jacobi) or sweep (each line "
-              "solved by pointer jumping)", choices=("hop", "sweep")),
+        Param("transport", "hop", "per iteration: hop (one neighbour, the paper's Jacobi) or sweep (each line "
+              "solved by pointer jumping: fewer iterations, each log2(line) passes dearer)", choices=("hop", "sweep")),
         Param("warm_start", True, "start from the last solution of the same network (carried over frames)"),
         Param("light_steps", 64, "samples of the grid's optical depth from a particle toward a light (a sun too "
               "with light_transmittance=march)", min=1, max=4096, cost=+1),
