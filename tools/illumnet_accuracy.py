@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -28,8 +27,8 @@ from cli import load_package
 
 load_package()
 
-import numpy as np
 import illumnet_bench as ib
+import numpy as np
 from participating_media.core.evaluation import metrics as M
 from participating_media.core.methods import illumnet
 from participating_media.core.model import builtin_scenes

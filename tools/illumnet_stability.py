@@ -25,7 +25,6 @@ from cli import load_package
 
 load_package()
 
-import numpy as np
 from participating_media.core.evaluation import metrics as M
 from participating_media.core.methods import illumnet
 
@@ -74,9 +73,9 @@ def main(argv=None):
            "max_excess": illumnet.CLAIMED_ERROR}
     Path(args.out + ".json").write_text(json.dumps(out, indent=1))
     lines = [f"# illumnet stability cases against the path tracer ({args.quality} quality)", "",
-             f"Load {load[0]:.1f} at the start, {out['load_end'][0]:.1f} at the end. excess = the error over the "
-             "reference's noise floor, removed in quadrature. A claimed case must have excess <= "
-             f"{illumnet.CLAIMED_ERROR:g}; an unclaimed one must carry illumnet's own warning.", "",
+             (f"Load {load[0]:.1f} at the start, {out['load_end'][0]:.1f} at the end. excess = the error over the "
+              "reference's noise floor, removed in quadrature. A claimed case must have excess <= "
+              f"{illumnet.CLAIMED_ERROR:g}; an unclaimed one must carry illumnet's own warning."), "",
              "| case | particles | D | line depth p95 | claimed | warned | rel RMSE | noise floor | excess | ok |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
