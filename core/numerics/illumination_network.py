@@ -24,7 +24,8 @@ The transfer, with I(i, d) the radiance reaching particle i along direction d (i
 
 P is the discrete HG matrix normalised per column, P(d', d) = p(d' . d) / sum_d p(d' . d) dw,
 so that sum_d P(d', d) dw = 1 for every d' (every scattered watt goes somewhere); what it
-keeps of g is g_D = mean_d' sum_d P(d', d) (d' . d) dw (``effective_g``). The direct light is
+keeps of g is g_D = mean_d' sum_d P(d', d) (d' . d) dw (``effective_g``); ``build`` takes P of
+HG g' (``matched_g``, g' < g) so that g_D = g (``phase_fit="none"``: of g itself). The direct light is
 the irradiance S_il = E_l T_il of light l at particle i (T_il its transmittance to the light)
 scattered into d with the column w_il(d) = p(w_l . d) / sum_d p(w_l . d) dw of the light's
 exact direction w_l.
@@ -116,6 +117,28 @@ def effective_g(directions: np.ndarray, P: np.ndarray) -> float:
     return float(np.mean(np.sum(P * (directions @ directions.T), axis=1) * dw))
 
 
+def matched_g(directions: np.ndarray, g: float, steps: int = 40) -> float:
+    """The HG g' whose normalised discrete matrix keeps the mean cosine g (``phase_fit=
+    mean_cosine``): bisection on g' between 0 and g (g_D grows with g' and g_D(g) > g, since the
+    normalised self-direction term over-keeps a forward lobe). Where even g' = 0 keeps more
+    than g (too few directions) it returns 0; g <= 0 is returned unchanged."""
+    g = float(g)
+    if g <= 0.0 or len(directions) < 2:
+        return g
+    lo, hi = 0.0, g
+    if effective_g(directions, phase_matrix(directions, lo)) >= g:
+        return 0.0
+    if effective_g(directions, phase_matrix(directions, hi)) <= g:
+        return g
+    for _ in range(int(steps)):
+        mid = 0.5 * (lo + hi)
+        if effective_g(directions, phase_matrix(directions, mid)) < g:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
 @dataclass(frozen=True)
 class Network:
     """The links of the module docstring: directions (D, 3), prev (N, D) int64 (-1: none),
@@ -130,6 +153,7 @@ class Network:
     P: np.ndarray
     longest_line: int
     g: float
+    g_matrix: float = math.nan
 
     @property
     def n(self) -> int:
@@ -148,8 +172,11 @@ class Network:
         return max(0, math.ceil(math.log2(max(self.longest_line, 1))))
 
 
-def build(particles, directions: int, seed: int = 0) -> Network:
-    """The network over ``particles`` (particle_fit.Particles) for D Fibonacci directions."""
+def build(particles, directions: int, seed: int = 0, phase_fit: str = "mean_cosine") -> Network:
+    """The network over ``particles`` (particle_fit.Particles) for D Fibonacci directions; its
+    phase matrix from HG g (``phase_fit="none"``) or from ``matched_g`` (``"mean_cosine"``)."""
+    if phase_fit not in ("none", "mean_cosine"):
+        raise InputError(f"illumnet: phase_fit must be 'none' or 'mean_cosine', got {phase_fit!r}")
     n, dcount = len(particles), int(directions)
     if n * dcount > MAX_ENTRIES:
         raise InputError(f"illumnet: {n} particles x {dcount} directions is over {MAX_ENTRIES} network entries")
@@ -170,7 +197,8 @@ def build(particles, directions: int, seed: int = 0) -> Network:
         longest = max(longest, int(np.max(np.diff(np.r_[starts, n]))))
     area = s * s
     a = -np.expm1(-np.asarray(particles.mass, float) / area)
-    return Network(dirs, prev, has_next, a, area, phase_matrix(dirs, particles.g), longest, float(particles.g))
+    g_m = matched_g(dirs, particles.g) if phase_fit == "mean_cosine" else float(particles.g)
+    return Network(dirs, prev, has_next, a, area, phase_matrix(dirs, g_m), longest, float(particles.g), g_m)
 
 
 def sun_transmittance(particles, net: Network, travel: np.ndarray, seed: int = 0) -> np.ndarray:
@@ -197,7 +225,7 @@ def direct_source(net: Network, particles, light_terms) -> tuple[np.ndarray, np.
     q = np.zeros((net.n, net.d, 3))
     s_total = np.zeros((net.n, 3))
     for travel, s in light_terms:
-        w = phase_column(net.directions, travel, net.g)
+        w = phase_column(net.directions, travel, net.g if math.isnan(net.g_matrix) else net.g_matrix)
         if w.shape[0] == 1:
             w = np.broadcast_to(w, (net.n, net.d))
         q += w[:, :, None] * s[:, None, :]
@@ -253,11 +281,17 @@ def relative_change(new: np.ndarray, old: np.ndarray) -> float:
 
 
 def iterate(net: Network, albedo, q_direct, max_iterations: int, tolerance: float, jumps: int,
-            start=None, check_every: int = 4, stepper=None) -> Solution:
+            start=None, check_every: int = 4, stepper=None, extrapolate: bool = False) -> Solution:
     """Iterate from ``start`` (or 0) in blocks of ``check_every`` steps until the relative
     change between two block ends is under ``tolerance`` or ``max_iterations`` steps ran.
     ``stepper(I, steps) -> I`` runs a block (default: ``step`` in numpy; the GPU passes
-    its own, with the same checks)."""
+    its own, with the same checks).
+
+    ``extrapolate``: the iteration is linear with a positive operator, so its error ends up
+    along the dominant eigenvector, shrinking by rho per step (Perron-Frobenius); with r =
+    rho^k measured as the ratio of two successive block changes (|d_j| / |d_(j-1)|, agreeing
+    within 10% with the ratio before), the limit is I + d_j r / (1 - r) (Lyusternik's
+    extrapolation), taken at most every other block, clipped at 0."""
     I = np.zeros((net.n, net.d, 3)) if start is None else np.array(start, float)
     if stepper is None:
         def stepper(x, k):
@@ -265,15 +299,26 @@ def iterate(net: Network, albedo, q_direct, max_iterations: int, tolerance: floa
                 x = step(net, albedo, x, q_direct, jumps)
             return x
     done, change, history = 0, math.inf, []
+    norms, jumped = [], True
     while done < max_iterations:
         k = min(check_every, max_iterations - done)
         new = stepper(I, k)
         done += k
         change = relative_change(new, I)
         history.append((done, change))
+        d = new - I
         I = new
         if change < tolerance:
             break
+        norms.append(float(np.sum(np.abs(d))) if k == check_every else math.nan)
+        if extrapolate and not jumped and len(norms) >= 3 and norms[-2] > 0 and norms[-3] > 0:
+            r, r_before = norms[-1] / norms[-2], norms[-2] / norms[-3]
+            if 0.0 < r < 0.98 and abs(r - r_before) < 0.1 * r:
+                I = np.maximum(I + d * (r / (1.0 - r)), 0.0)
+                history.append((done, "extrapolated", r))
+                jumped = True
+                continue
+        jumped = False
     return Solution(I, done, change, history)
 
 
