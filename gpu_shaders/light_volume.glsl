@@ -2,9 +2,9 @@
  * core/numerics/light_volume.py lookup, one hardware-filtered fetch per sample.
  * Samplers: light_volume (R32F 3D, linear, clamp to edge: light slot s holds slices
  * [s S, (s + 1) S) along z, S = light_slices; texel (i, j) of the light's map in x, y),
- * light_volume_rows (RGBA32F): texel l < LV_HEADER, light l's header (first entry or -1,
- * 1 for a point light's cube of six entries, faces +x -x +y -y +z -z); then 7 texels per
- * entry e at LV_HEADER + 7 e: the 4 columns of its view-projection, its depth row
+ * the uniform block lv_rows (vec4, gpu_shaders/light_volume.py MAX_ROWS): row l < LV_HEADER,
+ * light l's header (first entry or -1, 1 for a point light's cube of six entries, faces
+ * +x -x +y -y +z -z); then 7 rows per entry e at LV_HEADER + 7 e: the 4 columns of its view-projection, its depth row
  * (z = row.xyz . x + row.w), (slot, z0, z1, S) and (texel size, 1 for a perspective map,
  * slice width in metres, number of slots stacked in z); no push constants (raymarch.glsl's
  * already fill the 128 bytes every GPU guarantees).
@@ -15,7 +15,9 @@
  * without a volume, LV_HAS_CUBE: a point light's cube, LV_HAS_ALONG: a sun or spot;
  * gpu_shaders/light_volume.py defines): llvmpipe runs every branch of an if as if taken,
  * so a lookup that also compiled in the light march and the cube's face choice cost as much
- * as 40 light-march steps. */
+ * as 40 light-march steps. With LV_ORTHO (every sun's or spot's volume is a sun's,
+ * orthographic: w = 1 exactly) the map coordinates along the ray are affine, st = st0 + t dst,
+ * without the divide and the test of w. */
 #define LV_HEADER 8
 #define LV_MARCH 0 /* no volume: the light march */
 #define LV_ALONG 1 /* a sun's or spot's volume, coordinates affine along the ray */
@@ -25,7 +27,7 @@
  * the light march of common/march.glsl for a light without a volume. */
 vec3 light_volume_transmittance(int l, vec3 x, vec3 to_light, float dist, float u, vec3 normal)
 {
-  vec4 head = texelFetch(light_volume_rows, ivec2(l, 0), 0);
+  vec4 head = lv_rows[l];
 #if LV_HAS_MARCH
   if (head.x < 0.0) {
     return light_transmittance(x, to_light, dist, light_steps, u);
@@ -41,16 +43,16 @@ vec3 light_volume_transmittance(int l, vec3 x, vec3 to_light, float dist, float 
   }
 #endif
   int b = LV_HEADER + 7 * e;
-  vec4 info = texelFetch(light_volume_rows, ivec2(b + 5, 0), 0);
-  vec4 row = texelFetch(light_volume_rows, ivec2(b + 4, 0), 0);
-  vec4 lift = texelFetch(light_volume_rows, ivec2(b + 6, 0), 0);
+  vec4 info = lv_rows[b + 5];
+  vec4 row = lv_rows[b + 4];
+  vec4 lift = lv_rows[b + 6];
   vec3 q = x;
   if (dot(normal, normal) > 0.0) {
     float texel_at_x = lift.x * (lift.y > 0.5 ? max(dot(row.xyz, x) + row.w, 0.0) : 1.0);
     q = x + normal * texel_at_x + to_light * lift.z;
   }
-  mat4 vp = mat4(texelFetch(light_volume_rows, ivec2(b, 0), 0), texelFetch(light_volume_rows, ivec2(b + 1, 0), 0),
-                 texelFetch(light_volume_rows, ivec2(b + 2, 0), 0), texelFetch(light_volume_rows, ivec2(b + 3, 0), 0));
+  mat4 vp = mat4(lv_rows[b], lv_rows[b + 1],
+                 lv_rows[b + 2], lv_rows[b + 3]);
   vec4 c = vp * vec4(q, 1.0);
   if (!(c.w > 1e-9)) {
     return vec3(1.0); /* behind a spot light: outside the map */
@@ -67,7 +69,7 @@ vec3 light_volume_transmittance(int l, vec3 x, vec3 to_light, float dist, float 
 
 /* Light l's lookup along the camera ray o + t d (see the top). */
 struct LightVolumeRay {
-  vec4 c0; /* clip coordinates at t = 0 */
+  vec4 c0; /* clip coordinates at t = 0 (LV_ORTHO: xy the map coordinates st at t = 0) */
   vec4 dc; /* and their change per unit t */
   vec2 fz; /* slice coordinate before the clamp: fz.x + t fz.y */
   vec3 w; /* texture z = w.x + w.y clamp(fz, 0, w.z) */
@@ -77,17 +79,21 @@ struct LightVolumeRay {
 LightVolumeRay light_volume_ray(int l, vec3 o, vec3 d)
 {
   LightVolumeRay r;
-  vec4 head = texelFetch(light_volume_rows, ivec2(l, 0), 0);
+  vec4 head = lv_rows[l];
   r.mode = head.x < 0.0 ? LV_MARCH : (head.y > 0.5 ? LV_CUBE : LV_ALONG);
   int b = LV_HEADER + 7 * max(int(head.x), 0);
-  mat4 vp = mat4(texelFetch(light_volume_rows, ivec2(b, 0), 0), texelFetch(light_volume_rows, ivec2(b + 1, 0), 0),
-                 texelFetch(light_volume_rows, ivec2(b + 2, 0), 0), texelFetch(light_volume_rows, ivec2(b + 3, 0), 0));
-  vec4 row = texelFetch(light_volume_rows, ivec2(b + 4, 0), 0);
-  vec4 info = texelFetch(light_volume_rows, ivec2(b + 5, 0), 0);
-  float slots = texelFetch(light_volume_rows, ivec2(b + 6, 0), 0).w;
+  mat4 vp = mat4(lv_rows[b], lv_rows[b + 1],
+                 lv_rows[b + 2], lv_rows[b + 3]);
+  vec4 row = lv_rows[b + 4];
+  vec4 info = lv_rows[b + 5];
+  float slots = lv_rows[b + 6].w;
   float slices = info.w;
   r.c0 = vp * vec4(o, 1.0);
   r.dc = vp * vec4(d, 0.0);
+#if LV_ORTHO
+  r.c0.xy = r.c0.xy * 0.5 + 0.5;
+  r.dc.xy = r.dc.xy * 0.5;
+#endif
   float scale = (slices - 1.0) / (info.z - info.y);
   r.fz = vec2((dot(row.xyz, o) + row.w - info.y) * scale, dot(row.xyz, d) * scale);
   r.w = vec3((info.x * slices + 0.5) / (slots * slices), 1.0 / (slots * slices), slices - 1.0);
@@ -115,11 +121,15 @@ vec3 light_volume_along(LightVolumeRay r, int l, float t, vec3 x, vec3 to_light,
   }
 #endif
 #if LV_HAS_ALONG
+#  if LV_ORTHO
+  vec2 st = r.c0.xy + t * r.dc.xy;
+#  else
   vec4 c = r.c0 + t * r.dc;
   if (!(c.w > 1e-9)) {
     return vec3(1.0); /* behind a spot light: outside the map */
   }
   vec2 st = c.xy / c.w * 0.5 + 0.5;
+#  endif
   if (any(lessThan(st, vec2(0.0))) || any(greaterThan(st, vec2(1.0)))) {
     return vec3(1.0);
   }

@@ -1,6 +1,8 @@
 """The light-transmittance volumes of core/numerics/light_volume.py on the GPU: one R32F 3D
 texture (linear filtering, the light slots stacked along z) and the per-light rows that
-gpu_shaders/light_volume.glsl reads (layout there)."""
+gpu_shaders/light_volume.glsl reads (layout there), in a uniform block: on llvmpipe a row
+read from a texture is a gather per invocation (setting up the lookup along a 256x256
+frame's rays from 8 texel reads cost 6 ms of CPU), a uniform read is one load."""
 
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from . import runtime
 from .scene_block import FIRST_FREE_SLOT
 
 VOLUME_SLOT = FIRST_FREE_SLOT + 4  # raymarch binds macro, blue_tile, surface_albedo, environment at + 0..3
-ROWS_SLOT = FIRST_FREE_SLOT + 5
+ROWS_UBO_SLOT = 1  # the scene block is uniform buffer 0
 
 
 def lookup_kinds(volumes) -> tuple[bool, bool, bool, int]:
@@ -25,17 +27,26 @@ def lookup_kinds(volumes) -> tuple[bool, bool, bool, int]:
             any(isinstance(v, LightVolume) for v in volumes), len(volumes))
 
 
-def add_resources(info, kinds) -> None:
-    """The samplers of light_volume.glsl, and its defines (``kinds`` from lookup_kinds)."""
+def orthographic(volumes) -> bool:
+    """Whether every sun's or spot's volume is orthographic (suns only): light_volume.glsl's
+    lookup along a ray then needs no perspective divide (w = 1 exactly)."""
+    return all(v.projection.kind != "perspective" for v in volumes if isinstance(v, LightVolume))
+
+
+def add_resources(info, kinds, ortho: bool = False) -> None:
+    """The sampler and uniform block of light_volume.glsl, and its defines (``kinds`` from
+    lookup_kinds, ``ortho`` from orthographic)."""
     info.sampler(VOLUME_SLOT, "FLOAT_3D", "light_volume")
-    info.sampler(ROWS_SLOT, "FLOAT_2D", "light_volume_rows")
+    info.uniform_buf(ROWS_UBO_SLOT, "vec4", f"lv_rows[{MAX_ROWS}]")
     info.define("LIGHT_VOLUME", "1")
     for name, on in zip(("LV_HAS_MARCH", "LV_HAS_CUBE", "LV_HAS_ALONG"), kinds):
         info.define(name, "1" if on else "0")
     info.define("LV_LIGHTS", str(int(kinds[3])))
+    info.define("LV_ORTHO", "1" if ortho else "0")
 
 
-HEADER = 8  # common/scene_types.glsl MAX_LIGHTS: one header texel per light
+HEADER = 8  # common/scene_types.glsl MAX_LIGHTS: one header row per light
+MAX_ROWS = HEADER + 7 * 6 * HEADER  # every light a point light's cube of six entries
 
 
 def faces(volumes) -> list:
@@ -78,10 +89,11 @@ class VolumeUploads:
     """The 3D texture of every light's volume, the rows, the slices per slot, slot count."""
 
     texture: object
-    rows: object
+    rows: object  # GPUUniformBuf of MAX_ROWS vec4
     slices: int
     slots: int
     kinds: tuple  # lookup_kinds
+    ortho: bool = False  # orthographic
 
 
 def upload(volumes) -> VolumeUploads:
@@ -95,10 +107,13 @@ def upload(volumes) -> VolumeUploads:
         slices = mapped[0].slices
         data = np.concatenate([v.data for v in mapped], axis=0)  # (slots S, size, size): z, y, x
     tex = runtime.texture_3d(data)
-    return VolumeUploads(tex, runtime.texture_1d_rows(rows(volumes)), slices, max(1, len(mapped)),
-                         lookup_kinds(volumes))
+    table = np.zeros((MAX_ROWS, 4), np.float32)
+    r = rows(volumes)
+    table[:len(r)] = r
+    return VolumeUploads(tex, runtime.uniform_buffer(table.ravel()), slices, max(1, len(mapped)),
+                         lookup_kinds(volumes), orthographic(volumes))
 
 
 def bind(shader, up: VolumeUploads) -> None:
     shader.uniform_sampler("light_volume", up.texture)
-    shader.uniform_sampler("light_volume_rows", up.rows)
+    shader.uniform_block("lv_rows", up.rows)

@@ -11,7 +11,14 @@
  * The pass with last_pass != 0 adds the background (the `environment` image when
  * has_environment != 0) or the shaded surface into `result`.
  * With LIGHT_VOLUME defined (light_transmittance = dsm | tfm) the light's transmittance is
- * light_volume.glsl's lookup (lights without a volume keep the light march). */
+ * light_volume.glsl's lookup (lights without a volume keep the light march).
+ * llvmpipe runs the body of every `if` (and the first pass of every loop) whether or not a
+ * lane takes it, so what a scene does not need is compiled out (gpu_shaders/raymarch.py
+ * variant): HAS_MESHES 0 (no opaque hit, no surface shading), HAS_ENVIRONMENT 0 (the
+ * world's colour), SINGLE_PASS 1 (one dispatch: no state images), HAS_EMISSION 0, and
+ * SUN_LIGHTS n > 0 when the n lights are all suns: their direction, irradiance and each
+ * medium's phase factor p(c) sigma_s are the same at every sample of a camera ray, so they
+ * are set up once per ray (common/march.glsl phase_factors) instead of per sample. */
 
 #ifdef LIGHT_VOLUME
 #  define LIGHT_T(L, X, TO_LIGHT, DIST, U, NORMAL) light_volume_transmittance(L, X, TO_LIGHT, DIST, U, NORMAL)
@@ -55,6 +62,15 @@ vec3 scatter_coef(float dens[MAX_MEDIA], int n_media, float c)
   }
   return coef;
 }
+#endif
+
+#if SUN_LIGHTS
+/* a sun seen from a camera ray: its direction, irradiance and phase_factors (see the top) */
+struct SunRay {
+  vec3 to_light;
+  vec3 E;
+  vec3 q[MAX_MEDIA];
+};
 #endif
 
 ivec3 macro_cell_of(vec3 x)
@@ -135,20 +151,26 @@ void main()
   vec3 o, d;
   camera_ray(vec2(pix) + 0.5, o, d);
   vec3 normal, albedo;
+#if HAS_MESHES
   float t_hit = opaque_surface(o, d, normal, albedo);
+#else
+  float t_hit = INF;
+#endif
   vec2 t = medium_interval(o, d, t_hit);
   int n_media = int(scene.counts.x);
   int n_lights = int(scene.counts.y);
   vec3 L = vec3(0.0);
   vec3 T = vec3(1.0);
+  vec3 tau_e = vec3(0.0);
+#if !SINGLE_PASS
   if (first_pass == 0) {
     L = imageLoad(state_l, gid).rgb;
     T = imageLoad(state_t, gid).rgb;
   }
-  vec3 tau_e = vec3(0.0);
   if (phase_light >= 0 && i_begin > 0) {
     tau_e = imageLoad(state_e, gid).rgb;
   }
+#endif
   MediumRay cam_ray[MAX_MEDIA];
   for (int m = 0; m < n_media; m++) {
     cam_ray[m] = medium_ray(m, o, d);
@@ -167,6 +189,16 @@ void main()
       lv_rays[l] = light_volume_ray(l, o, d);
     }
 #endif
+#if SUN_LIGHTS
+    SunRay suns[SUN_LIGHTS];
+    for (int l = 0; l < SUN_LIGHTS; l++) {
+      float dist;
+      suns[l].E = light_incident(l, o, suns[l].to_light, dist);
+      phase_factors(dot(suns[l].to_light, d), suns[l].q);
+    }
+#endif
+    vec3 inv_d = 1.0 / d;
+    vec3 cell_far = mix(vec3(0.0), macro_cell.xyz, greaterThanEqual(inv_d, vec3(0.0)));
     float dt = (t.y - t.x) / float(steps);
     int i = i_begin;
     while (i < i_end) {
@@ -179,8 +211,10 @@ void main()
         ivec3 c = macro_cell_of(x);
         if (texelFetch(macro, c, 0).r <= 0.0) {
           /* empty cell: jump to the first sample past its exit (same sample grid) */
+          /* intersect_box(o, d, clo, clo + cell).y: the exit is the far corner's planes */
           vec3 clo = macro_lo.xyz + vec3(c) * macro_cell.xyz;
-          float t_exit = intersect_box(o, d, clo, clo + macro_cell.xyz).y;
+          vec3 t_far = (clo + cell_far - o) * inv_d;
+          float t_exit = min(min(t_far.x, t_far.y), t_far.z);
           int j = int(ceil((t_exit - t.x) / dt - u));
           i = max(i + 1, j);
           continue;
@@ -196,17 +230,27 @@ void main()
       }
       if (any_scatter) {
         vec3 S = vec3(0.0); /* in-scattering plus emission (core/numerics/marching.py emitted) */
+#if HAS_EMISSION
         for (int m = 0; m < n_media; m++) {
           S += dens[m] * scene.media[m].emission.rgb;
         }
+#endif
+#if SUN_LIGHTS
+        for (int l = 0; l < SUN_LIGHTS; l++) {
+          vec3 coef = coef_of(dens, suns[l].q);
+          S += coef * suns[l].E * LIGHT_T_ALONG(lv_rays[l], l, ti, x, suns[l].to_light, INF, u);
+        }
+#else
 #ifdef LIGHT_VOLUME
         for (int l = 0; l < LV_LIGHTS; l++) {
 #else
         for (int l = 0; l < n_lights; l++) {
 #endif
+#if HAS_EQUIANGULAR
           if ((equi_mask & (1 << l)) != 0) {
             continue; /* its own equiangular samples (phase_light == l) */
           }
+#endif
           vec3 to_light;
           float dist;
           vec3 E = light_incident(l, x, to_light, dist);
@@ -214,19 +258,27 @@ void main()
           vec3 coef = scatter_coef(dens, n_media, cos_theta);
           S += coef * E * LIGHT_T_ALONG(lv_rays[l], l, ti, x, to_light, dist, u);
         }
+#endif
         L += T * S * step_weight(sigma_t, dt);
         T *= exp(-sigma_t * dt);
       }
       i++;
     }
   }
+#if !SINGLE_PASS
   if (last_pass == 0) {
     imageStore(state_l, gid, vec4(L, 0.0));
     imageStore(state_t, gid, vec4(T, 0.0));
     imageStore(state_e, gid, vec4(tau_e, 0.0));
     return;
   }
-  vec3 behind = has_environment != 0 ? environment_radiance(d) : scene.background.rgb;
+#endif
+#if HAS_ENVIRONMENT
+  vec3 behind = environment_radiance(d);
+#else
+  vec3 behind = scene.background.rgb;
+#endif
+#if HAS_MESHES
   if (t_hit < INF) {
     vec3 p = o + t_hit * d;
     behind = vec3(0.0);
@@ -240,5 +292,6 @@ void main()
       }
     }
   }
+#endif
   imageStore(result, gid, vec4(L + T * behind, 1.0 - (T.r + T.g + T.b) / 3.0));
 }

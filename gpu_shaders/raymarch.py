@@ -59,9 +59,39 @@ def define_phases(info, phases) -> None:
         info.define(f"PHASE{m}_KIND", str(kind))
 
 
-def _create_info(signature=None, volume=False, phases=None, equiangular_lights: bool = True):
+@dataclass(frozen=True)
+class Variant:
+    """What raymarch.glsl compiles in or out for a scene (the defines at its top); the
+    default compiles everything in."""
+
+    meshes: bool = True  # HAS_MESHES: the opaque hit and the surface shading
+    environment: bool = True  # HAS_ENVIRONMENT: the world's image behind the media
+    single_pass: bool = False  # SINGLE_PASS: one dispatch, no state images
+    emission: bool = True  # HAS_EMISSION
+    suns: int = 0  # SUN_LIGHTS: every light a sun, this many (0: not so)
+    ortho: bool = False  # light_volume.glsl LV_ORTHO
+
+
+#: at most this many suns get the per-ray set-up (SUN_LIGHTS; its arrays are unrolled)
+MAX_SUN_LIGHTS = 8
+
+
+def variant_of(scene, plan, volumes=None) -> Variant:
+    """The Variant a scene's frame needs (``plan``: pass_plan; ``volumes``: VolumeUploads)."""
+    from ..core.model.lights import SunLight
+
+    suns = len(scene.lights) if scene.media and 0 < len(scene.lights) <= MAX_SUN_LIGHTS \
+        and all(type(light) is SunLight for light in scene.lights) else 0
+    return Variant(meshes=len(scene_triangles(scene.meshes)[0]) > 0, environment=scene.environment is not None,
+                   single_pass=len(plan) == 1, emission=any(np.any(np.asarray(m.emission_rgb) != 0) for m in scene.media),
+                   suns=suns, ortho=bool(volumes is not None and volumes.ortho))
+
+
+def _create_info(signature=None, volume=False, phases=None, equiangular_lights: bool = True,
+                 variant: Variant = Variant()):
     """volume: False, or light_volume.lookup_kinds of the scene's volumes;
-    equiangular_lights: whether some light is sampled equiangularly (else compiled out)."""
+    equiangular_lights: whether some light is sampled equiangularly (else compiled out);
+    variant: what else is compiled in (Variant)."""
     info = gpu.types.GPUShaderCreateInfo()
     add_scene_resources(info)
     info.sampler(FIRST_FREE_SLOT, "FLOAT_3D", "macro")
@@ -72,20 +102,27 @@ def _create_info(signature=None, volume=False, phases=None, equiangular_lights: 
     info.image(2, "RGBA32F", "FLOAT_2D", "state_t", qualifiers={"READ", "WRITE"})
     info.image(3, "RGBA32F", "FLOAT_2D", "state_e", qualifiers={"READ", "WRITE"})
     for name in ("steps", "light_steps", "offset_mode", "seed", "skip", "i_begin", "i_end", "equi_mask",
-                 "phase_light", "first_pass", "last_pass", "has_environment"):
+                 "phase_light", "first_pass", "last_pass"):
         info.push_constant("INT", name)
     info.push_constant("FLOAT", "threshold")
     for name in ("macro_lo", "macro_cell", "macro_dims"):
         info.push_constant("VEC4", name)
     info.local_group_size(8, 8)
     info.define("HAS_EQUIANGULAR", "1" if equiangular_lights else "0")
+    info.define("HAS_MESHES", "1" if variant.meshes else "0")
+    info.define("HAS_ENVIRONMENT", "1" if variant.environment else "0")
+    info.define("SINGLE_PASS", "1" if variant.single_pass else "0")
+    info.define("HAS_EMISSION", "1" if variant.emission else "0")
+    # the per-ray sun set-up needs the phase kinds compiled in (common/march.glsl phase_factors)
+    suns = variant.suns if signature and phases is not None else 0
+    info.define("SUN_LIGHTS", str(suns))
     if signature is not None:
         define_media(info, signature)
     if signature is not None and phases is not None:
         define_phases(info, phases)
     provider = ("light_volume.glsl",) if volume else ()
     if volume:
-        light_volume.add_resources(info, volume)
+        light_volume.add_resources(info, volume, variant.ortho)
     info.compute_source(runtime.glsl("common/scene.glsl", "common/phase.glsl", "common/march.glsl", *provider,
                                      "raymarch.glsl"))
     return info
@@ -196,12 +233,13 @@ def dispatch(scene, params, out, state=None):
     # lookup_kinds, or False: no volumes, or no lights to look up (a zero-size array in GLSL)
     volume = state.volumes.kinds if state.volumes is not None and state.volumes.kinds[3] > 0 else False
     mask = equi_mask(scene, params)
-    shader = runtime.cached_shader(("raymarch", volume, phases, mask != 0) + signature,
-                                   lambda: _create_info(signature, volume, phases, mask != 0))
+    plan = pass_plan(scene, params, state.mapped if volume else ())
+    variant = variant_of(scene, plan, state.volumes if volume else None)
+    shader = runtime.cached_shader(("raymarch", volume, phases, mask != 0, variant) + signature,
+                                   lambda: _create_info(signature, volume, phases, mask != 0, variant))
     res = scene_resources(scene, state.scene, area_points=True)
     grid = state.macro
     steps = int(params["steps"])
-    plan = pass_plan(scene, params, state.mapped if volume else ())
     passes = tuple(runtime.output_image(cam.width, cam.height) for _ in range(3)) if len(plan) > 1 \
         else (out, out, out)
     shader.bind()
@@ -225,16 +263,17 @@ def dispatch(scene, params, out, state=None):
     shader.image("state_l", passes[0])
     shader.image("state_t", passes[1])
     shader.image("state_e", passes[2])
-    shader.uniform_int("equi_mask", mask)
+    if mask:  # compiled out without equiangular lights
+        shader.uniform_int("equi_mask", mask)
     env = environment_texture(scene)  # per frame: the prepared state does not depend on the world
     shader.uniform_sampler("environment", env)
-    shader.uniform_int("has_environment", 0 if scene.environment is None else 1)
     for k, (phase, begin, end) in enumerate(plan):
         shader.uniform_int("phase_light", phase)
         shader.uniform_int("i_begin", begin)
         shader.uniform_int("i_end", end)
-        shader.uniform_int("first_pass", 1 if k == 0 else 0)
-        shader.uniform_int("last_pass", 1 if k == len(plan) - 1 else 0)
+        if not variant.single_pass:
+            shader.uniform_int("first_pass", 1 if k == 0 else 0)
+            shader.uniform_int("last_pass", 1 if k == len(plan) - 1 else 0)
         runtime.dispatch(shader, cam.width, cam.height)
     return (res, state, passes, env)  # keep alive until the caller reads the result
 

@@ -220,6 +220,45 @@ vec3 scatter_coef(float dens[MAX_MEDIA], int n_media, float c)
 #endif
   return coef;
 }
+
+/* scatter_coef in two halves, for a cosine c that is the same at every sample of a ray (a
+ * sun's): phase_factors(c) = p_m(c) sigma_s,m per medium, once per ray, then per sample
+ * coef_of(dens, q) = sum over the media of dens[m] q[m]. */
+#define PHASE_FACTOR(M, KIND) \
+  q[M] = phase_of_kind(KIND, scene.media[M].phase, scene.media[M].kind.y, c) * scene.media[M].sigma_s.rgb;
+void phase_factors(float c, out vec3 q[MAX_MEDIA])
+{
+#if MEDIA_COUNT > 0
+  PHASE_FACTOR(0, PHASE0_KIND)
+#endif
+#if MEDIA_COUNT > 1
+  PHASE_FACTOR(1, PHASE1_KIND)
+#endif
+#if MEDIA_COUNT > 2
+  PHASE_FACTOR(2, PHASE2_KIND)
+#endif
+#if MEDIA_COUNT > 3
+  PHASE_FACTOR(3, PHASE3_KIND)
+#endif
+}
+
+vec3 coef_of(float dens[MAX_MEDIA], vec3 q[MAX_MEDIA])
+{
+  vec3 coef = vec3(0.0);
+#if MEDIA_COUNT > 0
+  coef += dens[0] * q[0];
+#endif
+#if MEDIA_COUNT > 1
+  coef += dens[1] * q[1];
+#endif
+#if MEDIA_COUNT > 2
+  coef += dens[2] * q[2];
+#endif
+#if MEDIA_COUNT > 3
+  coef += dens[3] * q[3];
+#endif
+  return coef;
+}
 #endif
 #else
 /* The generic versions, for any media the scene block holds. */
