@@ -3,7 +3,12 @@
  * macro_cell, macro_dims, equi_mask (bit l: light l is sampled equiangularly), and the
  * pass: phase_light (-1: the evenly spaced march; l: light l's equiangular samples),
  * samples [i_begin, i_end) of that phase, first_pass, last_pass.
- * Samplers: macro (max sigma_t per cell), blue_tile, surface_albedo.
+ * Samplers: macro (max sigma_t per cell), occupied (texels 0, 1: the corners of the box
+ * around the macro grid's non-empty cells, gpu_shaders/raymarch.py occupied_box), blue_tile,
+ * surface_albedo. With skip on, the evenly spaced march runs only the samples from one
+ * before the ray enters that box to one after it leaves (every other sample lies in an
+ * empty cell: density 0, no change to L or T), so a ray that misses the medium costs no
+ * iterations and one that crosses it none for the empty cells before and after.
  * One dispatch marches a slice of the samples, carrying L and T in the images state_l and
  * state_t, and the equiangular march's optical depth in state_e (llvmpipe ends a loop after
  * about 65535 iterations per invocation, counting nested loops, so long marches are split
@@ -201,7 +206,16 @@ void main()
     vec3 cell_far = mix(vec3(0.0), macro_cell.xyz, greaterThanEqual(inv_d, vec3(0.0)));
     float dt = (t.y - t.x) / float(steps);
     int i = i_begin;
-    while (i < i_end) {
+    int i_stop = i_end;
+    if (skip != 0) {
+      /* the samples i with t.x + (i + u) dt inside the occupied box, one more each side */
+      vec2 occ = intersect_box(o, d, texelFetch(occupied, ivec2(0, 0), 0).xyz, texelFetch(occupied, ivec2(1, 0), 0).xyz);
+      float f0 = clamp((occ.x - t.x) / dt - u, -1.0, float(steps) + 1.0);
+      float f1 = clamp((occ.y - t.x) / dt - u, -2.0, float(steps) + 1.0);
+      i = max(i, int(ceil(f0)) - 1);
+      i_stop = occ.y >= occ.x ? min(i_stop, int(floor(f1)) + 2) : i;
+    }
+    while (i < i_stop) {
       if (max3(T) < threshold) {
         break; /* early termination */
       }

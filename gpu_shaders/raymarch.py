@@ -97,6 +97,7 @@ def _create_info(signature=None, volume=False, phases=None, equiangular_lights: 
     info.sampler(FIRST_FREE_SLOT, "FLOAT_3D", "macro")
     add_march_resources(info)
     info.sampler(FIRST_FREE_SLOT + 3, "FLOAT_2D", "environment")
+    info.sampler(FIRST_FREE_SLOT + 5, "FLOAT_2D", "occupied")  # light_volume.py VOLUME_SLOT is + 4
     info.image(0, "RGBA32F", "FLOAT_2D", "result", qualifiers={"WRITE"})
     info.image(1, "RGBA32F", "FLOAT_2D", "state_l", qualifiers={"READ", "WRITE"})
     info.image(2, "RGBA32F", "FLOAT_2D", "state_t", qualifiers={"READ", "WRITE"})
@@ -153,6 +154,21 @@ def environment_texture(scene):
     return runtime.texture_2d(rgba)
 
 
+def occupied_box(grid: macrogrid.MacroGrid) -> np.ndarray:
+    """(2, 4) float32 rows: the corners of the box around the macro grid's cells that hold
+    medium (grown by a thousandth of a cell), or an empty box (lo > hi) when none does.
+    Every sample outside it lies in an empty cell, where the density is exactly 0."""
+    full = np.argwhere(grid.data > 0)  # (z, y, x)
+    rows = np.zeros((2, 4), np.float32)
+    if len(full) == 0:
+        rows[0, :3], rows[1, :3] = 1.0, -1.0
+        return rows
+    lo = grid.lo + full.min(0)[::-1] * grid.cell
+    hi = grid.lo + (full.max(0)[::-1] + 1) * grid.cell
+    rows[0, :3], rows[1, :3] = lo - 1e-3 * grid.cell, hi + 1e-3 * grid.cell
+    return rows
+
+
 @dataclass
 class MarchUploads:
     """What a raymarch frame reuses: the scene's textures, the macro grid of the media
@@ -165,6 +181,7 @@ class MarchUploads:
     blue: object
     volumes: object = None  # light_volume.VolumeUploads (light_transmittance dsm / tfm)
     mapped: tuple = ()  # per light: whether its transmittance is looked up
+    occupied: object = None  # occupied_box as a (2 x 1) texture
 
 
 def prepare(scene, params, progress=None):
@@ -182,7 +199,8 @@ def prepare(scene, params, progress=None):
         ups = light_volume.upload(vols)
         info["map_seconds"] = round(time.perf_counter() - t, 6)
     return MarchUploads(upload_static(scene), runtime.texture_3d(grid.data), grid, albedo_texture(scene),
-                        blue_texture(), ups, tuple(v is not None for v in vols)), info
+                        blue_texture(), ups, tuple(v is not None for v in vols),
+                        runtime.texture_1d_rows(occupied_box(grid))), info
 
 
 def samples_per_pass(scene, params, lights: int | None = None, equiangular_phase: bool = False,
@@ -245,6 +263,7 @@ def dispatch(scene, params, out, state=None):
     shader.bind()
     res.bind(shader)
     shader.uniform_sampler("macro", state.macro_texture)
+    shader.uniform_sampler("occupied", state.occupied)
     shader.uniform_sampler("blue_tile", state.blue)
     shader.uniform_sampler("surface_albedo", state.albedo)
     if volume:
