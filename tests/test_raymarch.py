@@ -246,3 +246,57 @@ def test_gpu_skipping_and_termination_keep_the_image(gpu):
         assert rel_rmse(skip.image, base.image, mask) < 1e-5, name
         both = pipeline.render(scene, "raymarch", "gpu", {"steps": 64, "light_steps": 8})
         assert rel_rmse(both.image, base.image, mask) < 2e-3, name
+
+
+def test_occupied_box_bounds_every_occupied_cell(gpu):  # gpu: the module imports Blender's gpu
+    """gpu_shaders/raymarch.py occupied_box: every macro cell that holds medium lies inside
+    it (the GPU marches only the samples near it); on the cloud it is well inside the media
+    box; a grid with no medium gives an empty box."""
+    import dataclasses
+
+    from participating_media.core.numerics import macrogrid
+    from participating_media.gpu_shaders.raymarch import occupied_box
+
+    for name in ("cloud", "smoke"):
+        scene = builtin_scenes.build(name, 8, 8)
+        grid = macrogrid.build(scene)
+        box = occupied_box(grid)
+        lo, hi = box[0, :3], box[1, :3]
+        full = np.argwhere(grid.data > 0)[:, ::-1]  # (x, y, z) cell indices
+        assert len(full) > 0
+        assert np.all(grid.lo + full * grid.cell >= lo) and np.all(grid.lo + (full + 1) * grid.cell <= hi), name
+        if name == "cloud":
+            m_lo, m_hi = scene.bounds()
+            assert np.prod(hi - lo) < 0.5 * np.prod(np.asarray(m_hi) - np.asarray(m_lo))
+    empty = dataclasses.replace(grid, data=np.zeros_like(grid.data))
+    box = occupied_box(empty)
+    assert np.all(box[0, :3] > box[1, :3])
+
+
+def test_gpu_specialised_variants_match_the_generic_shader(gpu, monkeypatch):
+    """What gpu_shaders/raymarch.py compiles out for a scene (Variant: no meshes, no world
+    image, one pass, no emission, the suns set up per ray, an orthographic light volume)
+    and the march limited to the occupied box give the image of the generic shader."""
+    from participating_media.gpu_shaders import raymarch as family
+    from participating_media.operators import pipeline
+
+    scene = builtin_scenes.build("cloud", 24, 24)
+    cases = [{"steps": 40, "light_steps": 8},
+             {"steps": 40, "light_transmittance": "dsm", "light_map_size": 32, "light_slices": 16,
+              "light_map_samples": 32}]
+    state = family.prepare(scene, params(**cases[1]))[0]
+    plan = family.pass_plan(scene, params(**cases[1]), state.mapped)
+    assert family.variant_of(scene, plan, state.volumes) == family.Variant(
+        meshes=False, environment=False, single_pass=True, emission=False, suns=1, ortho=True)
+    special = [pipeline.render(scene, "raymarch", "gpu", p) for p in cases]
+    generic = family.Variant(meshes=True, environment=False, single_pass=False, emission=True, suns=0, ortho=False)
+    monkeypatch.setattr(family, "variant_of", lambda *a: generic)
+    box = np.array([[-1e3, -1e3, -1e3, 0.0], [1e3, 1e3, 1e3, 0.0]], np.float32)  # every sample marched
+    monkeypatch.setattr(family, "occupied_box", lambda grid: box)
+    pipeline.STATES.clear()
+    plain = [pipeline.render(scene, "raymarch", "gpu", p) for p in cases]
+    pipeline.STATES.clear()
+    for s, g, p in zip(special, plain, cases):
+        assert s.device == g.device == "gpu", (s.warnings, g.warnings)
+        assert s.image[..., 3].max() > 0.5
+        np.testing.assert_allclose(s.image, g.image, rtol=1e-5, atol=1e-6, err_msg=str(p))
