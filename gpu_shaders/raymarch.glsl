@@ -1,5 +1,5 @@
 /* raymarch: single scattering with light marching; core/methods/raymarch.py, sample for sample.
- * Push constants: steps, light_steps, offset_mode, seed, threshold, skip, macro_lo,
+ * Push constants: steps, light_steps, offset_mode, seed, threshold, skip, rect_origin, macro_lo,
  * macro_cell, macro_dims, equi_mask (bit l: light l is sampled equiangularly), and the
  * pass: phase_light (-1: the evenly spaced march; l: light l's equiangular samples),
  * samples [i_begin, i_end) of that phase, first_pass, last_pass.
@@ -147,7 +147,8 @@ vec3 equiangular_march(vec3 o, vec3 d, vec2 t, float u, int l, MediumRay cam_ray
 
 void main()
 {
-  ivec2 gid = ivec2(gl_GlobalInvocationID.xy);
+  /* the dispatch covers the rectangle from rect_origin (gpu_shaders/raymarch.py screen_rect) */
+  ivec2 gid = ivec2(gl_GlobalInvocationID.xy) + rect_origin;
   if (gid.x >= int(scene.resolution.x) || gid.y >= int(scene.resolution.y)) {
     return;
   }

@@ -106,6 +106,7 @@ def _create_info(signature=None, volume=False, phases=None, equiangular_lights: 
                  "phase_light", "first_pass", "last_pass"):
         info.push_constant("INT", name)
     info.push_constant("FLOAT", "threshold")
+    info.push_constant("IVEC2", "rect_origin")
     for name in ("macro_lo", "macro_cell", "macro_dims"):
         info.push_constant("VEC4", name)
     info.local_group_size(8, 8)
@@ -169,6 +170,30 @@ def occupied_box(grid: macrogrid.MacroGrid) -> np.ndarray:
     return rows
 
 
+def screen_rect(camera, box: np.ndarray, margin: int = 2) -> tuple[int, int, int, int]:
+    """(x0, y0, w, h) in invocation coordinates (GL rows, a crop's own pixels): the pixels
+    whose centre rays can meet the box (occupied_box rows), from the box's 8 corners
+    projected through the camera (core/model/camera.py pixel_to_direction) and ``margin``
+    pixels more each side; the whole image when a corner is not in front of the camera."""
+    w, h = camera.width, camera.height
+    lo, hi = box[0, :3].astype(float), box[1, :3].astype(float)
+    if np.any(lo > hi):
+        return 0, 0, 0, 0
+    corners = np.array([[(lo, hi)[i >> k & 1][k] for k in range(3)] for i in range(8)])
+    v = np.linalg.solve(camera.pixel_to_direction(), (corners - camera.position).T).T  # (px s, py s, s)
+    if not np.all(v[:, 2] > 1e-9):
+        return 0, 0, w, h
+    px, py = v[:, 0] / v[:, 2], v[:, 1] / v[:, 2]
+    tx, ty = camera.tile_origin
+    c0 = max(0, int(np.ceil(px.min() - 0.5)) - margin - tx)
+    c1 = min(w - 1, int(np.floor(px.max() - 0.5)) + margin - tx)
+    r0 = max(0, int(np.ceil(py.min() - 0.5)) - margin - ty)  # rows from the top
+    r1 = min(h - 1, int(np.floor(py.max() - 0.5)) + margin - ty)
+    if c1 < c0 or r1 < r0:
+        return 0, 0, 0, 0
+    return c0, h - 1 - r1, c1 - c0 + 1, r1 - r0 + 1
+
+
 @dataclass
 class MarchUploads:
     """What a raymarch frame reuses: the scene's textures, the macro grid of the media
@@ -182,6 +207,7 @@ class MarchUploads:
     volumes: object = None  # light_volume.VolumeUploads (light_transmittance dsm / tfm)
     mapped: tuple = ()  # per light: whether its transmittance is looked up
     occupied: object = None  # occupied_box as a (2 x 1) texture
+    box: np.ndarray = None  # occupied_box
 
 
 def prepare(scene, params, progress=None):
@@ -200,7 +226,7 @@ def prepare(scene, params, progress=None):
         info["map_seconds"] = round(time.perf_counter() - t, 6)
     return MarchUploads(upload_static(scene), runtime.texture_3d(grid.data), grid, albedo_texture(scene),
                         blue_texture(), ups, tuple(v is not None for v in vols),
-                        runtime.texture_1d_rows(occupied_box(grid))), info
+                        runtime.texture_1d_rows(occupied_box(grid)), occupied_box(grid)), info
 
 
 def samples_per_pass(scene, params, lights: int | None = None, equiangular_phase: bool = False,
@@ -286,6 +312,15 @@ def dispatch(scene, params, out, state=None):
         shader.uniform_int("equi_mask", mask)
     env = environment_texture(scene)  # per frame: the prepared state does not depend on the world
     shader.uniform_sampler("environment", env)
+    # Pixels whose rays miss the occupied box see no medium (L = 0, T = 1): without meshes
+    # and a world image they show the background with alpha 0, so only the rectangle around
+    # the box's projection is dispatched (the rest is cleared to that).
+    rect = (0, 0, cam.width, cam.height)
+    if params["skip"] and not variant.meshes and not variant.environment:
+        rect = screen_rect(cam, state.box)
+        if rect[2:] != (cam.width, cam.height):
+            out.clear(format="FLOAT", value=(*np.asarray(scene.background, np.float32)[:3].tolist(), 0.0))
+    shader.uniform_int("rect_origin", rect[:2])
     for k, (phase, begin, end) in enumerate(plan):
         shader.uniform_int("phase_light", phase)
         shader.uniform_int("i_begin", begin)
@@ -293,7 +328,8 @@ def dispatch(scene, params, out, state=None):
         if not variant.single_pass:
             shader.uniform_int("first_pass", 1 if k == 0 else 0)
             shader.uniform_int("last_pass", 1 if k == len(plan) - 1 else 0)
-        runtime.dispatch(shader, cam.width, cam.height)
+        if rect[2] > 0 and rect[3] > 0:
+            runtime.dispatch(shader, rect[2], rect[3])
     return (res, state, passes, env)  # keep alive until the caller reads the result
 
 

@@ -300,3 +300,32 @@ def test_gpu_specialised_variants_match_the_generic_shader(gpu, monkeypatch):
         assert s.device == g.device == "gpu", (s.warnings, g.warnings)
         assert s.image[..., 3].max() > 0.5
         np.testing.assert_allclose(s.image, g.image, rtol=1e-5, atol=1e-6, err_msg=str(p))
+
+
+def test_gpu_dispatch_rectangle_keeps_full_images_and_crops(gpu):
+    """gpu_shaders/raymarch.py screen_rect: only the pixels around the occupied box's
+    projection are marched, the rest cleared to the background; the full image equals the
+    one marched everywhere (skip off), and a crop (Camera.crop) equals that part of it."""
+    import dataclasses
+
+    from participating_media.core.numerics import macrogrid
+    from participating_media.gpu_shaders import raymarch as family
+    from participating_media.operators import pipeline
+
+    scene = builtin_scenes.build("cloud", 40, 32)
+    box = family.occupied_box(macrogrid.build(scene))
+    x0, y0, w, h = family.screen_rect(scene.camera, box)
+    assert 0 < w * h < 0.9 * 40 * 32  # the rectangle leaves pixels out
+    p = {"steps": 32, "light_steps": 8, "threshold": 0.0}
+    full = pipeline.render(scene, "raymarch", "gpu", p)
+    every = pipeline.render(scene, "raymarch", "gpu", {**p, "skip": False})
+    assert full.device == every.device == "gpu"
+    np.testing.assert_array_equal(full.image, every.image)
+    # the rectangle misses no lit pixel: every pixel outside it is the background
+    gl = full.image[::-1]  # GL rows
+    outside = np.ones(gl.shape[:2], bool)
+    outside[y0:y0 + h, x0:x0 + w] = False
+    assert np.all(gl[outside][:, 3] == 0.0) and gl[~outside][:, 3].max() > 0.5
+    crop = dataclasses.replace(scene, camera=scene.camera.crop(3, 5, 30, 20))
+    part = pipeline.render(crop, "raymarch", "gpu", p)
+    np.testing.assert_array_equal(part.image, full.image[5:25, 3:33])
