@@ -1,6 +1,6 @@
 /* Light-transmittance volumes for raymarch.glsl (compiled before it with LIGHT_VOLUME defined):
  * core/numerics/light_volume.py lookup, one hardware-filtered fetch per sample.
- * Samplers: light_volume (R32F 3D, linear, clamp to edge: light slot s holds slices
+ * Samplers: light_volume (R16F 3D, linear, clamp to edge: light slot s holds slices
  * [s S, (s + 1) S) along z, S = light_slices; texel (i, j) of the light's map in x, y),
  * the uniform block lv_rows (vec4, gpu_shaders/light_volume.py MAX_ROWS): row l < LV_HEADER,
  * light l's header (first entry or -1, 1 for a point light's cube of six entries, faces

@@ -211,15 +211,15 @@ def _cached_texture(size: tuple, fmt: str, data: np.ndarray):
     return texture
 
 
-def texture_3d(data_zyx: np.ndarray):
-    """R32F 3D texture from a (nz, ny, nx) array: texel (x, y, z) = data[z, y, x] (cached
-    by content, _cached_texture)."""
+def texture_3d(data_zyx: np.ndarray, fmt: str = "R32F"):
+    """R32F (or ``fmt``, e.g. R16F) 3D texture from a (nz, ny, nx) array: texel (x, y, z) =
+    data[z, y, x] (cached by content, _cached_texture)."""
     nz, ny, nx = data_zyx.shape
     if data_zyx.size > MAX_TEXTURE_3D_VOXELS:
         from ..core.errors import InputError
 
         raise InputError(f"a {nx}x{ny}x{nz} grid exceeds the GPU budget of {MAX_TEXTURE_3D_VOXELS} voxels")
-    return _cached_texture((nx, ny, nz), "R32F", data_zyx)
+    return _cached_texture((nx, ny, nz), fmt, data_zyx)
 
 
 def texture_2d(data_hw4: np.ndarray):
