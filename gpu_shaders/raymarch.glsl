@@ -23,7 +23,9 @@
  * world's colour), SINGLE_PASS 1 (one dispatch: no state images), HAS_EMISSION 0, and
  * SUN_LIGHTS n > 0 when the n lights are all suns: their direction, irradiance and each
  * medium's phase factor p(c) sigma_s are the same at every sample of a camera ray, so they
- * are set up once per ray (common/march.glsl phase_factors) instead of per sample. */
+ * are set up once per ray (common/march.glsl phase_factors) instead of per sample;
+ * GREY_MEDIA 1 when every medium's sigma_s and sigma_a are grey (the same in r, g and b):
+ * the step's extinction, weight and attenuation in one channel, the same numbers. */
 
 #ifdef LIGHT_VOLUME
 #  define LIGHT_T(L, X, TO_LIGHT, DIST, U, NORMAL) light_volume_transmittance(L, X, TO_LIGHT, DIST, U, NORMAL)
@@ -163,7 +165,11 @@ void main()
   float t_hit = INF;
 #endif
   vec2 t = medium_interval(o, d, t_hit);
+#ifdef MEDIA_COUNT
+  const int n_media = MEDIA_COUNT; /* loops over the media unrolled */
+#else
   int n_media = int(scene.counts.x);
+#endif
   int n_lights = int(scene.counts.y);
   vec3 L = vec3(0.0);
   vec3 T = vec3(1.0);
@@ -237,12 +243,21 @@ void main()
       }
       float dens[MAX_MEDIA];
       media_densities(cam_ray, ti, dens);
+#if GREY_MEDIA
+      float sigma_t = 0.0; /* every medium's sigma_t the same in r, g, b: one channel */
+      bool any_scatter = false;
+      for (int m = 0; m < n_media; m++) {
+        sigma_t += dens[m] * (scene.media[m].sigma_s.r + scene.media[m].sigma_a.r);
+        any_scatter = any_scatter || dens[m] > 0.0;
+      }
+#else
       vec3 sigma_t = vec3(0.0);
       bool any_scatter = false;
       for (int m = 0; m < n_media; m++) {
         sigma_t += dens[m] * (scene.media[m].sigma_s.rgb + scene.media[m].sigma_a.rgb);
         any_scatter = any_scatter || dens[m] > 0.0;
       }
+#endif
       if (any_scatter) {
         vec3 S = vec3(0.0); /* in-scattering plus emission (core/numerics/marching.py emitted) */
 #if HAS_EMISSION
@@ -274,7 +289,11 @@ void main()
           S += coef * E * LIGHT_T_ALONG(lv_rays[l], l, ti, x, to_light, dist, u);
         }
 #endif
+#if GREY_MEDIA
+        L += T * S * step_weight1(sigma_t, dt);
+#else
         L += T * S * step_weight(sigma_t, dt);
+#endif
         T *= exp(-sigma_t * dt);
       }
       i++;

@@ -70,6 +70,7 @@ class Variant:
     emission: bool = True  # HAS_EMISSION
     suns: int = 0  # SUN_LIGHTS: every light a sun, this many (0: not so)
     ortho: bool = False  # light_volume.glsl LV_ORTHO
+    grey: bool = False  # GREY_MEDIA: every medium's sigma_s and sigma_a grey
 
 
 #: at most this many suns get the per-ray set-up (SUN_LIGHTS; its arrays are unrolled)
@@ -84,7 +85,9 @@ def variant_of(scene, plan, volumes=None) -> Variant:
         and all(type(light) is SunLight for light in scene.lights) else 0
     return Variant(meshes=len(scene_triangles(scene.meshes)[0]) > 0, environment=scene.environment is not None,
                    single_pass=len(plan) == 1, emission=any(np.any(np.asarray(m.emission_rgb) != 0) for m in scene.media),
-                   suns=suns, ortho=bool(volumes is not None and volumes.ortho))
+                   suns=suns, ortho=bool(volumes is not None and volumes.ortho),
+                   grey=all(np.all(np.asarray(c) == np.asarray(c).flat[0]) for m in scene.media
+                            for c in (m.sigma_s, m.sigma_a)))
 
 
 def _create_info(signature=None, volume=False, phases=None, equiangular_lights: bool = True,
@@ -118,6 +121,7 @@ def _create_info(signature=None, volume=False, phases=None, equiangular_lights: 
     # the per-ray sun set-up needs the phase kinds compiled in (common/march.glsl phase_factors)
     suns = variant.suns if signature and phases is not None else 0
     info.define("SUN_LIGHTS", str(suns))
+    info.define("GREY_MEDIA", "1" if variant.grey and signature else "0")
     if signature is not None:
         define_media(info, signature)
     if signature is not None and phases is not None:

@@ -287,7 +287,7 @@ def test_gpu_specialised_variants_match_the_generic_shader(gpu, monkeypatch):
     state = family.prepare(scene, params(**cases[1]))[0]
     plan = family.pass_plan(scene, params(**cases[1]), state.mapped)
     assert family.variant_of(scene, plan, state.volumes) == family.Variant(
-        meshes=False, environment=False, single_pass=True, emission=False, suns=1, ortho=True)
+        meshes=False, environment=False, single_pass=True, emission=False, suns=1, ortho=True, grey=True)
     special = [pipeline.render(scene, "raymarch", "gpu", p) for p in cases]
     generic = family.Variant(meshes=True, environment=False, single_pass=False, emission=True, suns=0, ortho=False)
     monkeypatch.setattr(family, "variant_of", lambda *a: generic)

@@ -56,6 +56,15 @@ vec3 step_weight(vec3 sigma_t, float dt)
   return mix(series, exact, greaterThan(x, vec3(1e-2)));
 }
 
+/* step_weight of one channel (the same numbers as each channel of step_weight). */
+float step_weight1(float sigma_t, float dt)
+{
+  float x = sigma_t * dt;
+  float series = dt * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0))));
+  float exact = (1.0 - exp(-x)) / max(sigma_t, 1e-30);
+  return x > 1e-2 ? exact : series;
+}
+
 /* A ray in one medium's sampling space, set up once per ray: grids march in texture
  * coordinates (uvw = o + t d, voxel centres at (index + 0.5) / size, as sample_grid), the
  * other kinds in world space. density_along(m, r, t) equals medium_density(m, x + t dir)
