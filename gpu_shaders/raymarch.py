@@ -250,11 +250,11 @@ def samples_per_pass(scene, params, lights: int | None = None, equiangular_phase
     return max(1, runtime.LOOP_BUDGET // per_sample)
 
 
-def pass_plan(scene, params, mapped: tuple = ()) -> list[tuple[int, int, int]]:
+def pass_plan(scene, params, mapped: tuple = (), equi=None) -> list[tuple[int, int, int]]:
     """(phase_light, i_begin, i_end) of every dispatch: the evenly spaced march (-1), then
     the equiangular samples of each light that has them (core/numerics/equiangular.py)."""
     steps = int(params["steps"])
-    equi = equiangular.equiangular_lights(scene, params["light_sampling"])
+    equi = equiangular.equiangular_lights(scene, params["light_sampling"]) if equi is None else equi
     even = samples_per_pass(scene, params, lights=len(equi) - sum(equi), mapped=mapped)
     plan = [(-1, b, min(steps, b + even)) for b in range(0, steps, even)]
     per = samples_per_pass(scene, params, equiangular_phase=True, mapped=mapped)
@@ -264,8 +264,9 @@ def pass_plan(scene, params, mapped: tuple = ()) -> list[tuple[int, int, int]]:
     return plan
 
 
-def equi_mask(scene, params) -> int:
-    equi = equiangular.equiangular_lights(scene, params["light_sampling"])
+def equi_mask(scene, params, equi=None) -> int:
+    """Bit l: light l sampled equiangularly (``equi``: equiangular_lights, found if None)."""
+    equi = equiangular.equiangular_lights(scene, params["light_sampling"]) if equi is None else equi
     if any(e for e in equi[31:]):  # the mask is a 32-bit int
         raise InputError("the GPU raymarch samples only the first 31 lights equiangularly; "
                          "use light_sampling=even or the numpy core")
@@ -280,8 +281,9 @@ def dispatch(scene, params, out, state=None):
     phases = phase_signature(scene)
     # lookup_kinds, or False: no volumes, or no lights to look up (a zero-size array in GLSL)
     volume = state.volumes.kinds if state.volumes is not None and state.volumes.kinds[3] > 0 else False
-    mask = equi_mask(scene, params)
-    plan = pass_plan(scene, params, state.mapped if volume else ())
+    equi = equiangular.equiangular_lights(scene, params["light_sampling"])  # once a frame (it reads the bounds)
+    mask = equi_mask(scene, params, equi)
+    plan = pass_plan(scene, params, state.mapped if volume else (), equi)
     variant = variant_of(scene, plan, state.volumes if volume else None)
     shader = runtime.cached_shader(("raymarch", volume, phases, mask != 0, variant) + signature,
                                    lambda: _create_info(signature, volume, phases, mask != 0, variant))

@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 #: camera steps x light steps: where the light march reaches the target, and below it
 MARCH = [{"steps": n, "light_steps": m} for n in (32, 48, 64, 96, 128) for m in (8, 16, 32, 64)]
 #: camera steps x light volumes (texels per side, depth slices, extinction samples per texel)
-MAPS = [(128, 96, 128), (256, 128, 256)]
+MAPS = [(128, 96, 128), (192, 128, 192), (256, 128, 256)]
 VOLUME = [{"steps": n, "light_map_size": s, "light_slices": k, "light_map_samples": m}
           for s, k, m in MAPS for n in (32, 48, 64, 96)]
 SHOWN = ("steps", "light_steps", "light_map_size", "light_slices", "light_map_samples")

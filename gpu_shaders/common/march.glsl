@@ -254,18 +254,9 @@ void phase_factors(float c, out vec3 q[MAX_MEDIA])
 vec3 coef_of(float dens[MAX_MEDIA], vec3 q[MAX_MEDIA])
 {
   vec3 coef = vec3(0.0);
-#if MEDIA_COUNT > 0
-  coef += dens[0] * q[0];
-#endif
-#if MEDIA_COUNT > 1
-  coef += dens[1] * q[1];
-#endif
-#if MEDIA_COUNT > 2
-  coef += dens[2] * q[2];
-#endif
-#if MEDIA_COUNT > 3
-  coef += dens[3] * q[3];
-#endif
+  for (int m = 0; m < MEDIA_COUNT; m++) { /* a constant count: unrolled */
+    coef += dens[m] * q[m];
+  }
   return coef;
 }
 #endif
