@@ -59,33 +59,76 @@ def define_phases(info, phases) -> None:
         info.define(f"PHASE{m}_KIND", str(kind))
 
 
-def _create_info(signature=None, volume=False, phases=None, equiangular_lights: bool = True):
+@dataclass(frozen=True)
+class Variant:
+    """What raymarch.glsl compiles in or out for a scene (the defines at its top); the
+    default compiles everything in."""
+
+    meshes: bool = True  # HAS_MESHES: the opaque hit and the surface shading
+    environment: bool = True  # HAS_ENVIRONMENT: the world's image behind the media
+    single_pass: bool = False  # SINGLE_PASS: one dispatch, no state images
+    emission: bool = True  # HAS_EMISSION
+    suns: int = 0  # SUN_LIGHTS: every light a sun, this many (0: not so)
+    ortho: bool = False  # light_volume.glsl LV_ORTHO
+    grey: bool = False  # GREY_MEDIA: every medium's sigma_s and sigma_a grey
+
+
+#: at most this many suns get the per-ray set-up (SUN_LIGHTS; its arrays are unrolled)
+MAX_SUN_LIGHTS = 8
+
+
+def variant_of(scene, plan, volumes=None) -> Variant:
+    """The Variant a scene's frame needs (``plan``: pass_plan; ``volumes``: VolumeUploads)."""
+    from ..core.model.lights import SunLight
+
+    suns = len(scene.lights) if scene.media and 0 < len(scene.lights) <= MAX_SUN_LIGHTS \
+        and all(type(light) is SunLight for light in scene.lights) else 0
+    return Variant(meshes=len(scene_triangles(scene.meshes)[0]) > 0, environment=scene.environment is not None,
+                   single_pass=len(plan) == 1, emission=any(np.any(np.asarray(m.emission_rgb) != 0) for m in scene.media),
+                   suns=suns, ortho=bool(volumes is not None and volumes.ortho),
+                   grey=all(np.all(np.asarray(c) == np.asarray(c).flat[0]) for m in scene.media
+                            for c in (m.sigma_s, m.sigma_a)))
+
+
+def _create_info(signature=None, volume=False, phases=None, equiangular_lights: bool = True,
+                 variant: Variant = Variant()):
     """volume: False, or light_volume.lookup_kinds of the scene's volumes;
-    equiangular_lights: whether some light is sampled equiangularly (else compiled out)."""
+    equiangular_lights: whether some light is sampled equiangularly (else compiled out);
+    variant: what else is compiled in (Variant)."""
     info = gpu.types.GPUShaderCreateInfo()
     add_scene_resources(info)
     info.sampler(FIRST_FREE_SLOT, "FLOAT_3D", "macro")
     add_march_resources(info)
     info.sampler(FIRST_FREE_SLOT + 3, "FLOAT_2D", "environment")
+    info.sampler(FIRST_FREE_SLOT + 5, "FLOAT_2D", "occupied")  # light_volume.py VOLUME_SLOT is + 4
     info.image(0, "RGBA32F", "FLOAT_2D", "result", qualifiers={"WRITE"})
     info.image(1, "RGBA32F", "FLOAT_2D", "state_l", qualifiers={"READ", "WRITE"})
     info.image(2, "RGBA32F", "FLOAT_2D", "state_t", qualifiers={"READ", "WRITE"})
     info.image(3, "RGBA32F", "FLOAT_2D", "state_e", qualifiers={"READ", "WRITE"})
     for name in ("steps", "light_steps", "offset_mode", "seed", "skip", "i_begin", "i_end", "equi_mask",
-                 "phase_light", "first_pass", "last_pass", "has_environment"):
+                 "phase_light", "first_pass", "last_pass"):
         info.push_constant("INT", name)
     info.push_constant("FLOAT", "threshold")
+    info.push_constant("IVEC2", "rect_origin")
     for name in ("macro_lo", "macro_cell", "macro_dims"):
         info.push_constant("VEC4", name)
     info.local_group_size(8, 8)
     info.define("HAS_EQUIANGULAR", "1" if equiangular_lights else "0")
+    info.define("HAS_MESHES", "1" if variant.meshes else "0")
+    info.define("HAS_ENVIRONMENT", "1" if variant.environment else "0")
+    info.define("SINGLE_PASS", "1" if variant.single_pass else "0")
+    info.define("HAS_EMISSION", "1" if variant.emission else "0")
+    # the per-ray sun set-up needs the phase kinds compiled in (common/march.glsl phase_factors)
+    suns = variant.suns if signature and phases is not None else 0
+    info.define("SUN_LIGHTS", str(suns))
+    info.define("GREY_MEDIA", "1" if variant.grey and signature else "0")
     if signature is not None:
         define_media(info, signature)
     if signature is not None and phases is not None:
         define_phases(info, phases)
     provider = ("light_volume.glsl",) if volume else ()
     if volume:
-        light_volume.add_resources(info, volume)
+        light_volume.add_resources(info, volume, variant.ortho)
     info.compute_source(runtime.glsl("common/scene.glsl", "common/phase.glsl", "common/march.glsl", *provider,
                                      "raymarch.glsl"))
     return info
@@ -116,6 +159,45 @@ def environment_texture(scene):
     return runtime.texture_2d(rgba)
 
 
+def occupied_box(grid: macrogrid.MacroGrid) -> np.ndarray:
+    """(2, 4) float32 rows: the corners of the box around the macro grid's cells that hold
+    medium (grown by a thousandth of a cell), or an empty box (lo > hi) when none does.
+    Every sample outside it lies in an empty cell, where the density is exactly 0."""
+    full = np.argwhere(grid.data > 0)  # (z, y, x)
+    rows = np.zeros((2, 4), np.float32)
+    if len(full) == 0:
+        rows[0, :3], rows[1, :3] = 1.0, -1.0
+        return rows
+    lo = grid.lo + full.min(0)[::-1] * grid.cell
+    hi = grid.lo + (full.max(0)[::-1] + 1) * grid.cell
+    rows[0, :3], rows[1, :3] = lo - 1e-3 * grid.cell, hi + 1e-3 * grid.cell
+    return rows
+
+
+def screen_rect(camera, box: np.ndarray, margin: int = 2) -> tuple[int, int, int, int]:
+    """(x0, y0, w, h) in invocation coordinates (GL rows, a crop's own pixels): the pixels
+    whose centre rays can meet the box (occupied_box rows), from the box's 8 corners
+    projected through the camera (core/model/camera.py pixel_to_direction) and ``margin``
+    pixels more each side; the whole image when a corner is not in front of the camera."""
+    w, h = camera.width, camera.height
+    lo, hi = box[0, :3].astype(float), box[1, :3].astype(float)
+    if np.any(lo > hi):
+        return 0, 0, 0, 0
+    corners = np.array([[(lo, hi)[i >> k & 1][k] for k in range(3)] for i in range(8)])
+    v = np.linalg.solve(camera.pixel_to_direction(), (corners - camera.position).T).T  # (px s, py s, s)
+    if not np.all(v[:, 2] > 1e-9):
+        return 0, 0, w, h
+    px, py = v[:, 0] / v[:, 2], v[:, 1] / v[:, 2]
+    tx, ty = camera.tile_origin
+    c0 = max(0, int(np.ceil(px.min() - 0.5)) - margin - tx)
+    c1 = min(w - 1, int(np.floor(px.max() - 0.5)) + margin - tx)
+    r0 = max(0, int(np.ceil(py.min() - 0.5)) - margin - ty)  # rows from the top
+    r1 = min(h - 1, int(np.floor(py.max() - 0.5)) + margin - ty)
+    if c1 < c0 or r1 < r0:
+        return 0, 0, 0, 0
+    return c0, h - 1 - r1, c1 - c0 + 1, r1 - r0 + 1
+
+
 @dataclass
 class MarchUploads:
     """What a raymarch frame reuses: the scene's textures, the macro grid of the media
@@ -128,6 +210,8 @@ class MarchUploads:
     blue: object
     volumes: object = None  # light_volume.VolumeUploads (light_transmittance dsm / tfm)
     mapped: tuple = ()  # per light: whether its transmittance is looked up
+    occupied: object = None  # occupied_box as a (2 x 1) texture
+    box: np.ndarray = None  # occupied_box
 
 
 def prepare(scene, params, progress=None):
@@ -145,7 +229,8 @@ def prepare(scene, params, progress=None):
         ups = light_volume.upload(vols)
         info["map_seconds"] = round(time.perf_counter() - t, 6)
     return MarchUploads(upload_static(scene), runtime.texture_3d(grid.data), grid, albedo_texture(scene),
-                        blue_texture(), ups, tuple(v is not None for v in vols)), info
+                        blue_texture(), ups, tuple(v is not None for v in vols),
+                        runtime.texture_1d_rows(occupied_box(grid)), occupied_box(grid)), info
 
 
 def samples_per_pass(scene, params, lights: int | None = None, equiangular_phase: bool = False,
@@ -165,11 +250,11 @@ def samples_per_pass(scene, params, lights: int | None = None, equiangular_phase
     return max(1, runtime.LOOP_BUDGET // per_sample)
 
 
-def pass_plan(scene, params, mapped: tuple = ()) -> list[tuple[int, int, int]]:
+def pass_plan(scene, params, mapped: tuple = (), equi=None) -> list[tuple[int, int, int]]:
     """(phase_light, i_begin, i_end) of every dispatch: the evenly spaced march (-1), then
     the equiangular samples of each light that has them (core/numerics/equiangular.py)."""
     steps = int(params["steps"])
-    equi = equiangular.equiangular_lights(scene, params["light_sampling"])
+    equi = equiangular.equiangular_lights(scene, params["light_sampling"]) if equi is None else equi
     even = samples_per_pass(scene, params, lights=len(equi) - sum(equi), mapped=mapped)
     plan = [(-1, b, min(steps, b + even)) for b in range(0, steps, even)]
     per = samples_per_pass(scene, params, equiangular_phase=True, mapped=mapped)
@@ -179,8 +264,9 @@ def pass_plan(scene, params, mapped: tuple = ()) -> list[tuple[int, int, int]]:
     return plan
 
 
-def equi_mask(scene, params) -> int:
-    equi = equiangular.equiangular_lights(scene, params["light_sampling"])
+def equi_mask(scene, params, equi=None) -> int:
+    """Bit l: light l sampled equiangularly (``equi``: equiangular_lights, found if None)."""
+    equi = equiangular.equiangular_lights(scene, params["light_sampling"]) if equi is None else equi
     if any(e for e in equi[31:]):  # the mask is a 32-bit int
         raise InputError("the GPU raymarch samples only the first 31 lights equiangularly; "
                          "use light_sampling=even or the numpy core")
@@ -195,18 +281,21 @@ def dispatch(scene, params, out, state=None):
     phases = phase_signature(scene)
     # lookup_kinds, or False: no volumes, or no lights to look up (a zero-size array in GLSL)
     volume = state.volumes.kinds if state.volumes is not None and state.volumes.kinds[3] > 0 else False
-    mask = equi_mask(scene, params)
-    shader = runtime.cached_shader(("raymarch", volume, phases, mask != 0) + signature,
-                                   lambda: _create_info(signature, volume, phases, mask != 0))
+    equi = equiangular.equiangular_lights(scene, params["light_sampling"])  # once a frame (it reads the bounds)
+    mask = equi_mask(scene, params, equi)
+    plan = pass_plan(scene, params, state.mapped if volume else (), equi)
+    variant = variant_of(scene, plan, state.volumes if volume else None)
+    shader = runtime.cached_shader(("raymarch", volume, phases, mask != 0, variant) + signature,
+                                   lambda: _create_info(signature, volume, phases, mask != 0, variant))
     res = scene_resources(scene, state.scene, area_points=True)
     grid = state.macro
     steps = int(params["steps"])
-    plan = pass_plan(scene, params, state.mapped if volume else ())
     passes = tuple(runtime.output_image(cam.width, cam.height) for _ in range(3)) if len(plan) > 1 \
         else (out, out, out)
     shader.bind()
     res.bind(shader)
     shader.uniform_sampler("macro", state.macro_texture)
+    shader.uniform_sampler("occupied", state.occupied)
     shader.uniform_sampler("blue_tile", state.blue)
     shader.uniform_sampler("surface_albedo", state.albedo)
     if volume:
@@ -225,17 +314,28 @@ def dispatch(scene, params, out, state=None):
     shader.image("state_l", passes[0])
     shader.image("state_t", passes[1])
     shader.image("state_e", passes[2])
-    shader.uniform_int("equi_mask", mask)
+    if mask:  # compiled out without equiangular lights
+        shader.uniform_int("equi_mask", mask)
     env = environment_texture(scene)  # per frame: the prepared state does not depend on the world
     shader.uniform_sampler("environment", env)
-    shader.uniform_int("has_environment", 0 if scene.environment is None else 1)
+    # Pixels whose rays miss the occupied box see no medium (L = 0, T = 1): without meshes
+    # and a world image they show the background with alpha 0, so only the rectangle around
+    # the box's projection is dispatched (the rest is cleared to that).
+    rect = (0, 0, cam.width, cam.height)
+    if params["skip"] and not variant.meshes and not variant.environment:
+        rect = screen_rect(cam, state.box)
+        if rect[2:] != (cam.width, cam.height):
+            out.clear(format="FLOAT", value=(*np.asarray(scene.background, np.float32)[:3].tolist(), 0.0))
+    shader.uniform_int("rect_origin", rect[:2])
     for k, (phase, begin, end) in enumerate(plan):
         shader.uniform_int("phase_light", phase)
         shader.uniform_int("i_begin", begin)
         shader.uniform_int("i_end", end)
-        shader.uniform_int("first_pass", 1 if k == 0 else 0)
-        shader.uniform_int("last_pass", 1 if k == len(plan) - 1 else 0)
-        runtime.dispatch(shader, cam.width, cam.height)
+        if not variant.single_pass:
+            shader.uniform_int("first_pass", 1 if k == 0 else 0)
+            shader.uniform_int("last_pass", 1 if k == len(plan) - 1 else 0)
+        if rect[2] > 0 and rect[3] > 0:
+            runtime.dispatch(shader, rect[2], rect[3])
     return (res, state, passes, env)  # keep alive until the caller reads the result
 
 

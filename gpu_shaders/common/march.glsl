@@ -56,6 +56,15 @@ vec3 step_weight(vec3 sigma_t, float dt)
   return mix(series, exact, greaterThan(x, vec3(1e-2)));
 }
 
+/* step_weight of one channel (the same numbers as each channel of step_weight). */
+float step_weight1(float sigma_t, float dt)
+{
+  float x = sigma_t * dt;
+  float series = dt * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0))));
+  float exact = (1.0 - exp(-x)) / max(sigma_t, 1e-30);
+  return x > 1e-2 ? exact : series;
+}
+
 /* A ray in one medium's sampling space, set up once per ray: grids march in texture
  * coordinates (uvw = o + t d, voxel centres at (index + 0.5) / size, as sample_grid), the
  * other kinds in world space. density_along(m, r, t) equals medium_density(m, x + t dir)
@@ -218,6 +227,36 @@ vec3 scatter_coef(float dens[MAX_MEDIA], int n_media, float c)
 #if MEDIA_COUNT > 3
   SCATTER_TERM(3, PHASE3_KIND)
 #endif
+  return coef;
+}
+
+/* scatter_coef in two halves, for a cosine c that is the same at every sample of a ray (a
+ * sun's): phase_factors(c) = p_m(c) sigma_s,m per medium, once per ray, then per sample
+ * coef_of(dens, q) = sum over the media of dens[m] q[m]. */
+#define PHASE_FACTOR(M, KIND) \
+  q[M] = phase_of_kind(KIND, scene.media[M].phase, scene.media[M].kind.y, c) * scene.media[M].sigma_s.rgb;
+void phase_factors(float c, out vec3 q[MAX_MEDIA])
+{
+#if MEDIA_COUNT > 0
+  PHASE_FACTOR(0, PHASE0_KIND)
+#endif
+#if MEDIA_COUNT > 1
+  PHASE_FACTOR(1, PHASE1_KIND)
+#endif
+#if MEDIA_COUNT > 2
+  PHASE_FACTOR(2, PHASE2_KIND)
+#endif
+#if MEDIA_COUNT > 3
+  PHASE_FACTOR(3, PHASE3_KIND)
+#endif
+}
+
+vec3 coef_of(float dens[MAX_MEDIA], vec3 q[MAX_MEDIA])
+{
+  vec3 coef = vec3(0.0);
+  for (int m = 0; m < MEDIA_COUNT; m++) { /* a constant count: unrolled */
+    coef += dens[m] * q[m];
+  }
   return coef;
 }
 #endif
