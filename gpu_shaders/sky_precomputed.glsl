@@ -214,6 +214,35 @@ vec4 get_scattering(sampler3D tex, float r, float mu, float mu_s, float nu, bool
   return a * (1.0 - f) + b * f;
 }
 
+/* get_scattering, but geometric between the two mu_s texel columns around mu_s
+ * (bruneton.get_scattering_log_mu_s; linear where either is 0): the transport's read of the
+ * scattering density, which falls by orders of magnitude between columns near the horizon. */
+vec4 get_scattering_log_mu_s(sampler3D tex, float r, float mu, float mu_s, float nu, bool ground)
+{
+  vec4 uvwz = scattering_uvwz(r, mu, mu_s, nu, ground);
+  vec3 size = vec3(atm.sizes1.w * atm.sizes1.z, atm.sizes1.y, atm.sizes1.x);
+  float n = atm.sizes1.z;
+  float x = uvwz.y * n - 0.5;
+  float j0 = clamp(floor(x), 0.0, n - 2.0);
+  float f = clamp(x - j0, 0.0, 1.0);
+  float tx = uvwz.x * (atm.sizes1.w - 1.0);
+  float t0 = floor(tx);
+  float g = tx - t0;
+  vec4 s[2];
+  for (int k = 0; k < 2; k++) {
+    float uc = (j0 + float(k) + 0.5) / n;
+    vec4 a = sample3d(tex, size, (t0 + uc) / atm.sizes1.w, uvwz.z, uvwz.w);
+    vec4 b = sample3d(tex, size, (t0 + 1.0 + uc) / atm.sizes1.w, uvwz.z, uvwz.w);
+    s[k] = a * (1.0 - g) + b * g;
+  }
+  vec4 res;
+  for (int c = 0; c < 4; c++) {
+    res[c] = (s[0][c] > 0.0 && s[1][c] > 0.0) ? exp((1.0 - f) * log(s[0][c]) + f * log(s[1][c]))
+                                              : s[0][c] * (1.0 - f) + s[1][c] * f;
+  }
+  return res;
+}
+
 float rayleigh_phase(float nu) { return 3.0 / (16.0 * PI) * (1.0 + nu * nu); }
 float mie_phase(float g, float nu)
 {
@@ -447,7 +476,12 @@ void main()
     float r_i = clamp_radius(sqrt(d * d + 2.0 * r * mu * d + r * r));
     float mu_i = clamp_cosine((r * mu + d) / r_i);
     float mu_s_i = clamp_cosine((r * mu_s + d * nu) / r_i);
-    vec4 f = get_scattering(density_tex, r_i, mu_i, mu_s_i, nu, ground) * get_transmittance(r, mu, d, ground);
+#ifdef LOG_MU_S
+    vec4 J = get_scattering_log_mu_s(density_tex, r_i, mu_i, mu_s_i, nu, ground);
+#else
+    vec4 J = get_scattering(density_tex, r_i, mu_i, mu_s_i, nu, ground);
+#endif
+    vec4 f = J * get_transmittance(r, mu, d, ground);
     if (i > 0) {
       acc += exp_segment(f_prev, f, d - d_prev);
     }

@@ -60,7 +60,7 @@ _KERNELS = {
 }
 
 
-def _create_info(kernel: str):
+def _create_info(kernel: str, log_mu_s: bool = False):
     samplers, images, local, uses_order = _KERNELS[kernel]
     info = gpu.types.GPUShaderCreateInfo()
     info.typedef_source(_TYPES)
@@ -74,13 +74,16 @@ def _create_info(kernel: str):
     info.define(f"KERNEL_{kernel}")
     if any(n == "transmittance_tex" for _, _, n in samplers):
         info.define("USE_TRANSMITTANCE")
+    if log_mu_s:
+        info.define("LOG_MU_S")
     info.local_group_size(*local)
     info.compute_source(runtime.glsl("sky_precomputed.glsl"))
     return info
 
 
-def _shader(kernel: str):
-    return runtime.cached_shader(f"sky_precomputed_{kernel}", lambda: _create_info(kernel))
+def _shader(kernel: str, log_mu_s: bool = False):
+    suffix = "_LOG_MU_S" if log_mu_s else ""
+    return runtime.cached_shader(f"sky_precomputed_{kernel}{suffix}", lambda: _create_info(kernel, log_mu_s))
 
 
 def _profile_vec4s(p) -> list:
@@ -133,8 +136,8 @@ def _read(tex, shape) -> np.ndarray:
     return np.asarray(tex.read(), dtype=np.float32).reshape(*shape, 4).copy()
 
 
-def _run(kernel, ubo, size, samplers=None, images=None, order=None):
-    sh = _shader(kernel)
+def _run(kernel, ubo, size, samplers=None, images=None, order=None, log_mu_s=False):
+    sh = _shader(kernel, log_mu_s)
     sh.bind()
     sh.uniform_block("atm", ubo)
     for name, tex in (samplers or {}).items():
@@ -148,8 +151,9 @@ def _run(kernel, ubo, size, samplers=None, images=None, order=None):
     gpu.compute.dispatch(sh, *groups)
 
 
-def precompute(atm, sizes, orders: int = 4, progress=None) -> Tables:
-    """Build the tables on the GPU; same layout and meaning as the numpy precompute (core/sky/bruneton_tables.py)."""
+def precompute(atm, sizes, orders: int = 4, progress=None, log_mu_s: bool = True) -> Tables:
+    """Build the tables on the GPU; same layout and meaning as the numpy precompute (core/sky/bruneton_tables.py),
+    ``log_mu_s`` included (the MULTIPLE kernel's density read, geometric between mu_s columns)."""
     runtime.ensure_context()
     t0 = time.perf_counter()
     nl = len(atm.wavelengths)
@@ -187,7 +191,7 @@ def precompute(atm, sizes, orders: int = 4, progress=None) -> Tables:
             cur = 1 - cur
             irradiance += _read(irr[cur], (eh, ew))
             _run("MULTIPLE", ubo, (X, MU, R), {"transmittance_tex": T, "density_tex": density},
-                 {"out_image": multiple})
+                 {"out_image": multiple}, log_mu_s=log_mu_s)
             scattering += _read(multiple, (R, MU, X)) * inv_phase
         T_all[..., sl] = _read(T, (th, tw))[..., :k]
         S_all[..., sl] = scattering[..., :k]

@@ -89,18 +89,34 @@ def test_tables_multiple_orders_add_light():
     assert np.all(L3 > L1) and np.all(t3.irradiance.max() > 0) and t1.irradiance.max() == 0
 
 
-def test_gpu_tables_match_numpy(gpu):
+@pytest.mark.parametrize("log_mu_s", [True, False])
+def test_gpu_tables_match_numpy(gpu, log_mu_s):
+    """Both builders, with the transport's density read geometric in mu_s (the default)
+    and linear (Bruneton's); the two reads must also differ, or the option did nothing."""
     from participating_media.gpu_shaders import sky_precomputed as G
 
-    atm = A.Atmosphere().spectral(A.WAVELENGTHS_3 + (500.0, 600.0))  # two passes of 4 channels
+    # two passes of 4 channels; the sun angles the method's tables cover (to 114 deg)
+    atm = A.Atmosphere().with_(max_sun_zenith_angle=SP.TABLE_MAX_SUN_ZENITH).spectral(
+        A.WAVELENGTHS_3 + (500.0, 600.0))
     sz = SPB.TableSizes.reduced()
-    g = G.precompute(atm, sz, orders=3)
-    c = SPT.precompute(atm, sz, orders=3)
+    g = G.precompute(atm, sz, orders=3, log_mu_s=log_mu_s)
+    c = SPT.precompute(atm, sz, orders=3, log_mu_s=log_mu_s)
     for name in ("transmittance", "scattering", "single_mie", "irradiance"):
         a, b = getattr(g, name), getattr(c, name)
         rel = float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b**2)))
-        print(f"GPU vs numpy {name}: relative RMSE {rel:.2e}")
+        print(f"GPU vs numpy {name} (log_mu_s={log_mu_s}): relative RMSE {rel:.2e}")
         assert rel < 0.005, (name, rel)
+    # the twilight columns on their own (orders 2..3 only, sun below -1 deg): they are
+    # 1e-3..1e-1 of the day's values, invisible in the whole table's RMSE
+    twilight = SPB.scattering_texel_params(atm, sz)[2] < -0.02
+    a, b = (t.scattering[twilight] - t.single_rayleigh[twilight] for t in (g, c))
+    rel = float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b**2)))
+    print(f"GPU vs numpy multiple scattering, sun below -1 deg: relative RMSE {rel:.2e}")
+    assert rel < 0.005
+    other = G.precompute(atm, sz, orders=3, log_mu_s=not log_mu_s)
+    diff = float(np.abs(other.scattering - g.scattering).max() / np.abs(g.scattering).max())
+    print(f"log vs linear read: max difference {diff:.2e} of the table's maximum")
+    assert diff > 1e-4
 
 
 def test_cache_round_trip(cache):

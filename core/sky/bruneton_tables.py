@@ -52,16 +52,17 @@ def _chunked(fn, arrays, n_out: int, chunk: int):
 
 
 def precompute(atm: SpectralAtmosphere, sizes: TableSizes, orders: int = 4, progress=None,
-               log_mu_s: bool = False) -> Tables:
+               log_mu_s: bool = True) -> Tables:
     """Build all tables (Bruneton's Precompute, in numpy):
     1. transmittance; 2. direct irradiance (kept apart: the irradiance table holds only
     indirect light); 3. single scattering; 4. for each order n = 2..N: the scattering
     density J_n from order n - 1 and the ground lit by order n - 2, the indirect irradiance
     of order n - 1 (added to the irradiance table), and the multiple scattering of order n
     (added to the combined table divided by the Rayleigh phase function at the texel's nu).
-    ``log_mu_s``: the transport reads the density geometrically between mu_s columns
-    (bruneton.get_scattering_log_mu_s; a candidate for twilight, off by default: the GPU
-    builder does not have it yet)."""
+    ``log_mu_s`` (default, as the GPU builder's): the transport reads the density
+    geometrically between mu_s columns (bruneton.get_scattering_log_mu_s): near and below
+    the horizon a linear read keeps part of the brighter column and made the multiple
+    scattering of twilight too bright. False gives Bruneton's linear read."""
     t0 = time.perf_counter()
     steps = 3 + 3 * max(orders - 1, 0)
     done = [0]
@@ -128,7 +129,7 @@ def table_key(atmosphere: Atmosphere, wavelengths, sizes: TableSizes, orders: in
     import json
 
     blob = json.dumps({"atm": asdict(atmosphere), "wl": [float(w) for w in wavelengths], "sizes": asdict(sizes),
-                       "orders": orders, "builder": builder, "version": 2}, sort_keys=True)
+                       "orders": orders, "builder": builder, "version": 3}, sort_keys=True)
     return hashlib.sha1(blob.encode()).hexdigest()[:20]
 
 
