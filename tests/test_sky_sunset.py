@@ -316,3 +316,32 @@ def test_log_mu_s_read_is_geometric_between_columns_and_exact_on_them():
     lin = SPB.get_scattering(atm, tex, r[:1], mu[:1], np.array([ms]), nu[:1], ground[:1], sizes)[0, 0]
     assert abs(geo / math.exp(3.0 * x[0]) - 1) < 2e-3
     assert lin > 1.5 * geo
+
+
+@pytest.mark.parametrize("zenith", [80.0, 97.0])
+def test_reference_band_sampling_is_unbiased(zenith):
+    """The path tracer's band towards the sun (``band``: a share of the scattering
+    directions drawn from it, weighted over the mixture's density) gives the same sky as
+    the phase lobe alone within the two estimates' noise, by day and in twilight; bad
+    settings are refused."""
+    atm = A.Atmosphere().spectral((440.0, 550.0, 680.0))
+    sun_T = R.SunTransmittance(atm, n_r=16, n_mu=128, nodes=48)
+    dirs = R.reference_directions((3.0, 30.0), 4)
+    sun = sun_at_zenith(zenith)
+
+    def runs(**kw):
+        L = [R.reference_radiance(atm, 0.0, dirs, sun, orders=3, paths=256, nodes=16, sun_T=sun_T, seed=s, **kw)
+             for s in (1, 2)]
+        return 0.5 * (L[0] + L[1]), 0.5 * np.abs(L[0] - L[1])
+
+    single = R.reference_radiance(atm, 0.0, dirs, sun, orders=1, nodes=16, sun_T=sun_T)
+    a, na = runs()
+    b, nb = runs(band=0.5, band_degrees=(90.0, -20.0, 30.0))
+    ma, mb = a - single, b - single  # the orders the sampling changes
+    assert np.sqrt(np.mean((ma - mb) ** 2)) < 4 * np.sqrt(np.mean(na**2 + nb**2)), (ma.mean(), mb.mean())
+    assert np.all(mb > 0) and abs(mb.mean() / ma.mean() - 1) < 0.2
+    with pytest.raises(ValueError, match="band"):
+        R.reference_radiance(atm, 0.0, dirs, sun, orders=2, paths=4, sun_T=sun_T, band=1.0)
+    with pytest.raises(ValueError, match="band"):
+        R.reference_radiance(atm, 0.0, dirs, sun, orders=2, paths=4, sun_T=sun_T, band=0.5,
+                             band_degrees=(30.0, 10.0, -10.0))

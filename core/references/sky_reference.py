@@ -141,6 +141,19 @@ def _frame_rotate(d, mu, phi):
     return out / np.linalg.norm(out, axis=-1, keepdims=True)
 
 
+def _sun_frame(x, sun):
+    """At points x (P, 3): the local zenith, the horizontal unit vector towards the sun's
+    azimuth and the one 90 deg from it (each (P, 3)); with the sun at the zenith any
+    horizontal pair."""
+    up = x / np.linalg.norm(x, axis=-1, keepdims=True)
+    east = sun[None, :] - np.sum(up * sun, -1, keepdims=True) * up
+    ln = np.linalg.norm(east, axis=-1, keepdims=True)
+    fallback = np.where(np.abs(up[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
+    fallback = fallback - np.sum(up * fallback, -1, keepdims=True) * up
+    east = np.where(ln > 1e-9, east / np.maximum(ln, 1e-300), fallback / np.linalg.norm(fallback, axis=-1, keepdims=True))
+    return up, east, np.cross(up, east)
+
+
 def _sun_light_along(atm, sun_T, sun, d, wt, p, r, dens, tau, t_end, ground):
     """The sun's light scattered once towards -d along each ray plus the ground's direct
     reflection at its end, (P, n): sum_k wt_k T_k (beta_R rho_R p_R + beta_M rho_M p_M)
@@ -161,7 +174,8 @@ def _sun_light_along(atm, sun_T, sun, d, wt, p, r, dens, tau, t_end, ground):
 def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orders: int = 20, paths: int = 256,
                        nodes: int = 96, seed: int = 1, sun_T: SunTransmittance | None = None,
                        chunk: int = 4096, roulette_from: int | None = None,
-                       survival: float = 0.5) -> np.ndarray:
+                       survival: float = 0.5, band: float = 0.0,
+                       band_degrees: tuple[float, float, float] = (60.0, -8.0, 8.0)) -> np.ndarray:
     """Spectral radiance (n_dirs, n) in W/(m^2 sr nm) seen from ``altitude`` (m, inside
     the atmosphere) along unit ``dirs`` (n_dirs, 3), sun direction ``sun``; ``orders``
     orders of scattering (order 1 exact up to the quadrature; higher orders by ``paths``
@@ -170,9 +184,23 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
     ``roulette_from``: from this order on, each path continues to the next order with
     probability ``survival`` and its throughput is divided by it (Russian roulette:
     unbiased; the orders it thins carry a few percent of the light, and a path then costs
-    about ``roulette_from + 1 / (1 - survival)`` rays instead of ``orders``)."""
+    about ``roulette_from + 1 / (1 - survival)`` rays instead of ``orders``).
+
+    ``band``: the share of scattering directions drawn uniformly from a band towards the
+    sun instead of from the phase function (one-sample mixture, weighted by the phase over
+    the mixture's density: unbiased, as the phase lobe still covers every direction).
+    ``band_degrees`` = (half width in azimuth about the sun's azimuth, lowest and highest
+    elevation), in the frame of the scattering point's own horizon. In deep twilight the
+    only light left comes from the sunlit upper atmosphere over the horizon towards the
+    sun, a few degrees about the local horizon: the phase lobe finds it on well under 1%
+    of its draws."""
     if roulette_from is not None and not (roulette_from >= 2 and 0.0 < survival < 1.0):
         raise ValueError(f"roulette needs roulette_from >= 2 and 0 < survival < 1, got {roulette_from}, {survival}")
+    half_az, e_lo, e_hi = (math.radians(float(v)) for v in band_degrees)
+    if not (0.0 <= band < 1.0 and 0.0 < half_az <= math.pi and -math.pi / 2 <= e_lo < e_hi <= math.pi / 2):
+        raise ValueError(f"band needs 0 <= band < 1 and 0 < half width <= 180, -90 <= low < high <= 90 deg, got {band}, "
+                         f"{band_degrees}")
+    band_pdf = 1.0 / (2.0 * half_az * (math.sin(e_hi) - math.sin(e_lo)))
     rng = np.random.default_rng(seed)
     dirs = np.asarray(dirs, float)
     sun = np.asarray(sun, float)
@@ -229,7 +257,22 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
             use_r = rng.random(n) < a
             mu_l = np.clip(np.where(use_r, _sample_rayleigh(xi), _sample_hg(g, xi)), -1.0, 1.0)
             d_m = _frame_rotate(d, mu_l, 2 * math.pi * rng.random(n))
-            q = a * rayleigh_phase(mu_l) + (1 - a) * _hg(g, mu_l)
+            if band > 0.0:
+                up, east, north = _sun_frame(new_x, sun)
+                use_b = rng.random(n) < band
+                az_b = (2.0 * rng.random(n) - 1.0) * half_az
+                sin_e = math.sin(e_lo) + (math.sin(e_hi) - math.sin(e_lo)) * rng.random(n)
+                cos_e = np.sqrt(1.0 - sin_e * sin_e)
+                d_b = (cos_e * np.cos(az_b))[:, None] * east + (cos_e * np.sin(az_b))[:, None] * north \
+                    + sin_e[:, None] * up
+                d_m = np.where(use_b[:, None], d_b, d_m)
+                mu_l = np.clip(np.sum(d * d_m, -1), -1.0, 1.0)
+                s_e = np.sum(d_m * up, -1)
+                az_m = np.arctan2(np.sum(d_m * north, -1), np.sum(d_m * east, -1))
+                inside = (np.abs(az_m) <= half_az) & (s_e >= math.sin(e_lo)) & (s_e <= math.sin(e_hi))
+                q = (1.0 - band) * (a * rayleigh_phase(mu_l) + (1 - a) * _hg(g, mu_l)) + band * band_pdf * inside
+            else:
+                q = a * rayleigh_phase(mu_l) + (1 - a) * _hg(g, mu_l)
             f = (sRk * rayleigh_phase(mu_l)[:, None] + sMk * mie_phase(g, mu_l)[:, None]) / np.maximum(sRk + sMk, 1e-300)
             thr = np.where(pick_ground[:, None], thr, thr * f / np.maximum(q, 1e-300)[:, None])
             d = np.where(pick_ground[:, None], d_g, d_m)
