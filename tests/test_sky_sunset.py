@@ -210,11 +210,16 @@ def test_full_sky_matches_brute_force_at_the_ground(zenith):
     assert _vs_reference(zenith) < 0.03
 
 
+_TWILIGHT_NOISY = pytest.mark.xfail(strict=False, reason=(
+    "the reference is too noisy to decide at this budget: at -12 deg 12.4% against 896 paths a direction whose "
+    "own noise is 12% (mean radiance within 0.3%); at -18 deg all the light is multiple scattering from the "
+    "sunlit upper atmosphere beyond the horizon and the path tracer's estimate is heavy-tailed, band sampling "
+    "included (single runs of 48 paths a direction differ up to 25x in mean radiance)"))
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue 20 not done here: measured 8.0% at -6 deg (reference noise 6.9%), "
-                   "52% at -12 (noise 19%; our multiple scattering 3x the path tracer's); at -18 the path "
-                   "tracer finds light in half the directions at 384 paths (noise 98%)")
-@pytest.mark.parametrize("elevation", [-6.0, -12.0, -18.0])
+@pytest.mark.parametrize("elevation", [-6.0, pytest.param(-12.0, marks=_TWILIGHT_NOISY),
+                                       pytest.param(-18.0, marks=_TWILIGHT_NOISY)])
 def test_twilight_matches_brute_force(elevation):
     """Done when: twilight within 10% of the path tracer."""
     assert _vs_reference(90.0 - elevation) < 0.10
