@@ -211,10 +211,11 @@ def test_full_sky_matches_brute_force_at_the_ground(zenith):
 
 
 _TWILIGHT_NOISY = pytest.mark.xfail(strict=False, reason=(
-    "the reference is too noisy to decide at this budget: at -12 deg 12.4% against 896 paths a direction whose "
-    "own noise is 12% (mean radiance within 0.3%); at -18 deg all the light is multiple scattering from the "
-    "sunlit upper atmosphere beyond the horizon and the path tracer's estimate is heavy-tailed, band sampling "
-    "included (single runs of 48 paths a direction differ up to 25x in mean radiance)"))
+    "not shown: at -12 deg 12.0% against 3968 paths a direction whose own noise is 11% (heavy-tailed), our "
+    "orders 2..8 0.84x the path tracer's (0.43-0.6x at 600-750 nm); at -18 deg all the light is multiple "
+    "scattering from the sunlit upper atmosphere beyond the horizon and the path tracer's estimate is "
+    "heavy-tailed, band sampling included (single runs of 48 paths a direction differ up to 25x in mean "
+    "radiance)"))
 
 
 @pytest.mark.slow

@@ -150,7 +150,8 @@ def _sun_frame(x, sun):
     ln = np.linalg.norm(east, axis=-1, keepdims=True)
     fallback = np.where(np.abs(up[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
     fallback = fallback - np.sum(up * fallback, -1, keepdims=True) * up
-    east = np.where(ln > 1e-9, east / np.maximum(ln, 1e-300), fallback / np.linalg.norm(fallback, axis=-1, keepdims=True))
+    fallback = fallback / np.linalg.norm(fallback, axis=-1, keepdims=True)
+    east = np.where(ln > 1e-9, east / np.maximum(ln, 1e-300), fallback)
     return up, east, np.cross(up, east)
 
 
@@ -198,8 +199,8 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
         raise ValueError(f"roulette needs roulette_from >= 2 and 0 < survival < 1, got {roulette_from}, {survival}")
     half_az, e_lo, e_hi = (math.radians(float(v)) for v in band_degrees)
     if not (0.0 <= band < 1.0 and 0.0 < half_az <= math.pi and -math.pi / 2 <= e_lo < e_hi <= math.pi / 2):
-        raise ValueError(f"band needs 0 <= band < 1 and 0 < half width <= 180, -90 <= low < high <= 90 deg, got {band}, "
-                         f"{band_degrees}")
+        raise ValueError(f"band needs 0 <= band < 1 and 0 < half width <= 180, -90 <= low < high <= 90 deg, "
+                         f"got {band}, {band_degrees}")
     band_pdf = 1.0 / (2.0 * half_az * (math.sin(e_hi) - math.sin(e_lo)))
     rng = np.random.default_rng(seed)
     dirs = np.asarray(dirs, float)
