@@ -73,7 +73,10 @@ def main(argv=None):
     ap.add_argument("--speed", default="2000x64", help="particles x directions of the speed figures")
     ap.add_argument("--device", default="gpu")
     ap.add_argument("--timing-size", type=int, default=128,
-                    help="also time illumnet's light change at this image size (no error: no reference there)")
+                    help="also time illumnet's light change at this image size (no error: no reference there; 0: skip)")
+    ap.add_argument("--criterion", choices=("total", "excess"), default="total",
+                    help="compare errors as they are (total) or with the reference's noise floor removed in "
+                         "quadrature (excess): 'within 2x of the converged error' and Cycles' time to it")
     ap.add_argument("--out", default=str(ROOT / "docs" / "illumnet" / "bench"))
     args = ap.parse_args(argv)
     from participating_media.operators import pipeline
@@ -81,21 +84,24 @@ def main(argv=None):
     load = os.getloadavg()
     log(f"[illumnet] load {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}")
     scene = builtin_scenes.build("cloud", args.size, args.size)
-    t = time.perf_counter()
-    ref, floor, ref_sec = reference(scene, args.ref_spp)
-    log(f"[illumnet] reference {args.ref_spp} spp x 2 seeds: {ref_sec:.0f} s (got in {time.perf_counter() - t:.0f} s), "
-        f"noise floor {floor:.4f}")
-    mask = M.medium_mask(ref)
-    out = {"size": args.size, "ref_spp": args.ref_spp, "noise_floor": floor, "load_start": load, "table": [],
-           "device": args.device}
+    out = {"size": args.size, "ref_spp": args.ref_spp, "load_start": load, "table": [], "device": args.device,
+           "criterion": args.criterion, "raymarch": None, "noise_floor": None}
+    if args.table:  # the N x D table and the single-scattering error need the first light's reference
+        t = time.perf_counter()
+        ref, floor, ref_sec = reference(scene, args.ref_spp)
+        log(f"[illumnet] reference {args.ref_spp} spp x 2 seeds: {ref_sec:.0f} s (got in "
+            f"{time.perf_counter() - t:.0f} s), noise floor {floor:.4f}")
+        mask = M.medium_mask(ref)
+        out["noise_floor"] = floor
 
-    def err(img):
-        e = M.rel_rmse(img, ref, mask)
-        return e, excess(e, floor)
+        def err(img):
+            e = M.rel_rmse(img, ref, mask)
+            return e, excess(e, floor)
 
-    rm = pipeline.render(scene, "raymarch", "auto", {"steps": 512, "light_steps": 64})
-    out["raymarch"] = {"params": "steps=512, light_steps=64", "error": err(rm.image)[0], "excess": err(rm.image)[1]}
-    log(f"[illumnet] raymarch (single scattering, best): {out['raymarch']}")
+        rm = pipeline.render(scene, "raymarch", "auto", {"steps": 512, "light_steps": 64})
+        out["raymarch"] = {"params": "steps=512, light_steps=64", "error": err(rm.image)[0],
+                           "excess": err(rm.image)[1]}
+        log(f"[illumnet] raymarch (single scattering, best): {out['raymarch']}")
 
     for item in filter(None, args.table.split(",")):
         n, d = (int(x) for x in item.split("x"))
@@ -121,9 +127,14 @@ def main(argv=None):
     moved = replace(scene, lights=(SunLight(builtin_scenes.sun_direction(40.0, 125.0), 4.0),))
     ref_m, floor_m, _ = reference(moved, args.ref_spp)
     mask_m = M.medium_mask(ref_m)
+    out["noise_floor_moved"] = floor_m
+    log(f"[illumnet] reference of the moved light: {args.ref_spp} spp x 2, noise floor {floor_m:.4f}")
 
     def err_m(img):
         return M.rel_rmse(img, ref_m, mask_m)
+
+    def crit(e):  # the error the 2x and equal-error figures compare
+        return excess(e, floor_m) if args.criterion == "excess" else e
 
     base = {"particles": n, "directions": d, "tolerance": 0.0, "warm_start": True}
     illumnet.NETWORK_CACHE.clear()
@@ -148,7 +159,7 @@ def main(argv=None):
             r = pipeline.render(moved, "illumnet", args.device, {**base, "iterations": k, "warm_start": start == "warm"})
             sec = r.one_time["direct_seconds"] + r.one_time["iterate_seconds"] + r.seconds
             e = err_m(r.image)
-            curve.append({"start": start, "iterations": k, "seconds": sec, "error": e})
+            curve.append({"start": start, "iterations": k, "seconds": sec, "error": e, "excess": excess(e, floor_m)})
             log(f"[illumnet] light change, {start} start, {k} iterations: {sec:.3f} s, error {e:.4f}")
     out["light_change"] = curve
     out["transport"] = illumnet.METHOD.params({})["transport"]
@@ -163,7 +174,7 @@ def main(argv=None):
     log(f"[illumnet] {other} to 1e-4 cold: {out['other_transport']}; iterating on {out['iteration_device']} "
         f"(one timed iteration each: {out['device_trial']})")
     for start in ("warm", "cold"):
-        ok = [c for c in curve if c["start"] == start and c["error"] <= 2.0 * e_conv]
+        ok = [c for c in curve if c["start"] == start and crit(c["error"]) <= 2.0 * crit(e_conv)]
         out[f"within_2x_{start}"] = min(ok, key=lambda c: c["seconds"]) if ok else None
     # Cycles (all bounces) at increasing spp, interleaved with illumnet's converged frame
     from participating_media.operators.cycles_reference import render_cycles
@@ -178,16 +189,17 @@ def main(argv=None):
         img, _ = render_cycles(moved, spp=spp, seed=3)
         sec = time.perf_counter() - t
         e = err_m(img)
-        cyc.append({"spp": spp, "seconds": sec, "error": e})
-        log(f"[illumnet] cycles {spp} spp: {sec:.1f} s, error {e:.4f}; illumnet converged {ill_times[-1]:.2f} s")
+        cyc.append({"spp": spp, "seconds": sec, "error": e, "excess": excess(e, floor_m), "load": os.getloadavg()[0]})
+        log(f"[illumnet] cycles {spp} spp: {sec:.1f} s, error {e:.4f} (excess {excess(e, floor_m):.4f}); "
+            f"illumnet converged {ill_times[-1]:.2f} s; load {os.getloadavg()[0]:.1f}")
     out["cycles"] = cyc
     out["illumnet_converged_seconds"] = ill_times
-    t_same = time_to_reach([(c["seconds"], c["error"]) for c in cyc], e_conv)
+    t_same = time_to_reach([(c["seconds"], crit(c["error"])) for c in cyc], crit(e_conv))
     out["cycles_seconds_to_converged_error"] = t_same
     # illumnet's light change at the timing size: the same solution, a larger draw
-    big = moved.with_resolution(args.timing_size, args.timing_size)
+    big = moved.with_resolution(args.timing_size, args.timing_size) if args.timing_size > 0 else None
     timing = []
-    for start in ("warm", "cold"):
+    for start in ("warm", "cold") if args.timing_size > 0 else ():
         pipeline.STATES.clear()
         for kk in list(illumnet.LAST_SOLUTION):
             illumnet.LAST_SOLUTION[kk] = solved
@@ -207,16 +219,22 @@ def main(argv=None):
 
 def write_md(out, path):
     lines = [f"# illumnet on cloud, {out['size']}x{out['size']}, {out['device']}", "",
-             (f"Reference: path tracer, {out['ref_spp']} spp x 2 seeds, noise floor {out['noise_floor']:.4f}. "
+             (f"Reference: path tracer, {out['ref_spp']} spp x 2 seeds, noise floor "
+              + (f"{out['noise_floor']:.4f} (first light), " if out["noise_floor"] is not None else "")
+              + f"{out['noise_floor_moved']:.4f} (the moved light: the speed figures). "
               f"Load {out['load_start'][0]:.1f} at the start, {out['load_end'][0]:.1f} at the end."), "",
+             ("Errors compared with the noise floor removed in quadrature (excess)." if out["criterion"] == "excess"
+              else "Errors compared as measured (noise floor included)."), "",
              "| particles | directions | g kept | iterations | rel RMSE | excess over noise | network s | iterate s |",
              "|---|---|---|---|---|---|---|---|"]
     for r in out["table"]:
         lines.append(f"| {r['particles']} | {r['directions']} | {r['g_effective']:.2f} | {r['iterations']} | "
                      f"{r['error']:.3f} | {r['excess']:.3f} | {r['network_seconds']:.2f} | {r['iterate_seconds']:.2f} |")
     rm = out["raymarch"]
-    lines += ["", (f"Best single scattering (raymarch {rm['params']}): rel RMSE {rm['error']:.3f} "
-                   f"(excess {rm['excess']:.3f})."), ""]
+    if rm:
+        lines += ["", (f"Best single scattering (raymarch {rm['params']}): rel RMSE {rm['error']:.3f} "
+                       f"(excess {rm['excess']:.3f}).")]
+    lines.append("")
     c = out["converged"]
     sp = out["speed_setting"]
     lines += [f"Speed figures at {sp['particles']} particles x {sp['directions']} directions "
@@ -224,22 +242,27 @@ def write_md(out, path):
                  else "."),
               f"Network build: {out['network_seconds']:.2f} s.",
               (f"Light change (sun 5 deg over) to convergence ({out['transport']}, cold, tolerance 1e-4): "
-               f"{c['seconds']:.2f} s, {c['iterations']} iterations, error {c['error']:.3f}; iterated on "
+               f"{c['seconds']:.2f} s, {c['iterations']} iterations, error {c['error']:.3f} "
+               f"(excess {c['excess']:.3f}); iterated on "
                f"{out['iteration_device']} (one timed iteration each: {out['device_trial']})."), ""]
     for start in ("warm", "cold"):
         w = out[f"within_2x_{start}"]
         lines.append(f"Within 2x of the converged error, {start} start: "
-                     + (f"{w['seconds']:.3f} s ({w['iterations']} iterations, error {w['error']:.3f})" if w else "not reached"))
+                     + (f"{w['seconds']:.3f} s ({w['iterations']} iterations, error {w['error']:.3f}, "
+                        f"excess {w.get('excess', float('nan')):.3f})" if w else "not reached"))
     h = out["other_transport"]
     lines.append(f"transport={h['transport']} instead, cold, to 1e-4: {h['iterations']} iterations, "
                  f"{h['seconds']:.2f} s iterating (default {out['transport']}: {c['iterations']}).")
-    lines += ["", "| Cycles spp | seconds | rel RMSE |", "|---|---|---|"]
-    lines += [f"| {x['spp']} | {x['seconds']:.1f} | {x['error']:.3f} |" for x in out["cycles"]]
+    lines += ["", "| Cycles spp | seconds | rel RMSE | excess | load |", "|---|---|---|---|---|"]
+    lines += [f"| {x['spp']} | {x['seconds']:.1f} | {x['error']:.3f} | {x.get('excess', float('nan')):.3f} | "
+              f"{x.get('load', float('nan')):.1f} |" for x in out["cycles"]]
     t = out["cycles_seconds_to_converged_error"]
-    lines += ["", "Cycles' time to illumnet's converged error: " + (f"{t:.1f} s" if t else "not reached at these spp")]
-    lines += ["", f"At {out['timing_size']}x{out['timing_size']} (times only):", "",
-              "| start | iterations | direct s | iterate s | draw s |", "|---|---|---|---|---|"]
-    lines += [f"| {x['start']} | {x['iterations']} | {x['direct_seconds']:.3f} | {x['iterate_seconds']:.2f} | "
+    lines += ["", "Cycles' time to illumnet's converged error (straight line in log-log between the bracketing spp): "
+              + (f"{t:.1f} s" if t else "not reached at these spp")]
+    if out["timing"]:
+        lines += ["", f"At {out['timing_size']}x{out['timing_size']} (times only):", "",
+                  "| start | iterations | direct s | iterate s | draw s |", "|---|---|---|---|---|"]
+        lines += [f"| {x['start']} | {x['iterations']} | {x['direct_seconds']:.3f} | {x['iterate_seconds']:.2f} | "
               f"{x['draw_seconds']:.3f} |" for x in out["timing"]]
     path.write_text("\n".join(lines) + "\n")
 
