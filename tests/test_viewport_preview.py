@@ -43,15 +43,17 @@ def preview(gpu):
 
 
 PREVIEW_PARAMS = {"raymarch": {"steps": 48, "light_steps": 6}, "analytic": {}, "absorption": {"steps": 48},
-                  "billboards": {"cells": 12, "light_steps": 6}, "wang": {"sprites": 20}}
+                  "billboards": {"cells": 12, "light_steps": 6}, "wang": {"sprites": 20},
+                  "illumnet": {"particles": 500, "directions": 16}}
 
 
 @pytest.mark.parametrize("method,scene_name", [("raymarch", "smoke"), ("analytic", "fog_point"),
                                                ("analytic", "smoke"), ("absorption", "smoke"),
-                                               ("billboards", "cloud"), ("wang", "cloud")])
+                                               ("billboards", "cloud"), ("wang", "cloud"),
+                                               ("illumnet", "cloud")])
 def test_offscreen_draw_matches_the_render_path(preview, method, scene_name):
     """A family with ``dispatch`` (raymarch, analytic) draws straight into the texture;
-    the others (absorption, billboards, wang) are rendered and uploaded: both must draw the
+    the others (absorption, billboards, wang, illumnet) are rendered and uploaded: both must draw the
     Render path's image."""
     from participating_media.operators import pipeline
 
@@ -189,7 +191,7 @@ def test_every_previewable_method_has_a_gpu_family():
     from participating_media.operators import pipeline
 
     offered = [n for n, s in methods.all_methods().items() if s.previewable]
-    assert {"raymarch", "analytic", "absorption", "billboards", "wang"} <= set(offered)
+    assert {"raymarch", "analytic", "absorption", "billboards", "wang", "illumnet"} <= set(offered)
     for name in offered:
         impl, why = pipeline.gpu_implementation(methods.get(name))
         assert impl is not None, (name, why)
