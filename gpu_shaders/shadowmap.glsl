@@ -1,6 +1,8 @@
 /* shadowmap: core/methods/shadowmap.py sample for sample (float32).
- * Push constants: steps, light_steps, pcf, stepping (0 uniform, 1 shadow-map space),
- * offset_mode, seed, map_size, threshold, bias (texels), and the pass [i_begin, i_end).
+ * Push constants: steps, light_steps, pcf, edge_search (bisections, with EDGE_SEARCH defined),
+ * stepping (0 uniform, 1 shadow-map space), offset_mode, seed, map_size, threshold, bias (texels),
+ * and the pass [i_begin, i_end). Defines: TRACED_EDGES (edges = "traced"), EDGE_SEARCH
+ * (edge_search > 0); variants, since on llvmpipe a branch not taken still costs.
  * Samplers: shadow_atlas (R32F, light slot s in columns [s map_size, (s + 1) map_size),
  * linear depth in metres, 1e30 where empty; gpu_shaders/shadow_map_raster.py),
  * shadow_lights (RGBA32F, 6 texels per light: the 4 columns of its view-projection, its
@@ -17,25 +19,17 @@ float shadow_texel_lit(int slot, ivec2 ij, float z)
   return z <= stored ? 1.0 : 0.0;
 }
 
-/* core/numerics/shadow_maps.py lookup; `lift` moves x along `lift_dir` by that many texels first
- * (surfaces: one texel off along the normal). */
-float shadow_visibility(int l, vec3 x, vec3 lift_dir, float lift)
+/* core/numerics/shadow_maps.py lookup: pcf x pcf bilinear comparisons at window `win`, depth z
+ * (pcf = 0: the texel under win). */
+float shadow_filtered(int slot, vec2 win, float z, int taps)
 {
-  vec4 info = texelFetch(shadow_lights, ivec2(6 * l + 5, 0), 0);
-  if (info.x < 0.0) {
-    return 1.0;
-  }
-  int slot = int(info.x);
-  float zq;
-  vec2 win = light_window(l, light_lift(l, x, lift_dir, lift), map_size, zq);
-  float z = zq - bias * info.y * (info.z > 0.5 ? max(zq, 0.0) : 1.0);
-  if (pcf <= 0) {
+  if (taps <= 0) {
     return shadow_texel_lit(slot, ivec2(floor(win)), z);
   }
   float acc = 0.0;
-  for (int b = 0; b < pcf; b++) {
-    for (int a = 0; a < pcf; a++) {
-      vec2 p = win - 0.5 + vec2(float(a), float(b)) - 0.5 * float(pcf - 1);
+  for (int b = 0; b < taps; b++) {
+    for (int a = 0; a < taps; a++) {
+      vec2 p = win - 0.5 + vec2(float(a), float(b)) - 0.5 * float(taps - 1);
       vec2 base = floor(p);
       vec2 f = p - base;
       ivec2 ij = ivec2(base);
@@ -45,7 +39,104 @@ float shadow_visibility(int l, vec3 x, vec3 lift_dir, float lift)
              f.x * f.y * shadow_texel_lit(slot, ij + ivec2(1, 1), z);
     }
   }
-  return acc / float(pcf * pcf);
+  return acc / float(taps * taps);
+}
+
+#ifdef TRACED_EDGES
+/* The nearest opaque hit along o + t d (INF on a miss), as opaque_hit_index: a mesh that is its
+ * axis-aligned box (core/methods/shadowmap.py occluder_rows) by its slabs, the triangles only when
+ * the ray meets the box of another mesh. */
+float occluder_hit(vec3 o, vec3 d)
+{
+  float best = INF;
+  bool general = false;
+  int n = textureSize(occluders, 0).x / 2;
+  for (int m = 0; m < n; m++) {
+    vec4 lo = texelFetch(occluders, ivec2(2 * m, 0), 0);
+    vec3 hi = texelFetch(occluders, ivec2(2 * m + 1, 0), 0).xyz;
+    vec2 b = intersect_box(o, d, lo.xyz, hi);
+    if (b.y >= max(b.x, 0.0) && b.x < best) {
+      if (lo.w > 0.5) {
+        float t_box = b.x > 0.0 ? b.x : b.y;
+        best = t_box > 0.0 ? min(best, t_box) : best;
+      }
+      else {
+        general = true;
+      }
+    }
+  }
+  if (general) {
+    int k;
+    best = min(best, opaque_hit_index(o, d, k));
+  }
+  return best;
+}
+#endif
+
+/* core/methods/shadowmap.py visibility / light_arrival's V: the map lookup; `lift` moves x along
+ * `lift_dir` by that many texels first (surfaces: one texel off along the normal). With edges = 1
+ * (traced_edges) a point whose texels under the filter (at least 1 x 1 bilinear) disagree gets the
+ * shadow ray traced against the meshes instead (TRACED_EDGES). */
+/* The map's filtered visibility at window win and depth zq of light l (info: its shadow_lights
+ * row 5) for the point q, with TRACED_EDGES the traced test where the texels disagree. */
+float map_visibility(int l, vec4 info, vec2 win, float zq, vec3 q)
+{
+  int slot = int(info.x);
+  float z = zq - bias * info.y * (info.z > 0.5 ? max(zq, 0.0) : 1.0);
+  float v = shadow_filtered(slot, win, z, pcf);
+#ifdef TRACED_EDGES
+  float band = pcf >= 1 ? v : shadow_filtered(slot, win, z, 1);
+  if (band > 0.0 && band < 1.0) {
+    vec3 to_light;
+    float dist;
+    light_incident(l, q, to_light, dist);
+    v = occluder_hit(q, to_light) < dist * (1.0 - 1e-7) ? 0.0 : 1.0;
+  }
+#endif
+  return v;
+}
+
+float shadow_visibility(int l, vec3 x, vec3 lift_dir, float lift)
+{
+  vec4 info = texelFetch(shadow_lights, ivec2(6 * l + 5, 0), 0);
+  if (info.x < 0.0) {
+    return 1.0;
+  }
+  float zq;
+  vec3 q = light_lift(l, x, lift_dir, lift);
+  vec2 win = light_window(l, q, map_size, zq);
+  return map_visibility(l, info, win, zq, q);
+}
+
+/* Light l's map along the camera ray o + t d: clip coordinates and depth are affine in t, so
+ * a lookup at t costs the map's fetches only (the edge search's many lookups per step). */
+struct ShadowLine {
+  vec4 c0, dc, info;
+  float z0, dz;
+};
+
+ShadowLine shadow_line(int l, vec3 o, vec3 d)
+{
+  ShadowLine s;
+  s.info = texelFetch(shadow_lights, ivec2(6 * l + 5, 0), 0);
+  mat4 vp = mat4(texelFetch(shadow_lights, ivec2(6 * l, 0), 0), texelFetch(shadow_lights, ivec2(6 * l + 1, 0), 0),
+                 texelFetch(shadow_lights, ivec2(6 * l + 2, 0), 0), texelFetch(shadow_lights, ivec2(6 * l + 3, 0), 0));
+  vec4 row = texelFetch(shadow_lights, ivec2(6 * l + 4, 0), 0);
+  s.c0 = vp * vec4(o, 1.0);
+  s.dc = vp * vec4(d, 0.0);
+  s.z0 = dot(row.xyz, o) + row.w;
+  s.dz = dot(row.xyz, d);
+  return s;
+}
+
+/* shadow_visibility(l, o + t d) through the line */
+float line_visibility(ShadowLine s, int l, vec3 o, vec3 d, float t)
+{
+  if (s.info.x < 0.0) {
+    return 1.0;
+  }
+  vec4 c = s.c0 + t * s.dc;
+  return map_visibility(l, s.info, (c.xy / c.w * 0.5 + 0.5) * float(map_size), s.z0 + t * s.dz, o + t * d);
 }
 
 /* core/methods/shadowmap.py medium_transmittance: boxes in closed form, the rest marched. */
@@ -149,6 +240,41 @@ vec3 light_arrival(int l, vec3 x, float u, vec3 lift_dir, float lift, out vec3 t
 }
 #endif
 
+/* E T of light l at x without the map's visibility (the march's edge search weighs V itself). */
+vec3 light_unshadowed(int l, vec3 x, float u, out vec3 to_light)
+{
+  float dist;
+  vec3 E = light_incident(l, x, to_light, dist);
+  return E * medium_transmittance(x, to_light, dist, light_steps, u);
+}
+
+/* core/methods/shadowmap.py edge_weights: where V crosses the mean of its ends in [lo, hi]
+ * (edge_search bisections), or t_none when the ends agree. */
+float edge_cut(ShadowLine sl, int l, vec3 o, vec3 d, float lo, float hi, float v_lo, float v_hi, float t_none)
+{
+  if (abs(v_hi - v_lo) <= 1e-6) {
+    return t_none;
+  }
+  float level = 0.5 * (v_lo + v_hi);
+  for (int j = 0; j < edge_search; j++) {
+    float mid = 0.5 * (lo + hi);
+    float vm = line_visibility(sl, l, o, d, mid);
+    if ((vm - level) * (v_hi - v_lo) > 0.0) {
+      hi = mid;
+    }
+    else {
+      lo = mid;
+    }
+  }
+  return 0.5 * (lo + hi);
+}
+
+/* the integral of exp(-sigma_t (s - a)) over [p, q] */
+vec3 piece_weight(vec3 sigma_t, float a, float p, float q)
+{
+  return exp(-sigma_t * (p - a)) * step_weight(sigma_t, q - p);
+}
+
 /* The distance at map-space parameter s of the camera segment (core/methods/shadowmap.py
  * camera_samples; w0 = w1 = 1 is uniform in t). */
 float t_of(float s, vec2 t, float w0, float w1)
@@ -209,7 +335,8 @@ void main()
         break; /* early termination */
       }
       float ti = t_of(min((float(i) + u) / nf, 1.0), t, w0, w1);
-      float dt = t_of(float(i + 1) / nf, t, w0, w1) - t_of(float(i) / nf, t, w0, w1);
+      float ta_i = t_of(float(i) / nf, t, w0, w1);
+      float dt = t_of(float(i + 1) / nf, t, w0, w1) - ta_i;
       vec3 x = o + ti * d;
       float dens[MAX_MEDIA];
       media_densities(cam_ray, ti, dens);
@@ -221,17 +348,35 @@ void main()
       }
       if (any_scatter) {
         vec3 S = vec3(0.0);
+        vec3 plain = step_weight(sigma_t, dt);
         for (int l = 0; l < n_lights; l++) {
           vec3 to_light;
-          vec3 arriving = light_arrival(l, x, u, vec3(0.0), 0.0, to_light);
+          vec3 arriving;
+          vec3 w = plain;
+#if defined(EDGE_SEARCH) && !defined(CUSTOM_ARRIVAL)
+          {
+            arriving = light_unshadowed(l, x, u, to_light);
+            float tb_i = ta_i + dt;
+            ShadowLine sl = shadow_line(l, o, d);
+            float va = line_visibility(sl, l, o, d, ta_i);
+            float vt = line_visibility(sl, l, o, d, ti);
+            float vb = line_visibility(sl, l, o, d, tb_i);
+            float e1 = edge_cut(sl, l, o, d, ta_i, ti, va, vt, ti);
+            float e2 = edge_cut(sl, l, o, d, ti, tb_i, vt, vb, ti);
+            w = va * piece_weight(sigma_t, ta_i, ta_i, e1) + vt * piece_weight(sigma_t, ta_i, e1, e2) +
+                vb * piece_weight(sigma_t, ta_i, e2, tb_i);
+          }
+#else
+          arriving = light_arrival(l, x, u, vec3(0.0), 0.0, to_light);
+#endif
           float cos_theta = dot(to_light, d);
           vec3 coef = vec3(0.0);
           for (int m = 0; m < n_media; m++) {
             coef += dens[m] * henyey_greenstein(cos_theta, scene.media[m].kind.y) * scene.media[m].sigma_s.rgb;
           }
-          S += coef * arriving;
+          S += coef * arriving * w;
         }
-        L += T * S * step_weight(sigma_t, dt);
+        L += T * S;
         T *= exp(-sigma_t * dt);
       }
     }

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import gpu
 import numpy as np
 
+from ..core.methods.shadowmap import occluder_rows
 from ..core.numerics import shadow_maps
 from . import runtime, shadow_map_raster
 from .family import GPUImplementation
@@ -26,10 +27,12 @@ from .scene_block import (
 STEPPING_CODE = {"uniform": 0, "shadow": 1}
 
 
-def _create_info(provider: str = "shadowmap", signature=None):
+def _create_info(provider: str = "shadowmap", signature=None, traced: bool = False, search: bool = False):
     """The march shader; provider "dsm" / "tfm" adds dsm.glsl's / tfm.glsl's light_arrival;
     with a media signature (raymarch.media_signature) the media are unrolled, as raymarch
-    does (on llvmpipe every branch of a per-sample if-chain costs as if taken)."""
+    does (on llvmpipe every branch of a per-sample if-chain costs as if taken); ``traced``
+    and ``search`` compile the shadow map's traced edges and the march's edge search
+    (defines TRACED_EDGES, EDGE_SEARCH)."""
     info = gpu.types.GPUShaderCreateInfo()
     add_scene_resources(info)
     add_march_resources(info)  # slots FIRST_FREE_SLOT + 1, + 2
@@ -38,7 +41,7 @@ def _create_info(provider: str = "shadowmap", signature=None):
     info.image(0, "RGBA32F", "FLOAT_2D", "result", qualifiers={"WRITE"})
     info.image(1, "RGBA32F", "FLOAT_2D", "state_l", qualifiers={"READ", "WRITE"})
     info.image(2, "RGBA32F", "FLOAT_2D", "state_t", qualifiers={"READ", "WRITE"})
-    for name in ("steps", "light_steps", "pcf", "stepping", "offset_mode", "seed", "map_size", "i_begin", "i_end"):
+    for name in ("steps", "light_steps", "pcf", "edge_search", "stepping", "offset_mode", "seed", "map_size", "i_begin", "i_end"):
         info.push_constant("INT", name)
     info.push_constant("FLOAT", "threshold")
     info.push_constant("FLOAT", "bias")
@@ -55,16 +58,27 @@ def _create_info(provider: str = "shadowmap", signature=None):
         provider_glsl = runtime.glsl("tfm.glsl")
     if signature is not None:
         define_media(info, signature)
+    if traced:
+        info.sampler(FIRST_FREE_SLOT + 5, "FLOAT_2D", "occluders")
+        info.define("TRACED_EDGES")
+    if search:
+        info.define("EDGE_SEARCH")
     info.local_group_size(8, 8)
     info.compute_source(runtime.glsl("common/scene.glsl", "common/phase.glsl", "common/march.glsl",
                                      "shadow_lights.glsl") + "\n" + provider_glsl + "\n" + runtime.glsl("shadowmap.glsl"))
     return info
 
 
-def shader_for(scene, provider: str = "shadowmap"):
-    """The compiled march shader for this scene's media kinds and provider (cached)."""
+def shader_for(scene, provider: str = "shadowmap", params=None):
+    """The compiled march shader for this scene's media kinds and provider (cached); for the
+    shadow-map provider, the variant of ``params``' edges and edge_search."""
     sig = media_signature(scene)
-    return runtime.cached_shader(("shadowmap", provider) + sig, lambda: _create_info(provider, sig))
+    traced = search = False
+    if provider == "shadowmap" and params is not None:
+        traced = params.get("edges", "filtered") == "traced" and bool(scene.meshes)
+        search = int(params.get("edge_search", 0)) > 0
+    return runtime.cached_shader(("shadowmap", provider, traced, search) + sig,
+                                 lambda: _create_info(provider, sig, traced, search))
 
 
 def light_rows(projections) -> np.ndarray:
@@ -86,6 +100,9 @@ def samples_per_pass(scene, params) -> int:
     f = density_cost(scene)
     het = sum(not m.homogeneous for m in scene.media)
     pcf = max(1, int(params["pcf"])) ** 2 * 4
+    search = int(params.get("edge_search", 0))
+    if search:  # the visibility at both ends and the sample, and the bisections
+        pcf *= 3 + 2 * search
     per_light = 1 + pcf + int(params["light_steps"]) * het * (1 + f) + len(scene.media)
     per_sample = 2 + f + len(scene.lights) * per_light
     return max(1, runtime.LOOP_BUDGET // per_sample)
@@ -122,12 +139,15 @@ def prepare(scene, params, progress=None):
     size = int(params["map_size"])
     projections = tuple(shadow_maps.light_projection(scene, light, size) for light in scene.lights)
     atlas = shadow_map_raster.build(scene, projections)
-    return uploads(scene, projections, atlas.texture, keep=(atlas,)), {"map_seconds": round(time.perf_counter() - t, 6)}
+    textures = {"occluders": runtime.texture_1d_rows(occluder_rows(scene.meshes))} \
+        if params.get("edges", "filtered") == "traced" and scene.meshes else {}
+    return (uploads(scene, projections, atlas.texture, textures, keep=(atlas,)),
+            {"map_seconds": round(time.perf_counter() - t, 6)})
 
 
 def dispatch(scene, params, out, state=None):
     state = state or prepare(scene, params)[0]
-    return march(shader_for(scene), scene, params, state, out, samples_per_pass(scene, params))
+    return march(shader_for(scene, params=params), scene, params, state, out, samples_per_pass(scene, params))
 
 
 def _optional(setter, name: str, value) -> None:
@@ -167,6 +187,7 @@ def march(shader, scene, params, state: ShadowUploads, out, per_pass, uniforms=N
     if "pcf" in params:  # the shadow-map provider's
         _optional(shader.uniform_int, "pcf", int(params["pcf"]))
         _optional(shader.uniform_float, "bias", float(params["bias"]))
+    _optional(shader.uniform_int, "edge_search", int(params.get("edge_search", 0)))
     for name, value in (uniforms or {}).items():
         shader.uniform_int(name, int(value))
     shader.image("result", out)

@@ -44,6 +44,55 @@ def test_shafts_within_3_percent_of_the_reference(shafts_reference):
     assert rel_rmse(run(scene, map_size=64)[..., :3], ref[..., :3]) > err
 
 
+def test_traced_edges_and_edge_search_approach_the_reference(shafts_reference):
+    scene, ref, _ = shafts_reference
+    few = {"steps": 8, "map_size": 256}
+    plain = rel_rmse(run(scene, **few)[..., :3], ref[..., :3])
+    traced = run(scene, edges="traced", **few)
+    searched = rel_rmse(run(scene, edges="traced", edge_search=5, **few)[..., :3], ref[..., :3])
+    # the map's edges are off by up to half a texel; the traced ones are not, and the edge
+    # search integrates V piecewise inside each step: at 8 steps well under the plain march
+    assert searched < 0.5 * plain and searched < 0.012, (plain, searched)
+    assert rel_rmse(traced[..., :3], ref[..., :3]) > searched
+    # without meshes the search changes nothing (every V is 1): the same image
+    bare = Scene(scene.camera, scene.lights, scene.media, (), name="bare")
+    np.testing.assert_allclose(run(bare, edge_search=4, **few), run(bare, **few), rtol=1e-9, atol=1e-12)
+
+
+def test_edge_weights_integrate_a_step_function_exactly():
+    # V = 1 on [0, 0.3), 0 after, over a step [0, 1] with its sample at 0.5: the weight is the
+    # integral of exp(-sigma s) over [0, 0.3]
+    sig = np.array([[0.7, 0.7, 0.7]])
+    o, d = np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]])
+
+    def vis(x):
+        return (x[:, 0] < 0.3).astype(float)
+
+    a, t, b = np.array([0.0]), np.array([0.5]), np.array([1.0])
+    w = shadowmap.edge_weights(vis, o, d, a, t, b, vis(o), vis(o + 0.5 * d), vis(o + d), sig, 12)
+    np.testing.assert_allclose(w, (1 - np.exp(-0.7 * 0.3)) / 0.7, rtol=1e-3)
+    # a shadow inside the step (both ends lit, the sample dark): two cuts
+    def slab(x):
+        return 1.0 - ((x[:, 0] > 0.4) & (x[:, 0] < 0.6)).astype(float)
+
+    w2 = shadowmap.edge_weights(slab, o, d, a, t, b, np.ones(1), np.zeros(1), np.ones(1), sig, 12)
+    exact = (1 - np.exp(-0.7 * 0.4)) / 0.7 + (np.exp(-0.7 * 0.6) - np.exp(-0.7)) / 0.7
+    np.testing.assert_allclose(w2, exact, rtol=1e-3)
+
+
+def test_box_meshes_are_recognised():
+    from participating_media.core.model.geometry import Mesh
+
+    box = Mesh.box((0, 0, 0), (1, 2, 3))
+    assert shadowmap.is_box(box.triangles(), np.zeros(3), np.array([1.0, 2.0, 3.0]))
+    rows = shadowmap.occluder_rows(builtin_scenes.build("shafts", 8, 6).meshes)
+    assert rows.shape == (10, 4) and np.all(rows[0::2, 3] == 1)
+    tilted = builtin_scenes.build("smoke_occluded", 8, 8).meshes  # a plate turned toward the sun
+    assert shadowmap.occluder_rows(tilted)[0, 3] == 0
+    half = box.triangles()[:6]  # an open box is not its box
+    assert not shadowmap.is_box(half, np.zeros(3), np.array([1.0, 2.0, 3.0]))
+
+
 def test_shadow_space_steps_converge_to_the_uniform_image():
     scene = spot_shafts()
     fine = run(scene, steps=1024)
@@ -86,7 +135,8 @@ def test_warnings_and_bad_parameters():
     r = pipeline.render(with_point, "shadowmap", "cpu", {"steps": 8, "map_size": 64})
     assert any("does not shadow point lights" in w for w in r.warnings)
     for k, v, msg in (("map_size", 8, "map_size"), ("pcf", 9, "pcf"), ("bias", -1.0, "bias"),
-                      ("stepping", "random", "stepping"), ("offset", "sobol", "offset")):
+                      ("stepping", "random", "stepping"), ("offset", "sobol", "offset"),
+                      ("edges", "exact", "edges"), ("edge_search", 13, "edge_search")):
         with pytest.raises(InputError, match=msg):
             pipeline.render(base, "shadowmap", "cpu", {k: v})
 
@@ -107,7 +157,13 @@ def test_gpu_matches_numpy(gpu):
 
     cases = [(builtin_scenes.build("shafts", 32, 24), {}), (builtin_scenes.build("shafts", 32, 24), {"pcf": 0}),
              (builtin_scenes.build("smoke", 32, 32), {"steps": 64, "light_steps": 8, "offset": "ign"}),
-             (spot_shafts(), {"stepping": "shadow", "pcf": 2, "map_size": 512})]
+             (spot_shafts(), {"stepping": "shadow", "pcf": 2, "map_size": 512}),
+             (builtin_scenes.build("shafts", 32, 24), {"edges": "traced", "edge_search": 4, "steps": 8,
+                                                       "map_size": 256}),
+             (builtin_scenes.build("shafts", 32, 24), {"edges": "traced", "pcf": 0, "map_size": 256}),
+             (spot_shafts(), {"stepping": "shadow", "edges": "traced", "edge_search": 3, "map_size": 256}),
+             (builtin_scenes.build("smoke_occluded", 32, 32), {"steps": 32, "light_steps": 8, "edges": "traced",
+                                                               "edge_search": 3, "map_size": 256})]
     for scene, p in cases:
         cpu = pipeline.render(scene, "shadowmap", "cpu", p)
         g = pipeline.render(scene, "shadowmap", "gpu", p)

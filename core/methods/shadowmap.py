@@ -41,7 +41,7 @@ import numpy as np
 
 from ..numerics import shadow_maps
 from ..numerics.equiangular import equiangular_lights
-from ..numerics.marching import CHUNK_SAMPLES, light_segment, march_camera, resolution_warnings, surface_hit
+from ..numerics.marching import CHUNK_SAMPLES, light_segment, march_camera, occluded, resolution_warnings, surface_hit
 from ..numerics.phase import henyey_greenstein
 from .contract import MethodSpec, Param, StabilityCase
 from .raymarch import MARCH_PARAMETERS, light_resolution_warnings, step_weight
@@ -54,9 +54,17 @@ MAP_SIZE = Param("map_size", 1024, "shadow map texels per side", min=shadow_maps
 BIAS = Param("bias", 1.0, "depth bias of the shadow test, in texels", min=0.0, max=64.0)
 PCF = Param("pcf", 1, "percentage-closer filtering: 0 a hard texel test, k >= 1 k x k bilinear comparisons",
             min=0, max=MAX_PCF, cost=+1)
+EDGES = ("filtered", "traced")
+EDGES_PARAM = Param("edges", "filtered", "shadow edges: the map's filtered texels, or 'traced': where the texels "
+                    "under the filter disagree, the shadow ray is traced against the meshes (exact edges)",
+                    choices=EDGES)
+MAX_EDGE_SEARCH = 12
+EDGE_SEARCH = Param("edge_search", 0, "bisections locating a shadow edge inside a camera step (the visibility is "
+                    "looked up at both ends of each step and at its sample; 0: at the sample only)",
+                    min=0, max=MAX_EDGE_SEARCH, cost=+1)
 STEPPING_PARAM = Param("stepping", "uniform", "camera samples uniform along the ray, or uniform in shadow-map space",
                        choices=STEPPING)
-PARAMETERS = (*MARCH_PARAMETERS[:2], MAP_SIZE, BIAS, PCF, STEPPING_PARAM, *MARCH_PARAMETERS[2:])
+PARAMETERS = (*MARCH_PARAMETERS[:2], MAP_SIZE, BIAS, PCF, EDGES_PARAM, EDGE_SEARCH, STEPPING_PARAM, *MARCH_PARAMETERS[2:])
 
 
 # --------------------------------------------------------------------------- light side
@@ -90,20 +98,79 @@ def medium_transmittance(scene, x, to_light, ta, tb, light_steps: int, off) -> n
     return np.exp(-tau)
 
 
-def light_arrival(scene, maps, k: int, x, params, off, surface_normal=None):
+def light_arrival(scene, maps, k: int, x, params, off, surface_normal=None, shadowed=True):
     """For light k at points x (K, 3): (to_light (K, 3), E V T (K, 3)) where V is the shadow
-    map's visibility and T the medium's transmittance."""
+    map's visibility (left out when not ``shadowed``) and T the medium's transmittance."""
     light = scene.lights[k]
-    to_light, _, e, ta, tb = light_segment(scene, x, light)
+    to_light, dist, e, ta, tb = light_segment(scene, x, light)
     tl = medium_transmittance(scene, x, to_light, ta, tb, int(params["light_steps"]), off)
     lp, m = maps.projections[k], maps.maps[k]
-    if lp is not None:
+    if lp is not None and shadowed:
         q = x
         if surface_normal is not None:  # one texel off the surface against self-shadowing
             q = x + surface_normal * lp.bias_metres(1.0, x)[:, None]
         v = shadow_maps.lookup(m, lp, q, float(params["bias"]), int(params["pcf"]))
+        if params.get("edges", "filtered") == "traced":
+            v = traced_edges(scene, m, lp, q, to_light, dist, v, params)
         tl = tl * v[:, None]
     return to_light, e * tl
+
+
+def visibility(scene, maps, k: int, x, params):
+    """V (K,) of light k at points x (K, 3) (light_arrival's), None for an unshadowed light."""
+    lp, m = maps.projections[k], maps.maps[k]
+    if lp is None:
+        return None
+    v = shadow_maps.lookup(m, lp, x, float(params["bias"]), int(params["pcf"]))
+    if params.get("edges", "filtered") == "traced":
+        to_light, dist, _, _, _ = light_segment(scene, x, scene.lights[k])
+        v = traced_edges(scene, m, lp, x, to_light, dist, v, params)
+    return v
+
+
+def occluder_rows(meshes) -> np.ndarray:
+    """(2 n, 4) rows per mesh: (lo, 1 when the mesh is exactly its axis-aligned box, else 0)
+    and (hi, 0): the GPU's traced edges test a box mesh by its slabs, any other mesh whose box
+    the ray meets by its triangles."""
+    rows = np.zeros((2 * max(1, len(meshes)), 4), np.float32)
+    for i, mesh in enumerate(meshes):
+        tri = mesh.triangles()
+        lo, hi = tri.reshape(-1, 3).min(axis=0), tri.reshape(-1, 3).max(axis=0)
+        rows[2 * i, :3], rows[2 * i + 1, :3] = lo, hi
+        rows[2 * i, 3] = float(is_box(tri, lo, hi))
+    return rows
+
+
+def is_box(tri: np.ndarray, lo, hi) -> bool:
+    """Whether triangles (F, 3, 3) are the surface of the box [lo, hi]: every triangle in one
+    face's plane, the areas in each face plane summing to that face's area."""
+    size = np.asarray(hi, float) - np.asarray(lo, float)
+    if len(tri) == 0 or np.any(size <= 0):
+        return False
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=-1)
+    tol = 1e-9 * max(1.0, float(np.abs(tri).max()))
+    covered = np.zeros(len(tri), bool)
+    for axis in range(3):
+        face_area = size[(axis + 1) % 3] * size[(axis + 2) % 3]
+        for plane in (lo[axis], hi[axis]):
+            on = np.all(np.abs(tri[:, :, axis] - plane) <= tol, axis=1)
+            if abs(area[on].sum() - face_area) > 1e-6 * face_area:
+                return False
+            covered |= on
+    return bool(covered.all())
+
+
+def traced_edges(scene, depth_map, lp, q, to_light, dist, v, params):
+    """Visibility with exact edges: where the map's texels under the filter footprint (pcf
+    x pcf bilinear taps, at least one) disagree, the shadow ray is traced against the meshes."""
+    pcf = max(1, int(params["pcf"]))
+    band = v if int(params["pcf"]) >= 1 else shadow_maps.lookup(depth_map, lp, q, float(params["bias"]), pcf)
+    near = (band > 0.0) & (band < 1.0)
+    if not near.any():
+        return v
+    v = np.array(v, float)
+    v[near] = ~occluded(scene, q[near], to_light[near], np.broadcast_to(dist, near.shape)[near])
+    return v
 
 
 # --------------------------------------------------------------------------- camera side
@@ -113,16 +180,18 @@ def first_shadowed(projections):
     return next((k for k, p in enumerate(projections) if p is not None), None)
 
 
-def camera_samples(lp, o, d, t0, t1, steps: int, off, stepping: str):
+def camera_samples(lp, o, d, t0, t1, steps: int, off, stepping: str, with_start: bool = False):
     """Sample distances t (R, steps), interval lengths dt (R, steps) and which samples are
-    used (R, steps) (see the module docstring)."""
+    used (R, steps) (see the module docstring); with_start: also where each interval starts
+    (R, steps)."""
     r = len(o)
     i = np.arange(steps)
     if stepping == "uniform" or lp is None:
         length = np.maximum(t1 - t0, 0.0)
         dt = length / steps
         t = t0[:, None] + (i + off[:, None]) * dt[:, None]
-        return t, np.broadcast_to(dt[:, None], t.shape).copy(), np.ones((r, steps), bool)
+        out = t, np.broadcast_to(dt[:, None], t.shape).copy(), np.ones((r, steps), bool)
+        return out + (t0[:, None] + i * dt[:, None],) if with_start else out
     a = o + np.maximum(t0, 0.0)[:, None] * d
     b = o + np.maximum(t1, t0)[:, None] * d
     ca, cb = lp.clip(a), lp.clip(b)
@@ -144,23 +213,56 @@ def camera_samples(lp, o, d, t0, t1, steps: int, off, stepping: str):
     s_hi = np.minimum(i[None, :] + 1, nn) / nn
     s_mid = np.minimum((i[None, :] + off[:, None]) / nn, 1.0)
     t = t_of(s_mid)
-    dt = np.where(used, t_of(s_hi) - t_of(s_lo), 0.0)
-    return t, dt, used
+    start = t_of(s_lo)
+    dt = np.where(used, t_of(s_hi) - start, 0.0)
+    return (t, dt, used, start) if with_start else (t, dt, used)
 
 
-def march_rays(scene, projections, arrival, o, d, off, params):
+def edge_weights(vis, o, d, a, t, b, va, vt, vb, sig_t, levels: int):
+    """sum over the step's pieces of V times the integral of exp(-sigma_t (s - a)) over the
+    piece (K, 3), for camera steps [a, b] (K,) with their sample at t: the visibility vis(x)
+    (K,) is known at a, t and b (va, vt, vb); each half [a, t], [t, b] whose ends differ is
+    cut where V crosses the mean of its ends, found by ``levels`` bisections, and V is
+    taken constant on each piece (an edge in each half at most)."""
+    def edge(lo, hi, v_lo, v_hi):
+        cut = np.abs(v_hi - v_lo) > 1e-6
+        e = np.array(t, float)
+        if cut.any():
+            lo, hi, v_lo, v_hi = lo[cut], hi[cut], v_lo[cut], v_hi[cut]
+            level = 0.5 * (v_lo + v_hi)
+            for _ in range(levels):
+                mid = 0.5 * (lo + hi)
+                vm = vis(o[cut] + mid[:, None] * d[cut])
+                up = (vm - level) * (v_hi - v_lo) > 0.0  # mid is on hi's side
+                hi = np.where(up, mid, hi)
+                lo = np.where(up, lo, mid)
+            e[cut] = 0.5 * (lo + hi)
+        return e
+
+    e1, e2 = edge(a, t, va, vt), edge(t, b, vt, vb)
+
+    def w(p, q):
+        return np.exp(-sig_t * (p - a)[:, None]) * step_weight(sig_t, (q - p)[:, None])
+
+    return va[:, None] * w(a, e1) + vt[:, None] * w(e1, e2) + vb[:, None] * w(e2, b)
+
+
+def march_rays(scene, projections, arrival, o, d, off, params, visibility=None):
     """Radiance (N, 3) and transmittance (N, 3) of rays (N, 3) with offsets off (N,).
 
     projections: per light its LightProjection or None (the first one drives "shadow"
     stepping); arrival(k, x, off, surface_normal) -> (to_light, E V T): the light provider
-    (light_arrival here, the deep shadow map in core/methods/dsm.py)."""
+    (light_arrival here, the deep shadow map in core/methods/dsm.py). With ``visibility``
+    (k, x) -> V (K,) or None (unshadowed light) and ``edge_search`` > 0, arrival leaves V out
+    in the medium and each step's V is integrated piecewise (edge_weights)."""
     steps = int(params["steps"])
     thr = float(params["threshold"])
     t_hit, normal, albedo = surface_hit(scene, o, d)
     t0, t1 = scene.medium_interval(o, d, t_far=t_hit)
     k0 = first_shadowed(projections)
     lp = projections[k0] if k0 is not None else None
-    t, dt, used = camera_samples(lp, o, d, t0, t1, steps, off, params["stepping"])
+    levels = int(params.get("edge_search", 0)) if visibility is not None else 0
+    t, dt, used, start = camera_samples(lp, o, d, t0, t1, steps, off, params["stepping"], with_start=True)
     x = o[:, None, :] + t[..., None] * d[:, None, :]
     live = used & (t1 > t0)[:, None]
     dens = np.zeros((len(scene.media),) + t.shape)
@@ -180,15 +282,25 @@ def march_rays(scene, projections, arrival, o, d, off, params):
         ri, si = np.nonzero(scat)
         xs, ds = x[ri, si], d[ri]
         S = np.zeros(xs.shape)
+        st, dts = sig_t[ri, si], dt[ri, si]
+        plain = step_weight(st, dts[:, None])
         for k in range(len(scene.lights)):
             to_light, arriving = arrival(k, xs, off[ri], None)
             cos = np.sum(to_light * ds, axis=-1)
             coef = np.zeros(xs.shape)
             for m, med in enumerate(scene.media):
                 coef += (dens[m][ri, si] * henyey_greenstein(cos, med.g))[:, None] * med.sigma_s
-            S += coef * arriving
+            v_at = (lambda x, k=k: visibility(k, x)) if levels else None
+            vt = v_at(xs) if levels else None
+            if vt is None:
+                S += coef * arriving * plain
+                continue
+            a, b = start[ri, si], start[ri, si] + dts
+            oo = o[ri]
+            va, vb = v_at(oo + a[:, None] * ds), v_at(oo + b[:, None] * ds)
+            S += coef * arriving * edge_weights(v_at, oo, ds, a, t[ri, si], b, va, vt, vb, st, levels)
         contrib = np.zeros(t.shape + (3,))
-        contrib[ri, si] = T_before[ri, si] * S * step_weight(sig_t[ri, si], dt[ri, si][:, None])
+        contrib[ri, si] = T_before[ri, si] * S
         L = contrib.sum(axis=1)
     behind = np.broadcast_to(scene.background, o.shape).copy()
     hit = np.isfinite(t_hit)
@@ -216,19 +328,25 @@ def prepare(scene, params, progress=None):
 
 def render(scene, params, progress=None, state=None):
     maps = state if state is not None else prepare(scene, params)[0]
+    refine = int(params["edge_search"]) > 0
 
     def arrival(k, x, o_ff, normal):
-        return light_arrival(scene, maps, k, x, params, o_ff, surface_normal=normal)
+        return light_arrival(scene, maps, k, x, params, o_ff, surface_normal=normal,
+                             shadowed=normal is not None or not refine)
 
-    return march_image(scene, maps.projections, arrival, params, progress)
+    def vis(k, x):
+        return visibility(scene, maps, k, x, params)
+
+    return march_image(scene, maps.projections, arrival, params, progress, visibility=vis if refine else None)
 
 
-def march_image(scene, projections, arrival, params, progress=None):
+def march_image(scene, projections, arrival, params, progress=None, visibility=None):
     """The (H, W, 4) image of march_rays over the camera's pixels (pixel offsets per
     ``offset`` and ``seed``)."""
     per_pixel = int(params["steps"]) * (1 + len(scene.lights))
     return march_camera(scene.camera, params, per_pixel,
-                        lambda o, d, off: march_rays(scene, projections, arrival, o, d, off, params), progress)
+                        lambda o, d, off: march_rays(scene, projections, arrival, o, d, off, params, visibility),
+                        progress)
 
 
 def point_light_sampling_warnings(scene, method: str) -> list[str]:
@@ -294,7 +412,7 @@ METHOD = MethodSpec(
     role="single",
     reference="single_reference",
     prepare=prepare,
-    state_params=("map_size",),
+    state_params=("map_size", "edges"),
     sweep=tuple({"steps": n, "light_steps": m, "map_size": s} for n, m, s in
                 ((16, 4, 256), (32, 8, 512), (64, 8, 512), (128, 16, 1024), (256, 32, 2048))),
     stability=_stability,
