@@ -76,7 +76,7 @@ def shader_for(scene, provider: str = "shadowmap", params=None):
     traced = search = False
     if provider == "shadowmap" and params is not None:
         traced = params.get("edges", "filtered") == "traced" and bool(scene.meshes)
-        search = int(params.get("edge_search", 0)) > 0
+        search = int(params.get("edge_search", 0)) > 0 and bool(scene.meshes)  # without meshes every V is 1
     return runtime.cached_shader(("shadowmap", provider, traced, search) + sig,
                                  lambda: _create_info(provider, sig, traced, search))
 
@@ -100,7 +100,7 @@ def samples_per_pass(scene, params) -> int:
     f = density_cost(scene)
     het = sum(not m.homogeneous for m in scene.media)
     pcf = max(1, int(params["pcf"])) ** 2 * 4
-    search = int(params.get("edge_search", 0))
+    search = int(params.get("edge_search", 0)) if scene.meshes else 0
     if search:  # the visibility at both ends and the sample, and the bisections
         pcf *= 3 + 2 * search
     per_light = 1 + pcf + int(params["light_steps"]) * het * (1 + f) + len(scene.media)

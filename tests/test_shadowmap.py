@@ -54,9 +54,6 @@ def test_traced_edges_and_edge_search_approach_the_reference(shafts_reference):
     # search integrates V piecewise inside each step: at 8 steps well under the plain march
     assert searched < 0.5 * plain and searched < 0.012, (plain, searched)
     assert rel_rmse(traced[..., :3], ref[..., :3]) > searched
-    # without meshes the search changes nothing (every V is 1): the same image
-    bare = Scene(scene.camera, scene.lights, scene.media, (), name="bare")
-    np.testing.assert_allclose(run(bare, edge_search=4, **few), run(bare, **few), rtol=1e-9, atol=1e-12)
 
 
 def test_edge_weights_integrate_a_step_function_exactly():

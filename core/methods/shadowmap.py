@@ -328,7 +328,7 @@ def prepare(scene, params, progress=None):
 
 def render(scene, params, progress=None, state=None):
     maps = state if state is not None else prepare(scene, params)[0]
-    refine = int(params["edge_search"]) > 0
+    refine = int(params["edge_search"]) > 0 and bool(scene.meshes)  # without meshes every V is 1
 
     def arrival(k, x, o_ff, normal):
         return light_arrival(scene, maps, k, x, params, o_ff, surface_normal=normal,
@@ -413,7 +413,9 @@ METHOD = MethodSpec(
     reference="single_reference",
     prepare=prepare,
     state_params=("map_size", "edges"),
-    sweep=tuple({"steps": n, "light_steps": m, "map_size": s} for n, m, s in
-                ((16, 4, 256), (32, 8, 512), (64, 8, 512), (128, 16, 1024), (256, 32, 2048))),
+    # traced edges with the edge search (scenes with meshes; elsewhere the plain march)
+    sweep=tuple({"steps": n, "light_steps": m, "map_size": s, "edges": "traced", "edge_search": e} for n, m, s, e in
+                ((8, 4, 512, 3), (12, 4, 512, 3), (16, 8, 512, 4), (32, 8, 1024, 4), (64, 16, 1024, 4),
+                 (128, 32, 2048, 4))),
     stability=_stability,
 )
