@@ -63,7 +63,11 @@ def add_parser(sub):
     p.add_argument("--scenes", nargs="+", choices=sorted(builtin_scenes.BUILTIN), help="built-in scenes (default: all; --quick: fog_point smoke)")
     p.add_argument("--methods", nargs="+", help="methods to run (default: every image method)")
     p.add_argument("--quick", action="store_true", help="small images, few sweep points, quick references")
-    p.add_argument("--json", required=True, metavar="FILE", help="write the records here ('-': one JSON line on stdout)")
+    p.add_argument("--json", metavar="FILE", help="write the records here ('-': one JSON line on stdout); required "
+                                                  "but with --from")
+    p.add_argument("--from", dest="from_json", nargs="+", metavar="FILE.json",
+                   help="render nothing: draw --chart / --report (and write --json) from these benchmark JSONs; "
+                        "a later file's rows replace an earlier one's of the same scene x method")
     p.add_argument("--chart", metavar="FILE.png", help="log-log error against time (required but with --latency)")
     p.add_argument("--report", metavar="FILE.md", help="a Markdown report with one table per scene")
     p.add_argument("--width", type=int, help=f"image width (default {WIDTH}, --quick {QUICK_WIDTH}); height keeps "
@@ -450,9 +454,35 @@ def equal_error_study(scene_name: str, width: int, peer_spps=EQUAL_ERROR_SPP, re
             "peer_points": [{"spp": lbl, "seconds": t, "error": e} for lbl, t, e in peer], "methods": rows}
 
 
+def run_from(args) -> int:
+    """``--from``: one document merged from earlier runs' JSONs (benchmark.merge_documents),
+    drawn and reported without rendering."""
+    if not (args.chart or args.report or args.json):
+        raise InputError("--from needs at least one of --chart, --report, --json")
+    docs = []
+    for name in args.from_json:
+        path = Path(name)
+        if not path.is_file():
+            raise InputError(f"--from: no such file: {name}")
+        try:
+            docs.append(json.loads(path.read_text()))
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InputError(f"--from: {name} is not JSON ({exc})") from exc
+    try:
+        doc = benchmark.merge_documents(docs, list(args.from_json))
+    except (ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"--from: {exc}") from exc
+    write_outputs(args, doc)
+    return 0
+
+
 def run(args) -> int:
     from ..operators import pipeline
 
+    if args.from_json:
+        return run_from(args)
+    if not args.json:
+        raise InputError("--json FILE is required (but with --from)")
     if args.scaling:
         from .bench_scaling import run as run_scaling
 
@@ -522,7 +552,17 @@ def run(args) -> int:
             "reference_cache": str(benchmark.reference_dir()), "total_seconds": round(time.perf_counter() - t0, 2),
             **({"equal_error_width": args.equal_error_width} if studies else {})}
     doc = {"meta": meta, "records": records, "notes": notes, "equal_error": studies, "sky": sky}
-    if args.json == "-":  # the JSON document is then the only thing on stdout
+    write_outputs(args, doc)
+    return 0
+
+
+def write_outputs(args, doc: dict) -> None:
+    """Write --json, --chart (and the sky chart beside it) and --report of a document."""
+    meta, records, notes, studies, sky = doc["meta"], doc["records"], doc["notes"], doc["equal_error"], doc["sky"]
+    out = None
+    if not args.json:
+        pass
+    elif args.json == "-":  # the JSON document is then the only thing on stdout
         out = "stdout"
         print(json.dumps(doc, default=float))
     else:
@@ -550,6 +590,6 @@ def run(args) -> int:
         rp.write_text(text)
     for n in notes:
         print(f"note: {n}", file=sys.stderr)
-    print(f"bench: {len(records)} rows, {len(studies)} equal-error studies in {meta['total_seconds']} s -> {out}, {chart}"
+    took = f" in {meta['total_seconds']} s" if "total_seconds" in meta else ""
+    print(f"bench: {len(records)} rows, {len(studies)} equal-error studies{took} -> {out}, {chart}"
           + (f", {args.report}" if args.report else ""), file=sys.stderr)
-    return 0

@@ -188,3 +188,64 @@ def test_a_budget_slot_stops_where_its_share_is_spent_and_counts_its_time():
         ran.append(x)
     assert ran == [1] and stops == [(1, 0.025)] and b.spent >= 0.03
     assert list(Budget(None, 1).slot([1, 2, 3])) == [1, 2, 3]
+
+
+def _doc(rows, studies=(), notes=(), width=256):
+    return {"meta": {"width": width}, "records": list(rows), "notes": list(notes), "equal_error": list(studies),
+            "sky": {}}
+
+
+def _row(scene, method, seconds, err, **params):
+    return {"scene": scene, "method": method, "device": "gpu", "params": params, "seconds": seconds,
+            "rel_rmse": err, "rel_rmse_scored": err, "p95": err, "flip": None, "bias": 0.0, "noise_floor": 0.0,
+            "reference": "single_reference", "peer": method == "cycles", "extra": {}, "warnings": []}
+
+
+def test_bench_from_merges_jsons_later_rows_replacing_a_scene_x_method(tmp_path):
+    study_a = {"scene": "shafts", "width": 256, "height": 192, "referee": "single_reference", "referee_floor": 0.002,
+               "peer_points": [{"spp": "16", "seconds": 3.0, "error": 0.06}],
+               "methods": [{"method": "raymarch", "light_transmittance": "march", "points": [], "speedups": []}]}
+    study_b = dict(study_a, methods=[{"method": "shadowmap", "light_transmittance": "-", "points": [],
+                                      "speedups": []}])
+    a = _doc([_row("smoke", "raymarch", 0.1, 0.05, steps=8), _row("smoke", "raymarch", 0.2, 0.02, steps=16),
+              _row("smoke", "lpv", 0.3, 0.2), _row("cloud", "lpv", 0.3, 0.3)], [study_a], ["from a"])
+    b = _doc([_row("smoke", "lpv", 0.05, 0.1, cells=32), _row("smoke", "illumnet", 0.4, 0.15)], [study_b])
+    pa, pb = tmp_path / "a.json", tmp_path / "b.json"
+    pa.write_text(json.dumps(a))
+    pb.write_text(json.dumps(b))
+    js, chart, rep = tmp_path / "m.json", tmp_path / "m.png", tmp_path / "m.md"
+    assert main(["bench", "--from", str(pa), str(pb), "--json", str(js), "--chart", str(chart),
+                 "--report", str(rep)]) == 0
+    merged = json.loads(js.read_text())
+    got = sorted((r["scene"], r["method"], r["seconds"]) for r in merged["records"])
+    # smoke x lpv replaced by b's row; cloud x lpv (not in b) and smoke x raymarch kept; illumnet added
+    assert got == [("cloud", "lpv", 0.3), ("smoke", "illumnet", 0.4), ("smoke", "lpv", 0.05),
+                   ("smoke", "raymarch", 0.1), ("smoke", "raymarch", 0.2)]
+    # a study covering other methods of the same scene is kept beside the earlier one (own Cycles timings)
+    assert [m["method"] for st in merged["equal_error"] for m in st["methods"]] == ["raymarch", "shadowmap"]
+    assert [s["file"] for s in merged["meta"]["sources"]] == [str(pa), str(pb)]
+    assert merged["notes"] == [f"{pa}: from a"]
+    assert chart.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    text = rep.read_text()
+    assert "| illumnet |" in text and "| lpv |" in text and "Equal-error" in text
+    # a later study of the same scene and methods replaces the earlier one
+    pc = tmp_path / "c.json"
+    pc.write_text(json.dumps(_doc([], [dict(study_a, referee_floor=0.001)])))
+    assert main(["bench", "--from", str(pa), str(pc), "--json", str(js)]) == 0
+    studies = json.loads(js.read_text())["equal_error"]
+    assert len(studies) == 1 and studies[0]["referee_floor"] == 0.001
+
+
+def test_bench_from_refuses_what_it_cannot_read(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    assert main(["bench", "--from", str(bad), "--json", str(tmp_path / "o.json")]) == 2
+    assert "not JSON" in capsys.readouterr().err
+    assert main(["bench", "--from", str(tmp_path / "missing.json"), "--chart", str(tmp_path / "c.png")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    wrong = tmp_path / "wrong.json"
+    wrong.write_text(json.dumps({"records": [{"method": "x"}]}))
+    assert main(["bench", "--from", str(wrong), "--json", str(tmp_path / "o.json")]) == 2
+    assert "without scene" in capsys.readouterr().err
+    assert main(["bench", "--from", str(wrong)]) == 2
+    assert main(["bench", "--scenes", "smoke", "--chart", str(tmp_path / "c.png")]) == 2  # --json required

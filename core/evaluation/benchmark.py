@@ -239,6 +239,42 @@ def _fmt(v, spec="{:.3g}"):
     return spec.format(v)
 
 
+def merge_documents(docs: list[dict], names: list[str] | None = None) -> dict:
+    """One benchmark document from several (``cli.py bench --from``), in order: the records
+    of a later document replace every record of the same scene x method in the earlier ones
+    (Cycles rows are method ``cycles``); an equal-error study is kept whole (its speed-ups are
+    against its own run's Cycles timings), a later one replacing an earlier study of the same
+    scene whose methods it all covers; sky studies by name, later ones replacing; notes
+    concatenated; meta lists each source's meta under ``sources``."""
+    names = list(names) if names is not None else [f"document {i + 1}" for i in range(len(docs))]
+    if len(names) != len(docs):
+        raise ValueError("merge_documents: one name per document")
+    records: list[dict] = []
+    studies: list[dict] = []
+    notes: list[str] = []
+    sky: dict = {}
+    sources = []
+    for doc, name in zip(docs, names):
+        if not isinstance(doc, dict) or not isinstance(doc.get("records", []), list):
+            raise ValueError(f"{name}: not a benchmark JSON document (no list of records)")
+        new = doc.get("records", [])
+        for r in new:
+            if "scene" not in r or "method" not in r:
+                raise ValueError(f"{name}: a record without scene and method")
+        replaced = {(r["scene"], r["method"]) for r in new}
+        records = [r for r in records if (r["scene"], r["method"]) not in replaced] + list(new)
+        for st in doc.get("equal_error", []):
+            covered = {(m["method"], m.get("light_transmittance", "-")) for m in st.get("methods", [])}
+            studies = [old for old in studies if not (
+                old["scene"] == st["scene"] and {(m["method"], m.get("light_transmittance", "-"))
+                                                 for m in old.get("methods", [])} <= covered)]
+            studies.append(st)
+        notes += [f"{name}: {n}" for n in doc.get("notes", [])]
+        sky.update(doc.get("sky", {}) or {})
+        sources.append({"file": name, **{k: v for k, v in (doc.get("meta") or {}).items() if k != "sources"}})
+    return {"meta": {"sources": sources}, "records": records, "notes": notes, "equal_error": studies, "sky": sky}
+
+
 def report_text(records: list[dict], notes: list[str], meta: dict) -> str:
     """A Markdown report: how to read it, the setting, one table per scene, notes."""
     lines = ["# Benchmark: error against time", "",
