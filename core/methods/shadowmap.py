@@ -392,6 +392,8 @@ def _stability():
     cases = [StabilityCase(f"steps={n}", base, {"steps": n}, n >= 8) for n in (1, 4, 16)]
     cases += [StabilityCase(f"map_size={n}", base, {"map_size": n}, n >= 256) for n in (16, 64)]
     cases += [StabilityCase("bias=0, pcf=0", base, {"bias": 0.0, "pcf": 0}, True)]
+    cases += [StabilityCase(f"edges=traced, edge_search={e}, steps=8", base,
+                            {"edges": "traced", "edge_search": e, "steps": 8}, True) for e in (1, MAX_EDGE_SEARCH)]
     # a sun grazing the plate: 2 degrees above the horizon
     grazing = SunLight(builtin_scenes.sun_direction(2.0, 90.0), 5.0)
     cases.append(StabilityCase("sun grazing the plate (2 deg)", Scene(base.camera, (grazing,), base.media,
