@@ -45,13 +45,17 @@ float shadow_filtered(int slot, vec2 win, float z, int taps)
 #ifdef TRACED_EDGES
 /* The nearest opaque hit along o + t d (INF on a miss), as opaque_hit_index: a mesh that is its
  * axis-aligned box (core/methods/shadowmap.py occluder_rows) by its slabs, the triangles only when
- * the ray meets the box of another mesh. */
-float occluder_hit(vec3 o, vec3 d)
+ * the ray meets the box of another mesh; only the meshes whose bits are set in `candidates` (the
+ * first 32; later ones always). */
+float occluder_hit(vec3 o, vec3 d, uint candidates)
 {
   float best = INF;
   bool general = false;
   int n = textureSize(occluders, 0).x / 2;
   for (int m = 0; m < n; m++) {
+    if (m < 32 && ((candidates >> uint(m)) & 1u) == 0u) {
+      continue;
+    }
     vec4 lo = texelFetch(occluders, ivec2(2 * m, 0), 0);
     vec3 hi = texelFetch(occluders, ivec2(2 * m + 1, 0), 0).xyz;
     vec2 b = intersect_box(o, d, lo.xyz, hi);
@@ -71,6 +75,32 @@ float occluder_hit(vec3 o, vec3 d)
   }
   return best;
 }
+
+/* The meshes a shadow ray from any point of the camera ray o + t d toward light l can meet: those
+ * whose box meets the plane holding the ray and the light (its direction for a sun, its position
+ * otherwise), where every such shadow ray lies. */
+uint occluder_candidates(int l, vec3 o, vec3 d)
+{
+  LightData light = scene.lights[l];
+  vec3 toward = int(light.kind.x) == LIGHT_SUN ? -light.direction.xyz : light.position.xyz - o;
+  vec3 nrm = cross(d, toward);
+  float len = length(nrm);
+  if (!(len > 1e-9 * max(length(toward), 1e-30))) {
+    return 0xffffffffu; /* the ray points at the light: no plane */
+  }
+  nrm /= len;
+  uint bits = 0u;
+  int n = min(textureSize(occluders, 0).x / 2, 32);
+  for (int m = 0; m < n; m++) {
+    vec3 lo = texelFetch(occluders, ivec2(2 * m, 0), 0).xyz;
+    vec3 hi = texelFetch(occluders, ivec2(2 * m + 1, 0), 0).xyz;
+    vec3 c = 0.5 * (lo + hi), h = 0.5 * (hi - lo);
+    if (abs(dot(nrm, c - o)) <= dot(abs(nrm), h) * (1.0 + 1e-4) + 1e-5) {
+      bits |= 1u << uint(m);
+    }
+  }
+  return bits;
+}
 #endif
 
 /* core/methods/shadowmap.py visibility / light_arrival's V: the map lookup; `lift` moves x along
@@ -79,7 +109,7 @@ float occluder_hit(vec3 o, vec3 d)
  * shadow ray traced against the meshes instead (TRACED_EDGES). */
 /* The map's filtered visibility at window win and depth zq of light l (info: its shadow_lights
  * row 5) for the point q, with TRACED_EDGES the traced test where the texels disagree. */
-float map_visibility(int l, vec4 info, vec2 win, float zq, vec3 q)
+float map_visibility(int l, vec4 info, vec2 win, float zq, vec3 q, uint candidates)
 {
   int slot = int(info.x);
   float z = zq - bias * info.y * (info.z > 0.5 ? max(zq, 0.0) : 1.0);
@@ -90,7 +120,7 @@ float map_visibility(int l, vec4 info, vec2 win, float zq, vec3 q)
     vec3 to_light;
     float dist;
     light_incident(l, q, to_light, dist);
-    v = occluder_hit(q, to_light) < dist * (1.0 - 1e-7) ? 0.0 : 1.0;
+    v = occluder_hit(q, to_light, candidates) < dist * (1.0 - 1e-7) ? 0.0 : 1.0;
   }
 #endif
   return v;
@@ -105,7 +135,7 @@ float shadow_visibility(int l, vec3 x, vec3 lift_dir, float lift)
   float zq;
   vec3 q = light_lift(l, x, lift_dir, lift);
   vec2 win = light_window(l, q, map_size, zq);
-  return map_visibility(l, info, win, zq, q);
+  return map_visibility(l, info, win, zq, q, 0xffffffffu);
 }
 
 /* Light l's map along the camera ray o + t d: clip coordinates and depth are affine in t, so
@@ -113,6 +143,7 @@ float shadow_visibility(int l, vec3 x, vec3 lift_dir, float lift)
 struct ShadowLine {
   vec4 c0, dc, info;
   float z0, dz;
+  uint candidates; /* occluder_candidates with TRACED_EDGES */
 };
 
 ShadowLine shadow_line(int l, vec3 o, vec3 d)
@@ -126,6 +157,12 @@ ShadowLine shadow_line(int l, vec3 o, vec3 d)
   s.dc = vp * vec4(d, 0.0);
   s.z0 = dot(row.xyz, o) + row.w;
   s.dz = dot(row.xyz, d);
+  s.candidates = 0xffffffffu;
+#ifdef TRACED_EDGES
+  if (s.info.x >= 0.0) {
+    s.candidates = occluder_candidates(l, o, d);
+  }
+#endif
   return s;
 }
 
@@ -136,7 +173,8 @@ float line_visibility(ShadowLine s, int l, vec3 o, vec3 d, float t)
     return 1.0;
   }
   vec4 c = s.c0 + t * s.dc;
-  return map_visibility(l, s.info, (c.xy / c.w * 0.5 + 0.5) * float(map_size), s.z0 + t * s.dz, o + t * d);
+  return map_visibility(l, s.info, (c.xy / c.w * 0.5 + 0.5) * float(map_size), s.z0 + t * s.dz, o + t * d,
+                        s.candidates);
 }
 
 /* core/methods/shadowmap.py medium_transmittance: boxes in closed form, the rest marched. */
@@ -269,11 +307,6 @@ float edge_cut(ShadowLine sl, int l, vec3 o, vec3 d, float lo, float hi, float v
   return 0.5 * (lo + hi);
 }
 
-/* the integral of exp(-sigma_t (s - a)) over [p, q] */
-vec3 piece_weight(vec3 sigma_t, float a, float p, float q)
-{
-  return exp(-sigma_t * (p - a)) * step_weight(sigma_t, q - p);
-}
 
 /* The distance at map-space parameter s of the camera segment (core/methods/shadowmap.py
  * camera_samples; w0 = w1 = 1 is uniform in t). */
@@ -330,6 +363,11 @@ void main()
       }
     }
     float nf = float(n);
+#if defined(EDGE_SEARCH) && !defined(CUSTOM_ARRIVAL)
+    /* light 0's map along the ray, and V at the end of the last step (its next step's start) */
+    ShadowLine line0 = shadow_line(0, o, d);
+    float carry0 = -1.0;
+#endif
     for (int i = i_begin; i < min(i_end, n); i++) {
       if (max3(T) < threshold) {
         break; /* early termination */
@@ -357,14 +395,22 @@ void main()
           {
             arriving = light_unshadowed(l, x, u, to_light);
             float tb_i = ta_i + dt;
-            ShadowLine sl = shadow_line(l, o, d);
-            float va = line_visibility(sl, l, o, d, ta_i);
+            ShadowLine sl = line0;
+            if (l > 0) {
+              sl = shadow_line(l, o, d);
+            }
+            float va = l == 0 && carry0 >= 0.0 ? carry0 : line_visibility(sl, l, o, d, ta_i);
             float vt = line_visibility(sl, l, o, d, ti);
             float vb = line_visibility(sl, l, o, d, tb_i);
+            if (l == 0) {
+              carry0 = vb;
+            }
             float e1 = edge_cut(sl, l, o, d, ta_i, ti, va, vt, ti);
             float e2 = edge_cut(sl, l, o, d, ti, tb_i, vt, vb, ti);
-            w = va * piece_weight(sigma_t, ta_i, ta_i, e1) + vt * piece_weight(sigma_t, ta_i, e1, e2) +
-                vb * piece_weight(sigma_t, ta_i, e2, tb_i);
+            /* piece [p, q] = W(q) - W(p), W(s) = step_weight over [ta_i, s]; W(tb_i) = plain */
+            vec3 w1 = step_weight(sigma_t, e1 - ta_i);
+            vec3 w2 = step_weight(sigma_t, e2 - ta_i);
+            w = va * w1 + vt * (w2 - w1) + vb * (plain - w2);
           }
 #else
           arriving = light_arrival(l, x, u, vec3(0.0), 0.0, to_light);
@@ -379,6 +425,11 @@ void main()
         L += T * S;
         T *= exp(-sigma_t * dt);
       }
+#if defined(EDGE_SEARCH) && !defined(CUSTOM_ARRIVAL)
+      else {
+        carry0 = -1.0; /* no V looked up at this step's end */
+      }
+#endif
     }
   }
   if (i_end < steps) {

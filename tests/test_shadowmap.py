@@ -24,6 +24,12 @@ def spot_shafts(w=32, h=24):
     return Scene(base.camera, (spot,), base.media, base.meshes, name="shafts_spot")
 
 
+def two_lights(w=32, h=24):
+    """shafts' sun and spot_shafts' spot: two shadowed lights (the second is not light 0)."""
+    base = builtin_scenes.build("shafts", w, h)
+    return Scene(base.camera, base.lights + spot_shafts(w, h).lights, base.media, base.meshes, name="shafts_two")
+
+
 @pytest.fixture(scope="module")
 def shafts_reference():
     scene = builtin_scenes.build("shafts", 48, 36)
@@ -160,7 +166,8 @@ def test_gpu_matches_numpy(gpu):
              (builtin_scenes.build("shafts", 32, 24), {"edges": "traced", "pcf": 0, "map_size": 256}),
              (spot_shafts(), {"stepping": "shadow", "edges": "traced", "edge_search": 3, "map_size": 256}),
              (builtin_scenes.build("smoke_occluded", 32, 32), {"steps": 32, "light_steps": 8, "edges": "traced",
-                                                               "edge_search": 3, "map_size": 256})]
+                                                               "edge_search": 3, "map_size": 256}),
+             (two_lights(), {"edges": "traced", "edge_search": 3, "steps": 12, "map_size": 256})]
     for scene, p in cases:
         cpu = pipeline.render(scene, "shadowmap", "cpu", p)
         g = pipeline.render(scene, "shadowmap", "gpu", p)
@@ -182,3 +189,12 @@ def test_gpu_long_marches_are_split_into_passes(gpu):
     assert g.device == "gpu"
     mask = cpu.image[..., 3] > 1e-4
     assert rel_rmse(g.image, cpu.image, mask) < 1e-3
+    # the edge search across passes (V at a step's start is looked up again in the next pass)
+    shafts = builtin_scenes.build("shafts", 12, 9)
+    p = {"steps": 600, "edges": "traced", "edge_search": 3, "map_size": 256}
+    assert family.samples_per_pass(shafts, methods.get("shadowmap").params(p)) < 600
+    cpu = pipeline.render(shafts, "shadowmap", "cpu", p)
+    g = pipeline.render(shafts, "shadowmap", "gpu", p)
+    assert g.device == "gpu"
+    mask = cpu.image[..., 3] > 1e-4
+    assert rel_rmse(g.image, cpu.image, mask) < 2e-3
