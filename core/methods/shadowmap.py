@@ -417,7 +417,7 @@ METHOD = MethodSpec(
     state_params=("map_size", "edges"),
     # traced edges with the edge search (scenes with meshes; elsewhere the plain march)
     sweep=tuple({"steps": n, "light_steps": m, "map_size": s, "edges": "traced", "edge_search": e} for n, m, s, e in
-                ((8, 4, 512, 3), (12, 4, 512, 3), (16, 8, 512, 4), (32, 8, 1024, 4), (64, 16, 1024, 4),
-                 (128, 32, 2048, 4))),
+                ((4, 2, 512, 3), (6, 2, 512, 3), (8, 4, 512, 3), (12, 4, 512, 3), (16, 8, 512, 4),
+                 (32, 8, 1024, 4), (64, 16, 1024, 4), (128, 32, 2048, 4))),
     stability=_stability,
 )
