@@ -228,6 +228,7 @@ def test_bench_from_merges_jsons_later_rows_replacing_a_scene_x_method(tmp_path)
     assert chart.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     text = rep.read_text()
     assert "| illumnet |" in text and "| lpv |" in text and "Equal-error" in text
+    assert f"From `{pb}`" in text and f"  - `{pa}`: width: 256" in text
     # a later study of the same scene and methods replaces the earlier one
     pc = tmp_path / "c.json"
     pc.write_text(json.dumps(_doc([], [dict(study_a, referee_floor=0.001)])))

@@ -239,6 +239,10 @@ def _fmt(v, spec="{:.3g}"):
     return spec.format(v)
 
 
+#: what the report says of each file merged by ``bench --from``
+SOURCE_KEYS = ("width", "scenes", "load average (start, end)", "total_seconds", "gpu")
+
+
 def merge_documents(docs: list[dict], names: list[str] | None = None) -> dict:
     """One benchmark document from several (``cli.py bench --from``), in order: the records
     of a later document replace every record of the same scene x method in the earlier ones
@@ -268,7 +272,7 @@ def merge_documents(docs: list[dict], names: list[str] | None = None) -> dict:
             studies = [old for old in studies if not (
                 old["scene"] == st["scene"] and {(m["method"], m.get("light_transmittance", "-"))
                                                  for m in old.get("methods", [])} <= covered)]
-            studies.append(st)
+            studies.append({**st, "source": name})
         notes += [f"{name}: {n}" for n in doc.get("notes", [])]
         sky.update(doc.get("sky", {}) or {})
         sources.append({"file": name, **{k: v for k, v in (doc.get("meta") or {}).items() if k != "sources"}})
@@ -290,6 +294,11 @@ def report_text(records: list[dict], notes: list[str], meta: dict) -> str:
              "Cycles runs twice, with all bounces and with one volume bounce (`single`). "
              "Lower left is better."), ""]
     for k, v in meta.items():
+        if k == "sources" and isinstance(v, list):  # bench --from: one line per merged file
+            lines.append("- merged from (`cli.py bench --from`, later files replacing a scene x method):")
+            lines += [f"  - `{src.get('file')}`: " + ", ".join(f"{a}: {b}" for a, b in src.items()
+                                                              if a in SOURCE_KEYS) for src in v]
+            continue
         lines.append(f"- {k}: {v}")
     lines.append("")
     by_scene: dict = {}

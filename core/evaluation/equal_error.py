@@ -57,6 +57,8 @@ def report_rows(study: dict) -> list[str]:
               f"(noise floor {study['referee_floor']:.2g})"), "",
              "Cycles with one volume bounce: " + ", ".join(
                  f"{p['spp']} spp {p['seconds']:.3g} s, error {p['error']:.3g}" for p in peers) + ".", "",
+             *([f"From `{study['source']}` (its own run: these Cycles times are that run's).", ""]
+               if study.get("source") else []),
              "| method | light transmittance | best error | "
              + " | ".join(f"speed-up at Cycles {p['spp']} spp" for p in peers) + " |",
              "|---|---|---|" + "---|" * len(peers)]
