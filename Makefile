@@ -19,7 +19,7 @@ test-slow: setup
 
 bench: setup
 	$(PY) cli.py bench --repeats 3 --budget-minutes 13 --sky-budget-minutes 2 \
-		--equal-error-methods raymarch analytic --equal-error-scenes smoke cloud fog_point smoke_detail shafts \
+		--equal-error-methods raymarch analytic shadowmap --equal-error-scenes smoke cloud fog_point smoke_detail shafts \
 		--json out/bench/bench.json --chart out/bench/chart.png --report out/bench/report.md
 
 zip: setup
