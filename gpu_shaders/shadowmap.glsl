@@ -1,7 +1,8 @@
 /* shadowmap: core/methods/shadowmap.py sample for sample (float32).
  * Push constants: steps, light_steps, pcf, edge_search (bisections, with EDGE_SEARCH defined),
  * stepping (0 uniform, 1 shadow-map space), offset_mode, seed, map_size, threshold, bias (texels),
- * and the pass [i_begin, i_end). Defines: TRACED_EDGES (edges = "traced"), EDGE_SEARCH
+ * and the pass [i_begin, i_end). Defines: TRACED_EDGES (edges = "traced" or "boxes"), BOX_SHADOWS
+ * (edges = "boxes" where it applies; MAX_BOX_SHADOWS), EDGE_SEARCH
  * (edge_search > 0); variants, since on llvmpipe a branch not taken still costs.
  * Samplers: shadow_atlas (R32F, light slot s in columns [s map_size, (s + 1) map_size),
  * linear depth in metres, 1e30 where empty; gpu_shaders/shadow_map_raster.py),
@@ -100,6 +101,84 @@ uint occluder_candidates(int l, vec3 o, vec3 d)
     }
   }
   return bits;
+}
+#endif
+
+#ifdef BOX_SHADOWS
+/* core/methods/shadowmap.py sun_box_shadows: [t_in, t_out] of the ray o + t d in the shadow of the
+ * box [lo, hi] lit from the unit direction l (t_in > t_out: never), by pairing every lower bound on
+ * s (o + t d + s l in the box, s >= 0) with every upper one. */
+vec2 box_shadow(vec3 o, vec3 d, vec3 l, vec3 lo, vec3 hi)
+{
+  float t_lo = -INF, t_hi = INF;
+  vec2 lower[4], upper[3];
+  int nl = 1, nu = 0;
+  lower[0] = vec2(0.0);
+  for (int k = 0; k < 3; k++) {
+    if (abs(l[k]) > 1e-12) {
+      vec2 p1 = vec2((lo[k] - o[k]) / l[k], -d[k] / l[k]);
+      vec2 p2 = vec2((hi[k] - o[k]) / l[k], -d[k] / l[k]);
+      lower[nl] = l[k] > 0.0 ? p1 : p2;
+      upper[nu] = l[k] > 0.0 ? p2 : p1;
+      nl++;
+      nu++;
+    }
+    else if (abs(d[k]) > 0.0) {
+      float ta = (lo[k] - o[k]) / d[k], tb = (hi[k] - o[k]) / d[k];
+      t_lo = max(t_lo, min(ta, tb));
+      t_hi = min(t_hi, max(ta, tb));
+    }
+    else if (o[k] < lo[k] || o[k] > hi[k]) {
+      t_hi = -INF;
+    }
+  }
+  for (int i = 0; i < nl; i++) {
+    for (int j = 0; j < nu; j++) {
+      float c = lower[i].y - upper[j].y;
+      float r = upper[j].x - lower[i].x;
+      if (c > 1e-15) {
+        t_hi = min(t_hi, r / c);
+      }
+      else if (c < -1e-15) {
+        t_lo = max(t_lo, r / c);
+      }
+      else if (r < 0.0) {
+        t_hi = -INF;
+      }
+    }
+  }
+  return vec2(t_lo, t_hi);
+}
+
+/* core/methods/shadowmap.py shadow_pieces: the box shadows of the ray inside t = [t0, t1] as
+ * disjoint pieces (sorted by start, each from the largest end before it); their count. */
+int box_shadow_pieces(vec3 o, vec3 d, vec2 t, vec3 l, out float lo[MAX_BOX_SHADOWS], out float hi[MAX_BOX_SHADOWS])
+{
+  int n = min(textureSize(occluders, 0).x / 2, MAX_BOX_SHADOWS);
+  for (int m = 0; m < n; m++) {
+    vec2 sh = box_shadow(o, d, l, texelFetch(occluders, ivec2(2 * m, 0), 0).xyz,
+                         texelFetch(occluders, ivec2(2 * m + 1, 0), 0).xyz);
+    float a = max(sh.x, t.x), b = min(sh.y, t.y);
+    if (!(b > a)) {
+      a = INF;
+      b = -INF;
+    }
+    int j = m;
+    while (j > 0 && lo[j - 1] > a) {
+      lo[j] = lo[j - 1];
+      hi[j] = hi[j - 1];
+      j--;
+    }
+    lo[j] = a;
+    hi[j] = b;
+  }
+  float before = -INF;
+  for (int j = 0; j < n; j++) {
+    float h = hi[j];
+    lo[j] = max(lo[j], before);
+    before = max(before, h);
+  }
+  return n;
 }
 #endif
 
@@ -363,6 +442,10 @@ void main()
       }
     }
     float nf = float(n);
+#ifdef BOX_SHADOWS
+    float piece_lo[MAX_BOX_SHADOWS], piece_hi[MAX_BOX_SHADOWS];
+    int n_pieces = box_shadow_pieces(o, d, t, -scene.lights[0].direction.xyz, piece_lo, piece_hi);
+#endif
 #if defined(EDGE_SEARCH) && !defined(CUSTOM_ARRIVAL)
     /* light 0's map along the ray, and V at the end of the last step (its next step's start) */
     ShadowLine line0 = shadow_line(0, o, d);
@@ -391,6 +474,20 @@ void main()
           vec3 to_light;
           vec3 arriving;
           vec3 w = plain;
+#ifdef BOX_SHADOWS
+          if (l == 0) { /* light 0 (a sun) shadowed by the boxes in closed form */
+            arriving = light_unshadowed(l, x, u, to_light);
+            float tb_i = ta_i + dt;
+            for (int p = 0; p < n_pieces; p++) {
+              float pa = clamp(piece_lo[p], ta_i, tb_i), pb = clamp(piece_hi[p], ta_i, tb_i);
+              if (pb > pa) {
+                w -= step_weight(sigma_t, pb - ta_i) - step_weight(sigma_t, pa - ta_i);
+              }
+            }
+          }
+          else
+#endif
+          {
 #if defined(EDGE_SEARCH) && !defined(CUSTOM_ARRIVAL)
           {
             arriving = light_unshadowed(l, x, u, to_light);
@@ -415,6 +512,7 @@ void main()
 #else
           arriving = light_arrival(l, x, u, vec3(0.0), 0.0, to_light);
 #endif
+          }
           float cos_theta = dot(to_light, d);
           vec3 coef = vec3(0.0);
           for (int m = 0; m < n_media; m++) {

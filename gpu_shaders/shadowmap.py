@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import gpu
 import numpy as np
 
-from ..core.methods.shadowmap import occluder_rows
+from ..core.methods.shadowmap import MAX_BOX_SHADOWS, box_shadows_apply, occluder_rows
 from ..core.numerics import shadow_maps
 from . import runtime, shadow_map_raster
 from .family import GPUImplementation
@@ -27,7 +27,8 @@ from .scene_block import (
 STEPPING_CODE = {"uniform": 0, "shadow": 1}
 
 
-def _create_info(provider: str = "shadowmap", signature=None, traced: bool = False, search: bool = False):
+def _create_info(provider: str = "shadowmap", signature=None, traced: bool = False, search: bool = False,
+                 boxes: bool = False):
     """The march shader; provider "dsm" / "tfm" adds dsm.glsl's / tfm.glsl's light_arrival;
     with a media signature (raymarch.media_signature) the media are unrolled, as raymarch
     does (on llvmpipe every branch of a per-sample if-chain costs as if taken); ``traced``
@@ -63,6 +64,9 @@ def _create_info(provider: str = "shadowmap", signature=None, traced: bool = Fal
         info.define("TRACED_EDGES")
     if search:
         info.define("EDGE_SEARCH")
+    if boxes:
+        info.define("BOX_SHADOWS")
+        info.define("MAX_BOX_SHADOWS", str(MAX_BOX_SHADOWS))
     info.local_group_size(8, 8)
     info.compute_source(runtime.glsl("common/scene.glsl", "common/phase.glsl", "common/march.glsl",
                                      "shadow_lights.glsl") + "\n" + provider_glsl + "\n" + runtime.glsl("shadowmap.glsl"))
@@ -73,12 +77,13 @@ def shader_for(scene, provider: str = "shadowmap", params=None):
     """The compiled march shader for this scene's media kinds and provider (cached); for the
     shadow-map provider, the variant of ``params``' edges and edge_search."""
     sig = media_signature(scene)
-    traced = search = False
+    traced = search = boxes = False
     if provider == "shadowmap" and params is not None:
-        traced = params.get("edges", "filtered") == "traced" and bool(scene.meshes)
+        traced = params.get("edges", "filtered") != "filtered" and bool(scene.meshes)
         search = int(params.get("edge_search", 0)) > 0 and bool(scene.meshes)  # without meshes every V is 1
-    return runtime.cached_shader(("shadowmap", provider, traced, search) + sig,
-                                 lambda: _create_info(provider, sig, traced, search))
+        boxes = box_shadows_apply(scene, params)
+    return runtime.cached_shader(("shadowmap", provider, traced, search, boxes) + sig,
+                                 lambda: _create_info(provider, sig, traced, search, boxes))
 
 
 def light_rows(projections) -> np.ndarray:
@@ -140,7 +145,7 @@ def prepare(scene, params, progress=None):
     projections = tuple(shadow_maps.light_projection(scene, light, size) for light in scene.lights)
     atlas = shadow_map_raster.build(scene, projections)
     textures = {"occluders": runtime.texture_1d_rows(occluder_rows(scene.meshes))} \
-        if params.get("edges", "filtered") == "traced" and scene.meshes else {}
+        if params.get("edges", "filtered") != "filtered" and scene.meshes else {}
     return (uploads(scene, projections, atlas.texture, textures, keep=(atlas,)),
             {"map_seconds": round(time.perf_counter() - t, 6)})
 

@@ -62,6 +62,41 @@ def test_traced_edges_and_edge_search_approach_the_reference(shafts_reference):
     assert rel_rmse(traced[..., :3], ref[..., :3]) > searched
 
 
+def test_box_shadow_intervals_agree_with_traced_shadow_rays():
+    from participating_media.core.numerics.marching import occluded
+
+    scene = builtin_scenes.build("shafts", 16, 12)
+    corners = [m.triangles().reshape(-1, 3) for m in scene.meshes]
+    lo, hi = np.array([c.min(0) for c in corners]), np.array([c.max(0) for c in corners])
+    to_light = -scene.lights[0].direction
+    o, d = scene.camera.rays()
+    o, d = o.reshape(-1, 3), d.reshape(-1, 3)
+    t0, t1 = scene.medium_interval(o, d)
+    pieces = shadowmap.shadow_pieces(*shadowmap.sun_box_shadows(o, d, to_light, lo, hi), t0, t1)
+    t = np.linspace(0.0, 1.0, 203)[1:-1]
+    ts = t0[:, None] + t[None, :] * (t1 - t0)[:, None]
+    keep = t1 > t0
+    x = (o[:, None, :] + ts[..., None] * d[:, None, :])[keep].reshape(-1, 3)
+    dark = occluded(scene, x, np.broadcast_to(to_light, x.shape), np.full(len(x), np.inf)).reshape(-1, len(t))
+    p_lo, p_hi = pieces[0][keep], pieces[1][keep]
+    inside = ((ts[keep][..., None] >= p_lo[:, None, :]) & (ts[keep][..., None] <= p_hi[:, None, :])).any(-1)
+    assert dark.mean() > 0.2 and (~dark).mean() > 0.2  # both occur: the test can tell
+    assert np.mean(inside != dark) < 1e-3
+    # the pieces are disjoint: their lengths sum to the union's
+    lengths = np.clip(p_hi - p_lo, 0.0, None).sum(axis=1)
+    assert np.all(lengths <= (t1 - t0)[keep] + 1e-9)
+
+
+def test_box_shadows_are_exact_at_few_steps(shafts_reference):
+    scene, ref, _ = shafts_reference
+    boxes = rel_rmse(run(scene, edges="boxes", steps=4, map_size=256)[..., :3], ref[..., :3])
+    traced = rel_rmse(run(scene, edges="traced", steps=4, map_size=256)[..., :3], ref[..., :3])
+    assert boxes < 0.006 and boxes < 0.5 * traced, (boxes, traced)
+    assert shadowmap.box_shadows_apply(scene, {"edges": "boxes"})
+    assert not shadowmap.box_shadows_apply(spot_shafts(), {"edges": "boxes"})  # a spot: the traced edges
+    assert not shadowmap.box_shadows_apply(builtin_scenes.build("smoke_occluded", 8, 8), {"edges": "boxes"})
+
+
 def test_edge_weights_integrate_a_step_function_exactly():
     # V = 1 on [0, 0.3), 0 after, over a step [0, 1] with its sample at 0.5: the weight is the
     # integral of exp(-sigma s) over [0, 0.3]
@@ -167,7 +202,9 @@ def test_gpu_matches_numpy(gpu):
              (spot_shafts(), {"stepping": "shadow", "edges": "traced", "edge_search": 3, "map_size": 256}),
              (builtin_scenes.build("smoke_occluded", 32, 32), {"steps": 32, "light_steps": 8, "edges": "traced",
                                                                "edge_search": 3, "map_size": 256}),
-             (two_lights(), {"edges": "traced", "edge_search": 3, "steps": 12, "map_size": 256})]
+             (two_lights(), {"edges": "traced", "edge_search": 3, "steps": 12, "map_size": 256}),
+             (builtin_scenes.build("shafts", 32, 24), {"edges": "boxes", "steps": 4, "map_size": 256}),
+             (two_lights(), {"edges": "boxes", "edge_search": 3, "steps": 8, "map_size": 256})]
     for scene, p in cases:
         cpu = pipeline.render(scene, "shadowmap", "cpu", p)
         g = pipeline.render(scene, "shadowmap", "gpu", p)

@@ -54,9 +54,12 @@ MAP_SIZE = Param("map_size", 1024, "shadow map texels per side", min=shadow_maps
 BIAS = Param("bias", 1.0, "depth bias of the shadow test, in texels", min=0.0, max=64.0)
 PCF = Param("pcf", 1, "percentage-closer filtering: 0 a hard texel test, k >= 1 k x k bilinear comparisons",
             min=0, max=MAX_PCF, cost=+1)
-EDGES = ("filtered", "traced")
-EDGES_PARAM = Param("edges", "filtered", "shadow edges: the map's filtered texels, or 'traced': where the texels "
-                    "under the filter disagree, the shadow ray is traced against the meshes (exact edges)",
+EDGES = ("filtered", "traced", "boxes")
+MAX_BOX_SHADOWS = 16
+EDGES_PARAM = Param("edges", "filtered", "shadow edges: the map's filtered texels; 'traced': where the texels "
+                    "under the filter disagree, the shadow ray is traced against the meshes (exact edges); 'boxes': "
+                    "as 'traced', and when the first light is a sun and every mesh an axis-aligned box (at most "
+                    f"{MAX_BOX_SHADOWS}), the medium's shadow intervals along each camera ray in closed form",
                     choices=EDGES)
 MAX_EDGE_SEARCH = 12
 EDGE_SEARCH = Param("edge_search", 0, "bisections locating a shadow edge inside a camera step (the visibility is "
@@ -110,7 +113,7 @@ def light_arrival(scene, maps, k: int, x, params, off, surface_normal=None, shad
         if surface_normal is not None:  # one texel off the surface against self-shadowing
             q = x + surface_normal * lp.bias_metres(1.0, x)[:, None]
         v = shadow_maps.lookup(m, lp, q, float(params["bias"]), int(params["pcf"]))
-        if params.get("edges", "filtered") == "traced":
+        if params.get("edges", "filtered") != "filtered":
             v = traced_edges(scene, m, lp, q, to_light, dist, v, params)
         tl = tl * v[:, None]
     return to_light, e * tl
@@ -122,7 +125,7 @@ def visibility(scene, maps, k: int, x, params):
     if lp is None:
         return None
     v = shadow_maps.lookup(m, lp, x, float(params["bias"]), int(params["pcf"]))
-    if params.get("edges", "filtered") == "traced":
+    if params.get("edges", "filtered") != "filtered":
         to_light, dist, _, _, _ = light_segment(scene, x, scene.lights[k])
         v = traced_edges(scene, m, lp, x, to_light, dist, v, params)
     return v
@@ -158,6 +161,73 @@ def is_box(tri: np.ndarray, lo, hi) -> bool:
                 return False
             covered |= on
     return bool(covered.all())
+
+
+def box_shadows_apply(scene, params) -> bool:
+    """Whether ``edges="boxes"`` computes light 0's shadows in the medium in closed form: a sun
+    first, 1..MAX_BOX_SHADOWS meshes, each its axis-aligned box."""
+    return (params.get("edges", "filtered") == "boxes" and bool(scene.lights) and scene.lights[0].kind == "sun"
+            and 0 < len(scene.meshes) <= MAX_BOX_SHADOWS and bool(np.all(occluder_rows(scene.meshes)[0::2, 3])))
+
+
+def sun_box_shadows(o, d, to_light, lo, hi):
+    """[t_in, t_out] (R, B) each of rays o + t d (R, 3) in the shadow of the boxes [lo, hi]
+    (B, 3) lit from the unit direction to_light (3,); t_in > t_out when never: the t for which
+    some s >= 0 puts o + t d + s to_light in the box, a 2-D linear program solved by pairing
+    every lower bound on s with every upper one."""
+    r = len(o)
+    t_lo, t_hi = np.full((r, len(lo)), -np.inf), np.full((r, len(lo)), np.inf)
+    lowers, uppers = [(np.zeros((1, 1)), np.zeros((1, 1)))], []
+    for k in range(3):
+        ok, dk, lk = o[:, k, None], d[:, k, None], float(to_light[k])
+        if abs(lk) > 1e-12:  # s between (lo - o - t d) / l and (hi - o - t d) / l
+            p1, p2 = ((lo[None, :, k] - ok) / lk, -dk / lk), ((hi[None, :, k] - ok) / lk, -dk / lk)
+            lowers.append(p1 if lk > 0 else p2)
+            uppers.append(p2 if lk > 0 else p1)
+            continue
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ta, tb = (lo[None, :, k] - ok) / dk, (hi[None, :, k] - ok) / dk
+        moving = np.abs(dk) > 0
+        t_lo = np.where(moving, np.maximum(t_lo, np.minimum(ta, tb)), t_lo)
+        t_hi = np.where(moving, np.minimum(t_hi, np.maximum(ta, tb)), t_hi)
+        inside = (ok >= lo[None, :, k]) & (ok <= hi[None, :, k])
+        t_hi = np.where(~moving & ~inside, -np.inf, t_hi)
+    for a_i, b_i in lowers:
+        for c_j, e_j in uppers:
+            coef, rhs = b_i - e_j, c_j - a_i  # (b_i - e_j) t <= c_j - a_i
+            coef, rhs = np.broadcast_to(coef, t_lo.shape), np.broadcast_to(rhs, t_lo.shape)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                bound = rhs / coef
+            t_hi = np.where(coef > 1e-15, np.minimum(t_hi, bound), t_hi)
+            t_lo = np.where(coef < -1e-15, np.maximum(t_lo, bound), t_lo)
+            t_hi = np.where((np.abs(coef) <= 1e-15) & (rhs < 0), -np.inf, t_hi)
+    return t_lo, t_hi
+
+
+def shadow_pieces(t_lo, t_hi, t0, t1):
+    """Disjoint pieces (R, B) covering the union of the intervals [t_lo, t_hi] (R, B) inside
+    [t0, t1] (R,): sorted by start, piece j = [max(start_j, the largest end before it), end_j]."""
+    lo, hi = np.maximum(t_lo, t0[:, None]), np.minimum(t_hi, t1[:, None])
+    empty = ~(hi > lo)
+    lo, hi = np.where(empty, np.inf, lo), np.where(empty, -np.inf, hi)
+    order = np.argsort(lo, axis=1, kind="stable")
+    lo, hi = np.take_along_axis(lo, order, 1), np.take_along_axis(hi, order, 1)
+    before = np.maximum.accumulate(np.concatenate([np.full((len(lo), 1), -np.inf), hi[:, :-1]], axis=1), axis=1)
+    return np.maximum(lo, before), hi
+
+
+def shadowed_weight(pieces, a, b, sig_t):
+    """The integral of exp(-sigma_t (s - a)) over the parts of the steps [a, b] (K,) inside the
+    pieces (K, P) (K, 3)."""
+    p_lo, p_hi = pieces
+    w = np.zeros(sig_t.shape)
+    for j in range(p_lo.shape[1]):
+        pa, pb = np.clip(p_lo[:, j], a, b), np.clip(p_hi[:, j], a, b)
+        inside = pb > pa
+        if inside.any():
+            w += np.where(inside[:, None], step_weight(sig_t, (pb - a)[:, None]) - step_weight(sig_t, (pa - a)[:, None]),
+                          0.0)
+    return w
 
 
 def traced_edges(scene, depth_map, lp, q, to_light, dist, v, params):
@@ -247,14 +317,16 @@ def edge_weights(vis, o, d, a, t, b, va, vt, vb, sig_t, levels: int):
     return va[:, None] * w(a, e1) + vt[:, None] * w(e1, e2) + vb[:, None] * w(e2, b)
 
 
-def march_rays(scene, projections, arrival, o, d, off, params, visibility=None):
+def march_rays(scene, projections, arrival, o, d, off, params, visibility=None, boxes=None):
     """Radiance (N, 3) and transmittance (N, 3) of rays (N, 3) with offsets off (N,).
 
     projections: per light its LightProjection or None (the first one drives "shadow"
     stepping); arrival(k, x, off, surface_normal) -> (to_light, E V T): the light provider
     (light_arrival here, the deep shadow map in core/methods/dsm.py). With ``visibility``
     (k, x) -> V (K,) or None (unshadowed light) and ``edge_search`` > 0, arrival leaves V out
-    in the medium and each step's V is integrated piecewise (edge_weights)."""
+    in the medium and each step's V is integrated piecewise (edge_weights). With ``boxes`` (lo, hi)
+    (B, 3), light 0 (a sun) is shadowed in the medium by those boxes in closed form
+    (sun_box_shadows) and arrival leaves its V out there."""
     steps = int(params["steps"])
     thr = float(params["threshold"])
     t_hit, normal, albedo = surface_hit(scene, o, d)
@@ -278,6 +350,9 @@ def march_rays(scene, projections, arrival, o, d, off, params, visibility=None):
     T = np.exp(-np.sum(np.where(run[..., None], tau_step, 0.0), axis=1))
     L = np.zeros(o.shape)
     scat = run & live & (dens.sum(axis=0) > 0)
+    pieces = None
+    if boxes is not None:
+        pieces = shadow_pieces(*sun_box_shadows(o, d, -scene.lights[0].direction, *boxes), t0, t1)
     if scat.any() and scene.lights:
         ri, si = np.nonzero(scat)
         xs, ds = x[ri, si], d[ri]
@@ -290,6 +365,10 @@ def march_rays(scene, projections, arrival, o, d, off, params, visibility=None):
             coef = np.zeros(xs.shape)
             for m, med in enumerate(scene.media):
                 coef += (dens[m][ri, si] * henyey_greenstein(cos, med.g))[:, None] * med.sigma_s
+            if k == 0 and pieces is not None:
+                a = start[ri, si]
+                S += coef * arriving * (plain - shadowed_weight((pieces[0][ri], pieces[1][ri]), a, a + dts, st))
+                continue
             v_at = (lambda x, k=k: visibility(k, x)) if levels else None
             vt = v_at(xs) if levels else None
             if vt is None:
@@ -329,23 +408,31 @@ def prepare(scene, params, progress=None):
 def render(scene, params, progress=None, state=None):
     maps = state if state is not None else prepare(scene, params)[0]
     refine = int(params["edge_search"]) > 0 and bool(scene.meshes)  # without meshes every V is 1
+    closed = box_shadows_apply(scene, params)
+    boxes = None
+    if closed:
+        corners = [m.triangles().reshape(-1, 3) for m in scene.meshes]
+        boxes = (np.array([c.min(axis=0) for c in corners]), np.array([c.max(axis=0) for c in corners]))
 
     def arrival(k, x, o_ff, normal):
+        in_medium = normal is None
         return light_arrival(scene, maps, k, x, params, o_ff, surface_normal=normal,
-                             shadowed=normal is not None or not refine)
+                             shadowed=not in_medium or not (refine or (closed and k == 0)))
 
     def vis(k, x):
         return visibility(scene, maps, k, x, params)
 
-    return march_image(scene, maps.projections, arrival, params, progress, visibility=vis if refine else None)
+    return march_image(scene, maps.projections, arrival, params, progress, visibility=vis if refine else None,
+                       boxes=boxes)
 
 
-def march_image(scene, projections, arrival, params, progress=None, visibility=None):
+def march_image(scene, projections, arrival, params, progress=None, visibility=None, boxes=None):
     """The (H, W, 4) image of march_rays over the camera's pixels (pixel offsets per
     ``offset`` and ``seed``)."""
     per_pixel = int(params["steps"]) * (1 + len(scene.lights))
     return march_camera(scene.camera, params, per_pixel,
-                        lambda o, d, off: march_rays(scene, projections, arrival, o, d, off, params, visibility),
+                        lambda o, d, off: march_rays(scene, projections, arrival, o, d, off, params, visibility,
+                                                     boxes),
                         progress)
 
 
