@@ -502,10 +502,11 @@ METHOD = MethodSpec(
     reference="single_reference",
     prepare=prepare,
     state_params=("map_size", "edges"),
-    # traced edges with the edge search (scenes with meshes; elsewhere the plain march); maps of
-    # 1024^2 at least: at 512^2 room's walls seen edge-on fall between texel centres (16% off)
-    sweep=tuple({"steps": n, "light_steps": m, "map_size": s, "edges": "traced", "edge_search": e} for n, m, s, e in
-                ((4, 2, 1024, 3), (6, 2, 1024, 3), (8, 4, 1024, 3), (12, 4, 1024, 3), (16, 8, 1024, 4),
-                 (32, 8, 1024, 4), (64, 16, 2048, 4), (128, 32, 2048, 4))),
+    # box shadows in closed form where they apply, else traced edges with the edge search (scenes
+    # with meshes; elsewhere the plain march); maps of 1024^2 at least: at 512^2 room's walls seen
+    # edge-on fall between texel centres (16% off)
+    sweep=tuple({"steps": n, "light_steps": m, "map_size": s, "edges": "boxes", "edge_search": e} for n, m, s, e in
+                ((2, 2, 1024, 3), (4, 2, 1024, 3), (6, 2, 1024, 3), (8, 4, 1024, 3), (12, 4, 1024, 3),
+                 (16, 8, 1024, 4), (32, 8, 1024, 4), (64, 16, 2048, 4), (128, 32, 2048, 4))),
     stability=_stability,
 )
