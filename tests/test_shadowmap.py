@@ -172,6 +172,8 @@ def test_warnings_and_bad_parameters():
     with_point = Scene(base.camera, base.lights + (PointLight((0, 0, 1), 1.0),), base.media, base.meshes)
     r = pipeline.render(with_point, "shadowmap", "cpu", {"steps": 8, "map_size": 64})
     assert any("does not shadow point lights" in w for w in r.warnings)
+    spot = pipeline.render(spot_shafts(8, 6), "shadowmap", "cpu", {"steps": 8, "map_size": 64, "edges": "boxes"})
+    assert any("traced edges are used instead" in w for w in spot.warnings)
     for k, v, msg in (("map_size", 8, "map_size"), ("pcf", 9, "pcf"), ("bias", -1.0, "bias"),
                       ("stepping", "random", "stepping"), ("offset", "sobol", "offset"),
                       ("edges", "exact", "edges"), ("edge_search", 13, "edge_search")):

@@ -461,6 +461,9 @@ def check(scene, params):
     if int(params["map_size"]) < 256 and scene.meshes:
         warnings.append(f"shadowmap map_size={params['map_size']} is coarse (< 256 texels): "
                         "expect errors above 5% at shadow edges")
+    if params.get("edges") == "boxes" and scene.meshes and not box_shadows_apply(scene, params):
+        warnings.append("edges='boxes' needs a sun as the first light and at most "
+                        f"{MAX_BOX_SHADOWS} meshes that are axis-aligned boxes: traced edges are used instead")
     warnings += resolution_warnings(scene, int(params["steps"]))
     if scene.lights and not all(m.homogeneous for m in scene.media):
         warnings += light_resolution_warnings(scene, int(params["light_steps"]))
@@ -481,6 +484,7 @@ def _stability():
     cases += [StabilityCase("bias=0, pcf=0", base, {"bias": 0.0, "pcf": 0}, True)]
     cases += [StabilityCase(f"edges=traced, edge_search={e}, steps=8", base,
                             {"edges": "traced", "edge_search": e, "steps": 8}, True) for e in (1, MAX_EDGE_SEARCH)]
+    cases += [StabilityCase("edges=boxes, steps=8", base, {"edges": "boxes", "steps": 8}, True)]
     # a sun grazing the plate: 2 degrees above the horizon
     grazing = SunLight(builtin_scenes.sun_direction(2.0, 90.0), 5.0)
     cases.append(StabilityCase("sun grazing the plate (2 deg)", Scene(base.camera, (grazing,), base.media,
