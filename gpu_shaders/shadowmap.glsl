@@ -484,6 +484,7 @@ void main()
                 w -= step_weight(sigma_t, pb - ta_i) - step_weight(sigma_t, pa - ta_i);
               }
             }
+            w = max(w, vec3(0.0)); /* fully shadowed: no rounding below 0 */
           }
           else
 #endif

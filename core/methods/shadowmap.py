@@ -367,7 +367,8 @@ def march_rays(scene, projections, arrival, o, d, off, params, visibility=None, 
                 coef += (dens[m][ri, si] * henyey_greenstein(cos, med.g))[:, None] * med.sigma_s
             if k == 0 and pieces is not None:
                 a = start[ri, si]
-                S += coef * arriving * (plain - shadowed_weight((pieces[0][ri], pieces[1][ri]), a, a + dts, st))
+                lit = np.maximum(plain - shadowed_weight((pieces[0][ri], pieces[1][ri]), a, a + dts, st), 0.0)
+                S += coef * arriving * lit
                 continue
             v_at = (lambda x, k=k: visibility(k, x)) if levels else None
             vt = v_at(xs) if levels else None
