@@ -220,20 +220,13 @@ def test_gpu_long_marches_are_split_into_passes(gpu):
     from participating_media.gpu_shaders import shadowmap as family
     from participating_media.operators import pipeline
 
-    scene = builtin_scenes.build("smoke", 12, 12)
-    p = {"steps": 512, "light_steps": 64, "pcf": 2}
-    assert family.samples_per_pass(scene, methods.get("shadowmap").params(p)) < 512
-    cpu = pipeline.render(scene, "shadowmap", "cpu", p)
-    g = pipeline.render(scene, "shadowmap", "gpu", p)
-    assert g.device == "gpu"
-    mask = cpu.image[..., 3] > 1e-4
-    assert rel_rmse(g.image, cpu.image, mask) < 1e-3
-    # the edge search across passes (V at a step's start is looked up again in the next pass)
-    shafts = builtin_scenes.build("shafts", 12, 9)
-    p = {"steps": 600, "edges": "traced", "edge_search": 3, "map_size": 256}
-    assert family.samples_per_pass(shafts, methods.get("shadowmap").params(p)) < 600
-    cpu = pipeline.render(shafts, "shadowmap", "cpu", p)
-    g = pipeline.render(shafts, "shadowmap", "gpu", p)
-    assert g.device == "gpu"
-    mask = cpu.image[..., 3] > 1e-4
-    assert rel_rmse(g.image, cpu.image, mask) < 2e-3
+    # the light march, and the edge search (V at a step's start looked up again in the next pass)
+    for scene, p, tol in ((builtin_scenes.build("smoke", 12, 12), {"steps": 512, "light_steps": 64, "pcf": 2}, 1e-3),
+                          (builtin_scenes.build("shafts", 12, 9),
+                           {"steps": 600, "edges": "traced", "edge_search": 3, "map_size": 256}, 2e-3)):
+        assert family.samples_per_pass(scene, methods.get("shadowmap").params(p)) < p["steps"]
+        cpu = pipeline.render(scene, "shadowmap", "cpu", p)
+        g = pipeline.render(scene, "shadowmap", "gpu", p)
+        assert g.device == "gpu"
+        mask = cpu.image[..., 3] > 1e-4
+        assert rel_rmse(g.image, cpu.image, mask) < tol, scene.name
