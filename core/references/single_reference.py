@@ -23,9 +23,13 @@ Quadrature, per light:
   so the 1/r^2 peak of a ray passing close to a light is integrated exactly.
 T(0, t) at the samples is the trapezoid sum of sigma_t over the sorted samples; T_l uses M
 midpoint samples through the heterogeneous media (homogeneous boxes are attenuated in closed
-form). Light rays start only from samples with sigma_s > 0 that the camera still sees
-(T(0, t) > e^-30). N and M double together until the image changes by less than ``tol``
-(relative L2 norm over the image). The remaining error is estimated by Richardson
+form). With opaque meshes, V_l is not sampled at the midpoints (a sample lit or dark for its
+whole cell makes the rule first order across a shadow edge: smoke_occluded needed 1024
+samples per ray): each cell's lit length is integrated, the shadow edges found between the
+cells' edges and midpoints by bisection (``lit_cells``), and its sample weighted by that
+length at the lit part's centre. Light rays start only from samples with sigma_s > 0 that
+the camera still sees (T(0, t) > e^-30) and are not wholly in a mesh's shadow. N and M double together until the image changes by less than
+``tol`` (relative L2 norm over the image). The remaining error is estimated by Richardson
 extrapolation with the observed order p of the last three levels (error ~ h^p):
 error_estimate = change / (2^p - 1), as a relative L2 norm; it is in ``info``.
 
@@ -69,9 +73,10 @@ def _scatter_coefficients(scene, x):
     return [(m.density.sample(x)[..., None] * m.sigma_s, m.phase) for m in scene.media]
 
 
-def _light_transmittance(scene, x, light, steps, bounds=None):
+def _light_transmittance(scene, x, light, steps, bounds=None, visibility=True):
     """T_l * V_l (N, 3), the direction to the light and E for points x (N, 3); the light
-    ray is marched inside ``bounds`` (default: the media's bounding box)."""
+    ray is marched inside ``bounds`` (default: the media's bounding box). Without
+    ``visibility`` the meshes are not tested (T_l alone: the caller weighs V_l itself)."""
     to_light, dist, e, ta, tb = light_segment(scene, x, light, bounds)
     # homogeneous boxes in closed form, the rest by the midpoint rule
     tau = np.zeros((len(x), 3))
@@ -89,32 +94,118 @@ def _light_transmittance(scene, x, light, steps, bounds=None):
 
         tau += optical_depth(extinction, x, to_light, ta, tb, steps)
     tr = np.exp(-tau)
-    tr[occluded(scene, x, to_light, dist)] = 0.0
+    if visibility:
+        tr[occluded(scene, x, to_light, dist)] = 0.0
     return tr, to_light, e
 
 
-def _samples(o, d, t0, t1, light, n):
-    """Sample distances (R, n) and quadrature weights (R, n) (metres) on [t0, t1]."""
-    length = np.maximum(t1 - t0, 0.0)
-    if isinstance(light, SunLight):
-        dt = length / n
-        t = t0[:, None] + (np.arange(n) + 0.5) * dt[:, None]
-        return t, np.broadcast_to(dt[:, None], t.shape)
-    # equiangular: theta in [theta_a, theta_b], t = delta + b tan(theta)
-    rel = light.position - o
-    delta = np.sum(rel * d, axis=-1)
-    b = np.maximum(np.linalg.norm(rel - delta[:, None] * d, axis=-1), 1e-9)
-    ta, tb = np.arctan((t0 - delta) / b), np.arctan((np.maximum(t1, t0) - delta) / b)
-    dth = (tb - ta) / n
-    th = ta[:, None] + (np.arange(n) + 0.5) * dth[:, None]
-    t = delta[:, None] + b[:, None] * np.tan(th)
-    w = dth[:, None] * (b[:, None] ** 2 + (t - delta[:, None]) ** 2) / b[:, None]
-    return t, w
+class _Cells:
+    """The midpoint rule's n cells on [t0, t1] of rays (R,) in its parameter u (sun: u = t;
+    point / spot: the equiangular angle theta, t = delta + b tan(theta)): ``edges`` (R, n + 1),
+    ``mid`` (R, n), ``du`` (R, 1); the samples sit at t(mid) with weights du * dt/du."""
+
+    def __init__(self, o, d, t0, t1, light, n):
+        k = np.arange(n + 1)
+        self.sun = isinstance(light, SunLight)
+        if self.sun:
+            dt = np.maximum(t1 - t0, 0.0) / n
+            self.edges = t0[:, None] + k * dt[:, None]
+            self.mid = t0[:, None] + (k[:-1] + 0.5) * dt[:, None]
+            self.du = dt[:, None]
+            return
+        rel = light.position - o
+        delta = np.sum(rel * d, axis=-1)
+        self.delta, self.b = delta, np.maximum(np.linalg.norm(rel - delta[:, None] * d, axis=-1), 1e-9)
+        ta = np.arctan((t0 - delta) / self.b)
+        tb = np.arctan((np.maximum(t1, t0) - delta) / self.b)
+        dth = (tb - ta) / n
+        self.edges = ta[:, None] + k * dth[:, None]
+        self.mid = ta[:, None] + (k[:-1] + 0.5) * dth[:, None]
+        self.du = dth[:, None]
+
+    def t(self, u, rows=None):
+        """Distances t(u): u (R, k), or u (K,) of rays ``rows`` (K,)."""
+        if self.sun:
+            return u
+        delta, b = (self.delta[:, None], self.b[:, None]) if rows is None else (self.delta[rows], self.b[rows])
+        return delta + b * np.tan(u)
+
+    def jacobian(self, t, rows=None):
+        """dt/du at distances t (shaped as for ``t``)."""
+        if self.sun:
+            return np.ones_like(t)
+        delta, b = (self.delta[:, None], self.b[:, None]) if rows is None else (self.delta[rows], self.b[rows])
+        return (b**2 + (t - delta) ** 2) / b
 
 
-def _inscatter(scene, o, d, t0, t1, light, n, m, bounds=None):
-    """integral over [t0, t1] of T(0,t) sigma_s p E T_l V_l dt for one light, (R, 3)."""
-    t, w = _samples(o, d, t0, t1, light, n)
+#: bisections locating a shadow edge inside a half cell (to 2^-40 of its length)
+EDGE_BISECTIONS = 40
+
+
+def _lit(scene, light, x):
+    """Whether the light reaches points x (N, 3) past the opaque meshes."""
+    to_light, dist, _ = light.incident(x)
+    return ~occluded(scene, x, np.ascontiguousarray(to_light, float), np.asarray(dist, float))
+
+
+def lit_cells(scene, o, d, light, cells):
+    """The meshes' shadow on the midpoint cells (_Cells) of rays o, d (R, 3): (lit length
+    of each cell in u (R, n), the centre of its lit part in u (R, n)). The light is tested
+    at the cells' edges and midpoints; where the two ends of a half cell differ, the shadow
+    edge between them is found by EDGE_BISECTIONS bisections (one edge per half cell: a
+    shadow inside a half cell that does not reach its ends is missed, as the plain midpoint
+    rule misses what falls between its samples). Weighing each sample by its cell's lit
+    length, placed at the lit part's centre, integrates the visibility exactly up to the
+    edges' positions: the rule stays second order across shadow boundaries, where a sample
+    lit or dark for its whole cell makes it first order."""
+    R, n = cells.mid.shape
+
+    def lit_at(u, rows):
+        return _lit(scene, light, o[rows] + cells.t(u, rows)[:, None] * d[rows])
+
+    rows_all = np.broadcast_to(np.arange(R)[:, None], cells.edges.shape)
+    v_edge = lit_at(cells.edges.ravel(), rows_all.ravel()).reshape(R, n + 1)
+    v_mid = lit_at(cells.mid.ravel(), rows_all[:, :n].ravel()).reshape(R, n)
+    length = np.zeros((R, n))
+    moment = np.zeros((R, n))
+    for lo_u, hi_u, lo_v, hi_v in ((cells.edges[:, :-1], cells.mid, v_edge[:, :-1], v_mid),
+                                   (cells.mid, cells.edges[:, 1:], v_mid, v_edge[:, 1:])):
+        both = lo_v & hi_v
+        length += np.where(both, hi_u - lo_u, 0.0)
+        moment += np.where(both, 0.5 * (hi_u - lo_u) * (hi_u + lo_u), 0.0)
+        r, c = np.nonzero(lo_v != hi_v)
+        if not r.size:
+            continue
+        a, b, va = lo_u[r, c].copy(), hi_u[r, c].copy(), lo_v[r, c]
+        for _ in range(EDGE_BISECTIONS):
+            m = 0.5 * (a + b)
+            same = lit_at(m, r) == va
+            a, b = np.where(same, m, a), np.where(same, b, m)
+        edge = 0.5 * (a + b)
+        # the lit piece: [lo, edge] when the low end is lit, else [edge, hi]
+        p0 = np.where(va, lo_u[r, c], edge)
+        p1 = np.where(va, edge, hi_u[r, c])
+        np.add.at(length, (r, c), p1 - p0)
+        np.add.at(moment, (r, c), 0.5 * (p1 - p0) * (p1 + p0))
+    full = v_edge[:, :-1] & v_mid & v_edge[:, 1:]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        centre = np.where(full, cells.mid, np.where(length > 0, moment / length, cells.mid))
+    return np.where(full, np.broadcast_to(cells.du, (R, n)), length), centre
+
+
+def _inscatter(scene, o, d, t0, t1, light, n, m, bounds=None, exact_shadows=True):
+    """integral over [t0, t1] of T(0,t) sigma_s p E T_l V_l dt for one light, (R, 3). With
+    meshes and ``exact_shadows`` the visibility V_l is integrated over each cell (lit_cells);
+    otherwise it is sampled at the midpoints like the rest."""
+    cells = _Cells(o, d, t0, t1, light, n)
+    lit = None
+    if scene.meshes and exact_shadows:
+        lit, u = lit_cells(scene, o, d, light, cells)
+        t = cells.t(u)
+        w = lit * cells.jacobian(t)
+    else:
+        t = cells.t(cells.mid)
+        w = cells.du * cells.jacobian(t)
     x = o[:, None, :] + t[..., None] * d[:, None, :]
     # T(0, t): trapezoid sum of sigma_t over t0 and the sorted samples
     s_all = scene.extinction(np.concatenate([(o + t0[:, None] * d)[:, None], x], axis=1))
@@ -125,9 +216,11 @@ def _inscatter(scene, o, d, t0, t1, light, n, m, bounds=None):
     # light rays only from samples that can contribute: sigma_s > 0 and the camera still
     # sees them (T(0, t) > e^-30: what is skipped is below 1e-13 of the light's radiance)
     live = (sum(c.sum(axis=-1) for c, _ in coeffs) > 0) & (tau.max(axis=-1) < 30.0)
+    if lit is not None:
+        live &= lit > 0  # cells wholly in a mesh's shadow
     f = np.zeros((R, n, 3))
     if live.any():
-        tr_l, to_light, e = _light_transmittance(scene, x[live], light, m, bounds)
+        tr_l, to_light, e = _light_transmittance(scene, x[live], light, m, bounds, visibility=lit is None)
         cos = np.sum(to_light * np.broadcast_to(d[:, None, :], x.shape)[live], axis=-1)
         scat = np.zeros((len(cos), 3))
         for sigma_s, phase in coeffs:
@@ -202,9 +295,10 @@ def specular_lobe(scene, d, normal, mesh):
     return k_s, refl, n_exp
 
 
-def radiance(scene, n: int, m: int, progress=None, p0=0.0, p1=1.0):
+def radiance(scene, n: int, m: int, progress=None, p0=0.0, p1=1.0, exact_shadows=True):
     """Single-scattering image (H, W, 3) and camera-ray transmittance (H, W, 3) with n
-    samples per camera ray (per light) and m per light ray."""
+    samples per camera ray (per light) and m per light ray; ``exact_shadows``: the meshes'
+    shadows integrated over each cell (lit_cells), else sampled at the midpoints."""
     cam = scene.camera
     H, W = cam.height, cam.width
     o_all, d_all = cam.rays()
@@ -230,7 +324,8 @@ def radiance(scene, n: int, m: int, progress=None, p0=0.0, p1=1.0):
         acc = np.zeros((len(o), 3))
         if inside.any():
             for light in scene.lights:
-                acc[inside] += _inscatter(scene, o[inside], d[inside], t0c[inside], t1c[inside], light, n, m, bounds)
+                acc[inside] += _inscatter(scene, o[inside], d[inside], t0c[inside], t1c[inside], light, n, m, bounds,
+                                          exact_shadows)
         # behind the medium: a diffuse surface lit directly, or the background
         hit = np.isfinite(t_hit)
         behind = np.broadcast_to(scene.background, (len(o), 3)).copy()
