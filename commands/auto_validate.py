@@ -21,6 +21,8 @@ auto's choice is one of the brute-forced settings as long as the model's candida
 from __future__ import annotations
 
 import json
+import os
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -38,7 +40,14 @@ def add_parser(sub):
     p.add_argument("--model", metavar="MODEL.json", help="auto's model to judge with (default: core/analysis/auto_model.json)")
     p.add_argument("--also-model", nargs="+", default=[], metavar="MODEL.json",
                    help="models whose choices are measured too (so that --from can judge them)")
-    p.add_argument("--variants", nargs="+", help="only these variants (default: all)")
+    p.add_argument("--variants", nargs="+", help="only these variants (default: all of --set)")
+    p.add_argument("--set", dest="which", default="s4", choices=("s4", "s5"),
+                   help="the held-out set (core/analysis/validation.py SETS): s4 the first, s5 the second")
+    p.add_argument("--frames", type=int, default=FRAMES, help="timed frames per setting after its warm-up (median)")
+    p.add_argument("--rounds", type=int, default=PAIR_ROUNDS,
+                   help="interleaved rounds re-timing auto's choice against the brute-force cheapest")
+    p.add_argument("--references-only", action="store_true",
+                   help="only render (into the cache) the variants' full solutions and single_reference")
     p.add_argument("--vdb", metavar="PATH", help="the OpenVDB file of the vdb variants (default: ../shared/data/smoke.vdb)")
     p.add_argument("--spp", type=int, default=DEFAULT_SPP, help="most samples per pixel of the full solution (two seeds)")
     p.add_argument("--noise", type=float, default=DEFAULT_NOISE, help="relative noise the full solution may stop at")
@@ -79,12 +88,12 @@ def default_vdb() -> Path:
     return Path(__file__).resolve().parents[1].parent / "shared" / "data" / "smoke.vdb"
 
 
-def selected(names):
+def selected(names, which: str = "s4"):
     from ..core.analysis import validation
 
     if not names:
-        return list(validation.VARIANTS)
-    by_name = {v.name: v for v in validation.VARIANTS}
+        return list(validation.SETS[which])
+    by_name = {v.name: v for v in validation.ALL_VARIANTS}
     unknown = [n for n in names if n not in by_name]
     if unknown:
         raise InputError(f"unknown variant(s) {', '.join(unknown)}; variants: {', '.join(by_name)}")
@@ -103,21 +112,65 @@ _RATIOS: dict = {}
 PRUNE = 4.0
 
 
-def _timed(scene, method, params, key):
-    """(result, seconds) of a frame after the one-time costs: the first run of a setting in
-    this process is a warm-up (shader compiles); later a frame under a second is run twice."""
+#: timed frames per setting after its warm-up (the median is its time)
+FRAMES = 3
+#: rounds of the interleaved re-timing of auto's choice and the brute-force cheapest
+PAIR_ROUNDS = 5
+
+
+def _frame(scene, method, params):
     from ..operators import pipeline
 
-    def once():
-        t = time.perf_counter()
-        r = pipeline.render(scene, method, "auto", params)
-        return r, time.perf_counter() - t
+    t = time.perf_counter()
+    r = pipeline.render(scene, method, "auto", params)
+    return r, time.perf_counter() - t
 
-    result, seconds = once()
-    if key not in _SEEN or seconds < 1.0:
-        _SEEN.add(key)
-        result, seconds = once()
-    return result, seconds
+
+def _timed(scene, method, params, key, frames: int | None = None):
+    """(result, median seconds, the frames' seconds) of a setting on this scene: a warm-up
+    frame (shader compiles, this scene's maps and uploads), then ``frames`` (FRAMES) timed
+    frames, one after the other; their median is the setting's time."""
+    _SEEN.add(key)
+    result, _ = _frame(scene, method, params)
+    times = []
+    for _ in range(max(1, frames or FRAMES)):
+        result, seconds = _frame(scene, method, params)
+        times.append(seconds)
+    return result, statistics.median(times), times
+
+
+def fair_pairs(entry: dict, scene, models, rounds: int | None = None) -> int:
+    """Where a model's choice (within budget) and the brute-force cheapest setting meeting
+    the budget differ, time both again interleaved in this process (a warm-up of each, then
+    ``rounds`` rounds of one frame each), so that the two are compared at the same load;
+    stored in entry["pairs"] (validation.verdict judges on them). Returns how many pairs."""
+    from ..core.analysis import validation
+    from ..core.methods import auto
+
+    by_key = {c["key"]: c for c in entry["candidates"]}
+    pairs = entry.setdefault("pairs", {})
+    n = 0
+    for m in models:
+        for budget in validation.budgets_for(entry["ms_gap"]):
+            c = auto.choose(scene, {"budget": budget}, m)
+            key = _key(c.method, c.params)
+            best = validation.cheapest_meeting(entry["candidates"], budget)
+            mine = by_key.get(key)
+            pk = validation.pair_key(key, best["key"]) if best else None
+            if best is None or mine is None or key == best["key"] or mine["error"] > budget or pk in pairs:
+                continue
+            a, b = (mine["method"], mine["params"]), (best["method"], best["params"])
+            _frame(scene, *a)
+            _frame(scene, *b)
+            ta, tb = [], []
+            for _ in range(max(1, rounds or PAIR_ROUNDS)):
+                ta.append(_frame(scene, *a)[1])
+                tb.append(_frame(scene, *b)[1])
+            pairs[pk] = {"chosen": ta, "best": tb, "load": round(os.getloadavg()[0], 1)}
+            _log(f"[auto-validate] {entry['name']} {100 * budget:g}%: re-timed interleaved {key} "
+                 f"{statistics.median(ta):.4f} s vs {best['key']} {statistics.median(tb):.4f} s")
+            n += 1
+    return n
 
 
 def _scale(method: str, homogeneous: bool) -> float:
@@ -184,7 +237,7 @@ def measure_variant(variant, vdb_medium, model, spp: int, noise: float, also=(),
             pruned.append({"key": key, "predicted_seconds": p.seconds * scale, "capped": True})
             continue
         try:
-            result, seconds = _timed(scene, p.method, p.params, key)
+            result, seconds, frames = _timed(scene, p.method, p.params, key)
         except InputError as exc:
             _log(f"[auto-validate] {variant.name} {p.method} {p.params}: refused ({exc})")
             continue
@@ -194,17 +247,19 @@ def measure_variant(variant, vdb_medium, model, spp: int, noise: float, also=(),
         _RATIOS.setdefault((p.method, hom), []).append(seconds / max(p.seconds, 1e-6))
         measured = M.rel_rmse(result.image, ref, mask)
         rows.append({"key": key, "method": p.method, "params": p.params, "device": result.device,
-                     "seconds": seconds, "predicted_seconds": p.seconds, "measured": measured,
-                     "error": validation.beyond_noise(measured, floor)})
+                     "seconds": seconds, "frames": frames, "predicted_seconds": p.seconds, "measured": measured,
+                     "error": validation.beyond_noise(measured, floor), "load": round(os.getloadavg()[0], 1)})
         _log(f"[auto-validate] {variant.name} {p.method} {p.params}: {seconds:.3f} s, {100 * rows[-1]['error']:.3g}% "
              f"({result.device})")
     _log(f"[auto-validate] {variant.name}: {len(rows)} settings measured, {len(pruned)} pruned, "
          f"multiple scattering adds {100 * ms_gap:.2g}%")
-    return {"name": variant.name, "description": variant.describe(), "width": scene.camera.width,
-            "height": scene.camera.height, "reference": {"spp": ref_info.get("spp"), "noise_floor": floor,
-                                                          "seconds": ref_info.get("seconds")},
-            "ms_gap": ms_gap, "single_floor": single_floor, "features": features.to_json(),
-            "analysis_seconds": analysis_seconds, "candidates": rows, "pruned": pruned}
+    entry = {"name": variant.name, "description": variant.describe(), "width": scene.camera.width,
+             "height": scene.camera.height, "reference": {"spp": ref_info.get("spp"), "noise_floor": floor,
+                                                           "seconds": ref_info.get("seconds")},
+             "ms_gap": ms_gap, "single_floor": single_floor, "features": features.to_json(),
+             "analysis_seconds": analysis_seconds, "candidates": rows, "pruned": pruned, "pairs": {}}
+    fair_pairs(entry, scene, (model, *also))
+    return entry
 
 
 def fill_missing(entry: dict, variant, vdb_medium, models, spp: int, noise: float) -> list[str]:
@@ -236,10 +291,11 @@ def fill_missing(entry: dict, variant, vdb_medium, models, spp: int, noise: floa
     mask = M.medium_mask(ref)
     added = []
     for key, c in want:
-        result, seconds = _timed(scene, c.method, c.params, key)
+        result, seconds, frames = _timed(scene, c.method, c.params, key)
         measured = M.rel_rmse(result.image, ref, mask)
         entry["candidates"].append({"key": key, "method": c.method, "params": c.params, "device": result.device,
-                                    "seconds": seconds, "predicted_seconds": c.predicted_seconds, "measured": measured,
+                                    "seconds": seconds, "frames": frames, "predicted_seconds": c.predicted_seconds,
+                                    "measured": measured,
                                     "error": validation.beyond_noise(measured, floor),
                                     "added": {"when": time.strftime("%Y-%m-%d %H:%M:%S"),
                                               "load": round(os.getloadavg()[0], 1)}})
@@ -259,7 +315,7 @@ def judge(entry: dict, scene, model) -> list[dict]:
     for budget in validation.budgets_for(entry["ms_gap"]):
         c = auto.choose(scene, {"budget": budget}, model)
         v = validation.verdict(entry["candidates"], _key(c.method, c.params), c.met, budget,
-                               pruned={p["key"] for p in entry.get("pruned", [])})
+                               pruned={p["key"] for p in entry.get("pruned", [])}, pairs=entry.get("pairs"))
         v.update(variant=entry["name"], predicted_error=c.predicted_error, predicted_seconds=c.predicted_seconds,
                  capped=sum(1 for p in entry.get("pruned", []) if p.get("capped")))
         cases.append(v)
@@ -291,7 +347,7 @@ def table(doc: dict) -> str:
 def judge_run(doc: dict, model, vdb_medium) -> dict:
     from ..core.analysis import validation
 
-    by_name = {v.name: v for v in validation.VARIANTS}
+    by_name = {v.name: v for v in validation.ALL_VARIANTS}
     cases = []
     for entry in doc["variants"]:
         v = by_name.get(entry["name"])
@@ -358,7 +414,7 @@ def savings_table(rows: list[dict], width: int) -> str:
 
 
 def run(args) -> int:
-    from ..core.analysis import auto_model
+    from ..core.analysis import auto_model, validation
     from ..operators import pipeline
 
     if args.savings:
@@ -388,10 +444,26 @@ def run(args) -> int:
             raise InputError(f"no fitted model at {path}")
         also.append(m)
     pipeline.load_blender_methods()
-    variants = selected(args.variants)
+    variants = selected(args.variants, args.which)
     needs_vdb = any(v.base == "vdb" for v in variants)
     vdb_path = Path(args.vdb) if args.vdb else default_vdb()
     vdb_medium = _vdb_medium(vdb_path) if needs_vdb else None
+    if args.frames < 1 or args.rounds < 1:
+        raise InputError("--frames and --rounds must be at least 1")
+    global FRAMES, PAIR_ROUNDS
+    FRAMES, PAIR_ROUNDS = args.frames, args.rounds
+    if args.references_only:
+        from ..operators import compare
+
+        for v in variants:
+            scene = validation.build_variant(v, vdb_medium if v.base == "vdb" else None)
+            t = time.perf_counter()
+            _, info, floor, cached = compare.reference_image(scene, "reference", "standard",
+                                                             extra={"spp": args.spp, "target_noise": args.noise})
+            compare.reference_image(scene, "single_reference", "standard")
+            _log(f"[auto-validate] {v.name}: reference {'cached' if cached else f'{time.perf_counter() - t:.1f} s'}, "
+                 f"{info.get('spp')} spp, noise floor {floor:.3g}")
+        return 0
     if args.from_run:
         try:
             doc = json.loads(Path(args.from_run).read_text())
@@ -419,8 +491,11 @@ def run(args) -> int:
             by_name = {v.name: v for v in variants}
             for entry in doc["variants"]:  # settings auto now picks that the run lacks
                 v = by_name.get(entry["name"])
-                if v is not None and fill_missing(entry, v, vdb_medium if v.base == "vdb" else None,
-                                                  (model, *also), args.spp, args.noise):
+                if v is None:
+                    continue
+                vm = vdb_medium if v.base == "vdb" else None
+                added = fill_missing(entry, v, vm, (model, *also), args.spp, args.noise)
+                if fair_pairs(entry, validation.build_variant(v, vm), (model, *also)) or added:
                     out.write_text(json.dumps(doc, indent=1, default=float))
         done = {e["name"] for e in doc["variants"]}
         t0 = time.perf_counter()

@@ -104,6 +104,43 @@ VARIANTS = (
     Variant("smoke_albedo_002", "smoke", albedo=0.02),
 )
 
+#: the second held-out set (session 5), written down on 2026-12-22 at 06:55 UTC before any
+#: of it was rendered and before model v4 was fitted: other seeds of change than the first
+#: set (back-scattering g, low suns, coarser grids, the room, denser and thinner scenes, the
+#: VDB at other albedos and sizes). Model v4 is judged on it once.
+VARIANTS_S5 = (
+    Variant("fog_dense", "fog_point", density=2.0),
+    Variant("fog_back", "fog_point", g=-0.4),
+    Variant("fog_albedo_06_20px", "fog_point", albedo=0.6, width=20),
+    Variant("fog_lights_up", "fog_point", move=(0.5, 1.0, 2.0)),
+    Variant("smoke_thin_03", "smoke", density=0.3),
+    Variant("smoke_albedo_03", "smoke", albedo=0.3),
+    Variant("smoke_back", "smoke", g=-0.3),
+    Variant("smoke_low_sun", "smoke", sun=(15.0, 60.0)),
+    Variant("smoke_grid16", "smoke", block=4),
+    Variant("smoke_dense_28px", "smoke", density=1.5, width=28),
+    Variant("smoke_detail_dark", "smoke_detail", albedo=0.3),
+    Variant("smoke_detail_dense_20px", "smoke_detail", density=1.5, width=20),
+    Variant("smoke_occluded_thin", "smoke_occluded", density=0.5),
+    Variant("smoke_occluded_forward", "smoke_occluded", g=0.6, albedo=0.8),
+    Variant("shafts_dark", "shafts", albedo=0.3),
+    Variant("shafts_dense", "shafts", density=1.5),
+    Variant("street_thin", "street", density=0.4),
+    Variant("street_forward", "street", g=0.6),
+    Variant("cloud_dark", "cloud", albedo=0.5),
+    Variant("cloud_half_20px", "cloud", density=0.5, width=20),
+    Variant("room_thin_16px", "room", density=0.5, width=16),
+    Variant("room_dark_16px", "room", albedo=0.4, width=16),
+    Variant("vdb_thin", "vdb", density=0.5, albedo=0.7),
+    Variant("vdb_forward_20px", "vdb", albedo=0.8, g=0.5, width=20),
+)
+
+#: the held-out sets by name (cli.py auto-validate --set); "s4" is the first (model v3 was
+#: designed after seeing its results), "s5" the second
+SETS = {"s4": VARIANTS, "s5": VARIANTS_S5}
+#: every variant by name, for judging a saved run of any set
+ALL_VARIANTS = VARIANTS + VARIANTS_S5
+
 
 def _medium(m, v: Variant):
     sigma_s, sigma_a = m.sigma_s * v.density, m.sigma_a * v.density
@@ -162,12 +199,15 @@ def cheapest_meeting(candidates: list[dict], budget: float) -> dict | None:
     return min(ok, key=lambda c: c["seconds"]) if ok else None
 
 
-def verdict(candidates: list[dict], chosen_key: str, chosen_met: bool, budget: float, pruned=()) -> dict:
+def verdict(candidates: list[dict], chosen_key: str, chosen_met: bool, budget: float, pruned=(), pairs=None) -> dict:
     """One case: the chosen candidate (by key) against brute force. ``candidates``: dicts with
     key, error (beyond noise), seconds. ``right`` is the 9-in-10 criterion: error within
     budget (or, when nothing meets it, auto saying so); ``time_ok``: within TIME_FACTOR of the
     cheapest meeting the budget. A chosen setting that was not measured (``pruned``: predicted
-    far slower than settings meeting every budget) counts as a failure on both."""
+    far slower than settings meeting every budget) counts as a failure on both. ``pairs``:
+    {"chosen|best": {"chosen": [s...], "best": [s...]}}, the two re-timed interleaved in one
+    process (fair_pair): when the chosen and the brute-force cheapest differ, the time ratio
+    is the ratio of those medians (the same load for both), not of the separate medians."""
     by_key = {c["key"]: c for c in candidates}
     best = cheapest_meeting(candidates, budget)
     mine = by_key.get(chosen_key)
@@ -186,10 +226,20 @@ def verdict(candidates: list[dict], chosen_key: str, chosen_met: bool, budget: f
                    note="no setting meets the budget" + (": auto said so" if not chosen_met else
                                                           ": auto predicted it met"))
         return out
-    ratio = mine["seconds"] / best["seconds"] if best["seconds"] > 0 else float("inf")
+    a, b, note = mine["seconds"], best["seconds"], ""
+    pair = (pairs or {}).get(pair_key(chosen_key, best["key"])) if chosen_key != best["key"] else None
+    if pair:
+        a, b = float(np.median(pair["chosen"])), float(np.median(pair["best"]))
+        out.update(paired_chosen_seconds=a, paired_best_seconds=b, paired_load=pair.get("load"))
+        note = f"re-timed interleaved, {len(pair['chosen'])} rounds"
+    ratio = a / b if b > 0 else float("inf")
     out.update(within_budget=within, right=within, time_ok=within and ratio <= TIME_FACTOR, time_ratio=ratio,
-               note="")
+               note=note)
     return out
+
+
+def pair_key(chosen_key: str, best_key: str) -> str:
+    return f"{chosen_key} | {best_key}"
 
 
 def summary(cases: list[dict]) -> dict:
