@@ -36,6 +36,15 @@ def add_parser(sub):
                         "write them here and fit with them")
     p.add_argument("--under", type=float, default=0.5, help="--retime: rows whose bench time is under this (s)")
     p.add_argument("--frames", type=int, default=7, help="--retime: timed frames per setting after a warm-up")
+    p.add_argument("--loso", action="store_true",
+                   help="instead of fitting: leave-one-scene-out on the training rows (core/analysis/loso.py) for "
+                        "every --safety margin, with and without the per-scene one-time cost in the time, and with "
+                        "run-time probing simulated; prints the counts")
+    p.add_argument("--safety", type=float, nargs="+", default=[0.8],
+                   help="the margin(s): a candidate must be predicted within this fraction of the budget")
+    p.add_argument("--budgets", type=float, nargs="+", help="--loso: these budgets (default: the validation's)")
+    p.add_argument("--no-scene-seconds", action="store_true",
+                   help="fit a model whose time leaves out the per-scene one-time cost (map builds)")
     p.set_defaults(func=run)
 
 
@@ -101,6 +110,28 @@ def with_times(records: list[dict], doc: dict) -> list[dict]:
     return out
 
 
+def loso(records, features, meta, margins, times=None, budgets=None) -> int:
+    """Print leave-one-scene-out counts per design choice (training rows only)."""
+    from ..core.analysis.loso import leave_one_scene_out, row_key
+
+    frames = {row_key(t["scene"], t["method"], t["params"]): t["frames"] for t in (times or {}).get("times", [])}
+    print("| safety | time has the per-scene cost | probe | right | time within 2x | mean probe s |")
+    print("|---|---|---|---|---|---|")
+    for safety in margins:
+        if not 0 < safety <= 1:
+            raise InputError("--safety must be in (0, 1]")
+        for once in (True, False):
+            for probe in (None, {"ratio": 3.0, "seconds": 2.0}):
+                if probe and not frames:
+                    continue
+                out = leave_one_scene_out(records, features, meta, safety, once, probe, frames, budgets)
+                s, cases = out["summary"], out["cases"]
+                mean_probe = sum(c["probe_seconds"] for c in cases) / max(1, len(cases))
+                print(f"| {safety:g} | {'yes' if once else 'no'} | {'yes' if probe else 'no'} | {s['right']}/{s['cases']} | "
+                      f"{s['time_ok']}/{s['meetable']} | {mean_probe:.3f} |", flush=True)
+    return 0
+
+
 def run(args) -> int:
     from ..core.analysis import auto_model
     from ..core.analysis.scene_features import analyse
@@ -130,7 +161,13 @@ def run(args) -> int:
     sizes = {r["scene"]: (r["width"], r["height"]) for r in records if r.get("width")}
     unknown = sorted(set(sizes) - set(builtin_scenes.BUILTIN))
     features = {name: analyse(builtin_scenes.build(name, *wh)) for name, wh in sizes.items() if name in builtin_scenes.BUILTIN}
+    if args.loso:
+        return loso(records, features, meta, args.safety, times if (args.retime or args.times) else None, args.budgets)
+    if len(args.safety) != 1 or not 0 < args.safety[0] <= 1:
+        raise InputError("give one --safety in (0, 1] to fit with")
     model = auto_model.fit(records, features, meta)
+    model["safety"] = args.safety[0]
+    model["time"] = {"scene_seconds": not args.no_scene_seconds}
     out = auto_model.save(model, args.out)
     note = f" (scenes not built in, left out: {', '.join(unknown)})" if unknown else ""
     print(f"auto-fit: {len(model['rows'])} rows over {len(features)} scenes and "

@@ -42,7 +42,82 @@ def test_verdict_against_brute_force():
     assert (s["cases"], s["right"], s["meetable"], s["time_ok"], s["unmeetable_said"]) == (4, 3, 3, 1, 1)
 
 
-def test_variants_change_what_they_say_and_are_not_training_scenes():
+def test_a_pair_re_timed_interleaved_decides_the_time_ratio():
+    """Where the chosen setting and the brute-force cheapest differ, their interleaved
+    re-timing (same process, same load) gives the ratio, not their separate medians."""
+    cands = [_c("cheap", 0.04, 0.010), _c("mine", 0.03, 0.050)]
+    alone = validation.verdict(cands, "mine", True, 0.05)
+    assert alone["time_ratio"] == pytest.approx(5.0) and not alone["time_ok"]
+    pairs = {validation.pair_key("mine", "cheap"): {"chosen": [0.020, 0.019, 0.05], "best": [0.012, 0.011, 0.013]}}
+    v = validation.verdict(cands, "mine", True, 0.05, pairs=pairs)
+    assert v["time_ratio"] == pytest.approx(0.020 / 0.012) and v["time_ok"] and "interleaved" in v["note"]
+    # a pair of other settings does not apply
+    assert validation.verdict(cands, "mine", True, 0.05, pairs={"a | b": pairs[validation.pair_key("mine", "cheap")]})[
+        "time_ratio"] == pytest.approx(5.0)
+
+
+def test_fair_timing_is_a_median_after_a_warm_up_and_pairs_alternate(monkeypatch):
+    from participating_media.commands import auto_validate
+    from participating_media.core.methods import auto
+
+    calls = []
+    clock = iter([0.9, 0.02, 0.03, 0.01] + [0.5, 0.5] + [0.04, 0.01] * 5)  # warm-up, 3 frames; pair warm-ups, 5 rounds
+
+    def frame(scene, method, params):
+        calls.append(method)
+        return type("R", (), {"method": method})(), next(clock)
+
+    monkeypatch.setattr(auto_validate, "_frame", frame)
+    _, median, frames = auto_validate._timed(None, "raymarch", {}, "raymarch {}")
+    assert median == pytest.approx(0.02) and frames == [0.02, 0.03, 0.01] and len(calls) == 4
+    choice = auto.Choice("vpl", {"vpls": 256}, 0.03, 0.04, True, "why")
+    monkeypatch.setattr(auto, "choose", lambda scene, params, model=None: choice)
+    mine = auto_validate._key("vpl", {"vpls": 256})
+    entry = {"name": "x", "ms_gap": 0.3, "candidates": [
+        {"key": mine, "method": "vpl", "params": {"vpls": 256}, "error": 0.03, "seconds": 0.05},
+        {"key": "raymarch {}", "method": "raymarch", "params": {}, "error": 0.04, "seconds": 0.01}]}
+    calls.clear()
+    assert auto_validate.fair_pairs(entry, None, (None,), rounds=5) == 1  # 20%: the same cheapest, timed once
+    assert calls == ["vpl", "raymarch"] + ["vpl", "raymarch"] * 5
+    pair = entry["pairs"][validation.pair_key(mine, "raymarch {}")]
+    assert pair["chosen"] == [0.04] * 5 and pair["best"] == [0.01] * 5 and pair["load"] >= 0
+
+
+def test_selection_margin_and_the_probe_shortlist():
+    from participating_media.core.methods import auto
+
+    def p(name, err, secs):
+        return auto_model.Prediction(name, {}, err, secs, 0.0, "smoke")
+
+    preds = [p("a", 0.30, 0.01), p("b", 0.035, 0.02), p("c", 0.032, 0.05), p("d", 0.01, 0.07), p("e", 0.005, 5.0)]
+    assert auto.select(preds, 0.05, 0.8)[0].method == "b"
+    assert auto.select(preds, 0.05, 0.6)[0].method == "d"  # 0.035 and 0.032 > 0.6 x 5%
+    pick, met = auto.select(preds, 0.001, 0.8)  # nothing: the most accurate, said not met
+    assert pick.method == "e" and not met
+    # within the budget, within 3x of the cheapest such (0.02 s): b, c (0.05 s); d (0.07) is over 3x
+    assert [q.method for q in auto.probe_shortlist(preds, 0.05, 0.8, 3.0, 2.0)] == ["b", "c"]
+    assert [q.method for q in auto.probe_shortlist(preds, 0.05, 0.8, 3.0, 0.03)] == ["b"]  # the probe time cap
+
+
+def test_leave_one_scene_out_judges_each_scene_with_a_model_fitted_without_it():
+    from participating_media.core.analysis import loso
+
+    def row(scene, method, steps, seconds, error):
+        return {"scene": scene, "method": method, "device": "cpu", "params": {"steps": steps}, "seconds": seconds,
+                "rel_rmse_scored": error, "reference": "reference", "width": 8, "height": 8, "extra": {}}
+
+    feats = {n: analyse(builtin_scenes.build(n, 8)) for n in ("smoke", "cloud")}
+    # on smoke the cheap setting is good enough for 20%; on cloud it is not
+    recs = [row("smoke", "raymarch", 8, 0.01, 0.10), row("smoke", "raymarch", 64, 0.08, 0.02),
+            row("cloud", "raymarch", 8, 0.01, 0.40), row("cloud", "raymarch", 64, 0.08, 0.03)]
+    out = loso.leave_one_scene_out(recs, feats, budgets=[0.2])
+    by = {c["variant"]: c for c in out["cases"]}
+    # cloud, judged by smoke's rows: predicted 10% (<= 0.8 x 20%), measured 40%: wrong
+    assert by["cloud"]["chosen"].endswith('{"steps": 8}') and not by["cloud"]["right"]
+    # smoke, judged by cloud's rows: the cheap one predicted 40%: the 64 steps, 8x the cheapest meeting it
+    assert by["smoke"]["chosen"].endswith('{"steps": 64}') and by["smoke"]["right"] and not by["smoke"]["time_ok"]
+    assert out["summary"]["cases"] == 2
+
     names = [v.name for v in validation.VARIANTS]
     assert len(names) >= 20 and len(set(names)) == len(names)
     assert not set(names) & set(builtin_scenes.BUILTIN)
@@ -150,7 +225,8 @@ def test_resume_adds_only_the_settings_auto_now_picks_that_the_run_lacks(monkeyp
     v = replace({x.name: x for x in validation.VARIANTS}["fog_faint"], width=6)
     scene = validation.build_variant(v)
     # numpy renders: this checks the bookkeeping (the GPU's first draw costs ~10 s on llvmpipe)
-    monkeypatch.setattr(auto_validate, "_timed", lambda sc, m, p, k: (pipeline.render(sc, m, "cpu", p), 0.01))
+    monkeypatch.setattr(auto_validate, "_timed",
+                        lambda sc, m, p, k, frames=None: (pipeline.render(sc, m, "cpu", p), 0.01, [0.01, 0.01, 0.01]))
     _, _, floor, _ = compare.reference_image(scene, "reference", "standard", extra={"spp": 8, "target_noise": 0.2})
     chosen = {auto_validate._key(c.method, c.params) for c in (auto.choose(scene, {"budget": b}, model)
                                                                for b in (0.01, 0.05, 0.2))}

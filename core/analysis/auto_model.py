@@ -280,8 +280,9 @@ def predict(model: dict, features, pixels: int, lights: int, methods=None) -> li
             err = _geomean(wl, [r["error"] / scene_gaps[r["scene"]]["gap"] for r in rows]) * gap
         else:
             err = _geomean(w, [r["error"] for r in rows])
-        per_row = [(r["seconds"] * pixels / r["pixels"] + r.get("scene_seconds", 0.0)) * max(1, lights) / max(1, r["lights"])
-                   for r in rows]
+        once = 1.0 if model.get("time", {}).get("scene_seconds", True) else 0.0
+        per_row = [(r["seconds"] * pixels / r["pixels"] + once * r.get("scene_seconds", 0.0)) * max(1, lights)
+                   / max(1, r["lights"]) for r in rows]
         if layout is None:
             secs = float(np.sum(w * per_row))
         else:  # time follows the layout (grid or not, lights), not the albedo: the layout weights' median

@@ -85,6 +85,31 @@ def candidates(scene, model: dict, features=None) -> list:
     return [p for p in preds if _in_range(registry[p.method], scene, p.params)]
 
 
+def select(preds: list, budget: float, safety: float = SAFETY):
+    """(the Prediction to render, budget met?): the fastest predicted within ``safety`` x
+    budget; when none is, the most accurate (among those within 2% of its error, the same
+    error measured, the fastest)."""
+    feasible = sorted((p for p in preds if p.error <= safety * budget), key=lambda p: p.seconds)
+    if feasible:
+        return feasible[0], True
+    best = min(p.error for p in preds)
+    return min((p for p in preds if p.error <= 1.02 * best), key=lambda p: p.seconds), False
+
+
+def probe_shortlist(preds: list, budget: float, safety: float = SAFETY, ratio: float = 3.0, seconds: float = 2.0) -> list:
+    """The candidates worth timing before choosing: predicted within ``safety`` x budget and
+    predicted at most ``ratio`` x the cheapest of those, cheapest first, while their predicted
+    times add up to at most ``seconds`` (the cheapest always)."""
+    feasible = sorted((p for p in preds if p.error <= safety * budget), key=lambda p: p.seconds)
+    out, total = [], 0.0
+    for p in feasible:
+        if p.seconds > ratio * feasible[0].seconds or (out and total + p.seconds > seconds):
+            break
+        out.append(p)
+        total += p.seconds
+    return out
+
+
 def _choose(scene, budget: float, model: dict | None = None) -> Choice:
     from ..analysis import auto_model
     from ..analysis.scene_features import analyse
@@ -96,13 +121,8 @@ def _choose(scene, budget: float, model: dict | None = None) -> Choice:
     preds = candidates(scene, model, features)
     if not preds:
         raise InputError("auto: no method with benchmark rows takes this scene")
-    feasible = sorted((p for p in preds if p.error <= SAFETY * budget), key=lambda p: p.seconds)
-    met = bool(feasible)
-    if met:
-        pick = feasible[0]
-    else:  # the most accurate; among those within 2% of it (the same error, measured), the fastest
-        best = min(p.error for p in preds)
-        pick = min((p for p in preds if p.error <= 1.02 * best), key=lambda p: p.seconds)
+    safety = float(model.get("safety", SAFETY))
+    pick, met = select(preds, budget, safety)
     faster = sorted((p for p in preds if p.seconds < pick.seconds), key=lambda p: p.seconds)[:3]
     best_other = {}
     for p in sorted(preds, key=lambda p: p.seconds):
@@ -114,7 +134,7 @@ def _choose(scene, budget: float, model: dict | None = None) -> Choice:
            f"{100 * pick.error:.2g}% from the full solution in {pick.seconds:.3g} s "
            f"(nearest training scene {pick.nearest}, feature distance {pick.distance:.2g})"
            + ("" if met else f"; no candidate is predicted within the {100 * budget:.2g}% budget: this is the closest")
-           + (f". Faster but predicted over {100 * SAFETY * budget:.2g}%: " + "; ".join(rejected) if rejected else "")
+           + (f". Faster but predicted over {100 * safety * budget:.2g}%: " + "; ".join(rejected) if rejected else "")
            + ". Other methods at their fastest: "
            + "; ".join(f"{p.method} {100 * p.error:.2g}% in {p.seconds:.3g} s" for p in best_other.values()))
     return Choice(pick.method, pick.params, pick.error, pick.seconds, met, why, rejected)

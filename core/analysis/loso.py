@@ -1,0 +1,74 @@
+"""Leave-one-scene-out on the training rows: how auto's model would do on a scene it was
+not fitted on, judged like the held-out validation but with the training rows as the
+brute force (so design choices, the margin, the time terms and run-time probing, are
+decided on training data, never on held-out results).
+
+For each training scene S: the model is fitted on the other scenes' rows, auto's choice is
+made from its predictions for S (over the settings S has rows for), and the choice is
+judged against S's own rows (measured error against the full solution beyond the noise,
+frame seconds) with validation.verdict, for 5% and 20% (and 1% where S's measured
+multiple-scattering gap is under 1%).
+
+``probe``: simulate choosing by measurement (auto.probe_shortlist): the candidates
+predicted within the budget whose predicted time is within ``ratio`` x the cheapest's,
+up to ``seconds`` of predicted time in all, each "rendered" once (one of its measured
+frames, ``frames``: {row key: [seconds...]}, the first after the warm-up), and the fastest
+measured is chosen. ``budgets``: other budgets than the validation's (the 8 training scenes
+at 5% and 20% give 16 cases of which few are meetable: a denser grid of budgets gives the
+choices more cases).
+"""
+
+from __future__ import annotations
+
+from . import auto_model, validation
+
+
+def row_key(scene: str, method: str, params: dict) -> str:
+    return f"{scene} {method} {auto_model.params_key(params)}"
+
+
+def leave_one_scene_out(records: list[dict], features_by_scene: dict, meta: dict | None = None, safety: float = 0.8,
+                        scene_seconds: bool = True, probe: dict | None = None, frames: dict | None = None,
+                        budgets=None) -> dict:
+    from ..methods import auto
+
+    full = auto_model.fit(records, features_by_scene, meta)
+    allowed = auto.candidate_methods()
+    cases = []
+    for name in sorted(features_by_scene):
+        train = [r for r in records if r["scene"] != name]
+        m = auto_model.fit(train, {k: v for k, v in features_by_scene.items() if k != name}, meta)
+        m["time"] = {"scene_seconds": scene_seconds}
+        own = [r for r in full["rows"] if r["scene"] == name and r["method"] in allowed]
+        if not own:
+            continue
+        cands = [{"key": f"{r['method']} {auto_model.params_key(r['params'])}", "error": r["error"],
+                  "seconds": r["seconds"]} for r in own]
+        keys = {c["key"] for c in cands}
+        f = features_by_scene[name]
+        preds = [p for p in auto_model.predict(m, f, own[0]["pixels"], own[0]["lights"], allowed)
+                 if f"{p.method} {auto_model.params_key(p.params)}" in keys]
+        if not preds:
+            continue
+        gap = (full.get("scene_gaps") or {}).get(name, {}).get("gap")
+        for budget in budgets or validation.budgets_for(gap):
+            pick, met = auto.select(preds, budget, safety)
+            probed = 0.0
+            if probe and met:
+                short = auto.probe_shortlist(preds, budget, safety, probe.get("ratio", 3.0), probe.get("seconds", 2.0))
+                measured = {}
+                for p in short:
+                    fr = (frames or {}).get(row_key(name, p.method, p.params))
+                    measured[id(p)] = fr[0] if fr else next(c["seconds"] for c in cands if c["key"] == _k(p))
+                    probed += measured[id(p)]
+                if short:
+                    pick = min(short, key=lambda p: measured[id(p)])
+            v = validation.verdict(cands, _k(pick), met, budget)
+            v.update(variant=name, predicted_error=pick.error, predicted_seconds=pick.seconds, probe_seconds=probed)
+            cases.append(v)
+    return {"safety": safety, "scene_seconds": scene_seconds, "probe": probe, "cases": cases,
+            "summary": validation.summary(cases)}
+
+
+def _k(p) -> str:
+    return f"{p.method} {auto_model.params_key(p.params)}"
