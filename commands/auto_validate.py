@@ -36,7 +36,9 @@ DEFAULT_NOISE = 0.02
 def add_parser(sub):
     p = sub.add_parser("auto-validate", help="auto on held-out scene variants against brute force over every setting")
     p.add_argument("--json", metavar="FILE", help="write the run (candidates, choices, verdicts) here")
-    p.add_argument("--from", dest="from_run", metavar="RUN.json", help="judge a saved run again without rendering")
+    p.add_argument("--from", dest="from_run", nargs="+", metavar="RUN.json",
+                   help="judge a saved run again without rendering (several: their variants merged, e.g. the parts "
+                        "of a run made in parallel processes)")
     p.add_argument("--model", metavar="MODEL.json", help="auto's model to judge with (default: core/analysis/auto_model.json)")
     p.add_argument("--also-model", nargs="+", default=[], metavar="MODEL.json",
                    help="models whose choices are measured too (so that --from can judge them)")
@@ -333,6 +335,9 @@ def table(doc: dict) -> str:
         best = (f"{c['best']} {100 * c['best_error']:.2g}% / {c['best_seconds']:.3g} s" if c["best"]
                 else "none meets it" + (f" ({c['capped']} settings over the cap not run)" if c.get("capped") else ""))
         ratio = "-" if c["time_ratio"] is None else f"{c['time_ratio']:.2g}"
+        if c.get("paired_chosen_seconds") is not None:
+            ratio += (f" (interleaved: {c['paired_chosen_seconds']:.3g} / {c['paired_best_seconds']:.3g} s"
+                      f", load {c.get('paired_load')})")
         err = "-" if c["chosen_error"] is None else f"{100 * c['chosen_error']:.2g}% / {c['chosen_seconds']:.3g} s"
         lines.append(f"| {c['variant']} | {100 * c['budget']:g}% | {c['chosen']} ({100 * c['predicted_error']:.2g}%"
                      f"{'' if c['chosen_predicted_met'] else ', said not met'}) | {err} | {best} | "
@@ -465,16 +470,29 @@ def run(args) -> int:
                  f"{info.get('spp')} spp, noise floor {floor:.3g}")
         return 0
     if args.from_run:
-        try:
-            doc = json.loads(Path(args.from_run).read_text())
-        except (OSError, ValueError) as exc:
-            raise InputError(f"cannot read the run '{args.from_run}': {exc}") from None
+        doc = None
+        for path in args.from_run:
+            try:
+                part = json.loads(Path(path).read_text())
+            except (OSError, ValueError) as exc:
+                raise InputError(f"cannot read the run '{path}': {exc}") from None
+            if doc is None:
+                doc = {**part, "meta": {**part.get("meta", {}), "parts": []}}
+                doc["variants"] = []
+            have = {e["name"] for e in doc["variants"]}
+            dup = [e["name"] for e in part.get("variants", []) if e["name"] in have]
+            if dup:
+                raise InputError(f"the runs both hold variant(s) {', '.join(dup)}")
+            doc["variants"] += part.get("variants", [])
+            doc["meta"]["parts"].append({"file": Path(path).name, **{k: part.get("meta", {}).get(k) for k in
+                                                                     ("started", "seconds", "model", "frames")}})
         doc = judge_run(doc, model, vdb_medium)
     else:
         if args.spp < 2:
             raise InputError("--spp must be at least 2 (two seeds)")
         calibrate(args.calibrate)
         doc = {"meta": {"spp": args.spp, "noise": args.noise, "cap_seconds": args.cap, "vdb": str(vdb_path),
+                        "frames": args.frames, "pair_rounds": args.rounds, "load_start": round(os.getloadavg()[0], 1),
                         "model": model.get("fitted_from", {}).get("bench"), "started": time.strftime("%Y-%m-%d %H:%M:%S")},
                "variants": []}
         out = Path(args.json)
@@ -502,6 +520,7 @@ def run(args) -> int:
         for v in (v for v in variants if v.name not in done):
             doc["variants"].append(measure_variant(v, vdb_medium, model, args.spp, args.noise, also, args.cap))
             doc["meta"]["seconds"] = round(time.perf_counter() - t0, 1)
+            doc["meta"].setdefault("loads", []).append(round(os.getloadavg()[0], 1))
             out.write_text(json.dumps(doc, indent=1, default=float))
         doc = judge_run(doc, model, vdb_medium)
     doc["meta"]["gpu"] = str(pipeline.gpu_status().describe() if hasattr(pipeline.gpu_status(), "describe") else "")
