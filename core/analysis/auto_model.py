@@ -172,7 +172,7 @@ def fit(records: list[dict], features_by_scene: dict, meta: dict | None = None) 
         if ms > 0 and 0 < gap < 1:
             scene_gaps[name] = {"features": feature_vector(features_by_scene[name]), "gap": gap,
                                 "multiple_scattering": ms, "c": gap / (ms * (1.0 - gap))}
-    return {"version": 3, "features": list(FEATURES), "spread": spread.tolist(),
+    return {"version": 4, "features": list(FEATURES), "spread": spread.tolist(),
             "kernel": {"geometry": list(GEOMETRY), "other_weight": OTHER_WEIGHT, "own_ignores": list(OWN_IGNORES)},
             "scenes": sorted(features_by_scene), "rows": rows, "scene_gaps": scene_gaps,
             "fitted_from": meta or {}}
