@@ -245,8 +245,9 @@ def test_resume_adds_only_the_settings_auto_now_picks_that_the_run_lacks(monkeyp
 @pytest.fixture(scope="module")
 def reduced_run():
     """A reduced held-out validation (3 variants at 12 px, a quicker full solution): auto's
-    choices measured against brute force over every candidate. The full run (25 variants)
-    is in the README's auto section."""
+    choices measured against brute force over every candidate, timed fairly (a warm-up, the
+    median of 3 frames, the choice and the cheapest re-timed interleaved). The full runs (25
+    and 24 variants) are in the README's auto section."""
     from dataclasses import replace
 
     from participating_media.commands import auto_validate
@@ -272,9 +273,10 @@ def test_held_out_reduced_the_chosen_error_is_within_the_budget(reduced_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="not met by the full run (README, auto): 19-20 of 31 with model v3; the rest are "
-                          "near-ties of settings under 0.1 s (timing noise at load 25) and errors predicted over "
-                          "0.8 x budget where the cheapest measured just under it",
+@pytest.mark.xfail(reason="not met by the full runs (README, auto): model v4 on the second held-out set (24 variants, "
+                          "fair timing) 15 of 24 (62%), v3 there 13 of 24, v3 on the first set 19 of 31; the misses "
+                          "are settings predicted over the budget that measure under it (vpl 4096 at a predicted 5.0% "
+                          "where 256 VPLs measure 3.2-3.8%; vpl 256 where raymarch or analytic measure 17-20%)",
                    strict=False)
 def test_held_out_reduced_the_chosen_time_is_within_2x_of_brute_force(reduced_run):
     s, text = reduced_run
