@@ -98,15 +98,29 @@ def retime(records: list[dict], under: float, frames: int) -> dict:
     return {"meta": {"frames": frames, "under": under, "when": time.strftime("%Y-%m-%d %H:%M:%S")}, "times": out}
 
 
-def with_times(records: list[dict], doc: dict) -> list[dict]:
+def with_times(records: list[dict], doc: dict, scale_rest: bool = True) -> list[dict]:
     """The records with the retimed medians as their seconds (rows rendered by another
-    device than the bench's are left as they were)."""
+    device than the bench's are left as they were). ``scale_rest``: a row that was not
+    retimed (over --under) gets its bench time times the median retimed / bench ratio of its
+    method's retimed rows on the same scene, so that the rows of one method stay on one
+    clock (the bench's vpl frames were 2-16x faster than the same settings retimed on
+    current code: left alone, 16384 VPLs would be predicted faster than 4096)."""
     times = {_rkey(t["scene"], t["method"], t["params"]): t for t in doc.get("times", [])}
+    ratios: dict = {}
+    for r in records:
+        t = times.get(_rkey(r["scene"], r["method"], r["params"]))
+        if t is not None and t.get("device") == r.get("device") and float(r["seconds"]) > 0:
+            ratios.setdefault((r["scene"], r["method"]), []).append(t["seconds"] / float(r["seconds"]))
     out = []
     for r in records:
         t = times.get(_rkey(r["scene"], r["method"], r["params"]))
-        out.append({**r, "seconds": t["seconds"], "bench_seconds": r["seconds"]}
-                   if t is not None and t.get("device") == r.get("device") else r)
+        if t is not None and t.get("device") == r.get("device"):
+            out.append({**r, "seconds": t["seconds"], "bench_seconds": r["seconds"]})
+        elif scale_rest and ratios.get((r["scene"], r["method"])):
+            k = statistics.median(ratios[(r["scene"], r["method"])])
+            out.append({**r, "seconds": float(r["seconds"]) * k, "bench_seconds": r["seconds"], "time_scaled": k})
+        else:
+            out.append(r)
     return out
 
 

@@ -281,3 +281,21 @@ def test_held_out_reduced_the_chosen_error_is_within_the_budget(reduced_run):
 def test_held_out_reduced_the_chosen_time_is_within_2x_of_brute_force(reduced_run):
     s, text = reduced_run
     assert s["time_ok_fraction"] >= 0.9, text
+
+
+def test_rows_not_retimed_are_put_on_the_retimed_clock_of_their_method_and_scene():
+    from participating_media.commands.auto_fit import with_times
+
+    def rec(scene, vpls, seconds):
+        return {"scene": scene, "method": "vpl", "device": "gpu", "params": {"vpls": vpls}, "seconds": seconds}
+
+    records = [rec("smoke", 256, 0.05), rec("smoke", 4096, 1.5), rec("smoke", 16384, 6.0), rec("cloud", 16384, 4.0)]
+    times = {"times": [{"scene": "smoke", "method": "vpl", "params": {"vpls": 256}, "device": "gpu", "seconds": 0.4},
+                       {"scene": "smoke", "method": "vpl", "params": {"vpls": 4096}, "device": "gpu", "seconds": 6.0}]}
+    out = with_times(records, times)
+    assert [r["seconds"] for r in out[:2]] == [0.4, 6.0]
+    # 16384 on smoke: the median of smoke's ratios (8 and 4) = 6 times its bench frame; cloud has none: kept
+    assert out[2]["seconds"] == pytest.approx(36.0) and out[2]["time_scaled"] == pytest.approx(6.0)
+    assert out[3]["seconds"] == 4.0 and "time_scaled" not in out[3]
+    assert with_times(records, times, scale_rest=False)[2]["seconds"] == 6.0
+
