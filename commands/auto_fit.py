@@ -103,7 +103,7 @@ def with_times(records: list[dict], doc: dict, scale_rest: bool = True) -> list[
     device than the bench's are left as they were). ``scale_rest``: a row that was not
     retimed (over --under) gets its bench time times the median retimed / bench ratio of its
     method's retimed rows on the same scene, so that the rows of one method stay on one
-    clock (the bench's vpl frames were 2-16x faster than the same settings retimed on
+    clock (the bench's vpl frames were 1.7-16x faster than the same settings retimed on
     current code: left alone, 16384 VPLs would be predicted faster than 4096)."""
     times = {_rkey(t["scene"], t["method"], t["params"]): t for t in doc.get("times", [])}
     ratios: dict = {}
