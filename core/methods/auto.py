@@ -8,7 +8,8 @@ it leaves out cost less than the budget. For a scene, ``choose``:
 2. predicts, for every rendering method and quality setting with benchmark rows in the
    fitted model (core/analysis/auto_model.py), its error and frame time at this view size;
 3. keeps the candidates inside their own valid range (their ``check``) whose predicted
-   error is within ``SAFETY`` x budget, and picks the fastest; when none is predicted to
+   error is within the model's margin (``safety`` in the model, 1.0 in version 4; ``SAFETY``
+   for a model without one) x budget, and picks the fastest; when none is predicted to
    meet the budget it picks the most accurate (the fastest of those within 2% of the best
    error) and says that the budget is not met.
 
@@ -26,7 +27,8 @@ from dataclasses import dataclass, field
 from ..errors import InputError, MethodRangeError
 from .contract import MethodSpec, Param, StabilityCase, run_numpy
 
-#: a candidate must be predicted within this fraction of the budget (the model's own error)
+#: a candidate must be predicted within this fraction of the budget, for a model that does not
+#: carry its own ``safety`` (versions before 4; version 4 chose 1.0 by leave-one-scene-out)
 SAFETY = 0.8
 
 BUDGET = Param("budget", 0.05, "relative RMSE against the full solution (reference, all orders) the image may have",
