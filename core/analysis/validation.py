@@ -104,7 +104,7 @@ VARIANTS = (
     Variant("smoke_albedo_002", "smoke", albedo=0.02),
 )
 
-#: the second held-out set (session 5), written down on 2026-12-22 at 06:55 UTC before any
+#: the second held-out set (session 5), written down on 2026-12-22 at 06:50 UTC before any
 #: of it was rendered and before model v4 was fitted: other seeds of change than the first
 #: set (back-scattering g, low suns, coarser grids, the room, denser and thinner scenes, the
 #: VDB at other albedos and sizes). Model v4 is judged on it once.
