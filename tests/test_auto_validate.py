@@ -42,7 +42,82 @@ def test_verdict_against_brute_force():
     assert (s["cases"], s["right"], s["meetable"], s["time_ok"], s["unmeetable_said"]) == (4, 3, 3, 1, 1)
 
 
-def test_variants_change_what_they_say_and_are_not_training_scenes():
+def test_a_pair_re_timed_interleaved_decides_the_time_ratio():
+    """Where the chosen setting and the brute-force cheapest differ, their interleaved
+    re-timing (same process, same load) gives the ratio, not their separate medians."""
+    cands = [_c("cheap", 0.04, 0.010), _c("mine", 0.03, 0.050)]
+    alone = validation.verdict(cands, "mine", True, 0.05)
+    assert alone["time_ratio"] == pytest.approx(5.0) and not alone["time_ok"]
+    pairs = {validation.pair_key("mine", "cheap"): {"chosen": [0.020, 0.019, 0.05], "best": [0.012, 0.011, 0.013]}}
+    v = validation.verdict(cands, "mine", True, 0.05, pairs=pairs)
+    assert v["time_ratio"] == pytest.approx(0.020 / 0.012) and v["time_ok"] and "interleaved" in v["note"]
+    # a pair of other settings does not apply
+    assert validation.verdict(cands, "mine", True, 0.05, pairs={"a | b": pairs[validation.pair_key("mine", "cheap")]})[
+        "time_ratio"] == pytest.approx(5.0)
+
+
+def test_fair_timing_is_a_median_after_a_warm_up_and_pairs_alternate(monkeypatch):
+    from participating_media.commands import auto_validate
+    from participating_media.core.methods import auto
+
+    calls = []
+    clock = iter([0.9, 0.02, 0.03, 0.01] + [0.5, 0.5] + [0.04, 0.01] * 5)  # warm-up, 3 frames; pair warm-ups, 5 rounds
+
+    def frame(scene, method, params):
+        calls.append(method)
+        return type("R", (), {"method": method})(), next(clock)
+
+    monkeypatch.setattr(auto_validate, "_frame", frame)
+    _, median, frames = auto_validate._timed(None, "raymarch", {}, "raymarch {}")
+    assert median == pytest.approx(0.02) and frames == [0.02, 0.03, 0.01] and len(calls) == 4
+    choice = auto.Choice("vpl", {"vpls": 256}, 0.03, 0.04, True, "why")
+    monkeypatch.setattr(auto, "choose", lambda scene, params, model=None: choice)
+    mine = auto_validate._key("vpl", {"vpls": 256})
+    entry = {"name": "x", "ms_gap": 0.3, "candidates": [
+        {"key": mine, "method": "vpl", "params": {"vpls": 256}, "error": 0.03, "seconds": 0.05},
+        {"key": "raymarch {}", "method": "raymarch", "params": {}, "error": 0.04, "seconds": 0.01}]}
+    calls.clear()
+    assert auto_validate.fair_pairs(entry, None, (None,), rounds=5) == 1  # 20%: the same cheapest, timed once
+    assert calls == ["vpl", "raymarch"] + ["vpl", "raymarch"] * 5
+    pair = entry["pairs"][validation.pair_key(mine, "raymarch {}")]
+    assert pair["chosen"] == [0.04] * 5 and pair["best"] == [0.01] * 5 and pair["load"] >= 0
+
+
+def test_selection_margin_and_the_probe_shortlist():
+    from participating_media.core.methods import auto
+
+    def p(name, err, secs):
+        return auto_model.Prediction(name, {}, err, secs, 0.0, "smoke")
+
+    preds = [p("a", 0.30, 0.01), p("b", 0.035, 0.02), p("c", 0.032, 0.05), p("d", 0.01, 0.07), p("e", 0.005, 5.0)]
+    assert auto.select(preds, 0.05, 0.8)[0].method == "b"
+    assert auto.select(preds, 0.05, 0.6)[0].method == "d"  # 0.035 and 0.032 > 0.6 x 5%
+    pick, met = auto.select(preds, 0.001, 0.8)  # nothing: the most accurate, said not met
+    assert pick.method == "e" and not met
+    # within the budget, within 3x of the cheapest such (0.02 s): b, c (0.05 s); d (0.07) is over 3x
+    assert [q.method for q in auto.probe_shortlist(preds, 0.05, 0.8, 3.0, 2.0)] == ["b", "c"]
+    assert [q.method for q in auto.probe_shortlist(preds, 0.05, 0.8, 3.0, 0.03)] == ["b"]  # the probe time cap
+
+
+def test_leave_one_scene_out_judges_each_scene_with_a_model_fitted_without_it():
+    from participating_media.core.analysis import loso
+
+    def row(scene, method, steps, seconds, error):
+        return {"scene": scene, "method": method, "device": "cpu", "params": {"steps": steps}, "seconds": seconds,
+                "rel_rmse_scored": error, "reference": "reference", "width": 8, "height": 8, "extra": {}}
+
+    feats = {n: analyse(builtin_scenes.build(n, 8)) for n in ("smoke", "cloud")}
+    # on smoke the cheap setting is good enough for 20%; on cloud it is not
+    recs = [row("smoke", "raymarch", 8, 0.01, 0.10), row("smoke", "raymarch", 64, 0.08, 0.02),
+            row("cloud", "raymarch", 8, 0.01, 0.40), row("cloud", "raymarch", 64, 0.08, 0.03)]
+    out = loso.leave_one_scene_out(recs, feats, budgets=[0.2])
+    by = {c["variant"]: c for c in out["cases"]}
+    # cloud, judged by smoke's rows: predicted 10% (<= 0.8 x 20%), measured 40%: wrong
+    assert by["cloud"]["chosen"].endswith('{"steps": 8}') and not by["cloud"]["right"]
+    # smoke, judged by cloud's rows: the cheap one predicted 40%: the 64 steps, 8x the cheapest meeting it
+    assert by["smoke"]["chosen"].endswith('{"steps": 64}') and by["smoke"]["right"] and not by["smoke"]["time_ok"]
+    assert out["summary"]["cases"] == 2
+
     names = [v.name for v in validation.VARIANTS]
     assert len(names) >= 20 and len(set(names)) == len(names)
     assert not set(names) & set(builtin_scenes.BUILTIN)
@@ -150,7 +225,8 @@ def test_resume_adds_only_the_settings_auto_now_picks_that_the_run_lacks(monkeyp
     v = replace({x.name: x for x in validation.VARIANTS}["fog_faint"], width=6)
     scene = validation.build_variant(v)
     # numpy renders: this checks the bookkeeping (the GPU's first draw costs ~10 s on llvmpipe)
-    monkeypatch.setattr(auto_validate, "_timed", lambda sc, m, p, k: (pipeline.render(sc, m, "cpu", p), 0.01))
+    monkeypatch.setattr(auto_validate, "_timed",
+                        lambda sc, m, p, k, frames=None: (pipeline.render(sc, m, "cpu", p), 0.01, [0.01, 0.01, 0.01]))
     _, _, floor, _ = compare.reference_image(scene, "reference", "standard", extra={"spp": 8, "target_noise": 0.2})
     chosen = {auto_validate._key(c.method, c.params) for c in (auto.choose(scene, {"budget": b}, model)
                                                                for b in (0.01, 0.05, 0.2))}
@@ -169,8 +245,9 @@ def test_resume_adds_only_the_settings_auto_now_picks_that_the_run_lacks(monkeyp
 @pytest.fixture(scope="module")
 def reduced_run():
     """A reduced held-out validation (3 variants at 12 px, a quicker full solution): auto's
-    choices measured against brute force over every candidate. The full run (25 variants)
-    is in the README's auto section."""
+    choices measured against brute force over every candidate, timed fairly (a warm-up, the
+    median of 3 frames, the choice and the cheapest re-timed interleaved). The full runs (25
+    and 24 variants) are in the README's auto section."""
     from dataclasses import replace
 
     from participating_media.commands import auto_validate
@@ -196,10 +273,29 @@ def test_held_out_reduced_the_chosen_error_is_within_the_budget(reduced_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="not met by the full run (README, auto): 19-20 of 31 with model v3; the rest are "
-                          "near-ties of settings under 0.1 s (timing noise at load 25) and errors predicted over "
-                          "0.8 x budget where the cheapest measured just under it",
+@pytest.mark.xfail(reason="not met by the full runs (README, auto): model v4 on the second held-out set (24 variants, "
+                          "fair timing) 15 of 24 (62%), v3 there 13 of 24, v3 on the first set 19 of 31; the misses "
+                          "are settings predicted over the budget that measure under it (vpl 4096 at a predicted 5.0% "
+                          "where 256 VPLs measure 3.2-3.8%; vpl 256 where raymarch or analytic measure 17-20%)",
                    strict=False)
 def test_held_out_reduced_the_chosen_time_is_within_2x_of_brute_force(reduced_run):
     s, text = reduced_run
     assert s["time_ok_fraction"] >= 0.9, text
+
+
+def test_rows_not_retimed_are_put_on_the_retimed_clock_of_their_method_and_scene():
+    from participating_media.commands.auto_fit import with_times
+
+    def rec(scene, vpls, seconds):
+        return {"scene": scene, "method": "vpl", "device": "gpu", "params": {"vpls": vpls}, "seconds": seconds}
+
+    records = [rec("smoke", 256, 0.05), rec("smoke", 4096, 1.5), rec("smoke", 16384, 6.0), rec("cloud", 16384, 4.0)]
+    times = {"times": [{"scene": "smoke", "method": "vpl", "params": {"vpls": 256}, "device": "gpu", "seconds": 0.4},
+                       {"scene": "smoke", "method": "vpl", "params": {"vpls": 4096}, "device": "gpu", "seconds": 6.0}]}
+    out = with_times(records, times)
+    assert [r["seconds"] for r in out[:2]] == [0.4, 6.0]
+    # 16384 on smoke: the median of smoke's ratios (8 and 4) = 6 times its bench frame; cloud has none: kept
+    assert out[2]["seconds"] == pytest.approx(36.0) and out[2]["time_scaled"] == pytest.approx(6.0)
+    assert out[3]["seconds"] == 4.0 and "time_scaled" not in out[3]
+    assert with_times(records, times, scale_rest=False)[2]["seconds"] == 6.0
+
