@@ -351,3 +351,81 @@ def test_reference_band_sampling_is_unbiased(zenith):
     with pytest.raises(ValueError, match="band"):
         R.reference_radiance(atm, 0.0, dirs, sun, orders=2, paths=4, sun_T=sun_T, band=0.5,
                              band_degrees=(30.0, 10.0, -10.0))
+
+
+def test_shell_sampler_density_is_normalised_and_matches_its_draws():
+    """The twilight path tracer's draws of points in the sunlit atmosphere (sky_shell_sampling):
+    the density integrates to 1 over the cap a vertex can see (uniform-volume Monte Carlo),
+    every drawn point the sun lights has a positive density, no draw leaves the cap, and the one-vertex
+    estimate of the shell's light equals the phase-lobe estimate (uniform directions, each
+    ray summed) within their noise, at -12 deg from 30 km up."""
+    from participating_media.core.references import sky_shell_sampling as S
+
+    atm = A.Atmosphere().spectral((440.0, 550.0, 680.0))
+    sun_T = R.SunTransmittance(atm, n_r=32, n_mu=256, nodes=64)
+    sun = sun_at_zenith(102.0)
+    sh = S.ShellSampler(atm, sun_T, sun)
+    rng = np.random.default_rng(3)
+    x = np.array([[0.0, 0.0, atm.bottom + 30e3]])
+    state = sh.cells(x)
+    tmax = state[-1][0]
+    # uniform points in the shell's part of the cap: volume (2 pi (1 - cos tmax)) (r_t^3 - r_b^3) / 3
+    N = 200000
+    c = 1.0 - (1.0 - math.cos(tmax)) * rng.random(N)
+    ps = 2 * math.pi * rng.random(N)
+    r = np.cbrt(atm.bottom**3 + (atm.top**3 - atm.bottom**3) * rng.random(N))
+    om = np.stack([np.sqrt(1 - c * c) * np.cos(ps), np.sqrt(1 - c * c) * np.sin(ps), c], -1)
+    vol = 2 * math.pi * (1 - math.cos(tmax)) * (atm.top**3 - atm.bottom**3) / 3
+    pd = sh.pdf((om * r[:, None])[None], state)[0]
+    assert abs(pd.mean() * vol - 1.0) < 0.03, pd.mean() * vol
+    y, p_y, _ = sh.sample(rng, np.repeat(x, 4000, 0), 4)
+    # a draw in a cell's dark corner may have density 0: then it holds no light either
+    lit = sun_T(np.linalg.norm(y, axis=-1), y @ sun / np.linalg.norm(y, axis=-1)).max(-1) > 0
+    assert np.all(p_y[lit] > 0) and lit.mean() > 0.9, lit.mean()
+    th = np.arccos(np.clip(y[..., 2] / np.linalg.norm(y, axis=-1), -1, 1))
+    assert th.max() <= tmax * (1 + 1e-9)
+    # one vertex, isotropic phase: int T(x, y) sigma_s p E T_sun / t^2 dV / (4 pi), two ways
+    xs = np.repeat(x, 4000, 0)
+    seg = y - xs[:, None]
+    t = np.linalg.norm(seg, axis=-1)
+    dy = seg / t[..., None]
+    nee = (S.segment_transmittance(atm, xs[:, None], y) * S.scattered_sun_at(atm, sun_T, sun, y, dy)
+           / np.maximum(t * t * p_y * 4 * math.pi, 1e-300)[..., None])
+    nee = np.where((p_y > 0)[..., None], nee, 0.0).reshape(-1, 3)
+    u = 2 * rng.random(20000) - 1
+    ph = 2 * math.pi * rng.random(20000)
+    d = np.stack([np.sqrt(1 - u * u) * np.cos(ph), np.sqrt(1 - u * u) * np.sin(ph), u], -1)
+    xd = np.repeat(x, 20000, 0)
+    tt, wt, p, rr, dens, tau, te, _ = R.march(atm, xd, d, 48)
+    lobe = R._sun_light_along(atm, sun_T, sun, d, wt, p, rr, dens, tau, te, np.zeros(20000, bool))
+    a, sa = nee.mean(0), nee.std(0) / math.sqrt(len(nee))
+    b, sb = lobe.mean(0), lobe.std(0) / math.sqrt(len(lobe))
+    assert np.all(np.abs(a - b) < 4 * np.hypot(sa, sb)), (a, sa, b, sb)
+    assert np.all(sa / a < 0.8 * sb / b), (sa / a, sb / b)  # and the less noisy of the two, from fewer rays
+    with pytest.raises(ValueError, match="shell sampling"):
+        S.ShellSampler(atm, sun_T, sun, n_theta=1)
+
+
+@pytest.mark.parametrize("zenith", [80.0, 96.0])
+def test_reference_next_event_estimation_is_unbiased(zenith):
+    """The path tracer with next-event estimation of the sunlit atmosphere (``nee``) and
+    order 2 from its own paths (``order2_paths``) gives the same orders 2.. as the plain
+    path tracer where that one converges (day and -6 deg), within the two estimates' noise
+    (seed spread); bad settings are refused."""
+    atm = A.Atmosphere().spectral((440.0, 550.0, 680.0))
+    sun_T = R.SunTransmittance(atm, n_r=32, n_mu=256, nodes=64)
+    dirs = R.reference_directions((3.0, 30.0), 4)
+    sun = sun_at_zenith(zenith)
+    single = R.reference_radiance(atm, 0.0, dirs, sun, orders=1, nodes=24, sun_T=sun_T)
+
+    def runs(paths, **kw):
+        L = np.array([R.reference_radiance(atm, 0.0, dirs, sun, orders=4, paths=paths, nodes=24, sun_T=sun_T,
+                                           seed=s, **kw) - single for s in (1, 2, 3)]).mean(1)  # (seed, n)
+        return L.mean(0), L.std(0, ddof=1) / math.sqrt(len(L))
+
+    a, sa = runs(256)
+    b, sb = runs(48, nee=2, order2_paths=96)
+    assert np.all(b > 0) and np.all(np.abs(a - b) < 4 * np.hypot(sa, sb) + 0.02 * a), (a, sa, b, sb)
+    for kw in ({"nee": -1}, {"nee": 2, "band": 0.5}, {"order2_paths": -1}):
+        with pytest.raises(ValueError, match="nee|order2_paths"):
+            R.reference_radiance(atm, 0.0, dirs, sun, orders=2, paths=4, sun_T=sun_T, **kw)

@@ -34,6 +34,7 @@ import math
 import numpy as np
 
 from ..sky.atmosphere import SpectralAtmosphere, mie_phase, rayleigh_phase
+from .sky_shell_sampling import ShellSampler, scattered_sun_at, segment_transmittance
 
 
 def _ray_geometry(atm: SpectralAtmosphere, x, d):
@@ -54,13 +55,9 @@ def _ray_geometry(atm: SpectralAtmosphere, x, d):
     return t_end, ground, t_c
 
 
-def march(atm: SpectralAtmosphere, x, d, nodes: int = 96):
-    """Quadrature nodes along rays: positions t (P, 2 nodes + 1), trapezoid weights wt (same
-    shape, m), densities (rho_R, rho_M, rho_O) at the nodes, cumulative optical depth tau
-    (P, N, n) from the ray's start, t_end and the ground flag.
-
-    Side 1 covers [0, t_c] with t = t_c (1 - (1 - s)^2) (nodes dense at t_c, the lowest
-    point); side 2 covers [t_c, t_end] with t = t_c + (t_end - t_c) s^2."""
+def ray_nodes(atm: SpectralAtmosphere, x, d, nodes: int = 96):
+    """The nodes of ``march`` without the medium: t (P, 2 nodes + 1), trapezoid weights
+    wt, positions p (P, N, 3), the steps dt, t_end and the ground flag."""
     t_end, ground, t_c = _ray_geometry(atm, x, d)
     s = np.linspace(0.0, 1.0, nodes + 1)
     t1 = t_c[:, None] * (1.0 - (1.0 - s) ** 2)[None, :]
@@ -71,6 +68,17 @@ def march(atm: SpectralAtmosphere, x, d, nodes: int = 96):
     wt[:, :-1] += 0.5 * dt
     wt[:, 1:] += 0.5 * dt
     p = x[:, None, :] + t[..., None] * d[:, None, :]
+    return t, wt, p, dt, t_end, ground
+
+
+def march(atm: SpectralAtmosphere, x, d, nodes: int = 96):
+    """Quadrature nodes along rays: positions t (P, 2 nodes + 1), trapezoid weights wt (same
+    shape, m), densities (rho_R, rho_M, rho_O) at the nodes, cumulative optical depth tau
+    (P, N, n) from the ray's start, t_end and the ground flag.
+
+    Side 1 covers [0, t_c] with t = t_c (1 - (1 - s)^2) (nodes dense at t_c, the lowest
+    point); side 2 covers [t_c, t_end] with t = t_c + (t_end - t_c) s^2."""
+    t, wt, p, dt, t_end, ground = ray_nodes(atm, x, d, nodes)
     r = np.linalg.norm(p, axis=-1)
     dens = atm.densities(r - atm.bottom)
     sig = atm.extinction_from_densities(dens)
@@ -155,10 +163,11 @@ def _sun_frame(x, sun):
     return up, east, np.cross(up, east)
 
 
-def _sun_light_along(atm, sun_T, sun, d, wt, p, r, dens, tau, t_end, ground):
+def _sun_light_along(atm, sun_T, sun, d, wt, p, r, dens, tau, t_end, ground, node_weight=None):
     """The sun's light scattered once towards -d along each ray plus the ground's direct
     reflection at its end, (P, n): sum_k wt_k T_k (beta_R rho_R p_R + beta_M rho_M p_M)
-    E_sun T_sun(r_k, mu_s,k) + T_g (a / pi) E_sun T_sun(r_b, mu_s,g) max(mu_s,g, 0)."""
+    E_sun T_sun(r_k, mu_s,k) + T_g (a / pi) E_sun T_sun(r_b, mu_s,g) max(mu_s,g, 0);
+    ``node_weight`` (P, N) multiplies each node's term (the medium's, not the ground's)."""
     nu = d @ sun
     mu_s = np.sum(p * sun, -1) / r
     Ts = sun_T(r, mu_s)
@@ -166,6 +175,8 @@ def _sun_light_along(atm, sun_T, sun, d, wt, p, r, dens, tau, t_end, ground):
     rR, rM, _ = dens
     ph = (rR[..., None] * atm.rayleigh_scattering * rayleigh_phase(nu)[:, None, None]
           + rM[..., None] * atm.mie_scattering * mie_phase(atm.atmosphere.mie_g, nu)[:, None, None])
+    if node_weight is not None:
+        wt = wt * node_weight
     L = np.sum(wt[..., None] * T * ph * Ts, axis=1) * atm.solar_irradiance
     mu_g = mu_s[:, -1]
     Lg = T[:, -1] * (atm.ground_albedo / math.pi) * atm.solar_irradiance * Ts[:, -1] * np.maximum(mu_g, 0.0)[:, None]
@@ -176,7 +187,8 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
                        nodes: int = 96, seed: int = 1, sun_T: SunTransmittance | None = None,
                        chunk: int = 4096, roulette_from: int | None = None,
                        survival: float = 0.5, band: float = 0.0,
-                       band_degrees: tuple[float, float, float] = (60.0, -8.0, 8.0)) -> np.ndarray:
+                       band_degrees: tuple[float, float, float] = (60.0, -8.0, 8.0), nee: int = 0,
+                       nee_cells: tuple[int, int] = (32, 48), order2_paths: int = 0) -> np.ndarray:
     """Spectral radiance (n_dirs, n) in W/(m^2 sr nm) seen from ``altitude`` (m, inside
     the atmosphere) along unit ``dirs`` (n_dirs, 3), sun direction ``sun``; ``orders``
     orders of scattering (order 1 exact up to the quadrature; higher orders by ``paths``
@@ -194,7 +206,20 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
     elevation), in the frame of the scattering point's own horizon. In deep twilight the
     only light left comes from the sunlit upper atmosphere over the horizon towards the
     sun, a few degrees about the local horizon: the phase lobe finds it on well under 1%
-    of its draws."""
+    of its draws.
+
+    ``nee``: draws per path vertex of points in the sunlit atmosphere (next-event
+    estimation, ``sky_shell_sampling``), combined with the phase's direction by the
+    balance heuristic; ``nee_cells`` = the (theta, psi) cells of the visible cap. For
+    twilight, where the phase lobe alone is heavy-tailed. Not with ``band``.
+
+    ``order2_paths``: if > 0, order 2 (in deep twilight most of the light) comes from its
+    own run of this many paths a direction (one scattering each: cheap), and the ``paths``
+    paths count from order 3 on."""
+    if order2_paths < 0:
+        raise ValueError(f"order2_paths needs a count >= 0, got {order2_paths}")
+    if nee < 0 or (nee and band > 0.0):
+        raise ValueError(f"nee needs a count >= 0 and no band sampling, got nee={nee}, band={band}")
     if roulette_from is not None and not (roulette_from >= 2 and 0.0 < survival < 1.0):
         raise ValueError(f"roulette needs roulette_from >= 2 and 0 < survival < 1, got {roulette_from}, {survival}")
     half_az, e_lo, e_hi = (math.radians(float(v)) for v in band_degrees)
@@ -215,82 +240,144 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
     if orders <= 1 or paths <= 0:
         return out
     g = atm.atmosphere.mie_g
-    acc = np.zeros((nd, nl))
-    idx_all = np.repeat(np.arange(nd), paths)
-    for s0 in range(0, len(idx_all), chunk):
-        owner = idx_all[s0:s0 + chunk]
-        n = len(owner)
-        x = np.tile(cam, (n, 1))
-        d = dirs[owner]
-        thr = np.ones((n, nl))
-        cur = march(atm, x, d, nodes)
-        for order in range(2, orders + 1):
-            _, wt, p, r, dens, tau, t_end, ground = cur
-            T = np.exp(-tau)
-            rR, rM, _ = dens
-            sR = rR[..., None] * atm.rayleigh_scattering
-            sM = rM[..., None] * atm.mie_scattering
-            w_med = wt[..., None] * T * (sR + sM)                                    # (P, N, n)
-            w_gnd = np.where(ground[:, None], T[:, -1] * atm.ground_albedo, 0.0)       # (P, n)
-            m_med = w_med.mean(-1)
-            m_gnd = w_gnd.mean(-1)
-            total = m_med.sum(1) + m_gnd
-            # Choose the ground or one node with probability m / total; the estimator's
-            # weight is w / (m / total) per wavelength.
-            u = rng.random(n) * total
-            pick_ground = u < m_gnd
-            cdf = np.cumsum(m_med, 1)
-            k = np.minimum(np.sum(cdf < (u - m_gnd)[:, None], 1), cdf.shape[1] - 1)
-            rows = np.arange(n)
-            w_pick = np.where(pick_ground[:, None], w_gnd, w_med[rows, k])
-            m_pick = np.where(pick_ground, m_gnd, m_med[rows, k])
-            ok = (total > 1e-14) & (m_pick > 0)
-            thr = np.where(ok[:, None], thr * w_pick * (total / np.where(ok, m_pick, 1.0))[:, None], 0.0)
-            new_x = np.where(pick_ground[:, None], p[:, -1], p[rows, k])
-            # Ground: cosine lobe about the normal (its albedo is already in w_gnd).
-            n_g = new_x / np.linalg.norm(new_x, axis=-1, keepdims=True)
-            d_g = _frame_rotate(n_g, np.sqrt(rng.random(n)), 2 * math.pi * rng.random(n))
-            # Medium: the Rayleigh lobe with probability a (its mean share of scattering),
-            # else Henyey-Greenstein(g); weight f / q turns it into the true mixture.
-            sRk, sMk = sR[rows, k], sM[rows, k]
-            a = sRk.mean(-1) / np.maximum((sRk + sMk).mean(-1), 1e-300)
-            xi = rng.random(n)
-            use_r = rng.random(n) < a
-            mu_l = np.clip(np.where(use_r, _sample_rayleigh(xi), _sample_hg(g, xi)), -1.0, 1.0)
-            d_m = _frame_rotate(d, mu_l, 2 * math.pi * rng.random(n))
-            if band > 0.0:
-                up, east, north = _sun_frame(new_x, sun)
-                use_b = rng.random(n) < band
-                az_b = (2.0 * rng.random(n) - 1.0) * half_az
-                sin_e = math.sin(e_lo) + (math.sin(e_hi) - math.sin(e_lo)) * rng.random(n)
-                cos_e = np.sqrt(1.0 - sin_e * sin_e)
-                d_b = (cos_e * np.cos(az_b))[:, None] * east + (cos_e * np.sin(az_b))[:, None] * north \
-                    + sin_e[:, None] * up
-                d_m = np.where(use_b[:, None], d_b, d_m)
-                mu_l = np.clip(np.sum(d * d_m, -1), -1.0, 1.0)
-                s_e = np.sum(d_m * up, -1)
-                az_m = np.arctan2(np.sum(d_m * north, -1), np.sum(d_m * east, -1))
-                inside = (np.abs(az_m) <= half_az) & (s_e >= math.sin(e_lo)) & (s_e <= math.sin(e_hi))
-                q = (1.0 - band) * (a * rayleigh_phase(mu_l) + (1 - a) * _hg(g, mu_l)) + band * band_pdf * inside
-            else:
-                q = a * rayleigh_phase(mu_l) + (1 - a) * _hg(g, mu_l)
-            f = (sRk * rayleigh_phase(mu_l)[:, None] + sMk * mie_phase(g, mu_l)[:, None]) / np.maximum(sRk + sMk, 1e-300)
-            thr = np.where(pick_ground[:, None], thr, thr * f / np.maximum(q, 1e-300)[:, None])
-            d = np.where(pick_ground[:, None], d_g, d_m)
-            x = new_x + np.where(pick_ground[:, None], n_g * 0.01, 0.0)  # start just above the ground
+    shell = ShellSampler(atm, sun_T, sun, *nee_cells) if nee else None
+    def trace(orders, paths, first):
+        """Orders first..orders by ``paths`` paths a direction, (nd, n)."""
+        acc = np.zeros((nd, nl))
+        idx_all = np.repeat(np.arange(nd), paths)
+        for s0 in range(0, len(idx_all), chunk):
+            owner = idx_all[s0:s0 + chunk]
+            n = len(owner)
+            x = np.tile(cam, (n, 1))
+            d = dirs[owner]
+            thr = np.ones((n, nl))
             cur = march(atm, x, d, nodes)
-            np.add.at(acc, owner, thr * _sun_light_along(atm, sun_T, sun, d, *cur[1:]))
-            keep = thr.max(-1) > 1e-8
-            if roulette_from is not None and order >= roulette_from and order < orders:
-                keep &= rng.random(n) < survival
-                thr = thr / survival
-            if not keep.any():
-                break
-            if not keep.all():
-                x, d, thr, owner = x[keep], d[keep], thr[keep], owner[keep]
-                cur = tuple(c[keep] if isinstance(c, np.ndarray) else tuple(e[keep] for e in c) for c in cur)
-                n = len(owner)
-    return out + acc / paths
+            for order in range(2, orders + 1):
+                _, wt, p, r, dens, tau, t_end, ground = cur
+                T = np.exp(-tau)
+                rR, rM, _ = dens
+                sR = rR[..., None] * atm.rayleigh_scattering
+                sM = rM[..., None] * atm.mie_scattering
+                w_med = wt[..., None] * T * (sR + sM)                                    # (P, N, n)
+                w_gnd = np.where(ground[:, None], T[:, -1] * atm.ground_albedo, 0.0)       # (P, n)
+                m_med = w_med.mean(-1)
+                m_gnd = w_gnd.mean(-1)
+                total = m_med.sum(1) + m_gnd
+                if shell is not None:
+                    # In twilight the shell's light seen from a vertex grows with altitude about
+                    # as fast as the density falls: half the vertices by length along the ray.
+                    m_len = wt * T.mean(-1)
+                    tot_len = m_len.sum(1)
+                    s_t = np.where(total > 0, 0.5 / np.maximum(total, 1e-300), 0.0)
+                    s_l = np.where(tot_len > 0, 0.5 / np.maximum(tot_len, 1e-300), 0.0)
+                    m_med = m_med * s_t[:, None] + m_len * s_l[:, None]
+                    m_gnd = m_gnd * s_t
+                    total = m_med.sum(1) + m_gnd
+                # Choose the ground or one node with probability m / total; the estimator's
+                # weight is w / (m / total) per wavelength.
+                u = rng.random(n) * total
+                pick_ground = u < m_gnd
+                cdf = np.cumsum(m_med, 1)
+                k = np.minimum(np.sum(cdf < (u - m_gnd)[:, None], 1), cdf.shape[1] - 1)
+                rows = np.arange(n)
+                w_pick = np.where(pick_ground[:, None], w_gnd, w_med[rows, k])
+                m_pick = np.where(pick_ground, m_gnd, m_med[rows, k])
+                ok = (total > 1e-14) & (m_pick > 0)
+                thr = np.where(ok[:, None], thr * w_pick * (total / np.where(ok, m_pick, 1.0))[:, None], 0.0)
+                new_x = np.where(pick_ground[:, None], p[:, -1], p[rows, k])
+                # Ground: cosine lobe about the normal (its albedo is already in w_gnd).
+                n_g = new_x / np.linalg.norm(new_x, axis=-1, keepdims=True)
+                d_g = _frame_rotate(n_g, np.sqrt(rng.random(n)), 2 * math.pi * rng.random(n))
+                # Medium: the Rayleigh lobe with probability a (its mean share of scattering),
+                # else Henyey-Greenstein(g); weight f / q turns it into the true mixture.
+                sRk, sMk = sR[rows, k], sM[rows, k]
+                a = sRk.mean(-1) / np.maximum((sRk + sMk).mean(-1), 1e-300)
+                xi = rng.random(n)
+                use_r = rng.random(n) < a
+                mu_l = np.clip(np.where(use_r, _sample_rayleigh(xi), _sample_hg(g, xi)), -1.0, 1.0)
+                d_m = _frame_rotate(d, mu_l, 2 * math.pi * rng.random(n))
+                if band > 0.0:
+                    up, east, north = _sun_frame(new_x, sun)
+                    use_b = rng.random(n) < band
+                    az_b = (2.0 * rng.random(n) - 1.0) * half_az
+                    sin_e = math.sin(e_lo) + (math.sin(e_hi) - math.sin(e_lo)) * rng.random(n)
+                    cos_e = np.sqrt(1.0 - sin_e * sin_e)
+                    d_b = (cos_e * np.cos(az_b))[:, None] * east + (cos_e * np.sin(az_b))[:, None] * north \
+                        + sin_e[:, None] * up
+                    d_m = np.where(use_b[:, None], d_b, d_m)
+                    mu_l = np.clip(np.sum(d * d_m, -1), -1.0, 1.0)
+                    s_e = np.sum(d_m * up, -1)
+                    az_m = np.arctan2(np.sum(d_m * north, -1), np.sum(d_m * east, -1))
+                    inside = (np.abs(az_m) <= half_az) & (s_e >= math.sin(e_lo)) & (s_e <= math.sin(e_hi))
+                    q = (1.0 - band) * (a * rayleigh_phase(mu_l) + (1 - a) * _hg(g, mu_l)) + band * band_pdf * inside
+                else:
+                    q = a * rayleigh_phase(mu_l) + (1 - a) * _hg(g, mu_l)
+                f = (sRk * rayleigh_phase(mu_l)[:, None] + sMk * mie_phase(g, mu_l)[:, None]) / np.maximum(sRk + sMk, 1e-300)
+                x = new_x + np.where(pick_ground[:, None], n_g * 0.01, 0.0)  # start just above the ground
+                if shell is not None and order >= first:
+                    state = _next_event(atm, sun_T, sun, shell, rng, nee, x, d, n_g, pick_ground, sRk, sMk, a, g,
+                                        thr, owner, acc, nodes)
+                thr = np.where(pick_ground[:, None], thr, thr * f / np.maximum(q, 1e-300)[:, None])
+                q_dir = np.where(pick_ground, np.sum(n_g * d_g, -1) / math.pi, q)
+                d = np.where(pick_ground[:, None], d_g, d_m)
+                cur = march(atm, x, d, nodes)
+                m_dir = None
+                if shell is not None and order >= first:
+                    pk = shell.pdf(cur[2], state)
+                    pw = nee * np.sum(cur[1] * pk * cur[0] ** 2, 1, keepdims=True)
+                    m_dir = np.where(pk > 0, q_dir[:, None] / np.maximum(q_dir[:, None] + pw, 1e-300), 1.0)
+                if order >= first:
+                    np.add.at(acc, owner, thr * _sun_light_along(atm, sun_T, sun, d, *cur[1:], node_weight=m_dir))
+                keep = thr.max(-1) > 1e-8
+                if roulette_from is not None and order >= roulette_from and order < orders:
+                    keep &= rng.random(n) < survival
+                    thr = thr / survival
+                if not keep.any():
+                    break
+                if not keep.all():
+                    x, d, thr, owner = x[keep], d[keep], thr[keep], owner[keep]
+                    cur = tuple(c[keep] if isinstance(c, np.ndarray) else tuple(e[keep] for e in c) for c in cur)
+                    n = len(owner)
+        return acc / paths
+
+    acc = trace(orders, paths, 3 if order2_paths else 2)
+    if order2_paths:
+        acc = acc + trace(2, order2_paths, 2)
+    return out + acc
+
+
+def _next_event(atm, sun_T, sun, shell, rng, count, x, d, n_g, pick_ground, sRk, sMk, a, g, thr, owner, acc,
+                nodes):
+    """Adds to ``acc`` the light of ``count`` points y in the sunlit atmosphere per vertex x
+    (the medium's phase at x for paths arriving along d, the ground's cosine where the
+    vertex is on it), returns the sampler's cell state (for the direction's node weights).
+
+    The two strategies are weighted by the balance heuristic in the space of directions
+    from x: the phase's draw has density q(w), the shell's the marginal
+    p~(w) = int p_y(x + t w) t^2 dt (here the sum over the nodes of the ray x + t w, the
+    same nodes the phase's ray is summed on: the same function for both), so a point y
+    gets weight q / (q + M p~) on the phase's ray and M p~ / (q + M p~) from the shell,
+    except where p_y(y) = 0 (weight 1 on the phase's ray): unbiased for any p~."""
+    y, p_y, state = shell.sample(rng, x, count)
+    seg = y - x[:, None]
+    t = np.linalg.norm(seg, axis=-1)
+    dy = seg / np.maximum(t, 1e-300)[..., None]
+    mu = np.clip(np.sum(d[:, None] * dy, -1), -1.0, 1.0)
+    f_med = ((sRk[:, None] * rayleigh_phase(mu)[..., None] + sMk[:, None] * mie_phase(g, mu)[..., None])
+             / np.maximum(sRk + sMk, 1e-300)[:, None])
+    q_med = a[:, None] * rayleigh_phase(mu) + (1 - a)[:, None] * _hg(g, mu)
+    f_gnd = np.maximum(np.sum(n_g[:, None] * dy, -1), 0.0) / math.pi
+    f = np.where(pick_ground[:, None, None], f_gnd[..., None], f_med)
+    q = np.where(pick_ground[:, None], f_gnd, q_med)
+    light = f * segment_transmittance(atm, x[:, None], y) * scattered_sun_at(atm, sun_T, sun, y, dy)
+    P, M = p_y.shape
+    tn, wn, pn, *_ = ray_nodes(atm, np.repeat(x, M, 0), dy.reshape(-1, 3), nodes)
+    pt = np.sum(wn * shell.pdf(pn.reshape(P, -1, 3), state).reshape(P * M, -1) * tn**2, 1).reshape(P, M)
+    # g / p_y x M p~ / (q + M p~) / M, g = light / t^2
+    wgt = np.where(p_y > 0, pt / np.maximum(p_y * t * t * (q + count * pt), 1e-300), 0.0)
+    est = light * wgt[..., None]
+    np.add.at(acc, owner, thr * est.sum(1))
+    return state
 
 
 def reference_directions(elevations_deg=(1.0, 3.0, 6.0, 10.0, 15.0, 22.0, 30.0, 40.0, 52.0, 65.0, 78.0, 89.0),
