@@ -568,13 +568,20 @@ void main()
     float x = clamp(scattering_uvwz(r, mu, mu_s, nu, false).y * atm.sizes1.z - 0.5, 0.0, atm.sizes1.z - 1.0);
     int j0 = min(int(floor(x)), int(atm.sizes1.z) - 2);
     float f = x - float(j0);
+    if (mu_s < texel_mu_s(1)) {
+      /* deep twilight: geometric extrapolation in the sun's zenith angle from columns 1, 2
+       * (sun_sky.multiple_log_mu_s) */
+      float th1 = acos(texel_mu_s(1)), th2 = acos(texel_mu_s(2));
+      j0 = 1;
+      f = (acos(max(mu_s, texel_mu_s(0))) - th1) / (th2 - th1);
+    }
     float ms0 = texel_mu_s(j0), ms1 = texel_mu_s(j0 + 1);
     float nu0 = nu_at(mu, ms0, cos_phi), nu1 = nu_at(mu, ms1, cos_phi);
     vec4 m0 = get_scattering(multiple_tex, r, mu, ms0, nu0, false) * rayleigh_phase(nu0);
     vec4 m1 = get_scattering(multiple_tex, r, mu, ms1, nu1, false) * rayleigh_phase(nu1);
     for (int k = 0; k < 4; k++) {
       m[k] = (m0[k] > 0.0 && m1[k] > 0.0) ? exp((1.0 - f) * log(m0[k]) + f * log(m1[k]))
-                                          : m0[k] * (1.0 - f) + m1[k] * f;
+                                          : max(m0[k] * (1.0 - f) + m1[k] * f, 0.0);
     }
   }
   imageStore(out_image3, gid, m);

@@ -26,7 +26,7 @@ def _tables(params):
     return tables, SP.atmosphere_from_params(params).spectral(tables.wavelengths)
 
 
-@pytest.mark.parametrize("elevation", [2.0, -8.0])
+@pytest.mark.parametrize("elevation", [2.0, -8.0, -10.0])
 def test_gpu_grid_matches_numpy(gpu, cache, elevation):
     """Every grid value (single Rayleigh and Mie, orders 2..N, ground rows included) within
     0.5% mean and 1% max of numpy's (float32 against float64); 15 wavelengths: four passes."""

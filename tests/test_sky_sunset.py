@@ -166,12 +166,13 @@ def _mirror_mean(x):
     return (0.5 * (y + y[:, ::-1])).reshape(x.shape)
 
 
-def _vs_reference(zenith, paths=384):
+def _vs_reference(zenith, paths=384, **reference):
     """Relative RMSE (RGB) of the per-sun sky (8 orders, medium tables, GPU-built when there
     is a GPU) against the path tracer (20 orders, Russian roulette from order 4, mean of two
     seeds of ``paths`` paths a direction, each direction averaged with its mirror image)
     over 6 elevations (1-85 deg) x 8 azimuths at the ground; prints it with the tables-only
-    evaluation and the reference's own noise (half the two mirror-averaged seeds' difference)."""
+    evaluation and the reference's own noise (half the two mirror-averaged seeds' difference).
+    ``reference``: more settings of the path tracer (the twilight estimators)."""
     from participating_media.gpu_shaders import runtime
 
     params = SP.METHOD.params({"orders": 8})
@@ -187,7 +188,7 @@ def _vs_reference(zenith, paths=384):
     sun = sun_at_zenith(zenith)
     sun_T = R.SunTransmittance(atm, n_r=128, n_mu=512, nodes=256)
     refs = [_mirror_mean(R.reference_radiance(atm, 0.0, dirs.reshape(-1, 3), sun, orders=20, paths=paths,
-                                              sun_T=sun_T, seed=s, roulette_from=4)) for s in (1, 2)]
+                                              sun_T=sun_T, seed=s, roulette_from=4, **reference)) for s in (1, 2)]
 
     def rgb(x):
         return A.spectrum_to_rgb(atm.wavelengths, x)
@@ -429,3 +430,28 @@ def test_reference_next_event_estimation_is_unbiased(zenith):
     for kw in ({"nee": -1}, {"nee": 2, "band": 0.5}, {"order2_paths": -1}):
         with pytest.raises(ValueError, match="nee|order2_paths"):
             R.reference_radiance(atm, 0.0, dirs, sun, orders=2, paths=4, sun_T=sun_T, **kw)
+
+
+@pytest.mark.parametrize("zenith", [80.0, 96.0])
+def test_guided_order2_matches_the_plain_path_tracer(zenith):
+    """Order 2 by guided direction sampling (sky_twilight_reference) against the plain path
+    tracer's order 2 (phase-lobe directions) where that one converges, by day and at -6 deg:
+    the same within the two estimates' seed spread; bad settings are refused."""
+    from participating_media.core.references import sky_twilight_reference as TW
+
+    atm = A.Atmosphere().spectral((440.0, 550.0, 680.0))
+    sun_T = R.SunTransmittance(atm, n_r=32, n_mu=256, nodes=64)
+    dirs = R.reference_directions((3.0, 30.0), 2)
+    sun = sun_at_zenith(zenith)
+    single = R.reference_radiance(atm, 0.0, dirs, sun, orders=1, nodes=16, sun_T=sun_T)
+    plain = np.array([R.reference_radiance(atm, 0.0, dirs, sun, orders=2, paths=4096, nodes=16, sun_T=sun_T, seed=s)
+                      - single for s in (1, 2, 3)]).mean(1)
+    guided = np.array([TW.guided_order2(atm, 0.0, dirs, sun, sun_T, vertices=6, directions=16, nodes=16,
+                                        guide_nodes=8, n_azimuth=12, seed=s) for s in (1, 2, 3)]).mean(1)
+    a, sa = plain.mean(0), plain.std(0, ddof=1) / math.sqrt(3)
+    b, sb = guided.mean(0), guided.std(0, ddof=1) / math.sqrt(3)
+    assert np.all(np.abs(a - b) < 4 * np.hypot(sa, sb) + 0.02 * a), (a, sa, b, sb)
+    with pytest.raises(ValueError, match="guided order 2"):
+        TW.guided_order2(atm, 0.0, dirs, sun, sun_T, lobe=0.0)
+    with pytest.raises(ValueError, match="choose one"):
+        R.reference_radiance(atm, 0.0, dirs, sun, orders=3, paths=4, sun_T=sun_T, order2_paths=4, order2_guided={})

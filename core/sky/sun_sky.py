@@ -156,6 +156,15 @@ def multiple_log_mu_s(atm: SpectralAtmosphere, mult: Tables, r, mu, mu_s: float,
     j0 = np.minimum(np.floor(x).astype(int), sizes.mu_s - 2)
     f = (x - j0)[..., None]
     cols = texel_mu_s(atm, sizes)
+    if mu_s < cols[1]:
+        # deep twilight (the sun below the second column, about -15 deg): extrapolate
+        # geometrically in the sun's zenith angle from columns 1 and 2 (issue 20: the
+        # brute-force reference falls at a steady rate in angle, ~0.5 decades a degree in
+        # green from -10 to -18 deg; the blend towards the edge column, in the texture's
+        # coordinate, falls at half that)
+        j0 = np.ones_like(j0)
+        th1, th2 = math.acos(cols[1]), math.acos(cols[2])
+        f = np.full(f.shape, (math.acos(max(mu_s, cols[0])) - th1) / (th2 - th1))
     cos_phi = azimuth_cosine(mu, mu_s, nu)
     nu0, nu1 = nu_at(mu, cols[j0], cos_phi), nu_at(mu, cols[j0 + 1], cos_phi)
     m0 = get_scattering(atm, mult.scattering, r, mu, cols[j0], nu0, ground, sizes) * rayleigh_phase(nu0)[..., None]
@@ -163,7 +172,7 @@ def multiple_log_mu_s(atm: SpectralAtmosphere, mult: Tables, r, mu, mu_s: float,
     both = (m0 > 0) & (m1 > 0)
     with np.errstate(divide="ignore", invalid="ignore"):
         geo = np.exp((1.0 - f) * np.log(np.where(both, m0, 1.0)) + f * np.log(np.where(both, m1, 1.0)))
-    return np.where(both, geo, m0 * (1.0 - f) + m1 * f)
+    return np.where(both, geo, np.maximum(m0 * (1.0 - f) + m1 * f, 0.0))
 
 
 def grid_directions(mu_rows, phis, sun) -> np.ndarray:
