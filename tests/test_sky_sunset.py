@@ -211,20 +211,25 @@ def test_full_sky_matches_brute_force_at_the_ground(zenith):
     assert _vs_reference(zenith) < 0.03
 
 
-_TWILIGHT_NOISY = pytest.mark.xfail(strict=False, reason=(
-    "not shown: at -12 deg 12.0% against 3968 paths a direction whose own noise is 11% (heavy-tailed), our "
-    "orders 2..8 0.84x the path tracer's (0.43-0.6x at 600-750 nm); at -18 deg all the light is multiple "
-    "scattering from the sunlit upper atmosphere beyond the horizon and the path tracer's estimate is "
-    "heavy-tailed, band sampling included (single runs of 48 paths a direction differ up to 25x in mean "
-    "radiance)"))
+_TWILIGHT_REFERENCE = {"paths": 32, "nee": 4, "order2_guided": {}}
+_TWILIGHT_12 = pytest.mark.xfail(strict=False, reason=(
+    "measured 11.1% against the twilight reference (2 seeds: guided order 2, next-event paths for orders 3+), "
+    "whose own noise is 4.4%; ours is 0.94x in mean green, 0.82x at 600-750 nm (orders 2..8 short in the red)"))
+_TWILIGHT_18 = pytest.mark.xfail(strict=False, reason=(
+    "measured 56% against the twilight reference (2 seeds; its own noise 27% a seed, from orders 3+ in the "
+    "anti-sun sky): ours is 1.6x in mean green, 7x at 376 nm and 0.38x at 750 nm, and up to 20x too bright "
+    "away from the sun (the 4D tables' mu_s columns at -24 and -14.9 deg cannot hold the sky's angular shape "
+    "there); before the deep-twilight extrapolation 149% (4.4x in mean green)"))
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("elevation", [-6.0, pytest.param(-12.0, marks=_TWILIGHT_NOISY),
-                                       pytest.param(-18.0, marks=_TWILIGHT_NOISY)])
+@pytest.mark.parametrize("elevation", [-6.0, pytest.param(-12.0, marks=_TWILIGHT_12),
+                                       pytest.param(-18.0, marks=_TWILIGHT_18)])
 def test_twilight_matches_brute_force(elevation):
-    """Done when: twilight within 10% of the path tracer."""
-    assert _vs_reference(90.0 - elevation) < 0.10
+    """Done when: twilight within 10% of the path tracer, here the twilight estimators:
+    order 2 by guided direction sampling, orders 3.. with next-event estimation of the
+    sunlit atmosphere (the plain path tracer is heavy-tailed below -6 deg)."""
+    assert _vs_reference(90.0 - elevation, **_TWILIGHT_REFERENCE) < 0.10
 
 
 def test_cli_sky_writes_spectral_layers(tmp_path):

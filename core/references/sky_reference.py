@@ -35,6 +35,7 @@ import numpy as np
 
 from ..sky.atmosphere import SpectralAtmosphere, mie_phase, rayleigh_phase
 from .sky_shell_sampling import ShellSampler, scattered_sun_at, segment_transmittance
+from .sky_shell_sampling import sun_frame as _sun_frame
 
 
 def _ray_geometry(atm: SpectralAtmosphere, x, d):
@@ -147,20 +148,6 @@ def _frame_rotate(d, mu, phi):
     st = np.sqrt(np.maximum(1.0 - mu * mu, 0.0))[:, None]
     out = mu[:, None] * d + st * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v)
     return out / np.linalg.norm(out, axis=-1, keepdims=True)
-
-
-def _sun_frame(x, sun):
-    """At points x (P, 3): the local zenith, the horizontal unit vector towards the sun's
-    azimuth and the one 90 deg from it (each (P, 3)); with the sun at the zenith any
-    horizontal pair."""
-    up = x / np.linalg.norm(x, axis=-1, keepdims=True)
-    east = sun[None, :] - np.sum(up * sun, -1, keepdims=True) * up
-    ln = np.linalg.norm(east, axis=-1, keepdims=True)
-    fallback = np.where(np.abs(up[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    fallback = fallback - np.sum(up * fallback, -1, keepdims=True) * up
-    fallback = fallback / np.linalg.norm(fallback, axis=-1, keepdims=True)
-    east = np.where(ln > 1e-9, east / np.maximum(ln, 1e-300), fallback)
-    return up, east, np.cross(up, east)
 
 
 def _sun_light_along(atm, sun_T, sun, d, wt, p, r, dens, tau, t_end, ground, node_weight=None):

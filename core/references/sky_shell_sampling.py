@@ -38,6 +38,20 @@ from ..sky.atmosphere import SpectralAtmosphere, mie_phase, rayleigh_phase
 from .sky_single_quadrature import _panels
 
 
+def sun_frame(x, sun):
+    """At points x (P, 3): the local zenith, the horizontal unit vector towards the sun's
+    azimuth and the one 90 deg from it (each (P, 3)); with the sun at the zenith any
+    horizontal pair."""
+    up = x / np.linalg.norm(x, axis=-1, keepdims=True)
+    east = sun[None, :] - np.sum(up * sun, -1, keepdims=True) * up
+    ln = np.linalg.norm(east, axis=-1, keepdims=True)
+    fallback = np.where(np.abs(up[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
+    fallback = fallback - np.sum(up * fallback, -1, keepdims=True) * up
+    fallback = fallback / np.linalg.norm(fallback, axis=-1, keepdims=True)
+    east = np.where(ln > 1e-9, east / np.maximum(ln, 1e-300), fallback)
+    return up, east, np.cross(up, east)
+
+
 class ShellSampler:
     """Draws points y of the atmosphere from vertices x with density (per unit volume)
     ``pdf`` close to mean(sigma_s T_sun) within the cap visible from x. ``sun_T`` is the
@@ -72,14 +86,7 @@ class ShellSampler:
 
     # ------------------------------------------------------------------ geometry
     def _frame(self, x):
-        up = x / np.linalg.norm(x, axis=-1, keepdims=True)
-        east = self.sun[None, :] - np.sum(up * self.sun, -1, keepdims=True) * up
-        ln = np.linalg.norm(east, axis=-1, keepdims=True)
-        alt = np.where(np.abs(up[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-        alt = alt - np.sum(up * alt, -1, keepdims=True) * up
-        alt = alt / np.linalg.norm(alt, axis=-1, keepdims=True)
-        east = np.where(ln > 1e-9, east / np.maximum(ln, 1e-300), alt)
-        return up, east, np.cross(up, east)
+        return sun_frame(x, self.sun)
 
     def _row(self, mu_s):
         t = np.arccos(np.clip(mu_s, -1.0, 1.0)) / math.pi * (len(self.theta_rows) - 1)
