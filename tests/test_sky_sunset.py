@@ -109,7 +109,10 @@ def test_twilight_is_finite_non_negative_and_darker_with_depth(cache):
         res = pipeline.render(None, "precomputed", "cpu", p)
         img = res.image[..., :3]
         assert np.all(np.isfinite(img)) and np.all(img >= 0), e
-        assert res.warnings == [] or all("3 wavelengths" in w for w in res.warnings), res.warnings
+        # deep twilight (below -10 deg) is warned as approximate, with the measured errors
+        expect = {"3 wavelengths"} | ({"deep twilight"} if e < SP.DEEP_TWILIGHT_DEG else set())
+        assert all(any(x in w for x in expect) for w in res.warnings), res.warnings
+        assert (e < SP.DEEP_TWILIGHT_DEG) == any("deep twilight" in w for w in res.warnings), res.warnings
         means.append(float(img[:16].mean()))
     assert all(b < 0.5 * a for a, b in itertools.pairwise(means)), means
     assert means[-1] > 0  # the glow of multiple scattering, not black

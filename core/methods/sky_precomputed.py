@@ -98,6 +98,11 @@ def vertical_optical_depth_440(atm: Atmosphere) -> float:
             + atm.mie_angstrom_beta * 0.44**-atm.mie_angstrom_alpha)
 
 
+#: Below this sun elevation (deg) the twilight sky is warned as approximate (issue 20:
+#: measured 11% at -12 deg and 56% at -18 deg against the twilight reference).
+DEEP_TWILIGHT_DEG = -10.0
+
+
 def check(scene, params: dict) -> list[str]:
     _validate(params)
     w = []
@@ -107,6 +112,10 @@ def check(scene, params: dict) -> list[str]:
         w.append(f"precomputed: sun elevation {math.degrees(elev):.3g} deg is below astronomical twilight (-18 deg); "
                  f"multiple scattering is read at the tables' edge ({90 - math.degrees(atm.max_sun_zenith_angle):.0f} "
                  "deg): night sky too bright, and no airglow or stars")
+    elif elev < math.radians(DEEP_TWILIGHT_DEG):
+        w.append(f"precomputed: sun elevation {math.degrees(elev):.3g} deg is deep twilight, approximate here: "
+                 "against the brute-force reference 11% RMS at -12 deg (red glow 0.82x) and 56% at -18 deg "
+                 "(too blue, too bright away from the sun); within 3% down to -6 deg")
     if params["evaluation"] == "tables" and elev < math.radians(10.0):
         w.append("precomputed: evaluation=tables at a low sun reads the 4D tables' coarse sun-angle dimension "
                  "(about 12% RMS off at sun elevation 2 deg); evaluation=per_sun is accurate there")
@@ -220,7 +229,7 @@ def _stability() -> list[StabilityCase]:
     base = {"width": 32, "tables": "reduced"}
     for e in (-25.0, -18.0, -12.0, -6.0, 0.0, 2.0, 5.0, 30.0, 90.0):
         cases.append(StabilityCase(f"elevation={e:g}deg", None, dict(base, sun_elevation=math.radians(e)),
-                                   inside_range=e >= -18.0))
+                                   inside_range=e >= DEEP_TWILIGHT_DEG))
     cases.append(StabilityCase("elevation=2deg, evaluation=tables", None,
                                dict(base, sun_elevation=math.radians(2.0), evaluation="tables"), inside_range=False))
     for alt in (0.0, 10e3, 50e3, 100e3):
