@@ -217,7 +217,8 @@ def test_full_sky_matches_brute_force_at_the_ground(zenith):
 _TWILIGHT_REFERENCE = {"paths": 32, "nee": 4, "order2_guided": {}}
 _TWILIGHT_12 = pytest.mark.xfail(strict=False, reason=(
     "measured 11.1% against the twilight reference (2 seeds: guided order 2, next-event paths for orders 3+), "
-    "whose own noise is 4.4%; ours is 0.94x in mean green, 0.82x at 600-750 nm (orders 2..8 short in the red)"))
+    "whose own noise is 4.4%; 12.4% against 4 seeds (noise 5.9%, one seed 24% from ours); ours is 0.89-0.94x "
+    "in mean green, 0.8x at 600-750 nm (orders 2..8 short in the red)"))
 _TWILIGHT_18 = pytest.mark.xfail(strict=False, reason=(
     "measured 56% against the twilight reference (2 seeds; its own noise 27% a seed, from orders 3+ in the "
     "anti-sun sky): ours is 1.6x in mean green, 7x at 376 nm and 0.38x at 750 nm, and up to 20x too bright "
