@@ -109,7 +109,10 @@ def test_twilight_is_finite_non_negative_and_darker_with_depth(cache):
         res = pipeline.render(None, "precomputed", "cpu", p)
         img = res.image[..., :3]
         assert np.all(np.isfinite(img)) and np.all(img >= 0), e
-        assert res.warnings == [] or all("3 wavelengths" in w for w in res.warnings), res.warnings
+        # deep twilight (below -10 deg) is warned as approximate, with the measured errors
+        expect = {"3 wavelengths"} | ({"deep twilight"} if e < SP.DEEP_TWILIGHT_DEG else set())
+        assert all(any(x in w for x in expect) for w in res.warnings), res.warnings
+        assert (e < SP.DEEP_TWILIGHT_DEG) == any("deep twilight" in w for w in res.warnings), res.warnings
         means.append(float(img[:16].mean()))
     assert all(b < 0.5 * a for a, b in itertools.pairwise(means)), means
     assert means[-1] > 0  # the glow of multiple scattering, not black
@@ -166,12 +169,13 @@ def _mirror_mean(x):
     return (0.5 * (y + y[:, ::-1])).reshape(x.shape)
 
 
-def _vs_reference(zenith, paths=384):
+def _vs_reference(zenith, paths=384, **reference):
     """Relative RMSE (RGB) of the per-sun sky (8 orders, medium tables, GPU-built when there
     is a GPU) against the path tracer (20 orders, Russian roulette from order 4, mean of two
     seeds of ``paths`` paths a direction, each direction averaged with its mirror image)
     over 6 elevations (1-85 deg) x 8 azimuths at the ground; prints it with the tables-only
-    evaluation and the reference's own noise (half the two mirror-averaged seeds' difference)."""
+    evaluation and the reference's own noise (half the two mirror-averaged seeds' difference).
+    ``reference``: more settings of the path tracer (the twilight estimators)."""
     from participating_media.gpu_shaders import runtime
 
     params = SP.METHOD.params({"orders": 8})
@@ -187,7 +191,7 @@ def _vs_reference(zenith, paths=384):
     sun = sun_at_zenith(zenith)
     sun_T = R.SunTransmittance(atm, n_r=128, n_mu=512, nodes=256)
     refs = [_mirror_mean(R.reference_radiance(atm, 0.0, dirs.reshape(-1, 3), sun, orders=20, paths=paths,
-                                              sun_T=sun_T, seed=s, roulette_from=4)) for s in (1, 2)]
+                                              sun_T=sun_T, seed=s, roulette_from=4, **reference)) for s in (1, 2)]
 
     def rgb(x):
         return A.spectrum_to_rgb(atm.wavelengths, x)
@@ -210,20 +214,26 @@ def test_full_sky_matches_brute_force_at_the_ground(zenith):
     assert _vs_reference(zenith) < 0.03
 
 
-_TWILIGHT_NOISY = pytest.mark.xfail(strict=False, reason=(
-    "not shown: at -12 deg 12.0% against 3968 paths a direction whose own noise is 11% (heavy-tailed), our "
-    "orders 2..8 0.84x the path tracer's (0.43-0.6x at 600-750 nm); at -18 deg all the light is multiple "
-    "scattering from the sunlit upper atmosphere beyond the horizon and the path tracer's estimate is "
-    "heavy-tailed, band sampling included (single runs of 48 paths a direction differ up to 25x in mean "
-    "radiance)"))
+_TWILIGHT_REFERENCE = {"paths": 32, "nee": 4, "order2_guided": {}}
+_TWILIGHT_12 = pytest.mark.xfail(strict=False, reason=(
+    "measured 11.1% against the twilight reference (2 seeds: guided order 2, next-event paths for orders 3+), "
+    "whose own noise is 4.4%; 12.4% against 4 seeds (noise 5.9%, one seed 24% from ours); ours is 0.89-0.94x "
+    "in mean green, 0.8x at 600-750 nm (orders 2..8 short in the red)"))
+_TWILIGHT_18 = pytest.mark.xfail(strict=False, reason=(
+    "measured 56% against the twilight reference (2 seeds; its own noise 27% a seed, from orders 3+ in the "
+    "anti-sun sky): ours is 1.6x in mean green, 7x at 376 nm and 0.38x at 750 nm, and up to 20x too bright "
+    "away from the sun (the 4D tables' mu_s columns at -24 and -14.9 deg cannot hold the sky's angular shape "
+    "there); before the deep-twilight extrapolation 149% (4.4x in mean green)"))
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("elevation", [-6.0, pytest.param(-12.0, marks=_TWILIGHT_NOISY),
-                                       pytest.param(-18.0, marks=_TWILIGHT_NOISY)])
+@pytest.mark.parametrize("elevation", [-6.0, pytest.param(-12.0, marks=_TWILIGHT_12),
+                                       pytest.param(-18.0, marks=_TWILIGHT_18)])
 def test_twilight_matches_brute_force(elevation):
-    """Done when: twilight within 10% of the path tracer."""
-    assert _vs_reference(90.0 - elevation) < 0.10
+    """Done when: twilight within 10% of the path tracer, here the twilight estimators:
+    order 2 by guided direction sampling, orders 3.. with next-event estimation of the
+    sunlit atmosphere (the plain path tracer is heavy-tailed below -6 deg)."""
+    assert _vs_reference(90.0 - elevation, **_TWILIGHT_REFERENCE) < 0.10
 
 
 def test_cli_sky_writes_spectral_layers(tmp_path):
@@ -351,3 +361,106 @@ def test_reference_band_sampling_is_unbiased(zenith):
     with pytest.raises(ValueError, match="band"):
         R.reference_radiance(atm, 0.0, dirs, sun, orders=2, paths=4, sun_T=sun_T, band=0.5,
                              band_degrees=(30.0, 10.0, -10.0))
+
+
+def test_shell_sampler_density_is_normalised_and_matches_its_draws():
+    """The twilight path tracer's draws of points in the sunlit atmosphere (sky_shell_sampling):
+    the density integrates to 1 over the cap a vertex can see (uniform-volume Monte Carlo),
+    every drawn point the sun lights has a positive density, no draw leaves the cap, and the one-vertex
+    estimate of the shell's light equals the phase-lobe estimate (uniform directions, each
+    ray summed) within their noise, at -12 deg from 30 km up."""
+    from participating_media.core.references import sky_shell_sampling as S
+
+    atm = A.Atmosphere().spectral((440.0, 550.0, 680.0))
+    sun_T = R.SunTransmittance(atm, n_r=32, n_mu=256, nodes=64)
+    sun = sun_at_zenith(102.0)
+    sh = S.ShellSampler(atm, sun_T, sun)
+    rng = np.random.default_rng(3)
+    x = np.array([[0.0, 0.0, atm.bottom + 30e3]])
+    state = sh.cells(x)
+    tmax = state[-1][0]
+    # uniform points in the shell's part of the cap: volume (2 pi (1 - cos tmax)) (r_t^3 - r_b^3) / 3
+    N = 200000
+    c = 1.0 - (1.0 - math.cos(tmax)) * rng.random(N)
+    ps = 2 * math.pi * rng.random(N)
+    r = np.cbrt(atm.bottom**3 + (atm.top**3 - atm.bottom**3) * rng.random(N))
+    om = np.stack([np.sqrt(1 - c * c) * np.cos(ps), np.sqrt(1 - c * c) * np.sin(ps), c], -1)
+    vol = 2 * math.pi * (1 - math.cos(tmax)) * (atm.top**3 - atm.bottom**3) / 3
+    pd = sh.pdf((om * r[:, None])[None], state)[0]
+    assert abs(pd.mean() * vol - 1.0) < 0.03, pd.mean() * vol
+    y, p_y, _ = sh.sample(rng, np.repeat(x, 4000, 0), 4)
+    # a draw in a cell's dark corner may have density 0: then it holds no light either
+    lit = sun_T(np.linalg.norm(y, axis=-1), y @ sun / np.linalg.norm(y, axis=-1)).max(-1) > 0
+    assert np.all(p_y[lit] > 0) and lit.mean() > 0.9, lit.mean()
+    th = np.arccos(np.clip(y[..., 2] / np.linalg.norm(y, axis=-1), -1, 1))
+    assert th.max() <= tmax * (1 + 1e-9)
+    # one vertex, isotropic phase: int T(x, y) sigma_s p E T_sun / t^2 dV / (4 pi), two ways
+    xs = np.repeat(x, 4000, 0)
+    seg = y - xs[:, None]
+    t = np.linalg.norm(seg, axis=-1)
+    dy = seg / t[..., None]
+    nee = (S.segment_transmittance(atm, xs[:, None], y) * S.scattered_sun_at(atm, sun_T, sun, y, dy)
+           / np.maximum(t * t * p_y * 4 * math.pi, 1e-300)[..., None])
+    nee = np.where((p_y > 0)[..., None], nee, 0.0).reshape(-1, 3)
+    u = 2 * rng.random(20000) - 1
+    ph = 2 * math.pi * rng.random(20000)
+    d = np.stack([np.sqrt(1 - u * u) * np.cos(ph), np.sqrt(1 - u * u) * np.sin(ph), u], -1)
+    xd = np.repeat(x, 20000, 0)
+    tt, wt, p, rr, dens, tau, te, _ = R.march(atm, xd, d, 48)
+    lobe = R._sun_light_along(atm, sun_T, sun, d, wt, p, rr, dens, tau, te, np.zeros(20000, bool))
+    a, sa = nee.mean(0), nee.std(0) / math.sqrt(len(nee))
+    b, sb = lobe.mean(0), lobe.std(0) / math.sqrt(len(lobe))
+    assert np.all(np.abs(a - b) < 4 * np.hypot(sa, sb)), (a, sa, b, sb)
+    assert np.all(sa / a < 0.8 * sb / b), (sa / a, sb / b)  # and the less noisy of the two, from fewer rays
+    with pytest.raises(ValueError, match="shell sampling"):
+        S.ShellSampler(atm, sun_T, sun, n_theta=1)
+
+
+@pytest.mark.parametrize("zenith", [80.0, 96.0])
+def test_reference_next_event_estimation_is_unbiased(zenith):
+    """The path tracer with next-event estimation of the sunlit atmosphere (``nee``) and
+    order 2 from its own paths (``order2_paths``) gives the same orders 2.. as the plain
+    path tracer where that one converges (day and -6 deg), within the two estimates' noise
+    (seed spread); bad settings are refused."""
+    atm = A.Atmosphere().spectral((440.0, 550.0, 680.0))
+    sun_T = R.SunTransmittance(atm, n_r=32, n_mu=256, nodes=64)
+    dirs = R.reference_directions((3.0, 30.0), 4)
+    sun = sun_at_zenith(zenith)
+    single = R.reference_radiance(atm, 0.0, dirs, sun, orders=1, nodes=24, sun_T=sun_T)
+
+    def runs(paths, **kw):
+        L = np.array([R.reference_radiance(atm, 0.0, dirs, sun, orders=4, paths=paths, nodes=24, sun_T=sun_T,
+                                           seed=s, **kw) - single for s in (1, 2, 3)]).mean(1)  # (seed, n)
+        return L.mean(0), L.std(0, ddof=1) / math.sqrt(len(L))
+
+    a, sa = runs(256)
+    b, sb = runs(48, nee=2, order2_paths=96)
+    assert np.all(b > 0) and np.all(np.abs(a - b) < 4 * np.hypot(sa, sb) + 0.02 * a), (a, sa, b, sb)
+    for kw in ({"nee": -1}, {"nee": 2, "band": 0.5}, {"order2_paths": -1}):
+        with pytest.raises(ValueError, match="nee|order2_paths"):
+            R.reference_radiance(atm, 0.0, dirs, sun, orders=2, paths=4, sun_T=sun_T, **kw)
+
+
+@pytest.mark.parametrize("zenith", [80.0, 96.0])
+def test_guided_order2_matches_the_plain_path_tracer(zenith):
+    """Order 2 by guided direction sampling (sky_twilight_reference) against the plain path
+    tracer's order 2 (phase-lobe directions) where that one converges, by day and at -6 deg:
+    the same within the two estimates' seed spread; bad settings are refused."""
+    from participating_media.core.references import sky_twilight_reference as TW
+
+    atm = A.Atmosphere().spectral((440.0, 550.0, 680.0))
+    sun_T = R.SunTransmittance(atm, n_r=32, n_mu=256, nodes=64)
+    dirs = R.reference_directions((3.0, 30.0), 2)
+    sun = sun_at_zenith(zenith)
+    single = R.reference_radiance(atm, 0.0, dirs, sun, orders=1, nodes=16, sun_T=sun_T)
+    plain = np.array([R.reference_radiance(atm, 0.0, dirs, sun, orders=2, paths=4096, nodes=16, sun_T=sun_T, seed=s)
+                      - single for s in (1, 2, 3)]).mean(1)
+    guided = np.array([TW.guided_order2(atm, 0.0, dirs, sun, sun_T, vertices=6, directions=16, nodes=16,
+                                        guide_nodes=8, n_azimuth=12, seed=s) for s in (1, 2, 3)]).mean(1)
+    a, sa = plain.mean(0), plain.std(0, ddof=1) / math.sqrt(3)
+    b, sb = guided.mean(0), guided.std(0, ddof=1) / math.sqrt(3)
+    assert np.all(np.abs(a - b) < 4 * np.hypot(sa, sb) + 0.02 * a), (a, sa, b, sb)
+    with pytest.raises(ValueError, match="guided order 2"):
+        TW.guided_order2(atm, 0.0, dirs, sun, sun_T, lobe=0.0)
+    with pytest.raises(ValueError, match="choose one"):
+        R.reference_radiance(atm, 0.0, dirs, sun, orders=3, paths=4, sun_T=sun_T, order2_paths=4, order2_guided={})
