@@ -4,10 +4,12 @@ point light's equiangular cells, and the fast path against the old one (visibili
 at the midpoints, first order across shadow edges) on smoke_occluded."""
 
 import numpy as np
+import pytest
 from participating_media.core import methods
 from participating_media.core.model import builtin_scenes
 from participating_media.core.model.lights import PointLight
 from participating_media.core.model.scene import Scene
+from participating_media.core.numerics.marching import occluded
 from participating_media.core.references import single_reference as SR
 
 
@@ -20,6 +22,12 @@ def medium_rays(scene):
     return o[keep], d[keep], t0[keep], t1[keep]
 
 
+def lit(scene, light, x):
+    """Whether the light reaches points x (N, 3): a shadow ray per point."""
+    to_light, dist, _ = light.incident(x)
+    return ~occluded(scene, x, np.ascontiguousarray(to_light, float), np.asarray(dist, float))
+
+
 def brute_lit(scene, light, o, d, cells, per_cell=1000):
     """Lit length and lit centre of every cell from per_cell uniform visibility samples."""
     R, n = cells.mid.shape
@@ -27,7 +35,7 @@ def brute_lit(scene, light, o, d, cells, per_cell=1000):
     u = cells.edges[:, :-1, None] + f * cells.du[:, :, None]  # (R, n, per_cell)
     rows = np.broadcast_to(np.arange(R)[:, None, None], u.shape).ravel()
     x = o[rows] + cells.t(u.ravel(), rows)[:, None] * d[rows]
-    v = SR._lit(scene, light, x).reshape(u.shape)
+    v = lit(scene, light, x).reshape(u.shape)
     length = v.mean(axis=-1) * cells.du
     with np.errstate(invalid="ignore"):
         centre = (v * u).sum(axis=-1) / v.sum(axis=-1)
@@ -50,8 +58,11 @@ def check_cells(scene, light, n):
     assert np.all((centre >= cells.edges[:, :-1] - 1e-12) & (centre <= cells.edges[:, 1:] + 1e-12))
 
 
-def test_lit_cells_match_brute_force_visibility_for_a_sun():
-    scene = builtin_scenes.build("smoke_occluded", 10, 10)
+@pytest.mark.parametrize("name, size", [("smoke_occluded", (10, 10)), ("shafts", (8, 6))])
+def test_lit_cells_match_brute_force_visibility_for_a_sun(name, size):
+    """One oriented plate (overlapping intervals of its triangles), and shafts' slats
+    (several disjoint shadows on one ray)."""
+    scene = builtin_scenes.build(name, *size)
     check_cells(scene, scene.lights[0], 8)
 
 

@@ -25,9 +25,9 @@ T(0, t) at the samples is the trapezoid sum of sigma_t over the sorted samples; 
 midpoint samples through the heterogeneous media (homogeneous boxes are attenuated in closed
 form). With opaque meshes, V_l is not sampled at the midpoints (a sample lit or dark for its
 whole cell makes the rule first order across a shadow edge: smoke_occluded needed 1024
-samples per ray): each cell's lit length is integrated, the shadow edges found between the
-cells' edges and midpoints by bisection (``lit_cells``), and its sample weighted by that
-length at the lit part's centre. Light rays start only from samples with sigma_s > 0 that
+samples per ray): each triangle's shadow volume (four half-spaces) meets a camera ray in
+one interval, the union of those is cut out of each cell in closed form (``lit_cells``), and
+the cell's sample is weighted by its lit length at the lit part's centre. Light rays start only from samples with sigma_s > 0 that
 the camera still sees (T(0, t) > e^-30) and are not wholly in a mesh's shadow. N and M double together until the image changes by less than
 ``tol`` (relative L2 norm over the image). The remaining error is estimated by Richardson
 extrapolation with the observed order p of the last three levels (error ~ h^p):
@@ -63,7 +63,7 @@ import numpy as np
 
 from ..errors import MethodRangeError
 from ..methods.contract import MethodSpec, Param
-from ..model.geometry import intersect_aabb
+from ..model.geometry import intersect_aabb, scene_triangles
 from ..model.lights import SunLight
 from ..numerics.marching import light_segment, occluded, optical_depth, report, row_chunks, surface_hit, tight_bounds
 
@@ -138,58 +138,93 @@ class _Cells:
         return (b**2 + (t - delta) ** 2) / b
 
 
-#: bisections locating a shadow edge inside a half cell (to 2^-40 of its length)
-EDGE_BISECTIONS = 40
+def shadow_volumes(scene, light):
+    """Per triangle of the meshes, 4 half-spaces (g (F, 4, 3), h (F, 4)), g . x + h >= 0,
+    whose intersection is the set of points the triangle hides from the light: the three
+    planes through an edge and the light (its direction for a sun, its position for a point
+    or spot), facing the triangle, and the triangle's plane, facing away from the light.
+    Triangles seen edge-on from the light (no shadow) are left out."""
+    tris, _ = scene_triangles(scene.meshes)
+    a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
+    n = np.cross(b - a, c - a)
+    sun = isinstance(light, SunLight)
+    if sun:
+        ell = np.broadcast_to(-np.asarray(light.direction, float), a.shape)
+        side = np.sum(n * ell, axis=-1)
+    else:
+        side = np.sum(n * (light.position - a), axis=-1)
+    scale = np.linalg.norm(n, axis=-1) * (1.0 if sun else np.linalg.norm(light.position - a, axis=-1))
+    keep = np.abs(side) > 1e-9 * np.maximum(scale, 1e-300)
+    g = np.zeros((len(tris), 4, 3))
+    h = np.zeros((len(tris), 4))
+    for k, (p, q, r) in enumerate(((a, b, c), (b, c, a), (c, a, b))):
+        m = np.cross(q - p, ell) if sun else np.cross(p - light.position, q - light.position)
+        m *= np.sign(np.sum(m * (r - p), axis=-1))[:, None]
+        g[:, k], h[:, k] = m, -np.sum(m * p, axis=-1)
+    far = -np.sign(side)[:, None] * n  # beyond the triangle from the light
+    g[:, 3], h[:, 3] = far, -np.sum(far * a, axis=-1)
+    return g[keep], h[keep]
 
 
-def _lit(scene, light, x):
-    """Whether the light reaches points x (N, 3) past the opaque meshes."""
-    to_light, dist, _ = light.incident(x)
-    return ~occluded(scene, x, np.ascontiguousarray(to_light, float), np.asarray(dist, float))
+def shadow_segments(o, d, g, h):
+    """Where rays o + t d (R, 3) lie in the shadow volumes (g, h) (shadow_volumes): the
+    union of the triangles' intervals as disjoint segments [p, q] (R, K) in t (empty ones
+    p = q), sorted."""
+    alpha = np.einsum("rj,fkj->rfk", o, g) + h[None]
+    beta = np.einsum("rj,fkj->rfk", d, g)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = -alpha / beta
+    lo = np.where(beta > 0, root, -np.inf)
+    hi = np.where(beta < 0, root, np.inf)
+    never = (beta == 0) & (alpha < 0)
+    s = lo.max(axis=-1)
+    e = hi.min(axis=-1)
+    empty = never.any(axis=-1) | ~(e > s)
+    s = np.where(empty, np.inf, s)
+    e = np.where(empty, np.inf, e)
+    order = np.argsort(s, axis=1)
+    s, e = np.take_along_axis(s, order, 1), np.take_along_axis(e, order, 1)
+    k = int(max(1, (~np.isinf(s)).sum(axis=1).max(initial=0)))
+    s, e = s[:, :k], e[:, :k]
+    # sorted by start, the union of the intervals before j meets [s_j, inf) in [s_j, max end
+    # before j]: interval j adds [max(s_j, that end), e_j]; these pieces are disjoint
+    before = np.concatenate([np.full((len(s), 1), -np.inf), np.maximum.accumulate(e, axis=1)[:, :-1]], axis=1)
+    p = np.maximum(s, before)
+    q = np.maximum(e, p)
+    live = np.isfinite(p)
+    return np.where(live, p, 0.0), np.where(live, q, 0.0)
 
 
 def lit_cells(scene, o, d, light, cells):
     """The meshes' shadow on the midpoint cells (_Cells) of rays o, d (R, 3): (lit length
-    of each cell in u (R, n), the centre of its lit part in u (R, n)). The light is tested
-    at the cells' edges and midpoints; where the two ends of a half cell differ, the shadow
-    edge between them is found by EDGE_BISECTIONS bisections (one edge per half cell: a
-    shadow inside a half cell that does not reach its ends is missed, as the plain midpoint
-    rule misses what falls between its samples). Weighing each sample by its cell's lit
-    length, placed at the lit part's centre, integrates the visibility exactly up to the
-    edges' positions: the rule stays second order across shadow boundaries, where a sample
-    lit or dark for its whole cell makes it first order."""
+    of each cell in u (R, n), the centre of its lit part in u (R, n)), in closed form: each
+    triangle hides from the light the intersection of four half-spaces (shadow_volumes), a
+    ray meets it in one interval, and the union of those (shadow_segments, mapped to u) is
+    cut out of each cell. Weighing each sample by its cell's lit length, placed at the lit
+    part's centre, integrates the visibility exactly: the rule stays second order across
+    shadow boundaries, where a sample lit or dark for its whole cell makes it first order
+    (and no shadow thinner than a cell is missed)."""
     R, n = cells.mid.shape
+    g, h = shadow_volumes(scene, light)
+    if not len(g):
+        return np.broadcast_to(cells.du, (R, n)).copy(), cells.mid.copy()
+    p, q = shadow_segments(o, d, g, h)
+    if not cells.sun:  # to the equiangular angle (monotonic in t)
+        p = np.arctan((p - cells.delta[:, None]) / cells.b[:, None])
+        q = np.arctan((q - cells.delta[:, None]) / cells.b[:, None])
+    p, q = p[:, None, :], q[:, None, :]
 
-    def lit_at(u, rows):
-        return _lit(scene, light, o[rows] + cells.t(u, rows)[:, None] * d[rows])
+    def shadowed(u):  # measure and first moment of the shadow below u (R, k)
+        c = np.clip(u[..., None], p, q)
+        return (c - p).sum(axis=-1), (0.5 * (c * c - p * p)).sum(axis=-1)
 
-    rows_all = np.broadcast_to(np.arange(R)[:, None], cells.edges.shape)
-    v_edge = lit_at(cells.edges.ravel(), rows_all.ravel()).reshape(R, n + 1)
-    v_mid = lit_at(cells.mid.ravel(), rows_all[:, :n].ravel()).reshape(R, n)
-    length = np.zeros((R, n))
-    moment = np.zeros((R, n))
-    for lo_u, hi_u, lo_v, hi_v in ((cells.edges[:, :-1], cells.mid, v_edge[:, :-1], v_mid),
-                                   (cells.mid, cells.edges[:, 1:], v_mid, v_edge[:, 1:])):
-        both = lo_v & hi_v
-        length += np.where(both, hi_u - lo_u, 0.0)
-        moment += np.where(both, 0.5 * (hi_u - lo_u) * (hi_u + lo_u), 0.0)
-        r, c = np.nonzero(lo_v != hi_v)
-        if not r.size:
-            continue
-        a, b, va = lo_u[r, c].copy(), hi_u[r, c].copy(), lo_v[r, c]
-        for _ in range(EDGE_BISECTIONS):
-            m = 0.5 * (a + b)
-            same = lit_at(m, r) == va
-            a, b = np.where(same, m, a), np.where(same, b, m)
-        edge = 0.5 * (a + b)
-        # the lit piece: [lo, edge] when the low end is lit, else [edge, hi]
-        p0 = np.where(va, lo_u[r, c], edge)
-        p1 = np.where(va, edge, hi_u[r, c])
-        np.add.at(length, (r, c), p1 - p0)
-        np.add.at(moment, (r, c), 0.5 * (p1 - p0) * (p1 + p0))
-    full = v_edge[:, :-1] & v_mid & v_edge[:, 1:]
+    lo_u, hi_u = cells.edges[:, :-1], cells.edges[:, 1:]
+    (s_lo, m_lo), (s_hi, m_hi) = shadowed(lo_u), shadowed(hi_u)
+    length = np.maximum((hi_u - lo_u) - (s_hi - s_lo), 0.0)
+    moment = 0.5 * (hi_u * hi_u - lo_u * lo_u) - (m_hi - m_lo)
+    full = (s_hi - s_lo) <= 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
-        centre = np.where(full, cells.mid, np.where(length > 0, moment / length, cells.mid))
+        centre = np.where(full, cells.mid, np.where(length > 0, np.clip(moment / length, lo_u, hi_u), cells.mid))
     return np.where(full, np.broadcast_to(cells.du, (R, n)), length), centre
 
 
