@@ -106,6 +106,7 @@ class _Cells:
 
     def __init__(self, o, d, t0, t1, light, n):
         k = np.arange(n + 1)
+        self.t0, self.t1 = t0, np.maximum(t1, t0)
         self.sun = isinstance(light, SunLight)
         if self.sun:
             dt = np.maximum(t1 - t0, 0.0) / n
@@ -166,10 +167,10 @@ def shadow_volumes(scene, light):
     return g[keep], h[keep]
 
 
-def shadow_segments(o, d, g, h):
-    """Where rays o + t d (R, 3) lie in the shadow volumes (g, h) (shadow_volumes): the
-    union of the triangles' intervals as disjoint segments [p, q] (R, K) in t (empty ones
-    p = q), sorted."""
+def shadow_segments(o, d, g, h, t0, t1):
+    """Where rays o + t d (R, 3), t0 <= t <= t1 (R,), lie in the shadow volumes (g, h)
+    (shadow_volumes): the union of the triangles' intervals as disjoint segments [p, q]
+    (R, K) in t (empty ones p = q), sorted; K = 0 when no ray is shadowed."""
     alpha = np.einsum("rj,fkj->rfk", o, g) + h[None]
     beta = np.einsum("rj,fkj->rfk", d, g)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -177,14 +178,16 @@ def shadow_segments(o, d, g, h):
     lo = np.where(beta > 0, root, -np.inf)
     hi = np.where(beta < 0, root, np.inf)
     never = (beta == 0) & (alpha < 0)
-    s = lo.max(axis=-1)
-    e = hi.min(axis=-1)
+    s = np.maximum(lo.max(axis=-1), t0[:, None])
+    e = np.minimum(hi.min(axis=-1), t1[:, None])
     empty = never.any(axis=-1) | ~(e > s)
     s = np.where(empty, np.inf, s)
     e = np.where(empty, np.inf, e)
     order = np.argsort(s, axis=1)
     s, e = np.take_along_axis(s, order, 1), np.take_along_axis(e, order, 1)
-    k = int(max(1, (~np.isinf(s)).sum(axis=1).max(initial=0)))
+    k = int((~np.isinf(s)).sum(axis=1).max(initial=0))
+    if k == 0:
+        return np.zeros((len(s), 0)), np.zeros((len(s), 0))
     s, e = s[:, :k], e[:, :k]
     # sorted by start, the union of the intervals before j meets [s_j, inf) in [s_j, max end
     # before j]: interval j adds [max(s_j, that end), e_j]; these pieces are disjoint
@@ -208,7 +211,9 @@ def lit_cells(scene, o, d, light, cells):
     g, h = shadow_volumes(scene, light)
     if not len(g):
         return np.broadcast_to(cells.du, (R, n)).copy(), cells.mid.copy()
-    p, q = shadow_segments(o, d, g, h)
+    p, q = shadow_segments(o, d, g, h, cells.t0, cells.t1)
+    if not p.shape[1]:
+        return np.broadcast_to(cells.du, (R, n)).copy(), cells.mid.copy()
     if not cells.sun:  # to the equiangular angle (monotonic in t)
         p = np.arctan((p - cells.delta[:, None]) / cells.b[:, None])
         q = np.arctan((q - cells.delta[:, None]) / cells.b[:, None])
