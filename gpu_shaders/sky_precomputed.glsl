@@ -137,6 +137,41 @@ vec4 get_transmittance_to_sun(float r, float mu_s)
 #endif
 
 /* ---- scattering parameterisation */
+/* x in [0, 1] of the mu_s dimension (bruneton.mu_s_unit): Bruneton's mapping, or with
+ * atm.phase.z < atm.phase.w the twilight tables' (uniform in sun elevation from phase.z to
+ * phase.w, radians, clamped) */
+float mu_s_unit(float mu_s)
+{
+  if (atm.phase.z < atm.phase.w) {
+    /* asin refined by two Newton steps on sin: llvmpipe's asin is ~1e-3 rad off, enough to
+     * move the blend between columns whose twilight glow differs 70x by a few per cent */
+    float m = clamp_cosine(mu_s), e = asin(m);
+    e -= (sin(e) - m) / max(cos(e), 1e-3);
+    e -= (sin(e) - m) / max(cos(e), 1e-3);
+    return clamp((e - atm.phase.z) / (atm.phase.w - atm.phase.z), 0.0, 1.0);
+  }
+  float bottom = atm.radii.x, top = atm.radii.y, H = atm.radii.z;
+  float d = distance_to_top(bottom, mu_s);
+  float d_min = top - bottom, d_max = H;
+  float a = (d - d_min) / (d_max - d_min);
+  float A = (distance_to_top(bottom, atm.radii.w) - d_min) / (d_max - d_min);
+  return max(1.0 - a / A, 0.0) / (1.0 + a);
+}
+
+/* mu_s_unit's inverse (bruneton.mu_s_from_unit) */
+float mu_s_from_unit(float x_mu_s)
+{
+  if (atm.phase.z < atm.phase.w) {
+    return sin(atm.phase.z + x_mu_s * (atm.phase.w - atm.phase.z));
+  }
+  float bottom = atm.radii.x, top = atm.radii.y, H = atm.radii.z;
+  float d_min = top - bottom, d_max = H;
+  float A = (distance_to_top(bottom, atm.radii.w) - d_min) / (d_max - d_min);
+  float a = (A - x_mu_s * A) / (1.0 + x_mu_s * A);
+  float d = d_min + min(a, A) * (d_max - d_min);
+  return (d == 0.0) ? 1.0 : clamp_cosine((H * H - d * d) / (2.0 * bottom * d));
+}
+
 vec4 scattering_uvwz(float r, float mu, float mu_s, float nu, bool ground)
 {
   float bottom = atm.radii.x, top = atm.radii.y, H = atm.radii.z;
@@ -156,11 +191,7 @@ vec4 scattering_uvwz(float r, float mu, float mu_s, float nu, bool ground)
     float d_min = top - r, d_max = rho + H;
     u_mu = 0.5 + 0.5 * coord_from_unit((d - d_min) / (d_max - d_min), half_mu);
   }
-  float d = distance_to_top(bottom, mu_s);
-  float d_min = top - bottom, d_max = H;
-  float a = (d - d_min) / (d_max - d_min);
-  float A = (distance_to_top(bottom, atm.radii.w) - d_min) / (d_max - d_min);
-  float u_mu_s = coord_from_unit(max(1.0 - a / A, 0.0) / (1.0 + a), atm.sizes1.z);
+  float u_mu_s = coord_from_unit(mu_s_unit(mu_s), atm.sizes1.z);
   return vec4((nu + 1.0) / 2.0, u_mu_s, u_mu, u_r);
 }
 
@@ -190,12 +221,7 @@ vec4 scattering_texel_params(ivec3 gid, out bool ground)
     float d = d_min + (d_max - d_min) * unit_from_coord(2.0 * u_mu - 1.0, half_mu);
     mu = (d == 0.0) ? 1.0 : clamp_cosine((H * H - rho * rho - d * d) / (2.0 * r * d));
   }
-  float x_mu_s = unit_from_coord(u_mu_s, atm.sizes1.z);
-  float d_min = top - bottom, d_max = H;
-  float A = (distance_to_top(bottom, atm.radii.w) - d_min) / (d_max - d_min);
-  float a = (A - x_mu_s * A) / (1.0 + x_mu_s * A);
-  float d = d_min + min(a, A) * (d_max - d_min);
-  float mu_s = (d == 0.0) ? 1.0 : clamp_cosine((H * H - d * d) / (2.0 * bottom * d));
+  float mu_s = mu_s_from_unit(unit_from_coord(u_mu_s, atm.sizes1.z));
   float nu = clamp_cosine(u_nu * 2.0 - 1.0);
   float s = sqrt((1.0 - mu * mu) * (1.0 - mu_s * mu_s));
   nu = clamp(nu, mu * mu_s - s, mu * mu_s + s);
@@ -504,13 +530,7 @@ void main()
 /* mu_s at the centre of mu_s texel column j (sun_sky.texel_mu_s) */
 float texel_mu_s(int j)
 {
-  float bottom = atm.radii.x, top = atm.radii.y, H = atm.radii.z;
-  float x = float(j) / (atm.sizes1.z - 1.0);
-  float d_min = top - bottom, d_max = H;
-  float A = (distance_to_top(bottom, atm.radii.w) - d_min) / (d_max - d_min);
-  float a = (A - x * A) / (1.0 + x * A);
-  float d = d_min + min(a, A) * (d_max - d_min);
-  return clamp((H * H - d * d) / (2.0 * bottom * d), -1.0, 1.0);
+  return clamp(mu_s_from_unit(float(j) / (atm.sizes1.z - 1.0)), -1.0, 1.0);
 }
 
 float nu_at(float mu, float mu_s, float cos_phi)

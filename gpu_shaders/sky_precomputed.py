@@ -29,7 +29,7 @@ from .family import GPUImplementation
 _TYPES = """
 struct AtmosphereData {
   vec4 radii;      /* bottom, top, H = sqrt(top^2 - bottom^2), mu_s_min (m) */
-  vec4 phase;      /* mie g, sun angular radius */
+  vec4 phase;      /* mie g, sun angular radius; twilight mu_s mapping e0, e1 (rad; 0, 0: Bruneton's) */
   vec4 profiles[9];/* Rayleigh, Mie, ozone: 3 vec4 each (see the GLSL) */
   vec4 rayleigh;   /* beta_R at the pass's 4 wavelengths (1/m) */
   vec4 mie_scattering;
@@ -105,7 +105,8 @@ def uniform_block(atm, sizes, sl: slice) -> np.ndarray:
     b = runtime.Std140()
     b.vec4(a.bottom_radius, a.top_radius, math.sqrt(a.top_radius**2 - a.bottom_radius**2),
            math.cos(a.max_sun_zenith_angle))
-    b.vec4(a.mie_g, a.sun_angular_radius, 0.0, 0.0)
+    e = sizes.mu_s_elevations
+    b.vec4(a.mie_g, a.sun_angular_radius, *((math.radians(e[0]), math.radians(e[1])) if e else (0.0, 0.0)))
     for prof in (a.rayleigh_density, a.mie_density, a.ozone_density):
         for v in _profile_vec4s(prof):
             b.vec4(v)

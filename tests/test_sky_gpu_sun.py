@@ -3,13 +3,14 @@
 texture with the device asserted."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from participating_media.core.methods import sky_precomputed as SP
 from participating_media.core.sky import common
 from participating_media.core.sky import sun_sky as SS
-from participating_media.core.sky.bruneton_tables import NUMPY_BUILDER
+from participating_media.core.sky.bruneton_tables import NUMPY_BUILDER, load_or_build
 from participating_media.operators import pipeline
 
 
@@ -26,14 +27,21 @@ def _tables(params):
     return tables, SP.atmosphere_from_params(params).spectral(tables.wavelengths)
 
 
-@pytest.mark.parametrize("elevation", [2.0, -8.0, -10.0])
-def test_gpu_grid_matches_numpy(gpu, cache, elevation):
+@pytest.mark.parametrize("elevation,twilight_tables", [(2.0, False), (-8.0, False), (-10.0, False), (-12.0, True)])
+def test_gpu_grid_matches_numpy(gpu, cache, elevation, twilight_tables):
     """Every grid value (single Rayleigh and Mie, orders 2..N, ground rows included) within
-    0.5% mean and 1% max of numpy's (float32 against float64); 15 wavelengths: four passes."""
+    0.5% mean and 1% max of numpy's (float32 against float64); 15 wavelengths: four passes.
+    -8 and -10 deg on the day tables (the deep-twilight extrapolation), -12 on tables with
+    the twilight mu_s mapping (TableSizes.mu_s_elevations, in the grid kernel too)."""
     from participating_media.gpu_shaders import sky_sun_grid as G
 
     params = SP.METHOD.params({"tables": "reduced", "wavelengths": 15, "orders": 3})
-    tables, atm = _tables(params)
+    if twilight_tables:
+        sizes = replace(SP.sizes_for(params), mu_s_elevations=(-35.0, 10.0))
+        tables, _ = load_or_build(SP.atmosphere_from_params(params), SP.wavelengths_for(params), sizes, 3)
+        atm = SP.atmosphere_from_params(params).spectral(tables.wavelengths)
+    else:
+        tables, atm = _tables(params)
     sun = common.sun_direction(math.radians(elevation), 0.7)
     mu_rows = common.equirect_directions(64, 32)[:, 0, 2]
     mult = SS.multiple_only(tables)

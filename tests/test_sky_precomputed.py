@@ -89,6 +89,24 @@ def test_tables_multiple_orders_add_light():
     assert np.all(L3 > L1) and np.all(t3.irradiance.max() > 0) and t1.irradiance.max() == 0
 
 
+def _builders_agree(g, c, atm, sz, names, label, below=((-0.02, -1, 0.005),)):
+    """GPU tables g against numpy tables c: each named table within 0.5% relative RMSE, and
+    the multiple scattering of the columns whose sun is below each (mu_s cut, its elevation
+    in deg, tolerance) on its own: the twilight columns are 1e-3..1e-1 of the day's values
+    (deep twilight far less), invisible in the whole table's RMSE."""
+    for name in names:
+        a, b = getattr(g, name), getattr(c, name)
+        rel = float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b**2)))
+        print(f"GPU vs numpy {name} {label}: relative RMSE {rel:.2e}")
+        assert rel < 0.005, (name, rel)
+    mu_s = SPB.scattering_texel_params(atm, sz)[2]
+    for cut, deg, tol in below:
+        a, b = (t.scattering[mu_s < cut] - t.single_rayleigh[mu_s < cut] for t in (g, c))
+        rel = float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b**2)))
+        print(f"GPU vs numpy multiple scattering {label}, sun below {deg} deg: relative RMSE {rel:.2e}")
+        assert rel < tol, (deg, rel)
+
+
 @pytest.mark.parametrize("log_mu_s", [True, False])
 def test_gpu_tables_match_numpy(gpu, log_mu_s):
     """Both builders, with the transport's density read geometric in mu_s (the default)
@@ -101,22 +119,60 @@ def test_gpu_tables_match_numpy(gpu, log_mu_s):
     sz = SPB.TableSizes.reduced()
     g = G.precompute(atm, sz, orders=3, log_mu_s=log_mu_s)
     c = SPT.precompute(atm, sz, orders=3, log_mu_s=log_mu_s)
-    for name in ("transmittance", "scattering", "single_mie", "irradiance"):
-        a, b = getattr(g, name), getattr(c, name)
-        rel = float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b**2)))
-        print(f"GPU vs numpy {name} (log_mu_s={log_mu_s}): relative RMSE {rel:.2e}")
-        assert rel < 0.005, (name, rel)
-    # the twilight columns on their own (orders 2..3 only, sun below -1 deg): they are
-    # 1e-3..1e-1 of the day's values, invisible in the whole table's RMSE
-    twilight = SPB.scattering_texel_params(atm, sz)[2] < -0.02
-    a, b = (t.scattering[twilight] - t.single_rayleigh[twilight] for t in (g, c))
-    rel = float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b**2)))
-    print(f"GPU vs numpy multiple scattering, sun below -1 deg: relative RMSE {rel:.2e}")
-    assert rel < 0.005
+    _builders_agree(g, c, atm, sz, ("transmittance", "scattering", "single_mie", "irradiance"),
+                    f"(log_mu_s={log_mu_s})")
     other = G.precompute(atm, sz, orders=3, log_mu_s=not log_mu_s)
     diff = float(np.abs(other.scattering - g.scattering).max() / np.abs(g.scattering).max())
     print(f"log vs linear read: max difference {diff:.2e} of the table's maximum")
     assert diff > 1e-4
+
+
+#: the twilight tables' mapping as measured in session 5 (README "Skies": not used by the
+#: method, as it did not help at -12 deg)
+TWILIGHT_MU_S_ELEVATIONS = (-35.0, 10.0)
+
+
+def test_twilight_tables_gpu_match_numpy(gpu):
+    """Tables with the twilight mu_s mapping (uniform in sun elevation, issue 20): both
+    builders agree on a reduced table, the multiple scattering of the twilight columns
+    included, and the mapping is what the tables are read with."""
+    from dataclasses import replace
+
+    from participating_media.core.sky import sun_sky as SS
+    from participating_media.gpu_shaders import sky_precomputed as G
+
+    atm = A.Atmosphere().with_(max_sun_zenith_angle=SP.TABLE_MAX_SUN_ZENITH).spectral(
+        A.WAVELENGTHS_3 + (500.0, 600.0))
+    e0, e1 = TWILIGHT_MU_S_ELEVATIONS
+    sz = replace(SPB.TableSizes.reduced(), mu_s_elevations=(e0, e1))
+    cols = SS.texel_mu_s(atm, sz)
+    assert np.allclose(np.degrees(np.arcsin(cols)), np.linspace(e0, e1, sz.mu_s))
+    mu_s = np.sin(np.radians([e0 - 5.0, e0, -12.0, e1, e1 + 5.0]))
+    assert np.allclose(SPB.mu_s_unit(atm, mu_s, sz), [0.0, 0.0, (-12.0 - e0) / (e1 - e0), 1.0, 1.0])  # clamped
+    x = np.linspace(0.0, 1.0, 7)
+    assert np.allclose(SPB.mu_s_unit(atm, SPB.mu_s_from_unit(atm, x, sz), sz), x)
+    g = G.precompute(atm, sz, orders=3)
+    c = SPT.precompute(atm, sz, orders=3)
+    # and deep twilight on its own (sun -35..-10 deg, 1e-6.. of the day's values): llvmpipe's
+    # asin is refined in the GLSL mapping; unrefined it moved the grid's blend between
+    # columns by a few per cent (tests/test_sky_gpu_sun.py at -12 deg: 2.6% mean, 14% max)
+    _builders_agree(g, c, atm, sz, ("transmittance", "scattering", "single_mie", "irradiance", "single_rayleigh"),
+                    "(twilight mapping)", ((-0.02, -1, 0.005), (-0.17, -10, 0.01)))
+    # the same atmosphere's day tables hold other suns in their columns
+    day = SPT.precompute(atm, SPB.TableSizes.reduced(), orders=1)
+    assert not np.allclose(day.single_rayleigh, c.single_rayleigh, rtol=0.05)
+
+
+def test_twilight_mapping_leaves_the_day_tables_key():
+    """The mu_s mapping option (TableSizes.mu_s_elevations) is left out of the cache key when
+    unset: the medium GPU tables every slow sky test uses keep their name."""
+    from dataclasses import replace
+
+    p = SP.METHOD.params({"orders": 8})
+    a, w, sz = SP.atmosphere_from_params(p), SP.wavelengths_for(p), SP.sizes_for(p)
+    assert sz.mu_s_elevations is None
+    assert SPT.table_key(a, w, sz, 8, "gpu") == "9ad9c36a88c38e8a9820"
+    assert SPT.table_key(a, w, replace(sz, mu_s_elevations=(-35.0, 10.0)), 8, "gpu") != "9ad9c36a88c38e8a9820"
 
 
 def test_cache_round_trip(cache):

@@ -74,6 +74,10 @@ class TableSizes:
     scattering_samples: int = 50     # along a ray (single and multiple scattering)
     sphere_samples: int = 16         # zenith steps of the sphere integral (azimuth: twice)
     irradiance_samples: int = 32     # zenith steps over the sphere (hemisphere: half)
+    #: None: Bruneton's mu_s mapping (all suns, dense near the zenith). (e0, e1) in degrees:
+    #: the twilight tables' mapping, uniform in sun elevation from e0 to e1 (clamped outside;
+    #: issue 20, mu_s_unit). Left out of the cache key when None.
+    mu_s_elevations: tuple[float, float] | None = None
 
     @staticmethod
     def reduced() -> TableSizes:
@@ -347,15 +351,44 @@ def scattering_uvwz(atm, r, mu, mu_s, nu, ground, sizes: TableSizes):
         d_max = rho + H
         u_sky = 0.5 + 0.5 * coord_from_unit((d - d_min) / (d_max - d_min), half)
     u_mu = np.where(ground, u_ground, u_sky)
+    u_mu_s = coord_from_unit(mu_s_unit(atm, mu_s, sizes), sizes.mu_s)
+    u_nu = (nu + 1.0) / 2.0
+    return u_nu, u_mu_s, u_mu, u_r
+
+
+def mu_s_unit(atm, mu_s, sizes: TableSizes):
+    """x in [0, 1] of the scattering table's mu_s dimension for the sun cosine mu_s.
+    Bruneton's (sizes.mu_s_elevations None): from the distance to the top from the ground
+    in the sun's direction, limited by the largest sun zenith angle. The twilight tables'
+    ((e0, e1) degrees): uniform in the sun's elevation, x = (asin(mu_s) - e0) / (e1 - e0),
+    clamped to [0, 1] (a sun outside e0..e1 reads the edge column)."""
+    if sizes.mu_s_elevations is not None:
+        e0, e1 = (math.radians(e) for e in sizes.mu_s_elevations)
+        return np.clip((np.arcsin(clamp_cosine(mu_s)) - e0) / (e1 - e0), 0.0, 1.0)
+    H = _H(atm)
     d = distance_to_top(atm, atm.bottom, mu_s)
     d_min = atm.top - atm.bottom
     d_max = H
     a = (d - d_min) / (d_max - d_min)
     mu_s_min = math.cos(atm.atmosphere.max_sun_zenith_angle)
     A = (distance_to_top(atm, atm.bottom, np.float64(mu_s_min)) - d_min) / (d_max - d_min)
-    u_mu_s = coord_from_unit(np.maximum(1.0 - a / A, 0.0) / (1.0 + a), sizes.mu_s)
-    u_nu = (nu + 1.0) / 2.0
-    return u_nu, u_mu_s, u_mu, u_r
+    return np.maximum(1.0 - a / A, 0.0) / (1.0 + a)
+
+
+def mu_s_from_unit(atm, x_mu_s, sizes: TableSizes):
+    """mu_s_unit's inverse: the sun cosine at x in [0, 1]."""
+    if sizes.mu_s_elevations is not None:
+        e0, e1 = (math.radians(e) for e in sizes.mu_s_elevations)
+        return np.sin(e0 + np.asarray(x_mu_s, float) * (e1 - e0))
+    H = _H(atm)
+    d_min = atm.top - atm.bottom
+    d_max = H
+    mu_s_min = math.cos(atm.atmosphere.max_sun_zenith_angle)
+    A = (float(distance_to_top(atm, atm.bottom, np.float64(mu_s_min))) - d_min) / (d_max - d_min)
+    a = (A - x_mu_s * A) / (1.0 + x_mu_s * A)
+    d = d_min + np.minimum(a, A) * (d_max - d_min)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(d == 0.0, 1.0, clamp_cosine((H * H - d * d) / (2.0 * atm.bottom * d)))
 
 
 def scattering_texel_params(atm, sizes: TableSizes):
@@ -384,15 +417,7 @@ def scattering_texel_params(atm, sizes: TableSizes):
         d = d_min + (d_max - d_min) * unit_from_coord(2.0 * u_mu - 1.0, half)
         mu_t = np.where(d == 0.0, 1.0, clamp_cosine((H * H - rho * rho - d * d) / (2.0 * r * d)))
     mu = np.where(ground, mu_g, mu_t)
-    x_mu_s = unit_from_coord(u_mu_s, sizes.mu_s)
-    d_min = atm.top - atm.bottom
-    d_max = H
-    mu_s_min = math.cos(atm.atmosphere.max_sun_zenith_angle)
-    A = (float(distance_to_top(atm, atm.bottom, np.float64(mu_s_min))) - d_min) / (d_max - d_min)
-    a = (A - x_mu_s * A) / (1.0 + x_mu_s * A)
-    d = d_min + np.minimum(a, A) * (d_max - d_min)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mu_s = np.where(d == 0.0, 1.0, clamp_cosine((H * H - d * d) / (2.0 * atm.bottom * d)))
+    mu_s = mu_s_from_unit(atm, unit_from_coord(u_mu_s, sizes.mu_s), sizes)
     nu = clamp_cosine(u_nu * 2.0 - 1.0)
     s = np.sqrt((1.0 - mu * mu) * (1.0 - mu_s * mu_s))
     nu = np.clip(nu, mu * mu_s - s, mu * mu_s + s)

@@ -128,7 +128,12 @@ def table_key(atmosphere: Atmosphere, wavelengths, sizes: TableSizes, orders: in
     import hashlib
     import json
 
-    blob = json.dumps({"atm": asdict(atmosphere), "wl": [float(w) for w in wavelengths], "sizes": asdict(sizes),
+    s = asdict(sizes)
+    if s["mu_s_elevations"] is None:
+        del s["mu_s_elevations"]  # the tables of Bruneton's mapping keep their key
+    else:
+        s["mu_s_elevations"] = [float(e) for e in s["mu_s_elevations"]]
+    blob = json.dumps({"atm": asdict(atmosphere), "wl": [float(w) for w in wavelengths], "sizes": s,
                        "orders": orders, "builder": builder, "version": 3}, sort_keys=True)
     return hashlib.sha1(blob.encode()).hexdigest()[:20]
 

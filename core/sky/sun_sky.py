@@ -43,10 +43,10 @@ from .bruneton import (
     clamp_cosine,
     clamp_radius,
     distance_to_nearest_boundary,
-    distance_to_top,
     exp_segment,
     get_scattering,
     get_transmittance_to_sun,
+    mu_s_from_unit,
     ray_intersects_ground,
     ray_nodes,
     scattering_uvwz,
@@ -103,17 +103,11 @@ def multiple_only(tables: Tables) -> Tables:
 
 
 def texel_mu_s(atm: SpectralAtmosphere, sizes) -> np.ndarray:
-    """mu_s at the centres of the scattering table's mu_s texels (Bruneton's mapping,
-    bruneton.scattering_texel_params)."""
+    """mu_s at the centres of the scattering table's mu_s texels (the tables' mapping,
+    bruneton.mu_s_from_unit)."""
     n = sizes.mu_s
     x = np.arange(n) / (n - 1)  # unit_from_coord at the texel centres
-    H = math.sqrt(atm.top**2 - atm.bottom**2)
-    d_min, d_max = atm.top - atm.bottom, H
-    mu_s_min = math.cos(atm.atmosphere.max_sun_zenith_angle)
-    A = (float(distance_to_top(atm, atm.bottom, np.float64(mu_s_min))) - d_min) / (d_max - d_min)
-    a = (A - x * A) / (1.0 + x * A)
-    d = d_min + np.minimum(a, A) * (d_max - d_min)
-    return np.clip((H * H - d * d) / (2.0 * atm.bottom * d), -1.0, 1.0)
+    return np.clip(mu_s_from_unit(atm, x, sizes), -1.0, 1.0)
 
 
 def azimuth_cosine(mu, mu_s, nu):
