@@ -79,6 +79,13 @@ def add_parser(sub):
                    help=f"time budget of the sweep with references cached, shared out over scene x method "
                         f"(default {BUDGET_MINUTES:g}, --quick: none; 0: none); with --scaling: per method, "
                         f"shared over its studies (default 1.5, --quick: none)")
+    p.add_argument("--reference-minutes", type=float,
+                   help=f"cap of one stochastic reference's predicted time: the path tracer runs at fewer spp when "
+                        f"its noise target would take longer, and the noise floor it reaches is noted and removed in "
+                        f"quadrature (default {REFERENCE_MINUTES:g}, --quick: none; 0: none)")
+    p.add_argument("--references-only", action="store_true",
+                   help="compute and cache the references this run needs (saying how long each should take), "
+                        "then stop")
     p.add_argument("--device", choices=["auto", "gpu", "cpu"], default="auto")
     p.add_argument("--repeats", type=int, default=1, help="timed frames per point after the warm-up (median)")
     p.add_argument("--sweep-points", type=int, help="at most this many sweep points per method (spread over the sweep)")
@@ -155,6 +162,110 @@ def peer_render(scene, params: dict):
     return _PEER_RUNS[key]
 
 
+#: the default cap of one stochastic reference's predicted time, in minutes (the full bench;
+#: --quick has none): the path tracer runs at fewer spp when it would take longer
+REFERENCE_MINUTES = 10.0
+#: the two one-seed probes (spp) a stochastic reference's time and noise are predicted from
+PROBE_SPP = (8, 24)
+
+
+def _dur(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 90 else f"{seconds / 60:.1f} min"
+
+
+def _note(notes: list | None, msg: str) -> None:
+    if notes is not None and msg not in notes:
+        notes.append(msg)
+
+
+def _cached(scene, name: str, quality: str, extra: dict):
+    """compare.reference_image's tuple when the entry is cached, else None."""
+    from ..operators import compare
+
+    if not compare.is_cached(scene, name, quality, extra):
+        return None
+    return compare.reference_image(scene, name, quality, extra=extra)
+
+
+def find_cached(scene, name: str, quality: str, extra: dict, capped: bool = False):
+    """(compare.reference_image's tuple, None) when the entry at the quality's parameters is
+    cached; with ``capped``, a stochastic reference's largest cached capped entry
+    (benchmark.CAPPED_SPP below the quality's spp) as (tuple, its spp); else (None, None)."""
+    from ..operators import compare
+
+    hit = _cached(scene, name, quality, extra)
+    spec = methods.get(name)
+    if hit is not None or not (capped and spec.stochastic):
+        return hit, None
+    most = int(spec.params({**compare.reference_params(name, quality), **extra})["spp"])
+    for spp in sorted((s for s in benchmark.CAPPED_SPP if s < most), reverse=True):
+        hit = _cached(scene, name, quality, {**extra, "spp": spp})
+        if hit is not None:
+            return hit, spp
+    return None, None
+
+
+def obtain_reference(scene, name: str, quality: str, extra: dict | None = None, cap_minutes: float | None = None,
+                     notes: list | None = None, small_width: int | None = None):
+    """compare.reference_image(scene, name, quality, extra=extra), saying before computing a
+    missing one how long it should take, and bounding a stochastic one's cost.
+
+    Stochastic (the path tracer): a cached entry at the quality's spp is used, else the largest
+    cached capped entry (benchmark.CAPPED_SPP); else two short one-seed probes
+    (PROBE_SPP) predict its time and noise (benchmark.plan_stochastic) and, when that exceeds
+    ``cap_minutes``, its spp is lowered to fit: the noise floor it reaches is then above the
+    quality's target, and a note says so (the floor is removed in quadrature from the errors
+    measured against it, metrics.remove_noise_floor). Deterministic at a width above
+    ``small_width``: the same reference at that width is computed first (cached; cheap) and its
+    time, scaled by the pixels, is the estimate."""
+    from ..operators import compare, pipeline
+
+    extra = dict(extra or {})
+    spec = methods.get(name)
+    where = f"{scene.name} {scene.camera.width}x{scene.camera.height}"
+    hit, capped_spp = find_cached(scene, name, quality, extra, cap_minutes is not None)
+    if hit is not None:
+        if capped_spp:
+            _note(notes, f"{scene.name}: {name} at {scene.camera.width}x{scene.camera.height} capped at {capped_spp} "
+                         f"spp (cached), noise floor {hit[2]:.3g}")
+        return hit
+    if spec.stochastic and cap_minutes is not None:
+        params = spec.params({**compare.reference_params(name, quality), **extra})
+        probe = []
+        for spp in PROBE_SPP:
+            t = time.perf_counter()
+            r = pipeline.render(scene, name, "cpu", dict(params, spp=spp, target_noise=0.0, seed=benchmark.SEEDS[0] + 7))
+            probe.append((spp, time.perf_counter() - t))
+        plan = benchmark.plan_stochastic(tuple(probe), float(r.info.get("noise", 0.0)), int(params["spp"]),
+                                         float(params.get("target_noise", 0.0)), int(params.get("min_spp", 1)),
+                                         int(params.get("spp_per_pass", 1)), 60.0 * cap_minutes)
+        _log(f"[bench] {where}: computing {name}, predicted {_dur(plan.seconds)} for up to {plan.spp} spp, "
+             f"noise floor about {plan.floor:.3g} (probes {probe[0][1]:.1f} s at {probe[0][0]} spp, "
+             f"{probe[1][1]:.1f} s at {probe[1][0]} spp)")
+        if plan.capped:
+            extra["spp"] = plan.spp
+            msg = (f"{scene.name}: {name} at {scene.camera.width}x{scene.camera.height} capped at {plan.spp} spp "
+                   f"to fit --reference-minutes {cap_minutes:g} (predicted {_dur(plan.seconds)} instead of "
+                   f"{_dur(plan.uncapped_seconds)}; noise floor about {plan.floor:.3g}, target {params.get('target_noise')})")
+            _log(f"[bench] {msg}")
+            _note(notes, msg)
+    elif not spec.stochastic and small_width and scene.camera.width > small_width:
+        small = scene.with_resolution(small_width, max(1, round(small_width * scene.camera.height / scene.camera.width)))
+        t = time.perf_counter()
+        _, info, _, cached = compare.reference_image(small, name, quality, extra=extra)
+        took = float(info.get("seconds", time.perf_counter() - t))
+        ratio = (scene.camera.width * scene.camera.height) / (small.camera.width * small.camera.height)
+        _log(f"[bench] {where}: computing {name}, predicted {_dur(took * ratio)} ({took:.1f} s at "
+             f"{small.camera.width}x{small.camera.height}{', cached' if cached else ''}, x{ratio:.0f} pixels)")
+    else:
+        _log(f"[bench] {where}: computing {name}")
+    t = time.perf_counter()
+    out = compare.reference_image(scene, name, quality, extra=extra)
+    _log(f"[bench] {where}: {name} computed in {time.perf_counter() - t:.1f} s, noise floor {out[2]:.3g}"
+         + (f", {out[1].get('spp')} spp" if spec.stochastic else ""))
+    return out
+
+
 def reduced_width(spec, width: int, reference_width: int | None) -> int:
     """The width a reference runs at: a stochastic reference (the path tracer) at
     ``reference_width`` when that is smaller than the image, else the image's width."""
@@ -165,7 +276,8 @@ def reduced_width(spec, width: int, reference_width: int | None) -> int:
 
 def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto", repeats: int = 1,
               sweep_points: int | None = None, cycles_spp=None, with_flip: bool = True, progress=None,
-              reference_width: int | None = None, budget_seconds: float | None = None, with_peer: bool = True):
+              reference_width: int | None = None, budget_seconds: float | None = None, with_peer: bool = True,
+              reference_minutes: float | None = None, study_spps: dict | None = None):
     """The benchmark loop; returns (records as dicts, notes). progress(fraction) is called
     after every row (a modal operator can raise core.marching.Cancelled from it).
 
@@ -174,7 +286,11 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
     against one is box-filtered to its size first (metrics.box_downsample); the error is
     then never scored below the resampling floor (the converged single_reference at full
     size box-filtered, against itself at the reduced size; extra["resample_floor"]).
-    budget_seconds: the run's time budget (Budget), None for no limit."""
+    budget_seconds: the run's time budget (Budget), None for no limit.
+    reference_minutes: the cap of one stochastic reference's predicted time (obtain_reference).
+    study_spps: {scene: spps} Cycles one-bounce settings the equal-error study renders on that
+    scene at this width: rendered in the sweep's one-bounce curve even past its budget share
+    (the study reuses them, timed once; their time counts against the budget)."""
     from ..core.numerics.marching import report
     from ..operators import compare, pipeline
 
@@ -215,8 +331,8 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
         return on_stop
 
     def timed_reference(scene, name, extra=None):
-        """compare.reference_image; called outside the slots, so the budget does not count it."""
-        return compare.reference_image(scene, name, quality, extra=extra)
+        """obtain_reference; called outside the slots, so the budget does not count it."""
+        return obtain_reference(scene, name, quality, extra, reference_minutes, notes, reference_width)
 
     for scene_name in scenes:
         scene = builtin_scenes.build(scene_name, width)
@@ -238,12 +354,14 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
             except InputError as exc:
                 notes.append(f"{scene_name}: no resampling floor for the reduced {PEER_REFERENCE} ({exc})")
 
-        def measure(image, ref, floor, resample_floor=resample_floor):
-            """M.compare of ``image`` against ``ref``, box-filtered to its size when smaller."""
+        def measure(image, ref, floor, resample_floor=resample_floor, stochastic=False):
+            """M.compare of ``image`` against ``ref``, box-filtered to its size when smaller; a
+            stochastic reference's noise floor removed in quadrature."""
             if image.shape[:2] != ref.shape[:2]:
                 image = M.box_downsample(image, *ref.shape[:2])
-                floor = max(floor, resample_floor)
-            return M.compare(image, ref, floor=floor, with_flip=with_flip)
+                if resample_floor > floor:
+                    floor, stochastic = resample_floor, False  # a bias, not noise: scored no lower
+            return M.compare(image, ref, floor=floor, with_flip=with_flip, remove_floor=stochastic)
 
         # Ground truth with every scattering order: what a single-scattering method's image
         # is also measured against, so the report shows when one bounce is not enough.
@@ -253,11 +371,14 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
             full_ref, full_floor = None, 0.0
             notes.append(f"{scene_name}: no {PEER_REFERENCE} ({exc}); no multiple-scattering column")
 
-        def vs_full(image, ref=full_ref, floor=full_floor, resample_floor=resample_floor):
+        def vs_full(image, ref=full_ref, floor=full_floor, resample_floor=resample_floor,
+                    stochastic=full_spec is not None and full_spec.stochastic):
             """The error against the full solution (the chart's main row), scored like the rest."""
             if image.shape[:2] != ref.shape[:2]:
-                image, floor = M.box_downsample(image, *ref.shape[:2]), max(floor, resample_floor)
-            return M.compare(image, ref, floor=floor, with_flip=False)["rel_rmse_scored"]
+                image = M.box_downsample(image, *ref.shape[:2])
+                if resample_floor > floor:
+                    floor, stochastic = resample_floor, False
+            return M.compare(image, ref, floor=floor, with_flip=False, remove_floor=stochastic)["rel_rmse_scored"]
 
         for spec in chosen:
             ref_name = compare.reference_for(spec.name)
@@ -291,7 +412,7 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
                 except InputError as exc:
                     notes.append(f"{scene_name}/{spec.name} {params}: refused ({exc})")
                     continue
-                m = measure(result.image, ref, floor)
+                m = measure(result.image, ref, floor, stochastic=registry[ref_name].stochastic)
                 rw, rh = run_scene.camera.width, run_scene.camera.height
                 rec = benchmark.Record(
                     scene=scene_name, method=spec.name, device=result.device, params=dict(params),
@@ -318,34 +439,100 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
             peer_refs[True] = (SINGLE_REFERENCE, single_ref, single_floor)
         except InputError as exc:
             notes.append(f"{scene_name}: no {SINGLE_REFERENCE} ({exc}); no one-bounce Cycles curve")
+        def peer_row(single, spp, ref_name, ref, floor, scene=scene, scene_name=scene_name, w=w, h=h,
+                     resample_floor=resample_floor, measure=measure, vs_full=vs_full):
+            params = {"spp": spp, "seed": PEER_SEED, **({"single": True} if single else {})}
+            try:
+                result, timing = peer_render(scene, params)
+            except InputError as exc:
+                notes.append(f"{scene_name}: {PEER} {params} refused ({exc})")
+                return
+            m = measure(result.image, ref, floor, stochastic=registry[ref_name].stochastic)
+            records.append(benchmark.Record(
+                scene=scene_name, method=PEER, device=result.device, params=params,
+                seconds=timing["seconds"], rel_rmse=m["rel_rmse"], p95=m["p95"], flip=m["flip"],
+                reference=ref_name, bias=m["bias"], noise_floor=m["noise_floor"], rel_rmse_scored=m["rel_rmse_scored"],
+                first_seconds=timing["first_seconds"], one_time_seconds=None, width=w, height=h, peer=True,
+                warnings=list(result.warnings),
+                extra={**({"rel_rmse_vs_reference": vs_full(result.image)} if single else {}),
+                       **({"reference_width": ref.shape[1], "resample_floor": resample_floor}
+                          if ref.shape[1] != w else {})}).to_json())
+            _log(f"[bench] {scene_name} {PEER} {params}: {timing['seconds']:.2f} s, rel RMSE {m['rel_rmse']:.3g} vs {ref_name}")
+
         for single, (ref_name, ref, floor) in peer_refs.items():
+            ran = []
             for spp in budget.slot(spps, stopped(f"{scene_name}/{PEER}{' single' if single else ''}", len(spps),
                                                  "spp settings")):
                 done += 1
                 report(progress, done / total)
-                params = {"spp": spp, "seed": PEER_SEED, **({"single": True} if single else {})}
-                try:
-                    result, timing = peer_render(scene, params)
-                except InputError as exc:
-                    notes.append(f"{scene_name}: {PEER} {params} refused ({exc})")
-                    continue
-                m = measure(result.image, ref, floor)
-                records.append(benchmark.Record(
-                    scene=scene_name, method=PEER, device=result.device, params=params,
-                    seconds=timing["seconds"], rel_rmse=m["rel_rmse"], p95=m["p95"], flip=m["flip"],
-                    reference=ref_name, bias=m["bias"], noise_floor=m["noise_floor"], rel_rmse_scored=m["rel_rmse_scored"],
-                    first_seconds=timing["first_seconds"], one_time_seconds=None, width=w, height=h, peer=True,
-                    warnings=list(result.warnings),
-                    extra={**({"rel_rmse_vs_reference": vs_full(result.image)} if single else {}),
-                           **({"reference_width": ref.shape[1], "resample_floor": resample_floor}
-                              if ref.shape[1] != w else {})}).to_json())
-                _log(f"[bench] {scene_name} {PEER} {params}: {timing['seconds']:.2f} s, rel RMSE {m['rel_rmse']:.3g} vs {ref_name}")
+                peer_row(single, spp, ref_name, ref, floor)
+                ran.append(spp)
+            forced = [spp for spp in (study_spps or {}).get(scene_name, ()) if single and spp not in ran]
+            if forced:  # the equal-error study renders them anyway: here they are timed once and drawn
+                t = time.perf_counter()
+                for spp in forced:
+                    peer_row(single, spp, ref_name, ref, floor)
+                budget.spent += time.perf_counter() - t
+                notes.append(f"{scene_name}/{PEER} single: {', '.join(map(str, forced))} spp rendered past the budget "
+                             f"share for the equal-error study ({time.perf_counter() - t:.0f} s, counted)")
     if PEER not in registry and with_peer:
         note = f"the '{PEER}' method is not registered: no Cycles peer curve"
         print(f"note: {note}", file=sys.stderr)
         notes.append(note)
     report(progress, 1.0)
     return records, notes
+
+
+def compute_references(scenes, method_names, width: int, reference_width: int | None, quality: str,
+                       cap_minutes: float | None, study_scenes=(), study_width: int = 256,
+                       study_only: bool = False) -> int:
+    """``--references-only``: every reference the run needs (run_bench's and the equal-error
+    study's), cheapest kind first, computed and cached through obtain_reference (which says
+    how long each should take before it starts); a summary line of what was cached."""
+    from ..operators import compare, pipeline
+
+    pipeline.load_blender_methods()
+    registry = methods.all_methods()
+    names = list(method_names) if method_names else [n for n in registry if n != PEER]
+    wanted = []  # (scene, reference, extra)
+    for scene_name in ([] if study_only else scenes):
+        scene = builtin_scenes.build(scene_name, width)
+        small_w = reduced_width(registry[PEER_REFERENCE], width, reference_width)
+        small = builtin_scenes.build(scene_name, small_w) if small_w != width else scene
+        wanted.append((scene, SINGLE_REFERENCE, {}))
+        if small is not scene:
+            wanted.append((small, SINGLE_REFERENCE, {}))
+        wanted.append((small, PEER_REFERENCE, {}))
+        for n in names:
+            spec = registry.get(n)
+            ref = compare.reference_for(n) if spec is not None and spec.kind == "image" and n != PEER else None
+            if ref is not None:
+                target = small if registry[ref].stochastic else scene
+                wanted.append((target, ref, compare.measuring_params(n, scene)))
+    for scene_name in study_scenes:
+        wanted.append((builtin_scenes.build(scene_name, study_width), SINGLE_REFERENCE, {}))
+    seen, todo = set(), []
+    for scene, ref, extra in wanted:
+        key = (scene.fingerprint(), ref, tuple(sorted(extra.items())))
+        if key not in seen:
+            seen.add(key)
+            todo.append((scene, ref, extra))
+    # deterministic before stochastic, small images first: the estimates of the later ones use them
+    todo.sort(key=lambda t: (registry[t[1]].stochastic, t[0].camera.width * t[0].camera.height))
+    missing = [t for t in todo if find_cached(t[0], t[1], quality, t[2], cap_minutes is not None)[0] is None]
+    _log(f"[bench] references: {len(todo)} needed, {len(todo) - len(missing)} cached, {len(missing)} to compute"
+         + (f" (each stochastic one capped at {cap_minutes:g} min)" if cap_minutes else ""))
+    notes: list[str] = []
+    t0 = time.perf_counter()
+    for scene, ref, extra in todo:
+        try:
+            obtain_reference(scene, ref, quality, extra, cap_minutes, notes, reference_width)
+        except InputError as exc:
+            _log(f"[bench] {scene.name}: reference {ref} failed ({exc})")
+    for n in notes:
+        print(f"note: {n}", file=sys.stderr)
+    _log(f"[bench] references: {len(missing)} computed in {time.perf_counter() - t0:.0f} s")
+    return 0
 
 
 def cycles_referee(scene, spp: int):
@@ -481,8 +668,8 @@ def run(args) -> int:
 
     if args.from_json:
         return run_from(args)
-    if not args.json:
-        raise InputError("--json FILE is required (but with --from)")
+    if not args.json and not args.references_only:
+        raise InputError("--json FILE is required (but with --from or --references-only)")
     if args.scaling:
         from .bench_scaling import run as run_scaling
 
@@ -491,7 +678,7 @@ def run(args) -> int:
         from .bench_latency import run as run_latency
 
         return run_latency(args)
-    if not args.chart and not args.equal_error_only:
+    if not args.chart and not args.equal_error_only and not args.references_only:
         raise InputError("--chart FILE.png is required (but with --latency, --scaling or --equal-error-only)")
     if args.width is not None and args.width < 4:
         raise InputError("--width must be at least 4")
@@ -502,17 +689,27 @@ def run(args) -> int:
     ref_width = args.reference_width if args.reference_width is not None else (None if args.quick else REFERENCE_WIDTH)
     minutes = args.budget_minutes if args.budget_minutes is not None else (None if args.quick else BUDGET_MINUTES)
     sweep_points = args.sweep_points if args.sweep_points is not None else (None if args.quick else SWEEP_POINTS)
+    ref_minutes = args.reference_minutes if args.reference_minutes is not None else (
+        None if args.quick else REFERENCE_MINUTES)
+    ref_minutes = ref_minutes or None
     t0, load0 = time.perf_counter(), __import__("os").getloadavg()
     pipeline.load_blender_methods()
+    want_study = args.equal_error_only or (
+        (not args.quick) if args.equal_error is None else args.equal_error)
+    study_scenes = list(args.equal_error_scenes or scenes) if want_study else []
+    if args.references_only:
+        return compute_references(scenes, args.methods, width, ref_width, "quick" if args.quick else "standard",
+                                  ref_minutes, study_scenes, args.equal_error_width, args.equal_error_only)
     only_skies = bool(args.methods) and all(n in methods.all_methods() and methods.get(n).kind == "sky"
                                             for n in args.methods)
     records, notes = ([], []) if args.equal_error_only or only_skies else run_bench(
         scenes, args.methods, args.quick, width, args.device, args.repeats, sweep_points, args.cycles_spp,
         not args.no_flip, reference_width=ref_width, budget_seconds=60.0 * minutes if minutes else None,
-        with_peer=not args.no_cycles)
+        with_peer=not args.no_cycles, reference_minutes=ref_minutes,
+        study_spps={sc: EQUAL_ERROR_SPP for sc in study_scenes if sc in scenes}
+        if args.equal_error_width == width and args.equal_error_referee == SINGLE_REFERENCE else None)
     studies = []
-    want_study = args.equal_error_only or (not only_skies and (
-        (not args.quick) if args.equal_error is None else args.equal_error))
+    want_study = want_study and not only_skies
     if want_study:
         pipeline.load_blender_methods()
         if PEER not in methods.all_methods():
@@ -545,7 +742,7 @@ def run(args) -> int:
     import os
 
     meta = {"quick": bool(args.quick), "width": width, "reference_width": ref_width or width,
-            "budget_minutes": minutes, "sweep_points": sweep_points, "scenes": list(scenes), "device": args.device,
+            "budget_minutes": minutes, "reference_minutes": ref_minutes, "sweep_points": sweep_points, "scenes": list(scenes), "device": args.device,
             "load average (start, end)": " ".join(f"{v:.1f}" for v in load0) + ", "
                                          + " ".join(f"{v:.1f}" for v in os.getloadavg()),
             "gpu": gpu.describe() if hasattr(gpu, "describe") else str(gpu),

@@ -250,3 +250,100 @@ def test_bench_from_refuses_what_it_cannot_read(tmp_path, capsys):
     assert "without scene" in capsys.readouterr().err
     assert main(["bench", "--from", str(wrong)]) == 2
     assert main(["bench", "--scenes", "smoke", "--chart", str(tmp_path / "c.png")]) == 2  # --json required
+
+
+def test_plan_stochastic_predicts_time_and_noise_and_caps_to_fit():
+    """Two probes give the fixed and per-spp cost; noise falls as 1/sqrt(spp); over the cap the
+    spp drops to the largest power of two that fits and the floor rises accordingly."""
+    # 2 s fixed + 0.01 s per spp; 10% noise at 24 spp; target 2%
+    plan = benchmark.plan_stochastic(((8, 2.08), (24, 2.24)), 0.10, 8192, 0.02, 64, 16, None)
+    assert plan.fixed_seconds == pytest.approx(2.0) and plan.per_spp_seconds == pytest.approx(0.01)
+    seed_spp = 24 * (0.10 / (0.02 * np.sqrt(2.0))) ** 2  # 300 -> 304 in passes of 16
+    assert plan.seconds == pytest.approx(2 * (2.0 + 0.01 * 304))
+    assert plan.floor == pytest.approx(0.10 * np.sqrt(24 / 304) / np.sqrt(2.0)) and plan.floor < 0.02
+    assert not plan.capped and seed_spp < 304
+    capped = benchmark.plan_stochastic(((8, 2.08), (24, 2.24)), 0.10, 8192, 0.02, 64, 16, 8.0)
+    assert capped.capped and capped.spp == 256 and capped.seconds <= 8.0  # 2 x (2 + 1.28) s
+    assert capped.floor > plan.floor and capped.uncapped_seconds == pytest.approx(plan.seconds)
+    # nothing fits: the smallest capped spp, still said to be capped
+    assert benchmark.plan_stochastic(((8, 2.08), (24, 2.24)), 0.10, 8192, 0.02, 64, 16, 1.0).spp == 256
+
+
+def test_the_noise_floor_is_removed_in_quadrature():
+    from participating_media.core.evaluation import metrics as M
+
+    rng = np.random.default_rng(3)
+    truth = np.ones((64, 64, 4), np.float32)
+    reference = truth.copy()
+    reference[..., :3] += rng.normal(0.0, 0.05, (64, 64, 3)).astype(np.float32)  # a 5% noisy referee
+    image = truth.copy()
+    image[..., :3] *= 1.10  # 10% too bright
+    floor = M.rel_rmse(reference, truth, M.medium_mask(truth))
+    raw = M.compare(image, reference, floor=floor, with_flip=False)
+    removed = M.compare(image, reference, floor=floor, with_flip=False, remove_floor=True)
+    assert raw["rel_rmse_scored"] == pytest.approx(np.hypot(0.1, 0.05), rel=0.05)  # the referee's noise added
+    assert removed["rel_rmse_scored"] == pytest.approx(0.1, rel=0.03) and not removed["at_noise_floor"]
+    # an image as good as the truth is scored at the floor, not below
+    exact = M.compare(truth, reference, floor=floor, with_flip=False, remove_floor=True)
+    assert exact["rel_rmse_scored"] == pytest.approx(floor) and exact["at_noise_floor"]
+
+
+def test_a_capped_path_tracer_reference_says_so_and_is_found_again(cache, tmp_path, capsys):
+    """--reference-minutes: the path tracer's predicted time over the cap lowers its spp; the
+    note gives the floor it reached, the rows measure against it with that floor removed in
+    quadrature, and a second run finds the capped entry in the cache (no probes)."""
+    js = tmp_path / "b.json"
+    argv = ["bench", "--scenes", "smoke", "--methods", "absorption", "--width", "12", "--reference-width", "12",
+            "--sweep-points", "1", "--no-cycles", "--no-equal-error", "--no-sky", "--reference-minutes", "0.0001",
+            "--budget-minutes", "0", "--device", "cpu", "--no-flip", "--json", str(js), "--chart",
+            str(tmp_path / "c.png")]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "predicted" in err and "capped at 256 spp" in err
+    data = json.loads(js.read_text())
+    assert data["meta"]["reference_minutes"] == 0.0001
+    note = next(n for n in data["notes"] if "capped at 256 spp" in n)
+    assert "noise floor about" in note
+    entries = [json.loads(p.read_text()) for p in (cache / "references").glob("*.json")]
+    capped = [e for e in entries if e["method"] == "reference"]
+    assert [e["params"]["spp"] for e in capped] == [256] and capped[0]["info"]["spp"] <= 256
+    row = next(r for r in data["records"] if r["method"] == "absorption")
+    assert row["extra"]["rel_rmse_vs_reference"] >= capped[0]["info"]["noise_floor"] > 0.02
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "predicted" not in err.split("absorption_reference")[0]  # the capped entry came from the cache
+    assert any("capped at 256 spp (cached)" in n for n in json.loads(js.read_text())["notes"])
+
+
+def test_references_only_computes_what_the_run_needs_and_then_nothing(cache, tmp_path, capsys):
+    argv = ["bench", "--references-only", "--scenes", "fog_point", "--methods", "absorption", "--width", "16",
+            "--reference-width", "8", "--no-equal-error", "--reference-minutes", "0.0001"]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    # single_reference at 16 and 8 px, the path tracer at 8 px, the absorption reference at 16 px
+    assert "4 needed, 0 cached, 4 to compute" in err
+    assert "absorption_reference, predicted" in err  # from the same reference at 8 px first
+    assert "bench:" not in err  # no sweep ran
+    assert main(argv) == 0
+    assert "4 needed, 4 cached, 0 to compute" in capsys.readouterr().err
+
+
+def test_the_equal_error_studys_cycles_settings_run_past_the_budget_and_count(cache):
+    """The one-bounce Cycles settings the equal-error study needs are rendered in the sweep
+    even where its budget share stops the curve (timed once, reused by the study)."""
+    from participating_media.commands import bench
+    from participating_media.operators import pipeline
+
+    pipeline.load_blender_methods()
+    if "cycles" not in methods.all_methods():
+        pytest.skip("no cycles method here")
+    bench._PEER_RUNS.clear()
+    records, notes = bench.run_bench(["fog_point"], ["absorption"], True, 12, device="cpu", sweep_points=1,
+                                     cycles_spp=(1, 2), with_flip=False, budget_seconds=1e-3,
+                                     study_spps={"fog_point": (2,)})
+    spps = {single: [r["params"]["spp"] for r in records if r["peer"] and bool(r["params"].get("single")) == single]
+            for single in (False, True)}
+    assert spps == {False: [1], True: [1, 2]}
+    assert any("2 spp rendered past the budget share for the equal-error study" in n for n in notes)
+    scene = builtin_scenes.build("fog_point", 12)
+    assert any(k[0] == scene.fingerprint() and ("spp", 2) in k[1] for k in bench._PEER_RUNS)

@@ -321,3 +321,61 @@ def report_text(records: list[dict], notes: list[str], meta: dict) -> str:
     if notes:
         lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
     return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- reference cost
+
+
+#: the total spp (both seeds) a capped stochastic reference may take: powers of two, so runs
+#: on one machine find the same capped entry in the cache
+CAPPED_SPP = tuple(2 ** k for k in range(8, 14))  # 256 .. 8192
+
+
+@dataclass
+class ReferencePlan:
+    """What a stochastic reference is predicted to cost, from two short probes (core of
+    ``commands/bench.py`` reference_plan): seconds = 2 seeds x (fixed + per_spp x spp_per_seed)."""
+
+    spp: int  # total spp (both seeds) it will run at most
+    seconds: float  # predicted wall time of both seeds
+    floor: float  # predicted noise floor (relative RMSE of the two-seed mean)
+    capped: bool  # spp lowered below what the noise target needs, to fit the time cap
+    fixed_seconds: float
+    per_spp_seconds: float
+    uncapped_seconds: float  # what the quality's spp / noise target was predicted to take
+
+
+def plan_stochastic(probe: tuple, noise: float, spp: int, target_noise: float, min_spp: int,
+                    spp_per_pass: int, cap_seconds: float | None) -> ReferencePlan:
+    """Predict a two-seed stochastic reference from ``probe`` = ((spp_a, seconds_a), (spp_b,
+    seconds_b)), two one-seed renders without a noise target, and ``noise``, the relative
+    noise of the spp_b render. Noise falls as 1/sqrt(spp); each seed runs to spp / 2 or until
+    its noise is below target_noise * sqrt(2) (compare.reference_image), in passes of
+    spp_per_pass, at least min_spp. When the prediction exceeds cap_seconds, the total spp is
+    lowered to the largest of CAPPED_SPP that fits (the smallest when none does): the noise
+    floor it reaches is then above the target, and said (ReferencePlan.floor)."""
+    (sa, ta), (sb, tb) = probe
+    per_spp = max((tb - ta) / max(sb - sa, 1), 1e-9)
+    fixed = max(0.0, ta - per_spp * sa)
+
+    def seed_spp(total: int) -> int:
+        most = max(2, total // 2)
+        if target_noise > 0 and noise > 0:
+            need = sb * (noise / (target_noise * math.sqrt(2.0))) ** 2
+            need = max(float(min_spp), math.ceil(need / spp_per_pass) * spp_per_pass)
+            return int(min(most, need))
+        return most
+
+    def cost(total: int) -> float:
+        return 2.0 * (fixed + per_spp * seed_spp(total))
+
+    def floor(total: int) -> float:
+        return noise * math.sqrt(sb / seed_spp(total)) / math.sqrt(2.0)
+
+    total, capped = int(spp), False
+    uncapped = cost(total)
+    if cap_seconds is not None and cost(total) > cap_seconds:
+        fits = [s for s in CAPPED_SPP if s < total and cost(s) <= cap_seconds]
+        total, capped = (max(fits) if fits else min(CAPPED_SPP)), True
+    return ReferencePlan(total, cost(total), floor(total), capped, fixed, per_spp, uncapped)
+

@@ -24,6 +24,8 @@ lum = Rec. 709 luminance (0.2126, 0.7152, 0.0722), the project's linear RGB prim
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 ALPHA_MASK = 1e-3
@@ -96,18 +98,33 @@ def noise_floor(reference_a, reference_b, mask=None) -> float:
     return rel_rmse(reference_a, reference_b, _mask(reference_a, mask)) / np.sqrt(2.0)
 
 
-def compare(image, reference, mask=None, floor: float = 0.0, with_flip: bool = True) -> dict:
+def remove_noise_floor(error: float, floor: float) -> float:
+    """The error of an image against a noisy reference with the reference's own noise removed
+    in quadrature (independent errors add in squares), scored no lower than that noise:
+    max(floor, sqrt(error^2 - floor^2)), which is the floor up to error = sqrt(2) floor."""
+    return max(float(floor), math.sqrt(max(0.0, float(error) ** 2 - float(floor) ** 2)))
+
+
+def compare(image, reference, mask=None, floor: float = 0.0, with_flip: bool = True,
+            remove_floor: bool = False) -> dict:
     """All metrics of ``image`` against ``reference`` as a dict (JSON-ready floats).
 
     floor: the reference's noise floor (relative RMSE); ``rel_rmse_scored`` =
-    max(rel_rmse, floor) and ``at_noise_floor`` says whether the measured error is within it.
+    max(rel_rmse, floor), or with ``remove_floor`` (a stochastic reference, whose noise is
+    independent of the image's error) the error with the floor removed in quadrature
+    (remove_noise_floor); ``at_noise_floor`` says whether the scored error is the floor.
     """
     m = _mask(reference, mask)
     out = {"rel_rmse": rel_rmse(image, reference, m), "p95": p95(image, reference, m),
            "bias": bias(image, reference, m), "coverage": float(medium_mask(reference).mean())}
     out["noise_floor"] = float(floor)
-    out["rel_rmse_scored"] = max(out["rel_rmse"], float(floor))
-    out["at_noise_floor"] = bool(out["rel_rmse"] <= float(floor))
+    if remove_floor:
+        out["rel_rmse_scored"] = remove_noise_floor(out["rel_rmse"], floor)
+        out["floor_removed"] = True
+        out["at_noise_floor"] = bool(out["rel_rmse"] <= math.sqrt(2.0) * float(floor))
+    else:
+        out["rel_rmse_scored"] = max(out["rel_rmse"], float(floor))
+        out["at_noise_floor"] = bool(out["rel_rmse"] <= float(floor))
     if with_flip:
         value, note = flip(image, reference, m)
         out["flip"] = value
