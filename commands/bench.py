@@ -24,6 +24,16 @@ scored no lower than the resampling floor (the converged single_reference at 256
 box-filtered, against itself at 64 px), which the notes give per scene; the deterministic
 references (single_reference, the emission-absorption reference) run at the full size.
 
+References are computed once and cached (core/evaluation/benchmark.py). Before computing a
+missing one the run says how long it should take (obtain_reference): the path tracer from two
+short probes (its fixed and per-spp cost, and its noise, which falls as 1/sqrt(spp)); a
+deterministic reference from the same reference at 1/8 of the width, scaled by the pixels.
+Each path-tracer reference is capped at --reference-minutes (10 by default, none with
+--quick): when the noise target would take longer, it runs at the largest power-of-two spp
+that fits, a note gives the noise floor it reached, and every error measured against it has
+that floor removed in quadrature (metrics.remove_noise_floor; never scored below it).
+--references-only computes what a run needs and stops.
+
 The equal-error study (equal_error_study, on by default but with --quick) and the sky study
 (commands/bench_sky.py, --sky) follow the sweep; --scaling and --latency replace it.
 """
@@ -167,6 +177,8 @@ def peer_render(scene, params: dict):
 REFERENCE_MINUTES = 10.0
 #: the two one-seed probes (spp) a stochastic reference's time and noise are predicted from
 PROBE_SPP = (8, 24)
+#: a deterministic reference's time is predicted from the same reference at 1/8 of the width (at least this)
+PROBE_WIDTH = 8
 
 
 def _dur(seconds: float) -> str:
@@ -206,7 +218,7 @@ def find_cached(scene, name: str, quality: str, extra: dict, capped: bool = Fals
 
 
 def obtain_reference(scene, name: str, quality: str, extra: dict | None = None, cap_minutes: float | None = None,
-                     notes: list | None = None, small_width: int | None = None):
+                     notes: list | None = None):
     """compare.reference_image(scene, name, quality, extra=extra), saying before computing a
     missing one how long it should take, and bounding a stochastic one's cost.
 
@@ -215,9 +227,9 @@ def obtain_reference(scene, name: str, quality: str, extra: dict | None = None, 
     (PROBE_SPP) predict its time and noise (benchmark.plan_stochastic) and, when that exceeds
     ``cap_minutes``, its spp is lowered to fit: the noise floor it reaches is then above the
     quality's target, and a note says so (the floor is removed in quadrature from the errors
-    measured against it, metrics.remove_noise_floor). Deterministic at a width above
-    ``small_width``: the same reference at that width is computed first (cached; cheap) and its
-    time, scaled by the pixels, is the estimate."""
+    measured against it, metrics.remove_noise_floor). Deterministic (at 32 px wide or more):
+    the same reference at 1/8 of the width is rendered first (not cached; about 1/64 of the
+    cost) and its time, scaled by the pixels, is the estimate."""
     from ..operators import compare, pipeline
 
     extra = dict(extra or {})
@@ -232,16 +244,16 @@ def obtain_reference(scene, name: str, quality: str, extra: dict | None = None, 
     if spec.stochastic and cap_minutes is not None:
         params = spec.params({**compare.reference_params(name, quality), **extra})
         probe = []
-        for spp in PROBE_SPP:
+        for spp in (PROBE_SPP[0], *PROBE_SPP):  # the first run pays the process's one-time costs
             t = time.perf_counter()
             r = pipeline.render(scene, name, "cpu", dict(params, spp=spp, target_noise=0.0, seed=benchmark.SEEDS[0] + 7))
             probe.append((spp, time.perf_counter() - t))
-        plan = benchmark.plan_stochastic(tuple(probe), float(r.info.get("noise", 0.0)), int(params["spp"]),
+        plan = benchmark.plan_stochastic(tuple(probe[1:]), float(r.info.get("noise", 0.0)), int(params["spp"]),
                                          float(params.get("target_noise", 0.0)), int(params.get("min_spp", 1)),
                                          int(params.get("spp_per_pass", 1)), 60.0 * cap_minutes)
         _log(f"[bench] {where}: computing {name}, predicted {_dur(plan.seconds)} for up to {plan.spp} spp, "
-             f"noise floor about {plan.floor:.3g} (probes {probe[0][1]:.1f} s at {probe[0][0]} spp, "
-             f"{probe[1][1]:.1f} s at {probe[1][0]} spp)")
+             f"noise floor about {plan.floor:.3g} (probes " + ", ".join(f"{t:.1f} s at {n} spp" for n, t in probe)
+             + ")")
         if plan.capped:
             extra["spp"] = plan.spp
             msg = (f"{scene.name}: {name} at {scene.camera.width}x{scene.camera.height} capped at {plan.spp} spp "
@@ -249,14 +261,15 @@ def obtain_reference(scene, name: str, quality: str, extra: dict | None = None, 
                    f"{_dur(plan.uncapped_seconds)}; noise floor about {plan.floor:.3g}, target {params.get('target_noise')})")
             _log(f"[bench] {msg}")
             _note(notes, msg)
-    elif not spec.stochastic and small_width and scene.camera.width > small_width:
-        small = scene.with_resolution(small_width, max(1, round(small_width * scene.camera.height / scene.camera.width)))
+    elif not spec.stochastic and scene.camera.width >= 4 * PROBE_WIDTH:
+        pw = max(PROBE_WIDTH, scene.camera.width // 8)
+        small = scene.with_resolution(pw, max(1, round(pw * scene.camera.height / scene.camera.width)))
         t = time.perf_counter()
-        _, info, _, cached = compare.reference_image(small, name, quality, extra=extra)
-        took = float(info.get("seconds", time.perf_counter() - t))
+        compare.reference_image(small, name, quality, extra=extra, use_cache=False)
+        took = time.perf_counter() - t
         ratio = (scene.camera.width * scene.camera.height) / (small.camera.width * small.camera.height)
         _log(f"[bench] {where}: computing {name}, predicted {_dur(took * ratio)} ({took:.1f} s at "
-             f"{small.camera.width}x{small.camera.height}{', cached' if cached else ''}, x{ratio:.0f} pixels)")
+             f"{small.camera.width}x{small.camera.height} just now, x{ratio:.0f} pixels)")
     else:
         _log(f"[bench] {where}: computing {name}")
     t = time.perf_counter()
@@ -332,7 +345,7 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
 
     def timed_reference(scene, name, extra=None):
         """obtain_reference; called outside the slots, so the budget does not count it."""
-        return obtain_reference(scene, name, quality, extra, reference_minutes, notes, reference_width)
+        return obtain_reference(scene, name, quality, extra, reference_minutes, notes)
 
     for scene_name in scenes:
         scene = builtin_scenes.build(scene_name, width)
@@ -526,7 +539,7 @@ def compute_references(scenes, method_names, width: int, reference_width: int | 
     t0 = time.perf_counter()
     for scene, ref, extra in todo:
         try:
-            obtain_reference(scene, ref, quality, extra, cap_minutes, notes, reference_width)
+            obtain_reference(scene, ref, quality, extra, cap_minutes, notes)
         except InputError as exc:
             _log(f"[bench] {scene.name}: reference {ref} failed ({exc})")
     for n in notes:

@@ -316,13 +316,15 @@ def test_a_capped_path_tracer_reference_says_so_and_is_found_again(cache, tmp_pa
 
 
 def test_references_only_computes_what_the_run_needs_and_then_nothing(cache, tmp_path, capsys):
-    argv = ["bench", "--references-only", "--scenes", "fog_point", "--methods", "absorption", "--width", "16",
+    argv = ["bench", "--references-only", "--scenes", "fog_point", "--methods", "absorption", "--width", "32",
             "--reference-width", "8", "--no-equal-error", "--reference-minutes", "0.0001"]
     assert main(argv) == 0
     err = capsys.readouterr().err
-    # single_reference at 16 and 8 px, the path tracer at 8 px, the absorption reference at 16 px
+    # single_reference at 32 and 8 px, the path tracer at 8 px, the absorption reference at 32 px
     assert "4 needed, 0 cached, 4 to compute" in err
-    assert "absorption_reference, predicted" in err  # from the same reference at 8 px first
+    # deterministic ones predicted from a render at 1/8 of the width, the path tracer from its probes
+    assert "absorption_reference, predicted" in err and "at 8x6 just now, x16 pixels" in err
+    assert "fog_point 8x6: computing reference, predicted" in err and "capped at 256 spp" in err
     assert "bench:" not in err  # no sweep ran
     assert main(argv) == 0
     assert "4 needed, 4 cached, 0 to compute" in capsys.readouterr().err
