@@ -31,7 +31,9 @@ deterministic reference from the same reference at 1/8 of the width, scaled by t
 Each path-tracer reference is capped at --reference-minutes (10 by default, none with
 --quick): when the noise target would take longer, it runs at the largest power-of-two spp
 that fits, a note gives the noise floor it reached, and every error measured against it has
-that floor removed in quadrature (metrics.remove_noise_floor; never scored below it).
+that floor removed in quadrature (metrics.remove_noise_floor; never scored below it). A
+deterministic reference predicted to take over DETERMINISTIC_CAP (6) times that is not computed:
+the notes name it and the rows it would measure are skipped.
 --references-only computes what a run needs and stops.
 
 The equal-error study (equal_error_study, on by default but with --quick) and the sky study
@@ -92,7 +94,8 @@ def add_parser(sub):
     p.add_argument("--reference-minutes", type=float,
                    help=f"cap of one stochastic reference's predicted time: the path tracer runs at fewer spp when "
                         f"its noise target would take longer, and the noise floor it reaches is noted and removed in "
-                        f"quadrature (default {REFERENCE_MINUTES:g}, --quick: none; 0: none)")
+                        f"quadrature; a deterministic reference predicted over {DETERMINISTIC_CAP:g} times this is not computed, "
+                        f"named in the notes (default {REFERENCE_MINUTES:g}, --quick: none; 0: none)")
     p.add_argument("--references-only", action="store_true",
                    help="compute and cache the references this run needs (saying how long each should take), "
                         "then stop")
@@ -179,6 +182,9 @@ REFERENCE_MINUTES = 10.0
 PROBE_SPP = (8, 24)
 #: a deterministic reference's time is predicted from the same reference at 1/8 of the width (at least this)
 PROBE_WIDTH = 8
+#: a deterministic reference (it cannot trade accuracy for time) predicted to take more than
+#: this many times --reference-minutes is not computed; the rows it would measure are skipped, said
+DETERMINISTIC_CAP = 6.0
 
 
 def _dur(seconds: float) -> str:
@@ -229,7 +235,8 @@ def obtain_reference(scene, name: str, quality: str, extra: dict | None = None, 
     quality's target, and a note says so (the floor is removed in quadrature from the errors
     measured against it, metrics.remove_noise_floor). Deterministic (at 32 px wide or more):
     the same reference at 1/8 of the width is rendered first (not cached; about 1/64 of the
-    cost) and its time, scaled by the pixels, is the estimate."""
+    cost) and its time, scaled by the pixels, is the estimate; over DETERMINISTIC_CAP x
+    ``cap_minutes`` it is not computed (InputError, noted: the rows it would measure are skipped)."""
     from ..operators import compare, pipeline
 
     extra = dict(extra or {})
@@ -270,6 +277,11 @@ def obtain_reference(scene, name: str, quality: str, extra: dict | None = None, 
         ratio = (scene.camera.width * scene.camera.height) / (small.camera.width * small.camera.height)
         _log(f"[bench] {where}: computing {name}, predicted {_dur(took * ratio)} ({took:.1f} s at "
              f"{small.camera.width}x{small.camera.height} just now, x{ratio:.0f} pixels)")
+        if cap_minutes is not None and took * ratio > DETERMINISTIC_CAP * 60.0 * cap_minutes:
+            msg = (f"{scene.name}: {name} at {scene.camera.width}x{scene.camera.height} not computed: predicted "
+                   f"{_dur(took * ratio)}, over {DETERMINISTIC_CAP:g} x --reference-minutes {cap_minutes:g}")
+            _note(notes, msg)
+            raise InputError(msg)
     else:
         _log(f"[bench] {where}: computing {name}")
     t = time.perf_counter()

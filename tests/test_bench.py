@@ -325,8 +325,15 @@ def test_references_only_computes_what_the_run_needs_and_then_nothing(cache, tmp
     # deterministic ones predicted from a render at 1/8 of the width, the path tracer from its probes
     assert "absorption_reference, predicted" in err and "at 8x6 just now, x16 pixels" in err
     assert "fog_point 8x6: computing reference, predicted" in err and "capped at 256 spp" in err
+    # a deterministic reference cannot trade accuracy for time: over 6x the cap it is not computed, said
+    assert "absorption_reference at 32x24 not computed: predicted" in err
+    assert "single_reference at 32x24 not computed: predicted" in err
     assert "bench:" not in err  # no sweep ran
     assert main(argv) == 0
+    assert "4 needed, 2 cached, 2 to compute" in capsys.readouterr().err  # the capped path tracer found again
+    assert main(argv[:-1] + ["1"]) == 0  # a cap they fit in: computed, then cached
+    capsys.readouterr()
+    assert main(argv[:-1] + ["1"]) == 0
     assert "4 needed, 4 cached, 0 to compute" in capsys.readouterr().err
 
 
