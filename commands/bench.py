@@ -235,7 +235,8 @@ def obtain_reference(scene, name: str, quality: str, extra: dict | None = None, 
     quality's target, and a note says so (the floor is removed in quadrature from the errors
     measured against it, metrics.remove_noise_floor). Deterministic (at 32 px wide or more):
     the same reference at 1/8 of the width is rendered first (not cached; about 1/64 of the
-    cost) and its time, scaled by the pixels, is the estimate; over DETERMINISTIC_CAP x
+    cost) and its time, scaled by the pixels, is the estimate (stored beside the cache,
+    benchmark.store_estimate, so a later run does not probe again); over DETERMINISTIC_CAP x
     ``cap_minutes`` it is not computed (InputError, noted: the rows it would measure are skipped)."""
     from ..operators import compare, pipeline
 
@@ -269,17 +270,24 @@ def obtain_reference(scene, name: str, quality: str, extra: dict | None = None, 
             _log(f"[bench] {msg}")
             _note(notes, msg)
     elif not spec.stochastic and scene.camera.width >= 4 * PROBE_WIDTH:
-        pw = max(PROBE_WIDTH, scene.camera.width // 8)
-        small = scene.with_resolution(pw, max(1, round(pw * scene.camera.height / scene.camera.width)))
-        t = time.perf_counter()
-        compare.reference_image(small, name, quality, extra=extra, use_cache=False)
-        took = time.perf_counter() - t
-        ratio = (scene.camera.width * scene.camera.height) / (small.camera.width * small.camera.height)
-        _log(f"[bench] {where}: computing {name}, predicted {_dur(took * ratio)} ({took:.1f} s at "
-             f"{small.camera.width}x{small.camera.height} just now, x{ratio:.0f} pixels)")
-        if cap_minutes is not None and took * ratio > DETERMINISTIC_CAP * 60.0 * cap_minutes:
+        key = benchmark.cache_key(scene, name, spec.params({**compare.reference_params(name, quality), **extra}))
+        known = benchmark.load_estimate(key)
+        if known is not None:
+            predicted, how = float(known["predicted_seconds"]), f"{known.get('how', 'an earlier probe')}, stored"
+        else:
+            pw = max(PROBE_WIDTH, scene.camera.width // 8)
+            small = scene.with_resolution(pw, max(1, round(pw * scene.camera.height / scene.camera.width)))
+            t = time.perf_counter()
+            compare.reference_image(small, name, quality, extra=extra, use_cache=False)
+            took = time.perf_counter() - t
+            ratio = (scene.camera.width * scene.camera.height) / (small.camera.width * small.camera.height)
+            predicted = took * ratio
+            how = f"{took:.1f} s at {small.camera.width}x{small.camera.height} x{ratio:.0f} pixels"
+            benchmark.store_estimate(key, predicted, {"scene": scene.name, "method": name, "how": how})
+        _log(f"[bench] {where}: computing {name}, predicted {_dur(predicted)} ({how})")
+        if cap_minutes is not None and predicted > DETERMINISTIC_CAP * 60.0 * cap_minutes:
             msg = (f"{scene.name}: {name} at {scene.camera.width}x{scene.camera.height} not computed: predicted "
-                   f"{_dur(took * ratio)}, over {DETERMINISTIC_CAP:g} x --reference-minutes {cap_minutes:g}")
+                   f"{_dur(predicted)} ({how}), over {DETERMINISTIC_CAP:g} x --reference-minutes {cap_minutes:g}")
             _note(notes, msg)
             raise InputError(msg)
     else:

@@ -323,14 +323,17 @@ def test_references_only_computes_what_the_run_needs_and_then_nothing(cache, tmp
     # single_reference at 32 and 8 px, the path tracer at 8 px, the absorption reference at 32 px
     assert "4 needed, 0 cached, 4 to compute" in err
     # deterministic ones predicted from a render at 1/8 of the width, the path tracer from its probes
-    assert "absorption_reference, predicted" in err and "at 8x6 just now, x16 pixels" in err
+    assert "absorption_reference, predicted" in err and "at 8x6 x16 pixels" in err
     assert "fog_point 8x6: computing reference, predicted" in err and "capped at 256 spp" in err
     # a deterministic reference cannot trade accuracy for time: over 6x the cap it is not computed, said
     assert "absorption_reference at 32x24 not computed: predicted" in err
     assert "single_reference at 32x24 not computed: predicted" in err
     assert "bench:" not in err  # no sweep ran
     assert main(argv) == 0
-    assert "4 needed, 2 cached, 2 to compute" in capsys.readouterr().err  # the capped path tracer found again
+    err = capsys.readouterr().err
+    assert "4 needed, 2 cached, 2 to compute" in err  # the capped path tracer found again
+    # and the two predictions, without probing again
+    assert sum("computing" in ln and "x16 pixels, stored" in ln for ln in err.splitlines()) == 2
     assert main(argv[:-1] + ["1"]) == 0  # a cap they fit in: computed, then cached
     capsys.readouterr()
     assert main(argv[:-1] + ["1"]) == 0

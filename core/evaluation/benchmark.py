@@ -379,3 +379,22 @@ def plan_stochastic(probe: tuple, noise: float, spp: int, target_noise: float, m
         total, capped = (max(fits) if fits else min(CAPPED_SPP)), True
     return ReferencePlan(total, cost(total), floor(total), capped, fixed, per_spp, uncapped)
 
+
+
+def store_estimate(key: str, seconds: float, describe: dict) -> Path:
+    """Remember a reference's predicted time (``<key>.estimate.json`` beside the references), so
+    a later run decides whether to compute it without probing again."""
+    d = reference_dir()
+    d.mkdir(parents=True, exist_ok=True)
+    path = d / f"{key}.estimate.json"
+    path.write_text(json.dumps({**describe, "predicted_seconds": float(seconds)}, indent=1, default=float))
+    return path
+
+
+def load_estimate(key: str) -> dict | None:
+    """The stored prediction of store_estimate, or None."""
+    path = reference_dir() / f"{key}.estimate.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
