@@ -17,9 +17,16 @@ test: setup
 test-slow: setup
 	bash tools/run_tests.sh -m slow $(PYTEST_ARGS)
 
+# `make bench`: the default sweep at 256 px. First the references it needs (cached; each one's
+# predicted time said before it starts, the path tracer capped at --reference-minutes), then
+# the run, budgeted to stay under 20 minutes with them cached (README "Speed against accuracy").
+# Its equal-error study is smoke's (Cycles 16/64/256 spp with one bounce are most of it); the
+# table for every scene is `cli.py bench --equal-error-only` (docs/benchmark/equal_error*.md).
+BENCH_REFS := --reference-minutes 10 --equal-error-scenes smoke
 bench: setup
-	$(PY) cli.py bench --repeats 3 --budget-minutes 13 --sky-budget-minutes 2 \
-		--equal-error-methods raymarch analytic shadowmap --equal-error-scenes smoke cloud fog_point smoke_detail shafts \
+	$(PY) cli.py bench --references-only $(BENCH_REFS)
+	$(PY) cli.py bench $(BENCH_REFS) --repeats 3 --budget-minutes 11 --sky-budget-minutes 1.5 \
+		--equal-error-methods raymarch analytic shadowmap --equal-error-numpy-seconds 0 \
 		--json out/bench/bench.json --chart out/bench/chart.png --report out/bench/report.md
 
 zip: setup

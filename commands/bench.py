@@ -66,6 +66,9 @@ WIDTH, QUICK_WIDTH, REFERENCE_WIDTH, BUDGET_MINUTES, SWEEP_POINTS = 256, 24, 64,
 #: the equal-error study times numpy beside the GPU only while a numpy frame takes less than this
 NUMPY_SECONDS = 20.0
 REFEREE_SPP = 4096
+#: a Cycles curve's share of the sweep budget, in method sweeps (its settings cost far more a
+#: point than a GPU method's, and it is the curve every method is read against)
+PEER_WEIGHT = 4
 #: the seed of every Cycles row (the benchmark's and the equal-error study's are the same renders)
 PEER_SEED = 7
 
@@ -352,7 +355,7 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
     spps = cycles_spp or ((4, 16) if quick else (1, 4, 16, 64, 256))
     total = max(1, len(scenes) * (sum(len(pick(s.sweep or ({},), k)) for s in chosen)
                                   + (2 * len(spps) if PEER in registry else 0)))
-    budget = Budget(budget_seconds, len(scenes) * (len(chosen) + (2 if PEER in registry else 0)))
+    budget = Budget(budget_seconds, len(scenes) * (len(chosen) + (2 * PEER_WEIGHT if PEER in registry else 0)))
     done = 0
 
     def stopped(what: str, n: int, kind: str):
@@ -495,7 +498,7 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
         for single, (ref_name, ref, floor) in peer_refs.items():
             ran = []
             for spp in budget.slot(spps, stopped(f"{scene_name}/{PEER}{' single' if single else ''}", len(spps),
-                                                 "spp settings")):
+                                                 "spp settings"), weight=PEER_WEIGHT):
                 done += 1
                 report(progress, done / total)
                 peer_row(single, spp, ref_name, ref, floor)

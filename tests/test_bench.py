@@ -155,6 +155,10 @@ def test_budget_shares_what_is_left_over_the_slots_left():
     b.close_slot()
     assert b.share() == 30.0
     assert Budget(None, 3).share() == float("inf")
+    w = Budget(100.0, 1 + 4)  # one method sweep and one Cycles curve of weight 4
+    assert w.share(4) == 80.0 and w.share() == 20.0
+    list(w.slot([1], weight=4))
+    assert w.slots_left == 1 and w.share() == pytest.approx(100.0 - w.spent)
 
 
 def test_a_reduced_reference_is_compared_on_box_filtered_images(cache, tmp_path):

@@ -59,16 +59,17 @@ class Budget:
     sweep runs cheapest first, so the next point costs at least as much); the first point
     of a slot always runs."""
 
-    def __init__(self, seconds: float | None, slots: int):
+    def __init__(self, seconds: float | None, slots: float):
         self.seconds, self.slots_left, self.spent = seconds, max(1, slots), 0.0
 
-    def share(self) -> float:
+    def share(self, weight: float = 1.0) -> float:
+        """What a slot of ``weight`` (slots count their weights) may spend now."""
         if self.seconds is None:
             return float("inf")
-        return max(0.0, self.seconds - self.spent) / max(1, self.slots_left)
+        return max(0.0, self.seconds - self.spent) * min(weight, self.slots_left) / max(1, self.slots_left)
 
-    def close_slot(self) -> None:
-        self.slots_left = max(1, self.slots_left - 1)
+    def close_slot(self, weight: float = 1.0) -> None:
+        self.slots_left = max(1, self.slots_left - weight)
 
     @staticmethod
     def fits(share: float, elapsed: float, predicted: float, done: int, least: int = 1) -> bool:
@@ -76,12 +77,14 @@ class Budget:
         else when the slot's time so far plus the next point's predicted time stays in its share."""
         return done < least or elapsed + predicted <= share
 
-    def slot(self, items: Iterable, on_stop: Callable[[int, float], None] | None = None) -> Iterator:
+    def slot(self, items: Iterable, on_stop: Callable[[int, float], None] | None = None,
+             weight: float = 1.0) -> Iterator:
         """Yield one slot's items (sweep points, cheapest first) while they fit its share: the
         next starts when the time so far plus the last item's stays within it (the first always
         starts); on_stop(index, share) is called where it stops. The slot's wall time is added
-        to ``spent`` and the slot closed when the loop ends."""
-        share, t0, last = self.share(), time.perf_counter(), 0.0
+        to ``spent`` and the slot closed when the loop ends. A slot of ``weight`` w gets w
+        times an ordinary slot's share (the budget was made with the weights summed)."""
+        share, t0, last = self.share(weight), time.perf_counter(), 0.0
         try:
             for i, item in enumerate(items):
                 if not self.fits(share, time.perf_counter() - t0, last, i):
@@ -93,5 +96,5 @@ class Budget:
                 last = time.perf_counter() - t
         finally:
             self.spent += time.perf_counter() - t0
-            self.close_slot()
+            self.close_slot(weight)
 
