@@ -559,15 +559,16 @@ def compute_references(scenes, method_names, width: int, reference_width: int | 
     _log(f"[bench] references: {len(todo)} needed, {len(todo) - len(missing)} cached, {len(missing)} to compute"
          + (f" (each stochastic one capped at {cap_minutes:g} min)" if cap_minutes else ""))
     notes: list[str] = []
-    t0 = time.perf_counter()
+    t0, failed = time.perf_counter(), 0
     for scene, ref, extra in todo:
         try:
             obtain_reference(scene, ref, quality, extra, cap_minutes, notes)
         except InputError as exc:
+            failed += 1
             _log(f"[bench] {scene.name}: reference {ref} failed ({exc})")
     for n in notes:
         print(f"note: {n}", file=sys.stderr)
-    _log(f"[bench] references: {len(missing)} computed in {time.perf_counter() - t0:.0f} s")
+    _log(f"[bench] references: {len(missing) - failed} computed, {failed} not, in {time.perf_counter() - t0:.0f} s")
     return 0
 
 
