@@ -69,6 +69,11 @@ REFEREE_SPP = 4096
 #: a Cycles curve's share of the sweep budget, in method sweeps (its settings cost far more a
 #: point than a GPU method's, and it is the curve every method is read against)
 PEER_WEIGHT = 4
+#: a method whose cheapest point took more than this many times a slot's share on an earlier
+#: scene is skipped on the next (noted): a budgeted run cannot afford it at every scene
+SKIP_FACTOR = 3.0
+#: a point's timed frames stop once they took this long together (at least one after the warm-up)
+REPEAT_SECONDS = 2.0
 #: the seed of every Cycles row (the benchmark's and the equal-error study's are the same renders)
 PEER_SEED = 7
 
@@ -356,6 +361,7 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
     total = max(1, len(scenes) * (sum(len(pick(s.sweep or ({},), k)) for s in chosen)
                                   + (2 * len(spps) if PEER in registry else 0)))
     budget = Budget(budget_seconds, len(scenes) * (len(chosen) + (2 * PEER_WEIGHT if PEER in registry else 0)))
+    first_cost: dict = {}  # method -> (wall seconds of its cheapest point's frames, scene)
     done = 0
 
     def stopped(what: str, n: int, kind: str):
@@ -439,15 +445,30 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
                 notes.append(f"{scene_name}: reference {ref_name}: {msg}")
             is_ref = spec.is_reference
             sweep = pick(points, k)
-            for params in budget.slot(sweep, stopped(f"{scene_name}/{spec.name}", len(sweep), "sweep points")):
+            share = budget.share()
+            if spec.name in first_cost and first_cost[spec.name][0] > SKIP_FACTOR * share:
+                # its cheapest point costs far more than its share: it ran on an earlier scene
+                cost, where = first_cost[spec.name]
+                notes.append(f"{scene_name}/{spec.name}: skipped by the budget (its first point took {cost:.0f} s "
+                             f"on {where}, over {SKIP_FACTOR:g} x its share {share:.0f} s)")
+                budget.close_slot()
+                done += len(sweep)
+                continue
+            for i, params in enumerate(budget.slot(sweep, stopped(f"{scene_name}/{spec.name}", len(sweep),
+                                                                  "sweep points"))):
                 done += 1
                 report(progress, done / total)
+                t_point = time.perf_counter()
                 try:
                     result, timing = time_frames(lambda p=params, sc=run_scene, nm=spec.name: pipeline.render(sc, nm, device, p),
-                                                 warmup=0 if is_ref else 1, repeats=1 if is_ref else repeats)
+                                                 warmup=0 if is_ref else 1, repeats=1 if is_ref else repeats,
+                                                 repeat_seconds=REPEAT_SECONDS)
                 except InputError as exc:
                     notes.append(f"{scene_name}/{spec.name} {params}: refused ({exc})")
                     continue
+                finally:
+                    if i == 0 and budget.seconds is not None:
+                        first_cost[spec.name] = (time.perf_counter() - t_point, scene_name)
                 m = measure(result.image, ref, floor, stochastic=registry[ref_name].stochastic)
                 rw, rh = run_scene.camera.width, run_scene.camera.height
                 rec = benchmark.Record(

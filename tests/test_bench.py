@@ -363,3 +363,35 @@ def test_the_equal_error_studys_cycles_settings_run_past_the_budget_and_count(ca
     assert any("2 spp rendered past the budget share for the equal-error study" in n for n in notes)
     scene = builtin_scenes.build("fog_point", 12)
     assert any(k[0] == scene.fingerprint() and ("spp", 2) in k[1] for k in bench._PEER_RUNS)
+
+
+def test_time_frames_stops_repeating_a_slow_frame():
+    import time
+
+    from participating_media.core.evaluation.timing import time_frames
+
+    calls = []
+
+    def render():
+        calls.append(1)
+        time.sleep(0.02)
+
+    _, t = time_frames(render, warmup=1, repeats=5, repeat_seconds=0.03)
+    assert len(calls) == 3 and t["repeats"] == 2  # the warm-up, then frames until 0.03 s were timed
+    calls.clear()
+    _, t = time_frames(render, warmup=1, repeats=3)
+    assert len(calls) == 4 and t["repeats"] == 3
+
+
+def test_a_method_too_costly_for_its_share_runs_on_the_first_scene_only(cache):
+    from participating_media.commands import bench
+
+    records, notes = bench.run_bench(["smoke", "fog_point"], ["absorption"], True, 8, device="cpu", sweep_points=2,
+                                     with_flip=False, budget_seconds=1e-3, with_peer=False)
+    assert {r["scene"] for r in records if r["method"] == "absorption"} == {"smoke"}
+    assert any(n.startswith("fog_point/absorption: skipped by the budget (its first point took") and "on smoke" in n
+               for n in notes)
+    # without a budget nothing is skipped
+    records, _ = bench.run_bench(["smoke", "fog_point"], ["absorption"], True, 8, device="cpu", sweep_points=1,
+                                 with_flip=False, with_peer=False)
+    assert {r["scene"] for r in records} == {"smoke", "fog_point"}

@@ -28,8 +28,12 @@ def one_time_info(one_time: dict) -> dict:
     return out
 
 
-def time_frames(render: Callable[[], object], warmup: int = 1, repeats: int = 1):
+def time_frames(render: Callable[[], object], warmup: int = 1, repeats: int = 1, repeat_seconds: float | None = None):
     """Call ``render`` (-> RenderResult) warmup + repeats times.
+
+    repeat_seconds: stop repeating once the timed frames together took this long (at least
+    one is timed), so a slow frame is not rendered ``repeats`` times; ``repeats`` in the
+    timing is how many were timed.
 
     Returns (the last result, timing dict): seconds (median frame wall time after the
     warm-up), first_seconds (the first call), one_time_seconds, warmup, repeats and the
@@ -38,7 +42,9 @@ def time_frames(render: Callable[[], object], warmup: int = 1, repeats: int = 1)
     warmup, repeats = max(0, int(warmup)), max(1, int(repeats))
     walls, first_info = [], None
     result = None
-    for _ in range(warmup + repeats):
+    for i in range(warmup + repeats):
+        if repeat_seconds is not None and i > warmup and sum(walls[warmup:]) >= repeat_seconds:
+            break
         t = time.perf_counter()
         result = render()
         walls.append(time.perf_counter() - t)
@@ -46,7 +52,7 @@ def time_frames(render: Callable[[], object], warmup: int = 1, repeats: int = 1)
             first_info = dict(getattr(result, "one_time", {}) or {})
     frame = statistics.median(walls[warmup:])
     timing = {"seconds": frame, "first_seconds": walls[0], "one_time_seconds": max(0.0, walls[0] - frame) if warmup else 0.0,
-              "warmup": warmup, "repeats": repeats, **one_time_info(first_info or {})}
+              "warmup": warmup, "repeats": len(walls) - warmup, **one_time_info(first_info or {})}
     return result, timing
 
 
