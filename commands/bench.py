@@ -327,7 +327,8 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
     against one is box-filtered to its size first (metrics.box_downsample); the error is
     then never scored below the resampling floor (the converged single_reference at full
     size box-filtered, against itself at the reduced size; extra["resample_floor"]).
-    budget_seconds: the run's time budget (Budget), None for no limit.
+    budget_seconds: the run's time budget, None for no limit: each scene in turn gets what is
+    left of it over the scenes left (a Budget shared over its method sweeps and Cycles curves).
     reference_minutes: the cap of one stochastic reference's predicted time (obtain_reference).
     study_spps: {scene: spps} Cycles one-bounce settings the equal-error study renders on that
     scene at this width: rendered in the sweep's one-bounce curve even past its budget share
@@ -360,7 +361,8 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
     spps = cycles_spp or ((4, 16) if quick else (1, 4, 16, 64, 256))
     total = max(1, len(scenes) * (sum(len(pick(s.sweep or ({},), k)) for s in chosen)
                                   + (2 * len(spps) if PEER in registry else 0)))
-    budget = Budget(budget_seconds, len(scenes) * (len(chosen) + (2 * PEER_WEIGHT if PEER in registry else 0)))
+    slots_per_scene = len(chosen) + (2 * PEER_WEIGHT if PEER in registry else 0)
+    scene_budgets: list[Budget] = []  # each scene gets what is left over the scenes left
     first_cost: dict = {}  # method -> (wall seconds of its cheapest point's frames, scene)
     done = 0
 
@@ -376,7 +378,10 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
         """obtain_reference; called outside the slots, so the budget does not count it."""
         return obtain_reference(scene, name, quality, extra, reference_minutes, notes)
 
-    for scene_name in scenes:
+    for si, scene_name in enumerate(scenes):
+        left = None if budget_seconds is None else max(0.0, budget_seconds - sum(b.spent for b in scene_budgets))
+        budget = Budget(None if left is None else left / (len(scenes) - si), slots_per_scene)
+        scene_budgets.append(budget)
         scene = builtin_scenes.build(scene_name, width)
         w, h = scene.camera.width, scene.camera.height
         full_spec = registry.get(PEER_REFERENCE)
