@@ -25,7 +25,7 @@ test-slow: setup
 BENCH_REFS := --reference-minutes 10 --equal-error-scenes smoke
 bench: setup
 	$(PY) cli.py bench --references-only $(BENCH_REFS)
-	$(PY) cli.py bench $(BENCH_REFS) --repeats 3 --budget-minutes 11 --sky-budget-minutes 1.5 \
+	$(PY) cli.py bench $(BENCH_REFS) --repeats 3 --budget-minutes 11 --sky-budget-minutes 1.5 --sky-tables reduced medium \
 		--equal-error-methods raymarch analytic shadowmap --equal-error-numpy-seconds 0 \
 		--json out/bench/bench.json --chart out/bench/chart.png --report out/bench/report.md
 
