@@ -276,9 +276,15 @@ def render(scene, params, progress=None, state=None):
 
 def mesh_shadow_warning(scene, method: str) -> list[str]:
     if scene.meshes:
-        return [f"{method} ignores shadows of opaque meshes on light rays "
-                f"({len(scene.meshes)} mesh(es) in the scene light the medium as if absent)"]
+        return [(f"{method} ignores shadows of opaque meshes on light rays "
+                f"({len(scene.meshes)} mesh(es) in the scene light the medium as if absent)")]
     return []
+
+
+#: light maps below this many texels a side are warned: on the binary-voxel cloud
+#: (shadow_stability.hard_edged_cloud, 20x20 px) dsm / tfm are 5.7% / 5.4% from single_reference
+#: at 64 texels and 2.8% / 2.3% at 128 (the default)
+MIN_LIGHT_MAP = 128
 
 
 def check(scene, params):
@@ -286,9 +292,9 @@ def check(scene, params):
     warnings = []
     if not mapped:
         warnings += mesh_shadow_warning(scene, "raymarch")
-    if mapped and int(params["light_map_size"]) < 64:
-        warnings.append(f"raymarch light_map_size={params['light_map_size']} is under-resolved (< 64 texels): "
-                        "expect errors above 5% at shadow edges")
+    if mapped and int(params["light_map_size"]) < MIN_LIGHT_MAP:
+        warnings.append(f"raymarch light_map_size={params['light_map_size']} is under-resolved "
+                        f"(< {MIN_LIGHT_MAP} texels): expect errors above 5% at sharp shadow edges")
     if mapped and int(params["light_slices"]) < 16:
         warnings.append(f"raymarch light_slices={params['light_slices']} is under-resolved (< 16): the "
                         "light's transmittance is interpolated over long depths")
@@ -341,9 +347,6 @@ def _resolved(scene, params) -> bool:
     return not (resolution_warnings(scene, params["steps"]) or light_resolution_warnings(scene, params["light_steps"]))
 
 
-#: the hard-edged cloud inside the claimed range (measured, see _provider_stability)
-HARD_EDGES = {"dsm": True, "tfm": True}
-
 
 def builtin_scenes_build(name, w, h):
     from ..model import builtin_scenes
@@ -390,8 +393,11 @@ def _provider_stability():
                                 False),
                   StabilityCase(f"{prov}: steps=4", shafts, {"light_transmittance": prov, "steps": 4}, False),
                   StabilityCase(f"{prov}: thin dense layer", layer, {"light_transmittance": prov, **small}, False),
+                  StabilityCase(f"{prov}: hard cloud edges, light_map_size=64", hard,
+                                {"light_transmittance": prov, **small, "light_map_samples": 128}, False),
                   StabilityCase(f"{prov}: hard cloud edges", hard, {"light_transmittance": prov, **small,
-                                                                    "light_map_samples": 128}, HARD_EDGES[prov])]
+                                                                    "light_map_size": 128,
+                                                                    "light_map_samples": 128}, True)]
     return cases
 
 
