@@ -397,7 +397,10 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
                 f_small = timed_reference(small, PEER_REFERENCE)[0]
                 resample_floor = M.rms_difference(M.box_downsample(s_full, *s_small.shape[:2]), s_small, f_small)
                 notes.append(f"{scene_name}: {PEER_REFERENCE} at {small.camera.width}x{small.camera.height}, images "
-                             f"box-filtered to it; resampling floor {resample_floor:.3g}")
+                             f"box-filtered to it; resampling floor {resample_floor:.3g}"
+                             + ("" if resample_floor <= benchmark.MAX_RESAMPLE_FLOOR else
+                                f": over {benchmark.MAX_RESAMPLE_FLOOR:g}, the comparison with every order "
+                                "cannot tell this scene's images apart at this width and is left off the chart"))
             except InputError as exc:
                 notes.append(f"{scene_name}: no resampling floor for the reduced {PEER_REFERENCE} ({exc})")
 
@@ -485,7 +488,7 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
                     warnings=list(result.warnings),
                     extra={**{k: v for k, v in timing.items() if k.endswith("_seconds") and k not in
                               ("seconds", "first_seconds", "one_time_seconds")},
-                           **({"rel_rmse_vs_reference": vs_full(result.image)}
+                           **({"rel_rmse_vs_reference": vs_full(result.image), "full_resample_floor": resample_floor}
                               if full_ref is not None and ref_name != PEER_REFERENCE else {}),
                            **({"reference_width": ref.shape[1], "resample_floor": resample_floor}
                               if ref.shape[1] != rw else {})})
@@ -516,7 +519,8 @@ def run_bench(scenes, method_names, quick: bool, width: int, device: str = "auto
                 reference=ref_name, bias=m["bias"], noise_floor=m["noise_floor"], rel_rmse_scored=m["rel_rmse_scored"],
                 first_seconds=timing["first_seconds"], one_time_seconds=None, width=w, height=h, peer=True,
                 warnings=list(result.warnings),
-                extra={**({"rel_rmse_vs_reference": vs_full(result.image)} if single else {}),
+                extra={**({"rel_rmse_vs_reference": vs_full(result.image), "full_resample_floor": resample_floor}
+                          if single else {}),
                        **({"reference_width": ref.shape[1], "resample_floor": resample_floor}
                           if ref.shape[1] != w else {})}).to_json())
             _log(f"[bench] {scene_name} {PEER} {params}: {timing['seconds']:.2f} s, rel RMSE {m['rel_rmse']:.3g} vs {ref_name}")

@@ -395,3 +395,20 @@ def test_a_method_too_costly_for_its_share_runs_on_the_first_scene_only(cache):
     records, _ = bench.run_bench(["smoke", "fog_point"], ["absorption"], True, 8, device="cpu", sweep_points=1,
                                  with_flip=False, with_peer=False)
     assert {r["scene"] for r in records} == {"smoke", "fog_point"}
+
+
+def test_a_reduced_full_solution_that_cannot_tell_images_apart_is_left_off_the_chart():
+    # fog_point at 64 px: the resampling floor is 4.8 (one pixel ray past a lamp), so neither a
+    # method measured against that reference nor a single-scattering method's "vs all orders"
+    # says anything; below the bound both are charted as before
+    from participating_media.core.evaluation import benchmark as B
+
+    big, small = B.MAX_RESAMPLE_FLOOR * 2, B.MAX_RESAMPLE_FLOOR / 2
+    full = {"reference": B.FULL_SOLUTION, "rel_rmse_scored": 0.3, "extra": {"resample_floor": big}}
+    single = {"reference": "single_reference", "rel_rmse_scored": 0.01,
+              "extra": {"rel_rmse_vs_reference": 0.4, "full_resample_floor": big}}
+    assert B.error_against(full, "full") is None and B.error_against(full, "own") is None
+    assert B.error_against(single, "full") is None and B.error_against(single, "own") == 0.01
+    full["extra"]["resample_floor"] = small
+    single["extra"]["full_resample_floor"] = small
+    assert B.error_against(full, "full") == 0.3 and B.error_against(single, "full") == 0.4

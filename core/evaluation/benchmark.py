@@ -124,17 +124,29 @@ class Record:
 FULL_SOLUTION = "reference"
 
 
+#: a reduced-size full solution whose resampling floor (bench.py) is above this says nothing
+#: about an image (fog_point at 64 px: one pixel ray past a lamp holds most of the image's norm,
+#: floor 4.8): those comparisons are left off the chart, and the notes say so
+MAX_RESAMPLE_FLOOR = 0.5
+
+
 def error_against(r: dict, against: str) -> float | None:
     """A record's error on one row of the chart: ``"full"`` against the full solution
     (its own scored error when its reference is the full solution, else
     extra["rel_rmse_vs_reference"]); ``"own"`` against the method's own reference
-    (single_reference for single scattering, the emission-absorption reference, ...)."""
+    (single_reference for single scattering, the emission-absorption reference, ...). None
+    where the full solution was reduced to a width whose resampling floor is over
+    MAX_RESAMPLE_FLOOR (the comparison measures the resampling, not the image)."""
+    extra = r.get("extra", {})
     own = r.get("rel_rmse_scored", r.get("rel_rmse"))
+    if r.get("reference") == FULL_SOLUTION:
+        # against a reduced full solution that cannot tell this scene's images apart: no point
+        return None if extra.get("resample_floor", 0.0) > MAX_RESAMPLE_FLOOR else own
     if against == "own":
         return own
-    if r.get("reference") == FULL_SOLUTION:
-        return own
-    return r.get("extra", {}).get("rel_rmse_vs_reference")
+    if extra.get("full_resample_floor", 0.0) > MAX_RESAMPLE_FLOOR:
+        return None
+    return extra.get("rel_rmse_vs_reference")
 
 
 def curve_label(r: dict, against: str) -> str:
