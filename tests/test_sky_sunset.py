@@ -10,6 +10,7 @@ import pytest
 from participating_media.core.methods import sky_precomputed as SP
 from participating_media.core.references import sky_reference as R
 from participating_media.core.references import sky_single_quadrature as Q
+from participating_media.core.references import sky_twilight_reference as TW
 from participating_media.core.sky import atmosphere as A
 from participating_media.core.sky import bruneton as SPB
 from participating_media.core.sky import sun_disc as SD
@@ -214,7 +215,7 @@ def test_full_sky_matches_brute_force_at_the_ground(zenith):
     assert _vs_reference(zenith) < 0.03
 
 
-_TWILIGHT_REFERENCE = {"paths": 32, "nee": 4, "order2_guided": {}}
+_TWILIGHT_REFERENCE = {"paths": 32, "nee": 4, "order2": TW.guided_order2}
 _TWILIGHT_12 = pytest.mark.xfail(strict=False, reason=(
     "measured 11.1% against the twilight reference (2 seeds: guided order 2, next-event paths for orders 3+), "
     "whose own noise is 4.4%; 12.4% against 4 seeds (noise 5.9%, one seed 24% from ours); ours is 0.89-0.94x "
@@ -449,7 +450,6 @@ def test_guided_order2_matches_the_plain_path_tracer(zenith):
     """Order 2 by guided direction sampling (sky_twilight_reference) against the plain path
     tracer's order 2 (phase-lobe directions) where that one converges, by day and at -6 deg:
     the same within the two estimates' seed spread; bad settings are refused."""
-    from participating_media.core.references import sky_twilight_reference as TW
 
     atm = A.Atmosphere().spectral((440.0, 550.0, 680.0))
     sun_T = R.SunTransmittance(atm, n_r=32, n_mu=256, nodes=64)
@@ -466,4 +466,4 @@ def test_guided_order2_matches_the_plain_path_tracer(zenith):
     with pytest.raises(ValueError, match="guided order 2"):
         TW.guided_order2(atm, 0.0, dirs, sun, sun_T, lobe=0.0)
     with pytest.raises(ValueError, match="choose one"):
-        R.reference_radiance(atm, 0.0, dirs, sun, orders=3, paths=4, sun_T=sun_T, order2_paths=4, order2_guided={})
+        R.reference_radiance(atm, 0.0, dirs, sun, orders=3, paths=4, sun_T=sun_T, order2_paths=4, order2=TW.guided_order2)

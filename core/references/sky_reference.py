@@ -176,7 +176,7 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
                        survival: float = 0.5, band: float = 0.0,
                        band_degrees: tuple[float, float, float] = (60.0, -8.0, 8.0), nee: int = 0,
                        nee_cells: tuple[int, int] = (32, 48), order2_paths: int = 0,
-                       order2_guided: dict | None = None) -> np.ndarray:
+                       order2=None) -> np.ndarray:
     """Spectral radiance (n_dirs, n) in W/(m^2 sr nm) seen from ``altitude`` (m, inside
     the atmosphere) along unit ``dirs`` (n_dirs, 3), sun direction ``sun``; ``orders``
     orders of scattering (order 1 exact up to the quadrature; higher orders by ``paths``
@@ -203,11 +203,13 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
 
     ``order2_paths``: if > 0, order 2 (in deep twilight most of the light) comes from its
     own run of this many paths a direction (one scattering each: cheap), and the ``paths``
-    paths count from order 3 on. ``order2_guided``: if given (a dict of its settings, {}
-    for the defaults), order 2 comes from ``sky_twilight_reference.guided_order2`` instead
-    (guided direction sampling at drawn vertices of the view ray)."""
-    if order2_paths and order2_guided is not None:
-        raise ValueError("order2_paths and order2_guided are two ways to the same order: choose one")
+    paths count from order 3 on. ``order2``: if given, an estimator of order 2 used instead
+    of the path tracer's, called as ``order2(atm, altitude, dirs, sun, sun_T, nodes=nodes,
+    seed=seed + 7919)`` -> (n_dirs, n): ``sky_twilight_reference.guided_order2`` (guided
+    direction sampling at drawn vertices of the view ray; a functools.partial of it for other
+    settings). Passed in, so this module does not depend on that one."""
+    if order2_paths and order2 is not None:
+        raise ValueError("order2_paths and order2 are two ways to the same order: choose one")
     if order2_paths < 0:
         raise ValueError(f"order2_paths needs a count >= 0, got {order2_paths}")
     if nee < 0 or (nee and band > 0.0):
@@ -229,7 +231,7 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
     x = np.tile(cam, (nd, 1))
     _, wt, p, r, dens, tau, t_end, ground = march(atm, x, dirs, nodes)
     out = _sun_light_along(atm, sun_T, sun, dirs, wt, p, r, dens, tau, t_end, ground)
-    if orders <= 1 or (paths <= 0 and order2_guided is None):
+    if orders <= 1 or (paths <= 0 and order2 is None):
         return out
     g = atm.atmosphere.mie_g
     shell = ShellSampler(atm, sun_T, sun, *nee_cells) if nee else None
@@ -332,14 +334,12 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
                     n = len(owner)
         return acc / paths
 
-    guided = order2_guided is not None
+    guided = order2 is not None
     acc = trace(orders, paths, 3 if (order2_paths or guided) else 2) if paths > 0 and (orders >= 3 or not guided) else 0.0
     if order2_paths:
         acc = acc + trace(2, order2_paths, 2)
     if guided:
-        from .sky_twilight_reference import guided_order2
-
-        acc = acc + guided_order2(atm, altitude, dirs, sun, sun_T, nodes=nodes, seed=seed + 7919, **order2_guided)
+        acc = acc + order2(atm, altitude, dirs, sun, sun_T, nodes=nodes, seed=seed + 7919)
     return out + acc
 
 
