@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 import pytest
-from participating_media.core.analysis import auto_model, validation
+from participating_media.core.analysis import auto_model, loso, validation
 from participating_media.core.analysis.scene_features import analyse
 from participating_media.core.model import builtin_scenes
 
@@ -95,8 +95,8 @@ def test_selection_margin_and_the_probe_shortlist():
     pick, met = auto.select(preds, 0.001, 0.8)  # nothing: the most accurate, said not met
     assert pick.method == "e" and not met
     # within the budget, within 3x of the cheapest such (0.02 s): b, c (0.05 s); d (0.07) is over 3x
-    assert [q.method for q in auto.probe_shortlist(preds, 0.05, 0.8, 3.0, 2.0)] == ["b", "c"]
-    assert [q.method for q in auto.probe_shortlist(preds, 0.05, 0.8, 3.0, 0.03)] == ["b"]  # the probe time cap
+    assert [q.method for q in loso.probe_shortlist(preds, 0.05, 0.8, 3.0, 2.0)] == ["b", "c"]
+    assert [q.method for q in loso.probe_shortlist(preds, 0.05, 0.8, 3.0, 0.03)] == ["b"]  # the probe time cap
 
 
 def test_leave_one_scene_out_judges_each_scene_with_a_model_fitted_without_it():

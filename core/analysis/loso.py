@@ -9,7 +9,7 @@ judged against S's own rows (measured error against the full solution beyond the
 frame seconds) with validation.verdict, for 5% and 20% (and 1% where S's measured
 multiple-scattering gap is under 1%).
 
-``probe``: simulate choosing by measurement (auto.probe_shortlist): the candidates
+``probe``: simulate choosing by measurement (probe_shortlist): the candidates
 predicted within the budget whose predicted time is within ``ratio`` x the cheapest's,
 up to ``seconds`` of predicted time in all, each "rendered" once (one of its measured
 frames, ``frames``: {row key: [seconds...]}, the first after the warm-up), and the fastest
@@ -21,6 +21,22 @@ choices more cases).
 from __future__ import annotations
 
 from . import auto_model, validation
+
+
+def probe_shortlist(preds: list, budget: float, safety: float, ratio: float = 3.0, seconds: float = 2.0) -> list:
+    """The candidates worth timing before choosing: predicted within ``safety`` x budget and
+    predicted at most ``ratio`` x the cheapest of those, cheapest first, while their predicted
+    times add up to at most ``seconds`` (the cheapest always)."""
+    from ..methods import auto
+
+    ok = auto.feasible(preds, budget, safety)
+    out, total = [], 0.0
+    for p in ok:
+        if p.seconds > ratio * ok[0].seconds or (out and total + p.seconds > seconds):
+            break
+        out.append(p)
+        total += p.seconds
+    return out
 
 
 def row_key(scene: str, method: str, params: dict) -> str:
@@ -55,7 +71,7 @@ def leave_one_scene_out(records: list[dict], features_by_scene: dict, meta: dict
             pick, met = auto.select(preds, budget, safety)
             probed = 0.0
             if probe and met:
-                short = auto.probe_shortlist(preds, budget, safety, probe.get("ratio", 3.0), probe.get("seconds", 2.0))
+                short = probe_shortlist(preds, budget, safety, probe.get("ratio", 3.0), probe.get("seconds", 2.0))
                 measured = {}
                 for p in short:
                     fr = (frames or {}).get(row_key(name, p.method, p.params))

@@ -87,29 +87,20 @@ def candidates(scene, model: dict, features=None) -> list:
     return [p for p in preds if _in_range(registry[p.method], scene, p.params)]
 
 
+def feasible(preds: list, budget: float, safety: float = SAFETY) -> list:
+    """The predictions within ``safety`` x budget, fastest first."""
+    return sorted((p for p in preds if p.error <= safety * budget), key=lambda p: p.seconds)
+
+
 def select(preds: list, budget: float, safety: float = SAFETY):
     """(the Prediction to render, budget met?): the fastest predicted within ``safety`` x
     budget; when none is, the most accurate (among those within 2% of its error, the same
     error measured, the fastest)."""
-    feasible = sorted((p for p in preds if p.error <= safety * budget), key=lambda p: p.seconds)
-    if feasible:
-        return feasible[0], True
+    ok = feasible(preds, budget, safety)
+    if ok:
+        return ok[0], True
     best = min(p.error for p in preds)
     return min((p for p in preds if p.error <= 1.02 * best), key=lambda p: p.seconds), False
-
-
-def probe_shortlist(preds: list, budget: float, safety: float = SAFETY, ratio: float = 3.0, seconds: float = 2.0) -> list:
-    """The candidates worth timing before choosing: predicted within ``safety`` x budget and
-    predicted at most ``ratio`` x the cheapest of those, cheapest first, while their predicted
-    times add up to at most ``seconds`` (the cheapest always)."""
-    feasible = sorted((p for p in preds if p.error <= safety * budget), key=lambda p: p.seconds)
-    out, total = [], 0.0
-    for p in feasible:
-        if p.seconds > ratio * feasible[0].seconds or (out and total + p.seconds > seconds):
-            break
-        out.append(p)
-        total += p.seconds
-    return out
 
 
 def _choose(scene, budget: float, model: dict | None = None) -> Choice:
