@@ -40,6 +40,9 @@ def add_parser(sub):
                    help="judge a saved run again without rendering (several: their variants merged, e.g. the parts "
                         "of a run made in parallel processes)")
     p.add_argument("--model", metavar="MODEL.json", help="auto's model to judge with (default: core/analysis/auto_model.json)")
+    p.add_argument("--train-on-others", action="store_true",
+                   help="with --from: judge each variant with the model plus the run's other variants as training "
+                        "rows (leave one variant out)")
     p.add_argument("--also-model", nargs="+", default=[], metavar="MODEL.json",
                    help="models whose choices are measured too (so that --from can judge them)")
     p.add_argument("--variants", nargs="+", help="only these variants (default: all of --set)")
@@ -349,16 +352,28 @@ def table(doc: dict) -> str:
     return "\n".join(lines)
 
 
-def judge_run(doc: dict, model, vdb_medium) -> dict:
-    from ..core.analysis import validation
+def judge_run(doc: dict, model, vdb_medium, train_on_others: bool = False) -> dict:
+    """Every variant of a run judged with ``model``; ``train_on_others``: with the model plus
+    the run's other variants as training rows (core/analysis/loso.with_variants)."""
+    from ..core.analysis import loso, validation
+    from ..core.analysis.scene_features import analyse
+    from ..core.methods import all_methods
 
     by_name = {v.name: v for v in validation.ALL_VARIANTS}
-    cases = []
+    scenes = {}
     for entry in doc["variants"]:
         v = by_name.get(entry["name"])
         if v is None:
             raise InputError(f"the run holds variant '{entry['name']}', which core/analysis/validation.py no longer defines")
-        cases += judge(entry, validation.build_variant(v, vdb_medium if v.base == "vdb" else None), model)
+        scenes[entry["name"]] = validation.build_variant(v, vdb_medium if v.base == "vdb" else None)
+    data = {}
+    if train_on_others:
+        refs = {n: s.reference for n, s in all_methods().items()}
+        data = {e["name"]: loso.variant_rows(e, analyse(scenes[e["name"]]), refs) for e in doc["variants"]}
+    cases = []
+    for entry in doc["variants"]:
+        m = loso.with_variants(model, data, leave_out=entry["name"]) if train_on_others else model
+        cases += judge(entry, scenes[entry["name"]], m)
     return {**doc, "cases": cases, "summary": validation.summary(cases)}
 
 
@@ -486,8 +501,10 @@ def run(args) -> int:
             doc["variants"] += part.get("variants", [])
             doc["meta"]["parts"].append({"file": Path(path).name, **{k: part.get("meta", {}).get(k) for k in
                                                                      ("started", "seconds", "model", "frames")}})
-        doc = judge_run(doc, model, vdb_medium)
+        doc = judge_run(doc, model, vdb_medium, args.train_on_others)
     else:
+        if args.train_on_others:
+            raise InputError("--train-on-others judges a saved run: give --from RUN.json")
         if args.spp < 2:
             raise InputError("--spp must be at least 2 (two seeds)")
         calibrate(args.calibrate)

@@ -299,3 +299,32 @@ def test_rows_not_retimed_are_put_on_the_retimed_clock_of_their_method_and_scene
     assert out[3]["seconds"] == 4.0 and "time_scaled" not in out[3]
     assert with_times(records, times, scale_rest=False)[2]["seconds"] == 6.0
 
+
+
+def test_variants_as_training_rows_leave_the_judged_variant_out():
+    """--train-on-others: a measured variant becomes rows (a single-scattering row's own error
+    inverted from e = e_own (1 - gap) + gap) and a gap, and the model a variant is judged with
+    holds the others' rows, never its own."""
+    from participating_media.core.methods import all_methods
+
+    refs = {n: s.reference for n, s in all_methods().items()}
+    model = auto_model.load()
+    data = {}
+    for v in validation.VARIANTS[:2]:
+        f = analyse(validation.build_variant(v))
+        entry = {"name": v.name, "ms_gap": 0.3, "width": 24, "height": 18,
+                 "candidates": [{"method": "raymarch", "params": {"steps": 64, "light_steps": 8}, "error": 0.44,
+                                 "measured": 0.45, "seconds": 0.01},
+                                {"method": "vpl", "params": {"vpls": 256}, "error": 0.05, "seconds": 0.5},
+                                {"method": "dsm", "params": {"map_size": 4096}, "error": None, "seconds": None}]}
+        data[v.name] = loso.variant_rows(entry, f, refs)
+    rows, gap = data[validation.VARIANTS[0].name]
+    assert [r["method"] for r in rows] == ["raymarch", "vpl"]  # unmeasured settings are not rows
+    assert rows[0]["own_reference"] == "single_reference" and rows[0]["own_error"] == pytest.approx(0.2)
+    assert rows[1]["own_reference"] == "reference" and rows[1]["own_error"] is None
+    assert gap["gap"] == 0.3 and gap["c"] == pytest.approx(0.3 / (gap["multiple_scattering"] * 0.7))
+    m = loso.with_variants(model, data, leave_out=validation.VARIANTS[0].name)
+    scenes = {r["scene"] for r in m["rows"]}
+    assert validation.VARIANTS[1].name in scenes and validation.VARIANTS[0].name not in scenes
+    assert validation.VARIANTS[0].name not in m["scene_gaps"] and len(m["rows"]) == len(model["rows"]) + 2
+    assert len(auto_model.load()["rows"]) == len(model["rows"])  # the model itself is not changed

@@ -88,3 +88,47 @@ def leave_one_scene_out(records: list[dict], features_by_scene: dict, meta: dict
 
 def _k(p) -> str:
     return f"{p.method} {auto_model.params_key(p.params)}"
+
+
+def variant_rows(entry: dict, features, references: dict) -> tuple[list, dict | None]:
+    """A measured held-out variant (an ``auto-validate`` run's entry) as training data: its
+    measured candidates as model rows and its measured gap as a scene gap. ``features``:
+    the variant's SceneFeatures; ``references``: method -> the reference its benchmark rows
+    are scored against. The run measured errors against the full solution only, so a
+    single-scattering row's own error is the model's own relation inverted,
+    e_own = (e - gap) / (1 - gap) (at least 1e-3)."""
+    gap = entry.get("ms_gap")
+    vec = auto_model.feature_vector(features)
+    rows = []
+    for c in entry["candidates"]:
+        if c.get("error") is None:
+            continue
+        ref = references.get(c["method"])
+        own = None
+        if ref == auto_model.SINGLE and gap is not None and 0 < gap < 1:
+            own = max(1e-3, (c["error"] - gap) / (1 - gap))
+        rows.append({"method": c["method"], "params": c["params"], "scene": entry["name"], "features": vec,
+                     "seconds": float(c["seconds"]), "pixels": int(entry["width"]) * int(entry["height"]),
+                     "lights": max(1, features.lights), "error": float(c["error"]),
+                     "measured_error": float(c.get("measured", c["error"])), "scene_seconds": 0.0,
+                     "own_reference": ref, "own_error": own, "device": c.get("device")})
+    ms = features.multiple_scattering
+    scene_gap = ({"features": vec, "gap": gap, "multiple_scattering": ms, "c": gap / (ms * (1 - gap))}
+                 if gap is not None and 0 < gap < 1 and ms > 0 else None)
+    return rows, scene_gap
+
+
+def with_variants(model: dict, data: dict, leave_out: str | None = None) -> dict:
+    """``model`` with other held-out variants' rows and gaps added (``data``: name ->
+    variant_rows(...)), all but ``leave_out``: to ask whether measured variants, used as
+    training, would have helped on a variant they do not include."""
+    import copy
+
+    m = copy.deepcopy(model)
+    for name, (rows, gap) in data.items():
+        if name == leave_out:
+            continue
+        m["rows"] += rows
+        if gap is not None:
+            m.setdefault("scene_gaps", {})[name] = gap
+    return m
