@@ -328,3 +328,12 @@ def test_variants_as_training_rows_leave_the_judged_variant_out():
     assert validation.VARIANTS[1].name in scenes and validation.VARIANTS[0].name not in scenes
     assert validation.VARIANTS[0].name not in m["scene_gaps"] and len(m["rows"]) == len(model["rows"]) + 2
     assert len(auto_model.load()["rows"]) == len(model["rows"])  # the model itself is not changed
+
+
+def test_held_out_sets_are_disjoint_and_large_enough():
+    """Each held-out set has at least 20 variants (the issue's floor), no name twice across the
+    sets (a saved run is judged by name), and none is a training scene."""
+    names = [v.name for v in validation.ALL_VARIANTS]
+    assert len(names) == len(set(names))
+    assert all(len(s) >= 20 for s in validation.SETS.values())
+    assert not set(names) & set(builtin_scenes.BUILTIN)

@@ -135,11 +135,40 @@ VARIANTS_S5 = (
     Variant("vdb_forward_20px", "vdb", albedo=0.8, g=0.5, width=20),
 )
 
+#: the third held-out set (session 6), written down on 2026-12-22 at 09:30 UTC before any of
+#: it was rendered: the committed model (version 4.1, fitted before s5 was rendered, its time
+#: data fixed after) is judged on it once. New seeds of change, and faint variants (albedo
+#: 0.01-0.05) where multiple scattering should add under 1%, so the 1% budget is judged too.
+VARIANTS_S6 = (
+    Variant("fog_g03", "fog_point", density=0.6, g=0.3),
+    Variant("fog_albedo_002", "fog_point", albedo=0.02),
+    Variant("fog_moved_16px", "fog_point", move=(-1.0, 0.5, -0.5), width=16),
+    Variant("smoke_07_06", "smoke", density=0.7, albedo=0.6),
+    Variant("smoke_sun_35", "smoke", sun=(35.0, 120.0)),
+    Variant("smoke_g04", "smoke", g=0.4),
+    Variant("smoke_albedo_001", "smoke", albedo=0.01),
+    Variant("smoke_grid32_grey", "smoke", block=2, albedo=0.5),
+    Variant("smoke_detail_faint", "smoke_detail", density=0.5, albedo=0.03),
+    Variant("smoke_detail_back", "smoke_detail", g=-0.2),
+    Variant("smoke_detail_low_sun_16px", "smoke_detail", sun=(20.0, 300.0), width=16),
+    Variant("smoke_occluded_dense_dark", "smoke_occluded", density=1.3, albedo=0.4),
+    Variant("shafts_g04", "shafts", density=0.7, g=0.4),
+    Variant("shafts_faint", "shafts", albedo=0.05),
+    Variant("street_dense", "street", density=1.3, albedo=0.6),
+    Variant("street_lamp_side", "street", move=(1.0, 1.0, 0.0)),
+    Variant("cloud_07", "cloud", density=0.7, albedo=0.7),
+    Variant("cloud_low_sun", "cloud", sun=(30.0, 90.0)),
+    Variant("room_forward_16px", "room", g=0.5, width=16),
+    Variant("vdb_dense_grey", "vdb", density=2.0, albedo=0.6),
+    Variant("vdb_faint", "vdb", albedo=0.03),
+    Variant("vdb_back_16px", "vdb", g=-0.3, width=16),
+)
+
 #: the held-out sets by name (cli.py auto-validate --set); "s4" is the first (model v3 was
-#: designed after seeing its results), "s5" the second
-SETS = {"s4": VARIANTS, "s5": VARIANTS_S5}
+#: designed after seeing its results), "s5" the second, "s6" the third
+SETS = {"s4": VARIANTS, "s5": VARIANTS_S5, "s6": VARIANTS_S6}
 #: every variant by name, for judging a saved run of any set
-ALL_VARIANTS = VARIANTS + VARIANTS_S5
+ALL_VARIANTS = VARIANTS + VARIANTS_S5 + VARIANTS_S6
 
 
 def _medium(m, v: Variant):
