@@ -452,7 +452,7 @@ def run(args) -> int:
             Path(args.table).write_text(text + "\n")
         print(text)
         return 0
-    if not args.json and not args.from_run:
+    if not args.json and not args.from_run and not args.references_only:
         raise InputError("give --json FILE (a new run) or --from RUN.json (judge a saved run)")
     model = auto_model.load(args.model) if args.model else auto_model.load()
     if model is None:
