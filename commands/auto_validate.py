@@ -332,8 +332,8 @@ def table(doc: dict) -> str:
     from ..core.analysis import validation
 
     s = doc["summary"]
-    lines = [f"| variant | budget | chosen (predicted) | measured error / s | cheapest meeting the budget (brute force) "
-             f"| within budget | time ratio |", "|---|---|---|---|---|---|---|"]
+    lines = [("| variant | budget | chosen (predicted) | measured error / s | cheapest meeting the budget (brute force) "
+              "| within budget | time ratio |"), "|---|---|---|---|---|---|---|"]
     for c in doc["cases"]:
         best = (f"{c['best']} {100 * c['best_error']:.2g}% / {c['best_seconds']:.3g} s" if c["best"]
                 else "none meets it" + (f" ({c['capped']} settings over the cap not run)" if c.get("capped") else ""))
@@ -345,10 +345,11 @@ def table(doc: dict) -> str:
         lines.append(f"| {c['variant']} | {100 * c['budget']:g}% | {c['chosen']} ({100 * c['predicted_error']:.2g}%"
                      f"{'' if c['chosen_predicted_met'] else ', said not met'}) | {err} | {best} | "
                      f"{'yes' if c['within_budget'] else 'no'} | {ratio}{'' if c['time_ok'] or c['best'] is None else ' (over 2)'} |")
-    lines += ["", f"Right (within budget, or a budget nothing meets said so): {s['right']} of {s['cases']} "
-              f"({100 * s['right_fraction']:.0f}%; target 90%). Time within {validation.TIME_FACTOR:g}x of the cheapest "
-              f"setting meeting the budget: {s['time_ok']} of {s['meetable']} ({100 * s['time_ok_fraction']:.0f}%). "
-              f"Budgets no setting meets: {s['unmeetable']} ({s['unmeetable_said']} said so)."]
+    lines += ["", (f"Right (within budget, or a budget nothing meets said so): {s['right']} of {s['cases']} "
+                   f"({100 * s['right_fraction']:.0f}%; target 90%). Time within {validation.TIME_FACTOR:g}x of the "
+                   f"cheapest setting meeting the budget: {s['time_ok']} of {s['meetable']} "
+                   f"({100 * s['time_ok_fraction']:.0f}%). Budgets no setting meets: {s['unmeetable']} "
+                   f"({s['unmeetable_said']} said so).")]
     return "\n".join(lines)
 
 
@@ -423,8 +424,8 @@ def savings(model, width: int, scenes=None, repeats: int = 3) -> list[dict]:
 
 
 def savings_table(rows: list[dict], width: int) -> str:
-    lines = [f"| scene ({width} px) | budget | chosen | predicted error | budget met (predicted) | measured s | "
-             f"the method at its defaults, s | saved |", "|---|---|---|---|---|---|---|---|"]
+    lines = [(f"| scene ({width} px) | budget | chosen | predicted error | budget met (predicted) | measured s | "
+              "the method at its defaults, s | saved |"), "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         params = ", ".join(f"{k}={v}" for k, v in r["params"].items())
         saved = r["default_seconds"] / r["seconds"] if r["seconds"] > 0 else float("inf")

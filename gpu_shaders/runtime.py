@@ -84,8 +84,8 @@ def probe(timeout: float = 120.0) -> GPUStatus:
         _status = GPUStatus(False, reason="PM_DEVICE=cpu is set")
         return _status
     try:
-        import bpy  # noqa: F401
-        import gpu  # noqa: F401
+        import bpy
+        import gpu
     except ImportError as exc:
         _status = GPUStatus(False, reason=f"Blender's gpu module is not importable ({exc})")
         return _status
@@ -98,7 +98,7 @@ def probe(timeout: float = 120.0) -> GPUStatus:
                             gpu.platform.version_get())
         return _status
     try:
-        proc = subprocess.run(_probe_command(), capture_output=True, text=True, timeout=timeout)
+        proc = subprocess.run(_probe_command(), capture_output=True, text=True, timeout=timeout, check=False)
     except (OSError, subprocess.TimeoutExpired) as exc:
         _status = GPUStatus(False, reason=f"the GPU probe could not run ({exc})")
         return _status
@@ -290,19 +290,19 @@ class Std140:
     def __init__(self):
         self._parts: list[np.ndarray] = []
 
-    def vec4(self, *v) -> "Std140":
+    def vec4(self, *v) -> Std140:
         a = np.zeros(4, np.float32)
         flat = np.concatenate([np.ravel(np.asarray(x, np.float32)) for x in v]) if v else a[:0]
         a[: len(flat)] = flat
         self._parts.append(a)
         return self
 
-    def mat4(self, m) -> "Std140":
+    def mat4(self, m) -> Std140:
         # GLSL mat4 is column-major: write columns.
         self._parts.append(np.asarray(m, np.float32).T.ravel())
         return self
 
-    def zeros(self, n_vec4: int) -> "Std140":
+    def zeros(self, n_vec4: int) -> Std140:
         self._parts.append(np.zeros(4 * n_vec4, np.float32))
         return self
 

@@ -208,7 +208,7 @@ class PM_OT_import_vdb(bpy.types.Operator, ImportHelper):
 
     bl_idname = "participating_media.import_vdb"
     bl_label = "Import OpenVDB"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 (Blender reads a set)
 
     filename_ext = ".vdb"
     filter_glob: bpy.props.StringProperty(default="*.vdb", options={"HIDDEN"})

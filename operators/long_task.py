@@ -18,7 +18,7 @@ class PM_OT_render_long(ModalJob, bpy.types.Operator):
 
     bl_idname = "participating_media.render_long"
     bl_label = "Render Reference"
-    bl_options = {"REGISTER"}
+    bl_options = {"REGISTER"}  # noqa: RUF012 (Blender reads a set)
 
     method: bpy.props.EnumProperty(name="Method", items=image_method_items)
     width: bpy.props.IntProperty(name="Width", default=64, min=1)

@@ -34,7 +34,7 @@ class Job:
     def _run(self, work):
         try:
             self.result = work(self.progress)
-        except BaseException as exc:  # handed to the main thread, which reports it
+        except BaseException as exc:  # noqa: BLE001 (handed to the main thread, which reports it)
             self.error = exc
 
     def start(self):

@@ -123,7 +123,7 @@ class PM_OT_render(ModalJob, bpy.types.Operator):
 
     bl_idname = "participating_media.render"
     bl_label = "Render Volume"
-    bl_options = {"REGISTER"}
+    bl_options = {"REGISTER"}  # noqa: RUF012 (Blender reads a set)
 
     method: bpy.props.EnumProperty(name="Method", items=image_method_items)
     device: bpy.props.EnumProperty(name="Device", items=[("auto", "Auto", ""), ("gpu", "GPU", ""), ("cpu", "CPU", "")])

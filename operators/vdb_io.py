@@ -87,7 +87,7 @@ def read_vdb(path, grid_name: str = "density", budget_bytes: int = DEFAULT_BUDGE
     openvdb = openvdb_module()
     try:
         grids, _meta = openvdb.readAll(str(path))
-    except Exception as exc:  # openvdb raises its own IOError/ValueError/RuntimeError types
+    except Exception as exc:  # noqa: BLE001 (openvdb raises its own IOError/ValueError/RuntimeError types)
         raise InputError(f"'{path}' is not a readable OpenVDB file ({exc})") from None
     try:
         return _load_grid(path, grids, grid_name, budget_bytes)
@@ -126,7 +126,7 @@ def _load_grid(path, grids, grid_name, budget_bytes) -> LoadedVolume:
     warnings += [f"grid '{grid_name}': {m}" for m in report.messages()]
     try:
         m_vdb = _transform_matrix(chosen.transform)
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 (any failure of openvdb's transform API is the file's)
         raise InputError(f"grid '{grid_name}' has a transform this reader cannot use ({exc})") from None
     # Our index (i, j, k) is the centre of block lo + factor * (i, j, k) ... + factor - 1.
     block = np.eye(4)

@@ -149,7 +149,6 @@ def _settle_timer():
     _state["timer"] = False
     if _state["handle"] is not None:
         _tag_redraw()
-    return None
 
 
 @persistent  # kept across File > Open, like the draw handler itself
@@ -197,7 +196,7 @@ def _draw_callback():
     except InputError as exc:
         _state["message"] = f"error: {exc}"
         _state["texture"] = None
-    except Exception as exc:  # a draw handler must not raise on every redraw
+    except Exception as exc:  # noqa: BLE001 (a draw handler must not raise on every redraw)
         _state["message"] = f"error: {type(exc).__name__}: {exc}"
         _state["texture"] = None
 
@@ -260,7 +259,7 @@ class PM_OT_viewport_preview(bpy.types.Operator):
 
     bl_idname = "participating_media.viewport_preview"
     bl_label = "Viewport Preview"
-    bl_options = {"REGISTER"}
+    bl_options = {"REGISTER"}  # noqa: RUF012 (Blender reads a set)
 
     def execute(self, context):
         if is_enabled():

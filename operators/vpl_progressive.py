@@ -82,7 +82,7 @@ class PM_OT_render_progressive(bpy.types.Operator):
 
     bl_idname = "participating_media.render_progressive"
     bl_label = "Render Progressive (vpl)"
-    bl_options = {"REGISTER"}
+    bl_options = {"REGISTER"}  # noqa: RUF012 (Blender reads a set)
 
     batches: bpy.props.IntProperty(name="Batches", default=0, min=0, max=100_000,
                                    description="VPL batches to accumulate (0: the panel's Progressive batches)")

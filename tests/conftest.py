@@ -19,7 +19,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # tests/helpers.py as ``helpers``
-from cli import load_package  # noqa: E402
+from cli import load_package
 
 load_package()
 

@@ -27,7 +27,7 @@ def add_object(name, data):
     return obj
 
 
-def add_camera(location=(0.0, -5.0, 0.0), rotation=(math.radians(90), 0.0, 0.0), name="Cam"):
+def add_camera(location=(0.0, -5.0, 0.0), rotation=(0.5 * math.pi, 0.0, 0.0), name="Cam"):
     """A perspective camera, made the scene's active one."""
     import bpy
 

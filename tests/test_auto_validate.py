@@ -1,6 +1,7 @@
 """auto's held-out validation (core/analysis/validation.py, commands/auto_validate.py) and the
 model's multiple-scattering gap (core/analysis/auto_model.py)."""
 
+import itertools
 import json
 
 import numpy as np
@@ -147,7 +148,7 @@ def test_the_gap_follows_the_scene_and_single_scattering_is_chosen_where_it_is_s
     for albedo in (0.9, 0.3, 0.02):
         scene = validation.build_variant(validation.Variant("a", "smoke", albedo=albedo, width=12))
         gaps.append(auto_model.predicted_gap(model, analyse(scene)))
-    assert all(a > b for a, b in zip(gaps, gaps[1:])) and gaps[-1] < 0.02 < 0.3 < gaps[0]
+    assert all(a > b for a, b in itertools.pairwise(gaps)) and gaps[-1] < 0.02 and gaps[0] > 0.3
     dark = validation.build_variant(validation.Variant("a", "smoke", albedo=0.05, width=12))
     pick = auto.choose(dark, {"budget": 0.2}, model)
     assert pick.met and all_methods()[pick.method].role == "single"

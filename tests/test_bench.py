@@ -112,7 +112,6 @@ def test_chart_rows_measure_against_the_full_solution_and_the_own_reference():
 def test_equal_error_study_measures_methods_and_cycles_against_one_referee(cache):
     from participating_media.commands.bench import equal_error_study
     from participating_media.core.evaluation.equal_error import report_rows
-
     from participating_media.operators import pipeline
 
     pipeline.load_blender_methods()

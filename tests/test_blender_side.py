@@ -8,11 +8,11 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from helpers import add_object as add  # noqa: E402
-from participating_media.core.errors import SceneError  # noqa: E402
-from participating_media.operators import blender_units  # noqa: E402
-from participating_media.operators.scene_from_blender import scene_from_blender  # noqa: E402
-from participating_media.operators.vdb_io import write_vdb  # noqa: E402
+from helpers import add_object as add
+from participating_media.core.errors import SceneError
+from participating_media.operators import blender_units
+from participating_media.operators.scene_from_blender import scene_from_blender
+from participating_media.operators.vdb_io import write_vdb
 
 
 def make_scene(tmp_path, ctx):

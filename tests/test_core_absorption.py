@@ -20,7 +20,7 @@ def slab_scene(sigma_t=(0.5, 1.0, 2.0), depth=1.5):
 def test_homogeneous_slab_matches_beer_lambert():
     scene = slab_scene()
     img, _ = methods.run_numpy(methods.get("absorption"), scene, {"steps": 16})
-    o, d = scene.camera.rays()
+    _, d = scene.camera.rays()
     path = 1.5 / np.abs(d[..., 2])  # each ray crosses the slab obliquely
     expected = 1.0 - np.exp(-path[..., None] * np.array([0.5, 1.0, 2.0]))
     np.testing.assert_allclose(img[..., :3], expected, rtol=1e-5)

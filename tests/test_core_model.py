@@ -36,7 +36,7 @@ def test_camera_rays_hit_projected_pixels():
 
 def test_camera_fov_spans_the_image_width():
     cam = Camera.look_at((0, 0, 0), (0, 1, 0), np.radians(90), 100, 50)
-    o, d = cam.rays(offset=(0.0, 0.5))
+    _, d = cam.rays(offset=(0.0, 0.5))
     left = d[25, 0]
     assert np.isclose(np.degrees(np.arctan2(-left[0], left[1])), 45, atol=1e-9)
     with pytest.raises(SceneError):
@@ -178,7 +178,7 @@ def test_core_imports_without_blender():
         "from participating_media.core import methods; methods.all_methods()\n"
         "print(len(names))\n"
     )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert int(proc.stdout.split()[-1]) >= 10
 

@@ -61,6 +61,6 @@ def test_install_enable_register_unregister(built_zip, tmp_user_resources):
         assert hasattr(bpy.types.Scene, "participating_media")
         print("EXTENSION_OK")
     """)
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, check=False)
     assert "EXTENSION_OK" in proc.stdout, proc.stdout[-2000:] + proc.stderr[-3000:]
     assert (tmp_user_resources / "extensions" / "user_default" / "participating_media").is_dir()

@@ -8,9 +8,9 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-import participating_media as pm  # noqa: E402
-from participating_media.core.numerics.marching import Cancelled  # noqa: E402
-from participating_media.operators.long_task import Job  # noqa: E402
+import participating_media as pm
+from participating_media.core.numerics.marching import Cancelled
+from participating_media.operators.long_task import Job
 
 
 def slow_work(progress, n=200):

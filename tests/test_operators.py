@@ -10,7 +10,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from participating_media import operators  # noqa: E402
+from participating_media import operators
 
 
 def test_every_operator_has_the_participating_media_prefix(blank):

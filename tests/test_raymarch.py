@@ -1,6 +1,8 @@
 """raymarch: convergence to the single-scattering reference, GPU against numpy, offsets
 bit for bit, skipping and early termination, stability, bad input."""
 
+import itertools
+
 import numpy as np
 import pytest
 from helpers import rel_rmse
@@ -51,7 +53,7 @@ def test_converges_to_the_single_scattering_reference(smoke_reference):
     seq = list(errs.values())
     # The error falls with the step counts (allow the reference's own error as slack).
     slack = 2 * info["error_estimate"]
-    assert all(b <= a + slack for a, b in zip(seq, seq[1:])), errs
+    assert all(b <= a + slack for a, b in itertools.pairwise(seq)), errs
     assert seq[-1] < seq[0] / 20, errs
     assert errs[(256, 32)] <= 0.01, errs
     assert errs[(32, 8)] <= 0.05, errs

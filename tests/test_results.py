@@ -10,9 +10,9 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from participating_media.operators.image_io import exr_channel_names, read_exr, write_exr  # noqa: E402
-from participating_media.operators.result_images import RESULT_KEY, image_pixels  # noqa: E402
-from participating_media.operators.vdb_io import write_vdb  # noqa: E402
+from participating_media.operators.image_io import exr_channel_names, read_exr, write_exr
+from participating_media.operators.result_images import RESULT_KEY, image_pixels
+from participating_media.operators.vdb_io import write_vdb
 
 
 def add(name, data):

@@ -30,7 +30,7 @@ def lit(scene, light, x):
 
 def brute_lit(scene, light, o, d, cells, per_cell=1000):
     """Lit length and lit centre of every cell from per_cell uniform visibility samples."""
-    R, n = cells.mid.shape
+    R, _ = cells.mid.shape
     f = (np.arange(per_cell) + 0.5) / per_cell
     u = cells.edges[:, :-1, None] + f * cells.du[:, :, None]  # (R, n, per_cell)
     rows = np.broadcast_to(np.arange(R)[:, None, None], u.shape).ravel()

@@ -171,7 +171,7 @@ def test_preview_of_a_blender_scene(preview):
         pv.inputs["Density"].default_value = 0.4
         mat.node_tree.links.new(pv.outputs["Volume"], nodes["Material Output"].inputs["Volume"])
         fog.data.materials.append(mat)
-        scene, warnings = preview._scene_from_context(bpy.context)
+        scene, _ = preview._scene_from_context(bpy.context)
         assert len(scene.media) == 1 and len(scene.lights) == 1
         view_cam = Camera.look_at((1.0, -6.0, 1.5), (0, 0, 0), np.radians(45), 32, 24)
         view, proj = view_cam.view_matrix(), view_cam.projection_matrix(0.1, 100.0)

@@ -9,9 +9,9 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-import participating_media as pm  # noqa: E402
-from participating_media.operators.import_volume import cache_volume_dir  # noqa: E402
-from participating_media.operators.vdb_io import read_volume_object, write_vdb  # noqa: E402
+import participating_media as pm
+from participating_media.operators.import_volume import cache_volume_dir
+from participating_media.operators.vdb_io import read_volume_object, write_vdb
 
 
 @pytest.fixture

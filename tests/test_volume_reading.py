@@ -444,13 +444,13 @@ def test_volume_coefficients_node_is_read():
     vc.inputs["Anisotropy"].default_value = 0.3
     nt.links.new(vc.outputs[0], out.inputs["Volume"])
     bs.cube_with(mat)
-    scene, warnings = read()
+    scene, _ = read()
     (med,) = scene.media
     np.testing.assert_allclose(med.sigma_s, [0.5, 0.4, 0.3], rtol=1e-6)
     np.testing.assert_allclose(med.sigma_a, [0.1, 0.2, 0.3], rtol=1e-6)
     assert med.g == pytest.approx(0.3)
     vc.phase = "RAYLEIGH"
-    scene, warnings = read()
+    scene, _ = read()
     assert type(scene.media[0].phase).__name__ == "Rayleigh" and scene.media[0].g == 0.0
 
 

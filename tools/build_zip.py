@@ -19,7 +19,7 @@ def blender_ext() -> Path:
 
 
 def run(*args) -> str:
-    proc = subprocess.run([sys.executable, str(blender_ext()), *args], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, str(blender_ext()), *args], capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise SystemExit(f"blender_ext {args[0]} failed:\n{proc.stdout}{proc.stderr}")
     return proc.stdout

@@ -272,7 +272,7 @@ def merge_documents(docs: list[dict], names: list[str] | None = None) -> dict:
     sources = []
     for doc, name in zip(docs, names):
         if not isinstance(doc, dict) or not isinstance(doc.get("records", []), list):
-            raise ValueError(f"{name}: not a benchmark JSON document (no list of records)")
+            raise ValueError(f"{name}: not a benchmark JSON document (no list of records)")  # noqa: TRY004 (bad file, not a bad argument type)
         new = doc.get("records", [])
         for r in new:
             if "scene" not in r or "method" not in r:

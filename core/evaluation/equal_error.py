@@ -13,6 +13,7 @@ reached" and no speed-up is claimed.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 
@@ -29,7 +30,7 @@ def time_to_reach(points, target: float) -> float | None:
         hull.append((t, best))
     if hull[0][1] <= target:
         return hull[0][0]
-    for (t0, e0), (t1, e1) in zip(hull, hull[1:]):
+    for (t0, e0), (t1, e1) in itertools.pairwise(hull):
         if e1 <= target < e0:
             # straight line in log-log between the bracketing points
             f = (math.log(target) - math.log(e0)) / (math.log(e1) - math.log(e0))

@@ -444,8 +444,8 @@ def point_light_sampling_warnings(scene, method: str) -> list[str]:
     inside = [k for k, eq in enumerate(equiangular_lights(scene, "auto")) if eq]
     if not inside:
         return []
-    return [f"{method} spaces its samples evenly: it under-samples the in-scattering near point/spot light(s) "
-            f"{', '.join(map(str, inside))} inside the medium (raymarch samples them equiangularly)"]
+    return [(f"{method} spaces its samples evenly: it under-samples the in-scattering near point/spot light(s) "
+             f"{', '.join(map(str, inside))} inside the medium (raymarch samples them equiangularly)")]
 
 
 def check(scene, params):

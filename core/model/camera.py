@@ -66,7 +66,7 @@ class Camera:
             object.__setattr__(self, "tile", (x0, y0, fw, fh))
 
     @classmethod
-    def look_at(cls, eye, target, fov_x, width, height, up=(0.0, 0.0, 1.0), **kw) -> "Camera":
+    def look_at(cls, eye, target, fov_x, width, height, up=(0.0, 0.0, 1.0), **kw) -> Camera:
         """A camera at ``eye`` (metres) looking at ``target`` with world ``up``."""
         eye = np.asarray(eye, float)
         forward = np.asarray(target, float) - eye
@@ -81,7 +81,7 @@ class Camera:
         return cls(m, float(fov_x), width, height, **kw)
 
     @classmethod
-    def from_view_projection(cls, view, projection, width: int, height: int) -> "Camera":
+    def from_view_projection(cls, view, projection, width: int, height: int) -> Camera:
         """The camera of a 4x4 world-to-view matrix and an OpenGL perspective projection
         (Blender's RegionView3D.view_matrix and window_matrix), for a width x height image.
 
@@ -120,7 +120,7 @@ class Camera:
         p[3, 2] = -1.0
         return p
 
-    def with_resolution(self, width: int, height: int) -> "Camera":
+    def with_resolution(self, width: int, height: int) -> Camera:
         """The same view as a whole (uncropped) image of width x height pixels."""
         return replace(self, width=int(width), height=int(height), tile=None)
 

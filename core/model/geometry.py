@@ -54,7 +54,7 @@ class Mesh:
         object.__setattr__(self, "roughness", float(self.roughness))
 
     @classmethod
-    def box(cls, lo, hi, albedo=(0.5, 0.5, 0.5), name="box") -> "Mesh":
+    def box(cls, lo, hi, albedo=(0.5, 0.5, 0.5), name="box") -> Mesh:
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
         c = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], float)
         v = lo + c * (hi - lo)

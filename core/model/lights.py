@@ -77,7 +77,7 @@ class PointLight:
         object.__setattr__(self, "intensity", _rgb(self.intensity, "point light intensity"))
 
     @classmethod
-    def from_power(cls, position, power_w) -> "PointLight":
+    def from_power(cls, position, power_w) -> PointLight:
         """From radiant power (W, RGB or scalar) emitted uniformly over 4 pi sr."""
         return cls(position, np.asarray(power_w, float) / (4.0 * np.pi))
 

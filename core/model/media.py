@@ -302,7 +302,7 @@ class VoxelGrid:
         object.__setattr__(self, "_max", float(d.max()))
 
     @classmethod
-    def from_array(cls, data_zyx, index_to_world=None, pad: bool = True) -> "VoxelGrid":
+    def from_array(cls, data_zyx, index_to_world=None, pad: bool = True) -> VoxelGrid:
         """Build from an unpadded (nz, ny, nx) array; adds one voxel of zeros around it
         and shifts the transform so that original voxel (i, j, k) stays where it was."""
         d = np.asarray(data_zyx, dtype=np.float32)

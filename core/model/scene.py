@@ -48,7 +48,7 @@ class Scene:
 
     # ------------------------------------------------------------------ checks
 
-    def validate(self, need_lights: bool = False) -> "Scene":
+    def validate(self, need_lights: bool = False) -> Scene:
         """Raise SceneError naming what is missing; return self when renderable."""
         if self.camera is None:
             raise SceneError("the scene has no camera")
@@ -58,7 +58,7 @@ class Scene:
             raise SceneError("the scene has no lights")
         return self
 
-    def with_resolution(self, width: int, height: int) -> "Scene":
+    def with_resolution(self, width: int, height: int) -> Scene:
         return replace(self, camera=self.camera.with_resolution(width, height))
 
     # ------------------------------------------------------------------ queries
@@ -158,5 +158,5 @@ def array_digest(a: np.ndarray) -> bytes:
     if hit is not None and hit[0]() is a:
         return hit[1]
     digest = hashlib.sha256(np.ascontiguousarray(a).tobytes()).digest()
-    _DIGESTS[id(a)] = (weakref.ref(a, lambda _, k=id(a): _DIGESTS.pop(k, None)), digest)
+    _DIGESTS[id(a)] = (weakref.ref(a, lambda _, k=id(a): _DIGESTS.pop(k, None)), digest)  # noqa: B008 (the key, bound now)
     return digest

@@ -7,7 +7,7 @@ Sample i of N on [t0, t1] sits at t0 + (i + offset) * dt with dt = (t1 - t0) / N
 
 from __future__ import annotations
 
-from typing import Callable, Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
@@ -195,6 +195,6 @@ def resolution_warnings(scene, steps: int, what: str = "steps", min_steps: int =
     peak = max(m.density.max_density * float(np.max(m.sigma_t)) for m in scene.media)
     per_step = peak * path_fraction * float(np.linalg.norm(hi - lo)) / steps
     if per_step > MAX_STEP_OPTICAL_DEPTH:
-        return [f"{what}={steps} spans up to optical depth {per_step:.3g} per step "
-                f"(> {MAX_STEP_OPTICAL_DEPTH:g}): under-resolved, use more {what}"]
+        return [(f"{what}={steps} spans up to optical depth {per_step:.3g} per step "
+                 f"(> {MAX_STEP_OPTICAL_DEPTH:g}): under-resolved, use more {what}")]
     return []
