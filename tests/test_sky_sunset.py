@@ -467,3 +467,35 @@ def test_guided_order2_matches_the_plain_path_tracer(zenith):
         TW.guided_order2(atm, 0.0, dirs, sun, sun_T, lobe=0.0)
     with pytest.raises(ValueError, match="choose one"):
         R.reference_radiance(atm, 0.0, dirs, sun, orders=3, paths=4, sun_T=sun_T, order2_paths=4, order2=TW.guided_order2)
+
+
+@pytest.mark.parametrize("zenith", [80.0, 96.0])
+def test_reference_path_guide_is_unbiased(zenith):
+    """The path tracer guided in deep twilight (``guide``: vertices drawn partly by the guide's
+    order-2 source along the ray, directions partly from its cells, sky_path_guide) gives the
+    same orders 2.. as the plain path tracer where that one converges (day and -6 deg), within
+    the estimates' seed spread (at -6 deg the plain path tracer needs ~1000 paths: with 256 its
+    red is ~10% low, a tail next-event estimation alone shows too); bad settings are refused."""
+    from participating_media.core.references import sky_path_guide as PG
+
+    atm = A.Atmosphere().spectral((440.0, 550.0, 680.0))
+    sun_T = R.SunTransmittance(atm, n_r=32, n_mu=256, nodes=64)
+    dirs = R.reference_directions((3.0, 30.0), 2)
+    sun = sun_at_zenith(zenith)
+    guide = PG.PathGuide(atm, n_r=6, n_azimuth=12, nodes=8, sun_T_sizes=(16, 128, 32))
+    single = R.reference_radiance(atm, 0.0, dirs, sun, orders=1, nodes=24, sun_T=sun_T)
+
+    def runs(paths, **kw):
+        L = np.array([R.reference_radiance(atm, 0.0, dirs, sun, orders=4, paths=paths, nodes=24, sun_T=sun_T,
+                                           seed=s, **kw) - single for s in (1, 2, 3)]).mean(1)  # (seed, n)
+        return L.mean(0), L.std(0, ddof=1) / math.sqrt(len(L))
+
+    a, sa = runs(1024)
+    b, sb = runs(64, nee=2, guide=guide)
+    assert np.all(b > 0) and np.all(np.abs(a - b) < 4 * np.hypot(sa, sb) + 0.02 * a), (a, sa, b, sb)
+    for kw in ({"guide": guide}, {"nee": 2, "guide": guide, "guide_share": 1.0},
+               {"nee": 2, "guide": guide, "guide_vertex": -0.1}):
+        with pytest.raises(ValueError, match="path guide"):
+            R.reference_radiance(atm, 0.0, dirs, sun, orders=2, paths=4, sun_T=sun_T, **kw)
+    with pytest.raises(ValueError, match="path guide"):
+        PG.PathGuide(atm, n_r=1)

@@ -176,7 +176,8 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
                        survival: float = 0.5, band: float = 0.0,
                        band_degrees: tuple[float, float, float] = (60.0, -8.0, 8.0), nee: int = 0,
                        nee_cells: tuple[int, int] = (32, 48), order2_paths: int = 0,
-                       order2=None) -> np.ndarray:
+                       order2=None, guide=None, guide_share: float = 0.9,
+                       guide_vertex: float = 0.7) -> np.ndarray:
     """Spectral radiance (n_dirs, n) in W/(m^2 sr nm) seen from ``altitude`` (m, inside
     the atmosphere) along unit ``dirs`` (n_dirs, 3), sun direction ``sun``; ``orders``
     orders of scattering (order 1 exact up to the quadrature; higher orders by ``paths``
@@ -207,7 +208,18 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
     of the path tracer's, called as ``order2(atm, altitude, dirs, sun, sun_T, nodes=nodes,
     seed=seed + 7919)`` -> (n_dirs, n): ``sky_twilight_reference.guided_order2`` (guided
     direction sampling at drawn vertices of the view ray; a functools.partial of it for other
-    settings). Passed in, so this module does not depend on that one."""
+    settings). Passed in, so this module does not depend on that one.
+
+    ``guide``: a ``sky_path_guide.PathGuide`` of this atmosphere, or a callable making one from
+    ``atm`` (the class itself: passed in, so this module does not depend on that one; with
+    ``nee`` only): each
+    vertex is drawn with probability ``guide_vertex`` in proportion to the guide's order-2
+    source along the ray (else as without it), each direction at a vertex in the medium with
+    probability ``guide_share`` from the guide's cells (phase x the order-2 light arriving
+    from them), else from the phase lobe; weights and MIS use the mixtures' densities."""
+    if guide is not None and not (nee > 0 and 0.0 <= guide_share < 1.0 and 0.0 <= guide_vertex < 1.0):
+        raise ValueError(f"the path guide needs nee > 0, 0 <= guide_share < 1 and 0 <= guide_vertex < 1, got "
+                         f"nee={nee}, guide_share={guide_share}, guide_vertex={guide_vertex}")
     if order2_paths and order2 is not None:
         raise ValueError("order2_paths and order2 are two ways to the same order: choose one")
     if order2_paths < 0:
@@ -235,6 +247,9 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
         return out
     g = atm.atmosphere.mie_g
     shell = ShellSampler(atm, sun_T, sun, *nee_cells) if nee else None
+    if guide is not None and not hasattr(guide, "for_sun"):
+        guide = guide(atm)  # a factory (e.g. the class sky_path_guide.PathGuide): built for this atmosphere
+    gd = guide.for_sun(sun) if guide is not None else None
     def trace(orders, paths, first):
         """Orders first..orders by ``paths`` paths a direction, (nd, n)."""
         acc = np.zeros((nd, nl))
@@ -266,6 +281,13 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
                     s_l = np.where(tot_len > 0, 0.5 / np.maximum(tot_len, 1e-300), 0.0)
                     m_med = m_med * s_t[:, None] + m_len * s_l[:, None]
                     m_gnd = m_gnd * s_t
+                    if gd is not None and guide_vertex > 0.0:
+                        m_j = wt * np.mean(T * (sR + sM), -1) * gd.j_at(r, np.sum(p * sun, -1) / r)
+                        tot_j = m_j.sum(1)
+                        s_j = np.where(tot_j > 0, guide_vertex / np.maximum(tot_j, 1e-300), 0.0)
+                        keep_share = np.where(tot_j > 0, 1.0 - guide_vertex, 1.0)
+                        m_med = m_med * keep_share[:, None] + m_j * s_j[:, None]
+                        m_gnd = m_gnd * keep_share
                     total = m_med.sum(1) + m_gnd
                 # Choose the ground or one node with probability m / total; the estimator's
                 # weight is w / (m / total) per wavelength.
@@ -306,11 +328,23 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
                     q = (1.0 - band) * (a * rayleigh_phase(mu_l) + (1 - a) * _hg(g, mu_l)) + band * band_pdf * inside
                 else:
                     q = a * rayleigh_phase(mu_l) + (1 - a) * _hg(g, mu_l)
+                q_fn = None
+                if gd is not None and guide_share > 0.0:
+                    prob, frame, lit = gd.cells(new_x, d, sRk, sMk, g)
+                    share = np.where(lit & ~pick_ground, guide_share, 0.0)
+                    d_m = np.where((rng.random(n) < share)[:, None], gd.sample(rng, prob, frame), d_m)
+                    mu_l = np.clip(np.sum(d * d_m, -1), -1.0, 1.0)
+                    q = ((1.0 - share) * (a * rayleigh_phase(mu_l) + (1 - a) * _hg(g, mu_l))
+                         + share * gd.pdf(d_m[:, None], prob, frame)[:, 0])
+
+                    def q_fn(w, mu, share=share, prob=prob, frame=frame, a=a):
+                        return ((1.0 - share)[:, None] * (a[:, None] * rayleigh_phase(mu) + (1 - a)[:, None] * _hg(g, mu))
+                                + share[:, None] * gd.pdf(w, prob, frame))
                 f = (sRk * rayleigh_phase(mu_l)[:, None] + sMk * mie_phase(g, mu_l)[:, None]) / np.maximum(sRk + sMk, 1e-300)
                 x = new_x + np.where(pick_ground[:, None], n_g * 0.01, 0.0)  # start just above the ground
                 if shell is not None and order >= first:
                     state = _next_event(atm, sun_T, sun, shell, rng, nee, x, d, n_g, pick_ground, sRk, sMk, a, g,
-                                        thr, owner, acc, nodes)
+                                        thr, owner, acc, nodes, q_fn)
                 thr = np.where(pick_ground[:, None], thr, thr * f / np.maximum(q, 1e-300)[:, None])
                 q_dir = np.where(pick_ground, np.sum(n_g * d_g, -1) / math.pi, q)
                 d = np.where(pick_ground[:, None], d_g, d_m)
@@ -344,7 +378,7 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
 
 
 def _next_event(atm, sun_T, sun, shell, rng, count, x, d, n_g, pick_ground, sRk, sMk, a, g, thr, owner, acc,
-                nodes):
+                nodes, q_fn=None):
     """Adds to ``acc`` the light of ``count`` points y in the sunlit atmosphere per vertex x
     (the medium's phase at x for paths arriving along d, the ground's cosine where the
     vertex is on it), returns the sampler's cell state (for the direction's node weights).
@@ -362,7 +396,7 @@ def _next_event(atm, sun_T, sun, shell, rng, count, x, d, n_g, pick_ground, sRk,
     mu = np.clip(np.sum(d[:, None] * dy, -1), -1.0, 1.0)
     f_med = ((sRk[:, None] * rayleigh_phase(mu)[..., None] + sMk[:, None] * mie_phase(g, mu)[..., None])
              / np.maximum(sRk + sMk, 1e-300)[:, None])
-    q_med = a[:, None] * rayleigh_phase(mu) + (1 - a)[:, None] * _hg(g, mu)
+    q_med = a[:, None] * rayleigh_phase(mu) + (1 - a)[:, None] * _hg(g, mu) if q_fn is None else q_fn(dy, mu)
     f_gnd = np.maximum(np.sum(n_g[:, None] * dy, -1), 0.0) / math.pi
     f = np.where(pick_ground[:, None, None], f_gnd[..., None], f_med)
     q = np.where(pick_ground[:, None], f_gnd, q_med)
