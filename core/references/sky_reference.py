@@ -291,7 +291,12 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
                     total = m_med.sum(1) + m_gnd
                 # Choose the ground or one node with probability m / total; the estimator's
                 # weight is w / (m / total) per wavelength.
-                u = rng.random(n) * total
+                if gd is not None and order == 2:
+                    # guided paths: the first vertex stratified over each direction's paths
+                    # (path j of P draws u in [j, j + 1) / P of the cdf; each still has the same pdf)
+                    u = ((np.arange(s0, s0 + n) % paths) + rng.random(n)) / paths * total
+                else:
+                    u = rng.random(n) * total
                 pick_ground = u < m_gnd
                 cdf = np.cumsum(m_med, 1)
                 k = np.minimum(np.sum(cdf < (u - m_gnd)[:, None], 1), cdf.shape[1] - 1)
