@@ -499,3 +499,25 @@ def test_reference_path_guide_is_unbiased(zenith):
             R.reference_radiance(atm, 0.0, dirs, sun, orders=2, paths=4, sun_T=sun_T, **kw)
     with pytest.raises(ValueError, match="path guide"):
         PG.PathGuide(atm, n_r=1)
+
+
+def test_reference_sun_transmittance_is_exact_near_the_earths_shadow():
+    """The path tracer's sun transmittance table (angles from the ray grazing the ground,
+    read log-linearly) against a direct optical-depth quadrature of a point sun, where twilight's
+    light comes from: 0-60 km, the sun 0-5 deg above the grazing ray, where T falls by decades
+    per tenth of a degree (a table uniform in angle read linearly was 400x too bright at 376 nm,
+    20 km, 0.2 deg above it); exactly 0 below it."""
+    atm = A.Atmosphere().spectral((376.0, 440.0, 550.0, 680.0))
+    sun_T = R.SunTransmittance(atm, n_r=64, n_mu=256, nodes=96)
+    rng = np.random.default_rng(0)
+    r = atm.bottom + 60e3 * rng.random(2000) ** 2
+    th_h = 0.5 * math.pi + np.arccos(atm.bottom / r)
+    x = np.radians(5.0) * rng.random(2000) ** 2
+    exact = np.exp(-Q.optical_depth_to_top(atm, r, np.cos(th_h - x), panels=32, order=8))
+    T = sun_T(r, np.cos(th_h - x))
+    ok = exact > 1e-200
+    rel = np.abs(T[ok] / exact[ok] - 1)
+    assert np.median(rel) < 2e-3 and rel.max() < 0.05, (np.median(rel), rel.max())
+    assert np.all(sun_T(r, np.cos(th_h + 1e-5)) == 0.0)
+    with pytest.raises(ValueError, match="transmittance table"):
+        R.SunTransmittance(atm, n_r=1)

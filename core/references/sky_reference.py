@@ -12,9 +12,9 @@ with no table of scattering at all:
   quadratically towards the low-altitude end; optical depth is accumulated by the
   trapezoid rule on these nodes, so T(x, x_t) comes from the ray's own densities.
 - The sun's transmittance T_sun(r, mu_s) to every node comes from a fine table
-  (``SunTransmittance``: 256 r x 1024 mu_s, each entry a 768-node quadrature of the same
-  kind), linear interpolation; the sun is a point (its disc's mean cosine at the ground is
-  ignored).
+  (``SunTransmittance``: 256 r x 1024 angles from the ray grazing the ground, dense there,
+  each entry a 768-node quadrature of the same kind), read log-linearly; the sun is a
+  point (0 past the grazing ray; its disc is ignored).
 - Order 1 (single scattering) and the ground's direct light are summed over all nodes of
   the camera ray: no noise. Each further order continues the path from one node chosen in
   proportion to its scattering weight w_k T_k sigma_s,k (or from the ground, in
@@ -89,37 +89,59 @@ def march(atm: SpectralAtmosphere, x, d, nodes: int = 96):
 
 class SunTransmittance:
     """T_sun(r, mu_s): the transmittance to the top of the atmosphere from radius r
-    towards a direction of cosine mu_s with the local zenith (0 if the ray hits the
-    ground), tabulated finely on a direct (r, mu_s) grid: r quadratic in altitude,
-    mu_s = cos of the zenith angle uniform in angle (0..180 deg); 256 x 1024 entries, each a
-    768-node quadrature (2 x 384, clustered as in ``march``)."""
+    towards a direction of cosine mu_s with the local zenith, for a point sun (0 where the
+    ray hits the ground), tabulated per r (quadratic in altitude) on angles measured from
+    the ray that grazes the ground, x = theta_h(r) - theta (theta_h = 90 deg + the horizon's
+    dip at r), x = theta_h u^2 with u uniform: nodes 1e-3 deg apart at the grazing ray, where
+    T falls by decades per tenth of a degree, 0.35 deg apart towards the zenith (n_mu = 512).
+    Read log-linearly between nodes (in sqrt(altitude) and u); exactly 0 past the grazing
+    ray. Each entry a ``nodes`` x 2 quadrature (clustered as in ``march``). ``theta``: a
+    uniform grid of zenith angles 0..180 deg (n_mu rows) for users that tabulate per angle
+    (``ShellSampler``).
+
+    Until session 6 the table was uniform in theta with T read linearly, which near the
+    Earth's shadow kept part of the brighter node: at 20 km, the sun 0.2 deg above the
+    grazing ray, 400x the exact T at 376 nm, 2.6x at 407 nm (helper 1's probe)."""
 
     def __init__(self, atm: SpectralAtmosphere, n_r: int = 256, n_mu: int = 1024, nodes: int = 384):
+        if n_r < 2 or n_mu < 2:
+            raise ValueError(f"the sun's transmittance table needs n_r, n_mu >= 2, got {n_r}, {n_mu}")
         self.atm = atm
         top_h = atm.top - atm.bottom
         self.s = np.linspace(0.0, 1.0, n_r)
         self.h = top_h * self.s**2
         self.theta = np.linspace(0.0, math.pi, n_mu)
+        self.u = np.linspace(0.0, 1.0, n_mu)
         table = np.empty((n_r, n_mu, len(atm.wavelengths)))
         for i, h in enumerate(self.h):
+            th_h = self._theta_h(atm.bottom + h)
+            theta = th_h - np.maximum(th_h * self.u**2, 1e-8)
             x = np.tile([0.0, 0.0, atm.bottom + h], (n_mu, 1))
-            d = np.stack([np.sin(self.theta), np.zeros(n_mu), np.cos(self.theta)], -1)
+            d = np.stack([np.sin(theta), np.zeros(n_mu), np.cos(theta)], -1)
             _, _, _, _, _, tau, _, ground = march(atm, x, d, nodes)
             table[i] = np.where(ground[:, None], 0.0, np.exp(-tau[:, -1]))
         self.table = table
+        self.log_table = np.log(np.maximum(table, 1e-300))
         self.top_h = top_h
 
+    def _theta_h(self, r):
+        return 0.5 * math.pi + np.arccos(np.clip(self.atm.bottom / np.maximum(r, self.atm.bottom), -1.0, 1.0))
+
     def __call__(self, r, mu_s):
-        h = np.clip(np.asarray(r, float) - self.atm.bottom, 0.0, self.top_h)
+        r = np.asarray(r, float)
+        h = np.clip(r - self.atm.bottom, 0.0, self.top_h)
         si = np.sqrt(h / self.top_h) * (len(self.s) - 1)
-        ti = np.arccos(np.clip(mu_s, -1.0, 1.0)) / math.pi * (len(self.theta) - 1)
+        th_h = self._theta_h(self.atm.bottom + h)
+        x = th_h - np.arccos(np.clip(mu_s, -1.0, 1.0))
+        ui = np.sqrt(np.clip(x / th_h, 0.0, 1.0)) * (len(self.u) - 1)
         i0 = np.clip(np.floor(si).astype(int), 0, len(self.s) - 2)
-        j0 = np.clip(np.floor(ti).astype(int), 0, len(self.theta) - 2)
+        j0 = np.clip(np.floor(ui).astype(int), 0, len(self.u) - 2)
         fi = (si - i0)[..., None]
-        fj = (ti - j0)[..., None]
-        T = self.table
-        return ((T[i0, j0] * (1 - fj) + T[i0, j0 + 1] * fj) * (1 - fi)
-                + (T[i0 + 1, j0] * (1 - fj) + T[i0 + 1, j0 + 1] * fj) * fi)
+        fj = (ui - j0)[..., None]
+        L = self.log_table
+        v = ((L[i0, j0] * (1 - fj) + L[i0, j0 + 1] * fj) * (1 - fi)
+             + (L[i0 + 1, j0] * (1 - fj) + L[i0 + 1, j0 + 1] * fj) * fi)
+        return np.where((x >= 0)[..., None], np.exp(v), 0.0)
 
 
 def _sample_rayleigh(xi):
