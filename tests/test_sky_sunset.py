@@ -420,6 +420,14 @@ def test_shell_sampler_density_is_normalised_and_matches_its_draws():
         S.ShellSampler(atm, sun_T, sun, n_theta=1)
 
 
+def _orders_2_to_4(atm, dirs, sun, sun_T, single, paths, **kw):
+    """Orders 2..4 of the path tracer (mean over ``dirs``) from three seeds: their mean and its
+    standard error, (n,) each."""
+    L = np.array([R.reference_radiance(atm, 0.0, dirs, sun, orders=4, paths=paths, nodes=24, sun_T=sun_T,
+                                       seed=s, **kw) - single for s in (1, 2, 3)]).mean(1)  # (seed, n)
+    return L.mean(0), L.std(0, ddof=1) / math.sqrt(len(L))
+
+
 @pytest.mark.parametrize("zenith", [80.0, 96.0])
 def test_reference_next_event_estimation_is_unbiased(zenith):
     """The path tracer with next-event estimation of the sunlit atmosphere (``nee``) and
@@ -433,9 +441,7 @@ def test_reference_next_event_estimation_is_unbiased(zenith):
     single = R.reference_radiance(atm, 0.0, dirs, sun, orders=1, nodes=24, sun_T=sun_T)
 
     def runs(paths, **kw):
-        L = np.array([R.reference_radiance(atm, 0.0, dirs, sun, orders=4, paths=paths, nodes=24, sun_T=sun_T,
-                                           seed=s, **kw) - single for s in (1, 2, 3)]).mean(1)  # (seed, n)
-        return L.mean(0), L.std(0, ddof=1) / math.sqrt(len(L))
+        return _orders_2_to_4(atm, dirs, sun, sun_T, single, paths, **kw)
 
     a, sa = runs(256)
     b, sb = runs(48, nee=2, order2_paths=96)
@@ -486,9 +492,7 @@ def test_reference_path_guide_is_unbiased(zenith):
     single = R.reference_radiance(atm, 0.0, dirs, sun, orders=1, nodes=24, sun_T=sun_T)
 
     def runs(paths, **kw):
-        L = np.array([R.reference_radiance(atm, 0.0, dirs, sun, orders=4, paths=paths, nodes=24, sun_T=sun_T,
-                                           seed=s, **kw) - single for s in (1, 2, 3)]).mean(1)  # (seed, n)
-        return L.mean(0), L.std(0, ddof=1) / math.sqrt(len(L))
+        return _orders_2_to_4(atm, dirs, sun, sun_T, single, paths, **kw)
 
     a, sa = runs(1024)
     b, sb = runs(64, nee=2, guide=guide)
