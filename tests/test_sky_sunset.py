@@ -503,6 +503,11 @@ def test_reference_path_guide_is_unbiased(zenith):
             R.reference_radiance(atm, 0.0, dirs, sun, orders=2, paths=4, sun_T=sun_T, **kw)
     with pytest.raises(ValueError, match="path guide"):
         PG.PathGuide(atm, n_r=1)
+    # a factory (as the slow test passes the class) is built for the call's atmosphere
+    made = []
+    R.reference_radiance(atm, 0.0, dirs[:1], sun, orders=3, paths=2, nodes=8, sun_T=sun_T, nee=1,
+                         guide=lambda a: made.append(a) or guide)
+    assert len(made) == 1 and made[0] is atm
 
 
 def test_reference_sun_transmittance_is_exact_near_the_earths_shadow():

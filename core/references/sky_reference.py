@@ -269,7 +269,7 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
         return out
     g = atm.atmosphere.mie_g
     shell = ShellSampler(atm, sun_T, sun, *nee_cells) if nee else None
-    if guide is not None and not hasattr(guide, "for_sun"):
+    if guide is not None and (isinstance(guide, type) or not hasattr(guide, "for_sun")):
         guide = guide(atm)  # a factory (e.g. the class sky_path_guide.PathGuide): built for this atmosphere
     gd = guide.for_sun(sun) if guide is not None else None
     def trace(orders, paths, first):
