@@ -420,6 +420,14 @@ def test_shell_sampler_density_is_normalised_and_matches_its_draws():
         S.ShellSampler(atm, sun_T, sun, n_theta=1)
 
 
+def _orders_2_to_4(atm, dirs, sun, sun_T, single, paths, **kw):
+    """Orders 2..4 of the path tracer (mean over ``dirs``) from three seeds: their mean and its
+    standard error, (n,) each."""
+    L = np.array([R.reference_radiance(atm, 0.0, dirs, sun, orders=4, paths=paths, nodes=24, sun_T=sun_T,
+                                       seed=s, **kw) - single for s in (1, 2, 3)]).mean(1)  # (seed, n)
+    return L.mean(0), L.std(0, ddof=1) / math.sqrt(len(L))
+
+
 @pytest.mark.parametrize("zenith", [80.0, 96.0])
 def test_reference_next_event_estimation_is_unbiased(zenith):
     """The path tracer with next-event estimation of the sunlit atmosphere (``nee``) and
@@ -433,9 +441,7 @@ def test_reference_next_event_estimation_is_unbiased(zenith):
     single = R.reference_radiance(atm, 0.0, dirs, sun, orders=1, nodes=24, sun_T=sun_T)
 
     def runs(paths, **kw):
-        L = np.array([R.reference_radiance(atm, 0.0, dirs, sun, orders=4, paths=paths, nodes=24, sun_T=sun_T,
-                                           seed=s, **kw) - single for s in (1, 2, 3)]).mean(1)  # (seed, n)
-        return L.mean(0), L.std(0, ddof=1) / math.sqrt(len(L))
+        return _orders_2_to_4(atm, dirs, sun, sun_T, single, paths, **kw)
 
     a, sa = runs(256)
     b, sb = runs(48, nee=2, order2_paths=96)
@@ -467,3 +473,60 @@ def test_guided_order2_matches_the_plain_path_tracer(zenith):
         TW.guided_order2(atm, 0.0, dirs, sun, sun_T, lobe=0.0)
     with pytest.raises(ValueError, match="choose one"):
         R.reference_radiance(atm, 0.0, dirs, sun, orders=3, paths=4, sun_T=sun_T, order2_paths=4, order2=TW.guided_order2)
+
+
+@pytest.mark.parametrize("zenith", [80.0, 96.0])
+def test_reference_path_guide_is_unbiased(zenith):
+    """The path tracer guided in deep twilight (``guide``: vertices drawn partly by the guide's
+    order-2 source along the ray, directions partly from its cells, sky_path_guide) gives the
+    same orders 2.. as the plain path tracer where that one converges (day and -6 deg), within
+    the estimates' seed spread (at -6 deg the plain path tracer needs ~1000 paths: with 256 its
+    red is ~10% low, a tail next-event estimation alone shows too); bad settings are refused."""
+    from participating_media.core.references import sky_path_guide as PG
+
+    atm = A.Atmosphere().spectral((440.0, 550.0, 680.0))
+    sun_T = R.SunTransmittance(atm, n_r=32, n_mu=256, nodes=64)
+    dirs = R.reference_directions((3.0, 30.0), 2)
+    sun = sun_at_zenith(zenith)
+    guide = PG.PathGuide(atm, n_r=6, n_azimuth=12, nodes=8, sun_T_sizes=(16, 128, 32))
+    single = R.reference_radiance(atm, 0.0, dirs, sun, orders=1, nodes=24, sun_T=sun_T)
+
+    def runs(paths, **kw):
+        return _orders_2_to_4(atm, dirs, sun, sun_T, single, paths, **kw)
+
+    a, sa = runs(1024)
+    b, sb = runs(64, nee=2, guide=guide)
+    assert np.all(b > 0) and np.all(np.abs(a - b) < 4 * np.hypot(sa, sb) + 0.02 * a), (a, sa, b, sb)
+    for kw in ({"guide": guide}, {"nee": 2, "guide": guide, "guide_share": 1.0},
+               {"nee": 2, "guide": guide, "guide_vertex": -0.1}):
+        with pytest.raises(ValueError, match="path guide"):
+            R.reference_radiance(atm, 0.0, dirs, sun, orders=2, paths=4, sun_T=sun_T, **kw)
+    with pytest.raises(ValueError, match="path guide"):
+        PG.PathGuide(atm, n_r=1)
+    # a factory (as the slow test passes the class) is built for the call's atmosphere
+    made = []
+    R.reference_radiance(atm, 0.0, dirs[:1], sun, orders=3, paths=2, nodes=8, sun_T=sun_T, nee=1,
+                         guide=lambda a: made.append(a) or guide)
+    assert len(made) == 1 and made[0] is atm
+
+
+def test_reference_sun_transmittance_is_exact_near_the_earths_shadow():
+    """The path tracer's sun transmittance table (angles from the ray grazing the ground,
+    read log-linearly) against a direct optical-depth quadrature of a point sun, where twilight's
+    light comes from: 0-60 km, the sun 0-5 deg above the grazing ray, where T falls by decades
+    per tenth of a degree (a table uniform in angle read linearly was 400x too bright at 376 nm,
+    20 km, 0.2 deg above it); exactly 0 below it."""
+    atm = A.Atmosphere().spectral((376.0, 440.0, 550.0, 680.0))
+    sun_T = R.SunTransmittance(atm, n_r=64, n_mu=256, nodes=96)
+    rng = np.random.default_rng(0)
+    r = atm.bottom + 60e3 * rng.random(2000) ** 2
+    th_h = 0.5 * math.pi + np.arccos(atm.bottom / r)
+    x = np.radians(5.0) * rng.random(2000) ** 2
+    exact = np.exp(-Q.optical_depth_to_top(atm, r, np.cos(th_h - x), panels=32, order=8))
+    T = sun_T(r, np.cos(th_h - x))
+    ok = exact > 1e-200
+    rel = np.abs(T[ok] / exact[ok] - 1)
+    assert np.median(rel) < 2e-3 and rel.max() < 0.05, (np.median(rel), rel.max())
+    assert np.all(sun_T(r, np.cos(th_h + 1e-5)) == 0.0)
+    with pytest.raises(ValueError, match="transmittance table"):
+        R.SunTransmittance(atm, n_r=1)

@@ -12,9 +12,9 @@ with no table of scattering at all:
   quadratically towards the low-altitude end; optical depth is accumulated by the
   trapezoid rule on these nodes, so T(x, x_t) comes from the ray's own densities.
 - The sun's transmittance T_sun(r, mu_s) to every node comes from a fine table
-  (``SunTransmittance``: 256 r x 1024 mu_s, each entry a 768-node quadrature of the same
-  kind), linear interpolation; the sun is a point (its disc's mean cosine at the ground is
-  ignored).
+  (``SunTransmittance``: 256 r x 1024 angles from the ray grazing the ground, dense there,
+  each entry a 768-node quadrature of the same kind), read log-linearly; the sun is a
+  point (0 past the grazing ray; its disc is ignored).
 - Order 1 (single scattering) and the ground's direct light are summed over all nodes of
   the camera ray: no noise. Each further order continues the path from one node chosen in
   proportion to its scattering weight w_k T_k sigma_s,k (or from the ground, in
@@ -89,37 +89,59 @@ def march(atm: SpectralAtmosphere, x, d, nodes: int = 96):
 
 class SunTransmittance:
     """T_sun(r, mu_s): the transmittance to the top of the atmosphere from radius r
-    towards a direction of cosine mu_s with the local zenith (0 if the ray hits the
-    ground), tabulated finely on a direct (r, mu_s) grid: r quadratic in altitude,
-    mu_s = cos of the zenith angle uniform in angle (0..180 deg); 256 x 1024 entries, each a
-    768-node quadrature (2 x 384, clustered as in ``march``)."""
+    towards a direction of cosine mu_s with the local zenith, for a point sun (0 where the
+    ray hits the ground), tabulated per r (quadratic in altitude) on angles measured from
+    the ray that grazes the ground, x = theta_h(r) - theta (theta_h = 90 deg + the horizon's
+    dip at r), x = theta_h u^2 with u uniform: nodes 1e-3 deg apart at the grazing ray, where
+    T falls by decades per tenth of a degree, 0.35 deg apart towards the zenith (n_mu = 512).
+    Read log-linearly between nodes (in sqrt(altitude) and u); exactly 0 past the grazing
+    ray. Each entry a ``nodes`` x 2 quadrature (clustered as in ``march``). ``theta``: a
+    uniform grid of zenith angles 0..180 deg (n_mu rows) for users that tabulate per angle
+    (``ShellSampler``).
+
+    Until session 6 the table was uniform in theta with T read linearly, which near the
+    Earth's shadow kept part of the brighter node: at 20 km, the sun 0.2 deg above the
+    grazing ray, 400x the exact T at 376 nm, 2.6x at 407 nm (helper 1's probe)."""
 
     def __init__(self, atm: SpectralAtmosphere, n_r: int = 256, n_mu: int = 1024, nodes: int = 384):
+        if n_r < 2 or n_mu < 2:
+            raise ValueError(f"the sun's transmittance table needs n_r, n_mu >= 2, got {n_r}, {n_mu}")
         self.atm = atm
         top_h = atm.top - atm.bottom
         self.s = np.linspace(0.0, 1.0, n_r)
         self.h = top_h * self.s**2
         self.theta = np.linspace(0.0, math.pi, n_mu)
+        self.u = np.linspace(0.0, 1.0, n_mu)
         table = np.empty((n_r, n_mu, len(atm.wavelengths)))
         for i, h in enumerate(self.h):
+            th_h = self._theta_h(atm.bottom + h)
+            theta = th_h - np.maximum(th_h * self.u**2, 1e-8)
             x = np.tile([0.0, 0.0, atm.bottom + h], (n_mu, 1))
-            d = np.stack([np.sin(self.theta), np.zeros(n_mu), np.cos(self.theta)], -1)
+            d = np.stack([np.sin(theta), np.zeros(n_mu), np.cos(theta)], -1)
             _, _, _, _, _, tau, _, ground = march(atm, x, d, nodes)
             table[i] = np.where(ground[:, None], 0.0, np.exp(-tau[:, -1]))
         self.table = table
+        self.log_table = np.log(np.maximum(table, 1e-300))
         self.top_h = top_h
 
+    def _theta_h(self, r):
+        return 0.5 * math.pi + np.arccos(np.clip(self.atm.bottom / np.maximum(r, self.atm.bottom), -1.0, 1.0))
+
     def __call__(self, r, mu_s):
-        h = np.clip(np.asarray(r, float) - self.atm.bottom, 0.0, self.top_h)
+        r = np.asarray(r, float)
+        h = np.clip(r - self.atm.bottom, 0.0, self.top_h)
         si = np.sqrt(h / self.top_h) * (len(self.s) - 1)
-        ti = np.arccos(np.clip(mu_s, -1.0, 1.0)) / math.pi * (len(self.theta) - 1)
+        th_h = self._theta_h(self.atm.bottom + h)
+        x = th_h - np.arccos(np.clip(mu_s, -1.0, 1.0))
+        ui = np.sqrt(np.clip(x / th_h, 0.0, 1.0)) * (len(self.u) - 1)
         i0 = np.clip(np.floor(si).astype(int), 0, len(self.s) - 2)
-        j0 = np.clip(np.floor(ti).astype(int), 0, len(self.theta) - 2)
+        j0 = np.clip(np.floor(ui).astype(int), 0, len(self.u) - 2)
         fi = (si - i0)[..., None]
-        fj = (ti - j0)[..., None]
-        T = self.table
-        return ((T[i0, j0] * (1 - fj) + T[i0, j0 + 1] * fj) * (1 - fi)
-                + (T[i0 + 1, j0] * (1 - fj) + T[i0 + 1, j0 + 1] * fj) * fi)
+        fj = (ui - j0)[..., None]
+        L = self.log_table
+        v = ((L[i0, j0] * (1 - fj) + L[i0, j0 + 1] * fj) * (1 - fi)
+             + (L[i0 + 1, j0] * (1 - fj) + L[i0 + 1, j0 + 1] * fj) * fi)
+        return np.where((x >= 0)[..., None], np.exp(v), 0.0)
 
 
 def _sample_rayleigh(xi):
@@ -176,7 +198,8 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
                        survival: float = 0.5, band: float = 0.0,
                        band_degrees: tuple[float, float, float] = (60.0, -8.0, 8.0), nee: int = 0,
                        nee_cells: tuple[int, int] = (32, 48), order2_paths: int = 0,
-                       order2=None) -> np.ndarray:
+                       order2=None, guide=None, guide_share: float = 0.9,
+                       guide_vertex: float = 0.7) -> np.ndarray:
     """Spectral radiance (n_dirs, n) in W/(m^2 sr nm) seen from ``altitude`` (m, inside
     the atmosphere) along unit ``dirs`` (n_dirs, 3), sun direction ``sun``; ``orders``
     orders of scattering (order 1 exact up to the quadrature; higher orders by ``paths``
@@ -207,7 +230,18 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
     of the path tracer's, called as ``order2(atm, altitude, dirs, sun, sun_T, nodes=nodes,
     seed=seed + 7919)`` -> (n_dirs, n): ``sky_twilight_reference.guided_order2`` (guided
     direction sampling at drawn vertices of the view ray; a functools.partial of it for other
-    settings). Passed in, so this module does not depend on that one."""
+    settings). Passed in, so this module does not depend on that one.
+
+    ``guide``: a ``sky_path_guide.PathGuide`` of this atmosphere, or a callable making one from
+    ``atm`` (the class itself: passed in, so this module does not depend on that one; with
+    ``nee`` only): each
+    vertex is drawn with probability ``guide_vertex`` in proportion to the guide's order-2
+    source along the ray (else as without it), each direction at a vertex in the medium with
+    probability ``guide_share`` from the guide's cells (phase x the order-2 light arriving
+    from them), else from the phase lobe; weights and MIS use the mixtures' densities."""
+    if guide is not None and not (nee > 0 and 0.0 <= guide_share < 1.0 and 0.0 <= guide_vertex < 1.0):
+        raise ValueError(f"the path guide needs nee > 0, 0 <= guide_share < 1 and 0 <= guide_vertex < 1, got "
+                         f"nee={nee}, guide_share={guide_share}, guide_vertex={guide_vertex}")
     if order2_paths and order2 is not None:
         raise ValueError("order2_paths and order2 are two ways to the same order: choose one")
     if order2_paths < 0:
@@ -235,6 +269,9 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
         return out
     g = atm.atmosphere.mie_g
     shell = ShellSampler(atm, sun_T, sun, *nee_cells) if nee else None
+    if guide is not None and (isinstance(guide, type) or not hasattr(guide, "for_sun")):
+        guide = guide(atm)  # a factory (e.g. the class sky_path_guide.PathGuide): built for this atmosphere
+    gd = guide.for_sun(sun) if guide is not None else None
     def trace(orders, paths, first):
         """Orders first..orders by ``paths`` paths a direction, (nd, n)."""
         acc = np.zeros((nd, nl))
@@ -266,10 +303,22 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
                     s_l = np.where(tot_len > 0, 0.5 / np.maximum(tot_len, 1e-300), 0.0)
                     m_med = m_med * s_t[:, None] + m_len * s_l[:, None]
                     m_gnd = m_gnd * s_t
+                    if gd is not None and guide_vertex > 0.0:
+                        m_j = wt * np.mean(T * (sR + sM), -1) * gd.j_at(r, np.sum(p * sun, -1) / r)
+                        tot_j = m_j.sum(1)
+                        s_j = np.where(tot_j > 0, guide_vertex / np.maximum(tot_j, 1e-300), 0.0)
+                        keep_share = np.where(tot_j > 0, 1.0 - guide_vertex, 1.0)
+                        m_med = m_med * keep_share[:, None] + m_j * s_j[:, None]
+                        m_gnd = m_gnd * keep_share
                     total = m_med.sum(1) + m_gnd
                 # Choose the ground or one node with probability m / total; the estimator's
                 # weight is w / (m / total) per wavelength.
-                u = rng.random(n) * total
+                if gd is not None and order == 2:
+                    # guided paths: the first vertex stratified over each direction's paths
+                    # (path j of P draws u in [j, j + 1) / P of the cdf; each still has the same pdf)
+                    u = ((np.arange(s0, s0 + n) % paths) + rng.random(n)) / paths * total
+                else:
+                    u = rng.random(n) * total
                 pick_ground = u < m_gnd
                 cdf = np.cumsum(m_med, 1)
                 k = np.minimum(np.sum(cdf < (u - m_gnd)[:, None], 1), cdf.shape[1] - 1)
@@ -306,11 +355,23 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
                     q = (1.0 - band) * (a * rayleigh_phase(mu_l) + (1 - a) * _hg(g, mu_l)) + band * band_pdf * inside
                 else:
                     q = a * rayleigh_phase(mu_l) + (1 - a) * _hg(g, mu_l)
+                q_fn = None
+                if gd is not None and guide_share > 0.0:
+                    prob, frame, lit = gd.cells(new_x, d, sRk, sMk, g)
+                    share = np.where(lit & ~pick_ground, guide_share, 0.0)
+                    d_m = np.where((rng.random(n) < share)[:, None], gd.sample(rng, prob, frame), d_m)
+                    mu_l = np.clip(np.sum(d * d_m, -1), -1.0, 1.0)
+                    q = ((1.0 - share) * (a * rayleigh_phase(mu_l) + (1 - a) * _hg(g, mu_l))
+                         + share * gd.pdf(d_m[:, None], prob, frame)[:, 0])
+
+                    def q_fn(w, mu, share=share, prob=prob, frame=frame, a=a):
+                        return ((1.0 - share)[:, None] * (a[:, None] * rayleigh_phase(mu) + (1 - a)[:, None] * _hg(g, mu))
+                                + share[:, None] * gd.pdf(w, prob, frame))
                 f = (sRk * rayleigh_phase(mu_l)[:, None] + sMk * mie_phase(g, mu_l)[:, None]) / np.maximum(sRk + sMk, 1e-300)
                 x = new_x + np.where(pick_ground[:, None], n_g * 0.01, 0.0)  # start just above the ground
                 if shell is not None and order >= first:
                     state = _next_event(atm, sun_T, sun, shell, rng, nee, x, d, n_g, pick_ground, sRk, sMk, a, g,
-                                        thr, owner, acc, nodes)
+                                        thr, owner, acc, nodes, q_fn)
                 thr = np.where(pick_ground[:, None], thr, thr * f / np.maximum(q, 1e-300)[:, None])
                 q_dir = np.where(pick_ground, np.sum(n_g * d_g, -1) / math.pi, q)
                 d = np.where(pick_ground[:, None], d_g, d_m)
@@ -344,7 +405,7 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
 
 
 def _next_event(atm, sun_T, sun, shell, rng, count, x, d, n_g, pick_ground, sRk, sMk, a, g, thr, owner, acc,
-                nodes):
+                nodes, q_fn=None):
     """Adds to ``acc`` the light of ``count`` points y in the sunlit atmosphere per vertex x
     (the medium's phase at x for paths arriving along d, the ground's cosine where the
     vertex is on it), returns the sampler's cell state (for the direction's node weights).
@@ -362,7 +423,7 @@ def _next_event(atm, sun_T, sun, shell, rng, count, x, d, n_g, pick_ground, sRk,
     mu = np.clip(np.sum(d[:, None] * dy, -1), -1.0, 1.0)
     f_med = ((sRk[:, None] * rayleigh_phase(mu)[..., None] + sMk[:, None] * mie_phase(g, mu)[..., None])
              / np.maximum(sRk + sMk, 1e-300)[:, None])
-    q_med = a[:, None] * rayleigh_phase(mu) + (1 - a)[:, None] * _hg(g, mu)
+    q_med = a[:, None] * rayleigh_phase(mu) + (1 - a)[:, None] * _hg(g, mu) if q_fn is None else q_fn(dy, mu)
     f_gnd = np.maximum(np.sum(n_g[:, None] * dy, -1), 0.0) / math.pi
     f = np.where(pick_ground[:, None, None], f_gnd[..., None], f_med)
     q = np.where(pick_ground[:, None], f_gnd, q_med)
