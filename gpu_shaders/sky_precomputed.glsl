@@ -422,11 +422,15 @@ void main()
   vec4 beta_r = profile_density(0, h) * atm.rayleigh;
   vec4 beta_m = profile_density(1, h) * atm.mie_scattering;
   vec4 acc = vec4(0.0);
-  /* zenith: Gauss-Legendre in mu on each side of the horizon (sphere_zenith_nodes) */
+  /* zenith: Gauss-Legendre in mu on three pieces, below the horizon, a band of width
+     HORIZON_BAND above it and the rest of the sky (sphere_zenith_nodes) */
   int hn = max(ns / 2, 1);
   float mu_h = -safe_sqrt(1.0 - (atm.radii.x / r) * (atm.radii.x / r));
-  for (int l = 0; l < 2 * hn; l++) {
-    float lo = (l < hn) ? -1.0 : mu_h, hi = (l < hn) ? mu_h : 1.0;
+  float mu_b = mu_h + HORIZON_BAND;
+  for (int l = 0; l < 3 * hn; l++) {
+    int piece = l / hn;
+    float lo = (piece == 0) ? -1.0 : ((piece == 1) ? mu_h : mu_b);
+    float hi = (piece == 0) ? mu_h : ((piece == 1) ? mu_b : 1.0);
     float half_w = 0.5 * (hi - lo);
     vec4 q = atm.quad[l % hn];
     float ct = lo + half_w * (q.x + 1.0), wmu = half_w * q.y;

@@ -21,7 +21,7 @@ import numpy as np
 from ..core.errors import InputError
 from ..core.methods import sky_precomputed as core
 from ..core.sky.atmosphere import rayleigh_phase
-from ..core.sky.bruneton import Tables, scattering_texel_params
+from ..core.sky.bruneton import HORIZON_BAND, Tables, scattering_texel_params
 from ..core.sky.bruneton_tables import TableBuilder
 from . import runtime
 from .family import GPUImplementation
@@ -76,6 +76,7 @@ def _create_info(kernel: str, log_mu_s: bool = False):
         info.define("USE_TRANSMITTANCE")
     if log_mu_s:
         info.define("LOG_MU_S")
+    info.define("HORIZON_BAND", f"{float(HORIZON_BAND)!r}")  # the sphere integral's band (bruneton.py)
     info.local_group_size(*local)
     info.compute_source(runtime.glsl("sky_precomputed.glsl"))
     return info

@@ -553,19 +553,33 @@ def compute_indirect_irradiance(atm, single_r, single_m, multiple, r, mu_s, orde
 # --------------------------------------------------------------------------- multiple scattering
 
 
+#: Width in mu of the band just above the horizon that the sphere integral's zenith rule
+#: gives its own Gauss-Legendre nodes (sphere_zenith_nodes).
+HORIZON_BAND = 0.05
+
+
 def sphere_zenith_nodes(atm, r, n: int):
     """Zenith quadrature for the sphere integral at radius r: Gauss-Legendre in mu = cos
-    theta with n / 2 nodes on each side of the horizon mu_h = -sqrt(1 - (r_b / r)^2).
+    theta with n / 2 nodes on each of three pieces: below the horizon
+    mu_h = -sqrt(1 - (r_b / r)^2) (rays to the ground), the band [mu_h, mu_h + HORIZON_BAND]
+    just above it, and the rest of the sky.
     The incident radiance jumps at the horizon (sky above, ground below) and peaks just
     above it, which a uniform midpoint rule in theta (Bruneton's) misses: with 10 steps it
     lost about 5% of the second order, with 16 about 2% (measured against the brute-force
-    reference). Returns a list of (mu, weight) pairs, arrays shaped like r; the weights
-    include d mu (so no sin theta factor)."""
+    reference). In twilight the peak is all there is: a point in the Earth's shadow sees
+    light only along rays that graze its horizon towards the sun and reach the sunlit
+    upper atmosphere, a band a few hundredths wide in mu. Two pieces (n / 2 nodes above
+    the horizon, the first ~3 deg above it) put one node in that band: measured on the
+    medium tables' single scattering at the sun -10.0 and -14.9 deg columns, J of order 2
+    was 2.25x / 1.17x a dense 64 x 128 integral at 376 nm and 0.98x / 0.26x at 815 nm; the
+    band piece brings it to 0.95-0.97x / 0.90-0.97x (issue 20). Returns a list of (mu,
+    weight) pairs, arrays shaped like r; the weights include d mu (so no sin theta factor)."""
     h = max(n // 2, 1)
     x, w = np.polynomial.legendre.leggauss(h)
     mu_h = -safe_sqrt(1.0 - (atm.bottom / r) ** 2)
+    mu_b = mu_h + HORIZON_BAND
     out = []
-    for a, b in ((-1.0, mu_h), (mu_h, 1.0)):
+    for a, b in ((-1.0, mu_h), (mu_h, mu_b), (mu_b, 1.0)):
         half = 0.5 * (b - a)
         out += [(a + half * (xi + 1.0), half * wi) for xi, wi in zip(x, w)]
     return out
@@ -579,8 +593,8 @@ def compute_scattering_density(atm, T, single_r, single_m, multiple, irradiance,
     where the ground term applies to directions hitting the ground at distance d_g (T_g
     the transmittance to it, a the albedo, E_{n-2} its irradiance of order n - 2 at normal
     n_g). omega = (sqrt(1 - mu^2), 0, mu); omega_s in the x-y-z frame with omega_s.z = mu_s
-    and omega . omega_s = nu. Zenith: sphere_zenith_nodes (sphere_samples nodes, split at
-    the horizon); azimuth: midpoint rule with 2 sphere_samples steps."""
+    and omega . omega_s = nu. Zenith: sphere_zenith_nodes (3 sphere_samples / 2 nodes: below
+    the horizon, a band just above it, the rest); azimuth: midpoint rule with 2 sphere_samples steps."""
     ns = sizes.sphere_samples
     dphi = math.pi / ns
     wx0 = safe_sqrt(1.0 - mu * mu)

@@ -134,7 +134,7 @@ def table_key(atmosphere: Atmosphere, wavelengths, sizes: TableSizes, orders: in
     else:
         s["mu_s_elevations"] = [float(e) for e in s["mu_s_elevations"]]
     blob = json.dumps({"atm": asdict(atmosphere), "wl": [float(w) for w in wavelengths], "sizes": s,
-                       "orders": orders, "builder": builder, "version": 3}, sort_keys=True)
+                       "orders": orders, "builder": builder, "version": 4}, sort_keys=True)
     return hashlib.sha1(blob.encode()).hexdigest()[:20]
 
 
