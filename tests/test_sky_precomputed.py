@@ -301,3 +301,46 @@ def test_precomputed_matches_brute_force_reference(zenith, altitude, tol, refere
         errs[n] = R.compare(A.spectrum_to_rgb(wl, SPB.view_radiance(atm, tables, altitude, dirs, sun)), ref)
     print(f"sun zenith {zenith} deg, altitude {altitude / 1000:g} km: rel RMSE 15 wl {errs[15]:.4f}, 3 wl {errs[3]:.4f}")
     assert errs[15] < tol
+
+
+def _two_piece_zenith_nodes(atm, r, n):
+    """The sphere integral's zenith rule before issue 20's band: n / 2 Gauss-Legendre nodes
+    on each side of the horizon."""
+    x, w = np.polynomial.legendre.leggauss(max(n // 2, 1))
+    mu_h = -SPB.safe_sqrt(1.0 - (atm.bottom / r) ** 2)
+    return [(a + 0.5 * (b - a) * (xi + 1.0), 0.5 * (b - a) * wi) for a, b in ((-1.0, mu_h), (mu_h, 1.0))
+            for xi, wi in zip(x, w)]
+
+
+def test_twilight_scattering_density_matches_a_dense_sphere_integral(monkeypatch):
+    """Issue 20: a point in the Earth's shadow sees light only along rays grazing its horizon
+    towards the sun. J of order 2 at the sky-ward texels of a twilight mu_s column (sun at
+    -9.5 deg, reduced tables' single scattering) with the medium tables' 10 sphere samples,
+    against 40 zenith nodes a side: the band piece keeps it within 10% at each wavelength
+    (measured 1.007 / 1.065 / 1.084x at 680 / 550 / 440 nm), where the two-piece rule (the old
+    sphere_zenith_nodes, copied above) gave 1.13 / 1.57 / 1.80x."""
+    atm = A.Atmosphere().with_(max_sun_zenith_angle=SP.TABLE_MAX_SUN_ZENITH).spectral(A.WAVELENGTHS_3)
+    sz = SPB.TableSizes.reduced()
+    T = SPB.compute_transmittance_table(atm, sz)
+    r, mu, mu_s, nu, ground = SPB.scattering_texel_params(atm, sz)
+    sel = np.zeros(r.shape, bool)
+    col = (np.arange(sz.nu * sz.mu_s) % sz.mu_s) == 1
+    sel[1::2, sz.mu // 2:, :] = col
+    assert -10.0 < math.degrees(math.asin(float(mu_s[sel][0]))) < -9.0
+    args = [a[sel] for a in (r, mu, mu_s, nu, ground)]
+    sr, sm = (x.astype(np.float32) for x in SPB.compute_single_scattering(atm, T, *(a for a in (r, mu, mu_s, nu,
+                                                                                                 ground)), sz))
+    E = np.zeros((sz.irradiance_h, sz.irradiance_w, 3), np.float32)
+    s10 = SPB.TableSizes(**{**sz.__dict__, "sphere_samples": 10})
+
+    def density(rule, n=None):
+        monkeypatch.setattr(SPB, "sphere_zenith_nodes", (lambda a, rr, k: rule(a, rr, n)) if n else rule)
+        return SPB.compute_scattering_density(atm, T, sr, sm, None, E, *args[:4], 2, s10).sum(0)
+
+    band = SPB.sphere_zenith_nodes
+    dense = density(_two_piece_zenith_nodes, 80)
+    ours = density(band) / dense
+    old = density(_two_piece_zenith_nodes) / dense
+    print(f"J of order 2 at sun -9.5 deg / dense: band {np.round(ours, 3)}, two pieces {np.round(old, 3)}")
+    assert np.all(np.abs(ours - 1.0) < 0.10), ours
+    assert np.max(np.abs(old - 1.0)) > 0.2, old  # the case still tells the two rules apart
