@@ -598,6 +598,10 @@ void main()
       float th1 = acos(texel_mu_s(1)), th2 = acos(texel_mu_s(2));
       j0 = 1;
       f = (acos(max(mu_s, texel_mu_s(0))) - th1) / (th2 - th1);
+    } else if (texel_mu_s(j0 + 1) <= 0.0) {
+      /* twilight between two columns below the horizon: the fraction in the sun's zenith angle */
+      float ta = acos(texel_mu_s(j0)), tb = acos(texel_mu_s(j0 + 1));
+      f = (acos(mu_s) - ta) / (tb - ta);
     }
     float ms0 = texel_mu_s(j0), ms1 = texel_mu_s(j0 + 1);
     float nu0 = nu_at(mu, ms0, cos_phi), nu1 = nu_at(mu, ms1, cos_phi);

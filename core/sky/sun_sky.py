@@ -159,6 +159,14 @@ def multiple_log_mu_s(atm: SpectralAtmosphere, mult: Tables, r, mu, mu_s: float,
         j0 = np.ones_like(j0)
         th1, th2 = math.acos(cols[1]), math.acos(cols[2])
         f = np.full(f.shape, (math.acos(max(mu_s, cols[0])) - th1) / (th2 - th1))
+    elif cols[int(j0.flat[0]) + 1] <= 0.0:
+        # twilight between two columns below the horizon: the fraction in the sun's zenith
+        # angle, not in the texture's coordinate (issue 20: the guided order-2 reference at
+        # -12 deg is within 6-22% of the geometric blend in angle of its own values at the
+        # -10.0 / -14.9 deg columns, and 1.36-1.69x the blend in the texture's coordinate)
+        j = int(j0.flat[0])
+        ta, tb = math.acos(cols[j]), math.acos(cols[j + 1])
+        f = np.full(f.shape, (math.acos(mu_s) - ta) / (tb - ta))
     cos_phi = azimuth_cosine(mu, mu_s, nu)
     nu0, nu1 = nu_at(mu, cols[j0], cos_phi), nu_at(mu, cols[j0 + 1], cos_phi)
     m0 = get_scattering(atm, mult.scattering, r, mu, cols[j0], nu0, ground, sizes) * rayleigh_phase(nu0)[..., None]
