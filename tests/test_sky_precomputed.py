@@ -165,14 +165,15 @@ def test_twilight_tables_gpu_match_numpy(gpu):
 
 def test_twilight_mapping_leaves_the_day_tables_key():
     """The mu_s mapping option (TableSizes.mu_s_elevations) is left out of the cache key when
-    unset: the medium GPU tables every slow sky test uses keep their name."""
+    unset: the medium GPU tables every slow sky test uses keep their name (the name of table
+    version 4, issue 20's sphere-integral band; version 3's was 9ad9c36a88c38e8a9820)."""
     from dataclasses import replace
 
     p = SP.METHOD.params({"orders": 8})
     a, w, sz = SP.atmosphere_from_params(p), SP.wavelengths_for(p), SP.sizes_for(p)
     assert sz.mu_s_elevations is None
-    assert SPT.table_key(a, w, sz, 8, "gpu") == "9ad9c36a88c38e8a9820"
-    assert SPT.table_key(a, w, replace(sz, mu_s_elevations=(-35.0, 10.0)), 8, "gpu") != "9ad9c36a88c38e8a9820"
+    assert SPT.table_key(a, w, sz, 8, "gpu") == "eb00b116db20db28e1d6"
+    assert SPT.table_key(a, w, replace(sz, mu_s_elevations=(-35.0, 10.0)), 8, "gpu") != "eb00b116db20db28e1d6"
 
 
 def test_cache_round_trip(cache):
