@@ -216,23 +216,16 @@ def test_full_sky_matches_brute_force_at_the_ground(zenith):
 
 
 _TWILIGHT_REFERENCE = {"paths": 32, "nee": 4, "order2": TW.guided_order2}
-_TWILIGHT_12 = pytest.mark.xfail(strict=False, reason=(
-    "measured 11.1% against the twilight reference (2 seeds: guided order 2, next-event paths for orders 3+), "
-    "whose own noise is 4.4%; 12.4% against 4 seeds (noise 5.9%, one seed 24% from ours); ours is 0.89-0.94x "
-    "in mean green, 0.8x at 600-750 nm (orders 2..8 short in the red). Not the mu_s resolution: tables with "
-    "16 mu_s columns uniform in sun elevation -35..10 deg (3 deg apart, TableSizes.mu_s_elevations) gave "
-    "13.4% (2 seeds; 14.1% against 4), 2.1x at 376 nm and still 0.87x at 750 nm"))
 _TWILIGHT_18 = pytest.mark.xfail(strict=False, reason=(
-    "measured 56% against the twilight reference (2 seeds; its own noise 27% a seed, from orders 3+ in the "
-    "anti-sun sky): ours is 1.6x in mean green, 7x at 376 nm and 0.38x at 750 nm, and up to 20x too bright "
-    "away from the sun (the 4D tables' mu_s columns at -24 and -14.9 deg cannot hold the sky's angular shape "
-    "there); before the deep-twilight extrapolation 149% (4.4x in mean green); the 3-deg twilight mu_s "
-    "columns gave 51% (6.8x at 376 nm, 0.35x at 750 nm)"))
+    "measured 37.2% against the twilight reference (2 seeds; its own noise 23%, from orders 3+ in the anti-sun "
+    "sky), table version 4 (sphere-integral band): ours is 1.30x in mean green, 2.55x at 376 nm, 1.09x at 815 "
+    "nm, and up to 50x too bright away from the sun near the horizon (the tables' mu_s columns at -24 and "
+    "-14.9 deg, extrapolated in angle, cannot hold the sky's angular shape there); version 3: 56% (7.3x at "
+    "376 nm, 0.38x at 815 nm); our order 2 alone against the guided one: 0.85x in green"))
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("elevation", [-6.0, pytest.param(-12.0, marks=_TWILIGHT_12),
-                                       pytest.param(-18.0, marks=_TWILIGHT_18)])
+@pytest.mark.parametrize("elevation", [-6.0, -12.0, pytest.param(-18.0, marks=_TWILIGHT_18)])
 def test_twilight_matches_brute_force(elevation):
     """Done when: twilight within 10% of the path tracer, here the twilight estimators:
     order 2 by guided direction sampling, orders 3.. with next-event estimation of the
