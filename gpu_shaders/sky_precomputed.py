@@ -12,37 +12,19 @@ the sky texture: tables from the GPU (or the disk cache); the per-sun grid on th
 
 from __future__ import annotations
 
-import math
 import time
 
 import gpu
 import numpy as np
 
-from ..core.errors import InputError
 from ..core.methods import sky_precomputed as core
 from ..core.sky.atmosphere import rayleigh_phase
 from ..core.sky.bruneton import HORIZON_BAND, Tables, scattering_texel_params
 from ..core.sky.bruneton_tables import TableBuilder
 from . import runtime
 from .family import GPUImplementation
-
-_TYPES = """
-struct AtmosphereData {
-  vec4 radii;      /* bottom, top, H = sqrt(top^2 - bottom^2), mu_s_min (m) */
-  vec4 phase;      /* mie g, sun angular radius; twilight mu_s mapping e0, e1 (rad; 0, 0: Bruneton's) */
-  vec4 profiles[9];/* Rayleigh, Mie, ozone: 3 vec4 each (see the GLSL) */
-  vec4 rayleigh;   /* beta_R at the pass's 4 wavelengths (1/m) */
-  vec4 mie_scattering;
-  vec4 mie_extinction;
-  vec4 ozone;
-  vec4 solar;      /* W/(m^2 nm) */
-  vec4 albedo;
-  vec4 sizes0;     /* transmittance w, h; irradiance w, h */
-  vec4 sizes1;     /* R, MU, MU_S, NU */
-  vec4 samples;    /* transmittance, scattering, sphere, irradiance */
-  vec4 quad[16];   /* Gauss-Legendre nodes (x) and weights (y) on [-1, 1], sphere / 2 of them */
-};
-"""
+from .sky_atmosphere_block import TYPES, read_texture, tex2d, tex3d, uniform_block
+from .sky_sun_grid import sky_grid
 
 _KERNELS = {
     # name: (samplers [(slot, type, name)], images [(slot, type, name)], local size, uses order)
@@ -63,7 +45,7 @@ _KERNELS = {
 def _create_info(kernel: str, log_mu_s: bool = False):
     samplers, images, local, uses_order = _KERNELS[kernel]
     info = gpu.types.GPUShaderCreateInfo()
-    info.typedef_source(_TYPES)
+    info.typedef_source(TYPES)
     info.uniform_buf(0, "AtmosphereData", "atm")
     for slot, kind, name in samplers:
         info.sampler(slot, kind, name)
@@ -85,57 +67,6 @@ def _create_info(kernel: str, log_mu_s: bool = False):
 def _shader(kernel: str, log_mu_s: bool = False):
     suffix = "_LOG_MU_S" if log_mu_s else ""
     return runtime.cached_shader(f"sky_precomputed_{kernel}{suffix}", lambda: _create_info(kernel, log_mu_s))
-
-
-def _profile_vec4s(p) -> list:
-    lo, up = p.lower, p.upper
-    return [(lo.width, lo.exp_term, lo.exp_scale, lo.linear_term),
-            (lo.constant_term, up.exp_term, up.exp_scale, up.linear_term),
-            (up.constant_term, 0.0, 0.0, 0.0)]
-
-
-def uniform_block(atm, sizes, sl: slice) -> np.ndarray:
-    a = atm.atmosphere
-
-    def pad(v):
-        out = np.zeros(4)
-        vals = np.asarray(v, float)[sl]
-        out[: len(vals)] = vals
-        return out
-
-    b = runtime.Std140()
-    b.vec4(a.bottom_radius, a.top_radius, math.sqrt(a.top_radius**2 - a.bottom_radius**2),
-           math.cos(a.max_sun_zenith_angle))
-    e = sizes.mu_s_elevations
-    b.vec4(a.mie_g, a.sun_angular_radius, *((math.radians(e[0]), math.radians(e[1])) if e else (0.0, 0.0)))
-    for prof in (a.rayleigh_density, a.mie_density, a.ozone_density):
-        for v in _profile_vec4s(prof):
-            b.vec4(v)
-    for v in (atm.rayleigh_scattering, atm.mie_scattering, atm.mie_extinction, atm.ozone_absorption,
-              atm.solar_irradiance, atm.ground_albedo):
-        b.vec4(pad(v))
-    b.vec4(sizes.transmittance_w, sizes.transmittance_h, sizes.irradiance_w, sizes.irradiance_h)
-    b.vec4(sizes.r, sizes.mu, sizes.mu_s, sizes.nu)
-    b.vec4(sizes.transmittance_samples, sizes.scattering_samples, sizes.sphere_samples, sizes.irradiance_samples)
-    h = max(sizes.sphere_samples // 2, 1)
-    if h > 16:
-        raise InputError("the GPU build takes at most 32 sphere samples")
-    x, w = np.polynomial.legendre.leggauss(h)
-    for i in range(16):
-        b.vec4((x[i], w[i]) if i < h else (0.0, 0.0))
-    return b.array()
-
-
-def _tex2d(w, h):
-    return gpu.types.GPUTexture((w, h), format="RGBA32F")
-
-
-def _tex3d(nx, ny, nz):
-    return gpu.types.GPUTexture((nx, ny, nz), format="RGBA32F")
-
-
-def _read(tex, shape) -> np.ndarray:
-    return np.asarray(tex.read(), dtype=np.float32).reshape(*shape, 4).copy()
 
 
 def _run(kernel, ubo, size, samplers=None, images=None, order=None, log_mu_s=False):
@@ -172,16 +103,16 @@ def precompute(atm, sizes, orders: int = 4, progress=None, log_mu_s: bool = True
         sl = slice(start, min(start + 4, nl))
         k = sl.stop - sl.start
         ubo = runtime.uniform_buffer(uniform_block(atm, sizes, sl))
-        T = _tex2d(tw, th)
+        T = tex2d(tw, th)
         _run("TRANSMITTANCE", ubo, (tw, th, 1), images={"out_image": T})
-        irr = [_tex2d(ew, eh), _tex2d(ew, eh)]
+        irr = [tex2d(ew, eh), tex2d(ew, eh)]
         _run("DIRECT_IRRADIANCE", ubo, (ew, eh, 1), {"transmittance_tex": T}, {"out_image": irr[0]})
-        sr, sm = _tex3d(X, MU, R), _tex3d(X, MU, R)
+        sr, sm = tex3d(X, MU, R), tex3d(X, MU, R)
         _run("SINGLE", ubo, (X, MU, R), {"transmittance_tex": T}, {"out_image": sr, "out_image2": sm})
-        scattering = _read(sr, (R, MU, X)).astype(np.float64)
+        scattering = read_texture(sr, (R, MU, X)).astype(np.float64)
         SR_all[..., sl] = scattering[..., :k]
         irradiance = np.zeros((eh, ew, 4))
-        density, multiple = _tex3d(X, MU, R), _tex3d(X, MU, R)
+        density, multiple = tex3d(X, MU, R), tex3d(X, MU, R)
         cur = 0
         for order in range(2, orders + 1):
             _run("DENSITY", ubo, (X, MU, R),
@@ -191,13 +122,13 @@ def precompute(atm, sizes, orders: int = 4, progress=None, log_mu_s: bool = True
                  {"single_rayleigh_tex": sr, "single_mie_tex": sm, "multiple_tex": multiple},
                  {"out_image": irr[1 - cur]}, order - 1)
             cur = 1 - cur
-            irradiance += _read(irr[cur], (eh, ew))
+            irradiance += read_texture(irr[cur], (eh, ew))
             _run("MULTIPLE", ubo, (X, MU, R), {"transmittance_tex": T, "density_tex": density},
                  {"out_image": multiple}, log_mu_s=log_mu_s)
-            scattering += _read(multiple, (R, MU, X)) * inv_phase
-        T_all[..., sl] = _read(T, (th, tw))[..., :k]
+            scattering += read_texture(multiple, (R, MU, X)) * inv_phase
+        T_all[..., sl] = read_texture(T, (th, tw))[..., :k]
         S_all[..., sl] = scattering[..., :k]
-        M_all[..., sl] = _read(sm, (R, MU, X))[..., :k]
+        M_all[..., sl] = read_texture(sm, (R, MU, X))[..., :k]
         E_all[..., sl] = irradiance[..., :k]
     return Tables(T_all, S_all, M_all, E_all, sizes, np.asarray(atm.wavelengths),
                   time.perf_counter() - t0, "gpu", SR_all)
@@ -216,8 +147,6 @@ def render(scene, params, progress=None, state=None):
     """The sky texture from GPU-built tables; with ``evaluation=per_sun`` its grid (single
     scattering for this sun, orders 2..N from the tables) is computed on the GPU too
     (gpu_shaders/sky_sun_grid.py), the pixels assembled from it by the numpy core."""
-    from .sky_sun_grid import sky_grid
-
     return core.render(scene, params, progress, state if state is not None else prepare(scene, params)[0],
                        grid=sky_grid)
 

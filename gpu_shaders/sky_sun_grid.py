@@ -20,14 +20,14 @@ import numpy as np
 from ..core.sky.bruneton import ray_intersects_ground
 from ..core.sky.sun_sky import DEFAULT_N_PHI, DEFAULT_STEPS, ground_multiple, multiple_only
 from . import runtime
-from .sky_precomputed import _TYPES, _read, _tex2d, uniform_block
+from .sky_atmosphere_block import TYPES, read_texture, tex2d, uniform_block
 
 _LOCAL = (8, 8, 1)
 
 
 def _create_info():
     info = gpu.types.GPUShaderCreateInfo()
-    info.typedef_source(_TYPES)
+    info.typedef_source(TYPES)
     info.uniform_buf(0, "AtmosphereData", "atm")
     info.sampler(0, "FLOAT_2D", "transmittance_tex")
     info.sampler(1, "FLOAT_3D", "multiple_tex")
@@ -81,7 +81,7 @@ def sky_grid(atm, tables, altitude: float, mu_rows, sun, steps: int = DEFAULT_ST
         T = runtime.texture_2d(_pad4(tables.transmittance, sl))
         M = gpu.types.GPUTexture((X, MU, R), format="RGBA32F",
                                  data=gpu.types.Buffer("FLOAT", R * MU * X * 4, _pad4(mult.scattering, sl).ravel()))
-        imgs = [_tex2d(n_phi, rows) for _ in range(3)]
+        imgs = [tex2d(n_phi, rows) for _ in range(3)]
         sh.bind()
         sh.uniform_block("atm", ubo)
         sh.uniform_sampler("transmittance_tex", T)
@@ -96,7 +96,7 @@ def sky_grid(atm, tables, altitude: float, mu_rows, sun, steps: int = DEFAULT_ST
         sh.uniform_int("n_rows", rows)
         gpu.compute.dispatch(sh, *groups)
         for o, tex in zip(out, imgs):
-            o[..., sl] = _read(tex, (rows, n_phi))[..., :k]
+            o[..., sl] = read_texture(tex, (rows, n_phi))[..., :k]
     # rays to the ground: the ground's light and the aerial perspective (numpy, few rows)
     ground_rows = ray_intersects_ground(atm, np.full(rows, atm.bottom + altitude), mu_rows)
     if ground_rows.any():

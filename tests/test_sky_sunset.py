@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 from participating_media.core.methods import sky_precomputed as SP
+from participating_media.core.references import sky_path_guide as PG
 from participating_media.core.references import sky_reference as R
 from participating_media.core.references import sky_single_quadrature as Q
 from participating_media.core.references import sky_twilight_reference as TW
@@ -215,21 +216,24 @@ def test_full_sky_matches_brute_force_at_the_ground(zenith):
     assert _vs_reference(zenith) < 0.03
 
 
-_TWILIGHT_REFERENCE = {"paths": 32, "nee": 4, "order2": TW.guided_order2}
+#: the twilight reference (session 6): paths guided towards the sunlit atmosphere (sky_path_guide),
+#: next-event estimation of it at every vertex, 1024 paths a seed: noise of the two-seed mean 0.5%
+#: at -6 deg, 0.7% at -12, 2.3-2.8% at -18 (README, Skies)
+_TWILIGHT_REFERENCE = {"paths": 1024, "nee": 4, "guide": PG.PathGuide}
 _TWILIGHT_18 = pytest.mark.xfail(strict=False, reason=(
-    "measured 37.2% against the twilight reference (2 seeds; its own noise 23%, from orders 3+ in the anti-sun "
-    "sky), table version 4 (sphere-integral band): ours is 1.30x in mean green, 2.55x at 376 nm, 1.09x at 815 "
-    "nm, and up to 50x too bright away from the sun near the horizon (the tables' mu_s columns at -24 and "
-    "-14.9 deg, extrapolated in angle, cannot hold the sky's angular shape there); version 3: 56% (7.3x at "
-    "376 nm, 0.38x at 815 nm); our order 2 alone against the guided one: 0.85x in green"))
+    "measured 37.3% against the session-6 reference (two pooled 1024-path seeds, noise 2.8%), table version "
+    "4 (sphere-integral band): ours is 1.05x / 1.01x / 1.15x in mean R / G / B, 1.84x at 376 nm, 0.95x at 815 "
+    "nm, and tens of times too bright away from the sun near the horizon, where the reference's order 2 is 0 "
+    "(the tables' mu_s columns at -24 and -14.9 deg, extrapolated in angle, cannot hold the sky's angular "
+    "shape there); version 3: 54% against the same reference"))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("elevation", [-6.0, -12.0, pytest.param(-18.0, marks=_TWILIGHT_18)])
 def test_twilight_matches_brute_force(elevation):
-    """Done when: twilight within 10% of the path tracer, here the twilight estimators:
-    order 2 by guided direction sampling, orders 3.. with next-event estimation of the
-    sunlit atmosphere (the plain path tracer is heavy-tailed below -6 deg)."""
+    """Done when: twilight within 10% of the path tracer, here the twilight estimator: paths
+    guided towards the sunlit atmosphere with next-event estimation of it (the plain path
+    tracer is heavy-tailed below -6 deg)."""
     assert _vs_reference(90.0 - elevation, **_TWILIGHT_REFERENCE) < 0.10
 
 
@@ -403,7 +407,7 @@ def test_shell_sampler_density_is_normalised_and_matches_its_draws():
     ph = 2 * math.pi * rng.random(20000)
     d = np.stack([np.sqrt(1 - u * u) * np.cos(ph), np.sqrt(1 - u * u) * np.sin(ph), u], -1)
     xd = np.repeat(x, 20000, 0)
-    tt, wt, p, rr, dens, tau, te, _ = R.march(atm, xd, d, 48)
+    _, wt, p, rr, dens, tau, te, _ = R.march(atm, xd, d, 48)
     lobe = R._sun_light_along(atm, sun_T, sun, d, wt, p, rr, dens, tau, te, np.zeros(20000, bool))
     a, sa = nee.mean(0), nee.std(0) / math.sqrt(len(nee))
     b, sb = lobe.mean(0), lobe.std(0) / math.sqrt(len(lobe))
@@ -475,7 +479,6 @@ def test_reference_path_guide_is_unbiased(zenith):
     same orders 2.. as the plain path tracer where that one converges (day and -6 deg), within
     the estimates' seed spread (at -6 deg the plain path tracer needs ~1000 paths: with 256 its
     red is ~10% low, a tail next-event estimation alone shows too); bad settings are refused."""
-    from participating_media.core.references import sky_path_guide as PG
 
     atm = A.Atmosphere().spectral((440.0, 550.0, 680.0))
     sun_T = R.SunTransmittance(atm, n_r=32, n_mu=256, nodes=64)

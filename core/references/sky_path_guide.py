@@ -77,7 +77,7 @@ class PathGuide:
         X = np.repeat(x, C, 0)
         D = np.tile(self.cell_dirs, (nr, 1))
         geo = R.march(a3, X, D, nodes)
-        _, wt, p, r, dens, tau, t_end, ground = geo
+        _, wt, p, r, dens, tau, _, _ = geo
         J = np.zeros((nr, nrow, len(wavelengths)))
         for j, e in enumerate(self.rows):
             sun = np.array([math.cos(e), 0.0, math.sin(e)])

@@ -284,7 +284,7 @@ def reference_radiance(atm: SpectralAtmosphere, altitude: float, dirs, sun, orde
             thr = np.ones((n, nl))
             cur = march(atm, x, d, nodes)
             for order in range(2, orders + 1):
-                _, wt, p, r, dens, tau, t_end, ground = cur
+                _, wt, p, r, dens, tau, _, ground = cur
                 T = np.exp(-tau)
                 rR, rM, _ = dens
                 sR = rR[..., None] * atm.rayleigh_scattering

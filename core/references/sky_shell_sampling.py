@@ -157,8 +157,8 @@ class ShellSampler:
     def pdf(self, y, state):
         """Density per unit volume of points y (P, K, 3) from the vertices whose cell state
         is ``state``: P(cell) / Omega(cell) x P(bin | row) / dh / r^2."""
-        prob, omega, ct, (up, east, north), tmax = state
-        P, K = y.shape[:2]
+        prob, omega, _, (up, east, north), tmax = state
+        P = y.shape[0]
         r = np.linalg.norm(y, axis=-1)
         om = y / r[..., None]
         cos_t = np.clip(np.sum(om * up[:, None], -1), -1.0, 1.0)

@@ -31,6 +31,9 @@ import numpy as np
 from ..sky.atmosphere import SpectralAtmosphere, mie_phase, rayleigh_phase
 from . import sky_reference as R
 
+# ruff: noqa: B023 -- the helpers defined inside the per-ray loop (world, phase, lobe_pdf) are
+# called only within the iteration that defines them, so they read that iteration's values
+
 _EL_EDGES = np.radians(np.concatenate([[-90.0, -50.0, -30.0, -20.0, -15.0], np.arange(-10.0, 10.01, 0.5),
                                        [15.0, 20.0, 30.0, 50.0, 90.0]]))
 
@@ -58,7 +61,7 @@ def guided_order2(atm: SpectralAtmosphere, altitude: float, dirs, sun, sun_T, ve
     out = np.zeros((len(dirs), nl))
     for i, d0 in enumerate(dirs):
         cur = R.march(atm, cam[None], d0[None], nodes)
-        _, wt, p, r, dens, tau, t_end, ground = cur
+        _, wt, p, _, dens, tau, _, ground = cur
         T = np.exp(-tau[0])                                                   # (N, n)
         rR, rM, _ = (e[0] for e in dens)
         sR = rR[:, None] * atm.rayleigh_scattering

@@ -118,7 +118,7 @@ class TableBuilder:
     its own (the core never reaches for the GPU)."""
 
     name: str
-    build: Callable[..., "Tables"]
+    build: Callable[..., Tables]
 
 
 NUMPY_BUILDER = TableBuilder("numpy", precompute)
