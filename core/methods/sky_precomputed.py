@@ -99,7 +99,7 @@ def vertical_optical_depth_440(atm: Atmosphere) -> float:
 
 
 #: Below this sun elevation (deg) the twilight sky is warned as approximate (issue 20:
-#: measured 9.5% at -12 deg and 37% at -18 deg against the twilight reference).
+#: measured 8.4% at -12 deg and 37% at -18 deg against the session-6 twilight reference).
 DEEP_TWILIGHT_DEG = -10.0
 
 
@@ -114,8 +114,8 @@ def check(scene, params: dict) -> list[str]:
                  "deg): night sky too bright, and no airglow or stars")
     elif elev < math.radians(DEEP_TWILIGHT_DEG):
         w.append(f"precomputed: sun elevation {math.degrees(elev):.3g} deg is deep twilight, approximate here: "
-                 "against the brute-force reference 9.5% RMS at -12 deg (blue 0.5x) and 37% at -18 deg "
-                 "(1.3x too bright, too blue, far too bright away from the sun); within 3.2% down to -6 deg")
+                 "against the brute-force reference 8.4% RMS at -12 deg (blue 0.7x) and 37% at -18 deg "
+                 "(too blue, far too bright away from the sun near the horizon); within 2% down to -6 deg")
     if params["evaluation"] == "tables" and elev < math.radians(10.0):
         w.append("precomputed: evaluation=tables at a low sun reads the 4D tables' coarse sun-angle dimension "
                  "(about 12% RMS off at sun elevation 2 deg); evaluation=per_sun is accurate there")
