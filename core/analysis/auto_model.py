@@ -168,14 +168,22 @@ def fit(records: list[dict], features_by_scene: dict, meta: dict | None = None) 
     spread = np.maximum(np.where(spread > 1e-6, spread, 1.0), MIN_SPREAD)
     scene_gaps = {}
     for name, (_, gap) in gaps.items():
-        ms = features_by_scene[name].multiple_scattering
-        if ms > 0 and 0 < gap < 1:
-            scene_gaps[name] = {"features": feature_vector(features_by_scene[name]), "gap": gap,
-                                "multiple_scattering": ms, "c": gap / (ms * (1.0 - gap))}
+        entry = scene_gap(features_by_scene[name], gap)
+        if entry is not None:
+            scene_gaps[name] = entry
     return {"version": 4, "features": list(FEATURES), "spread": spread.tolist(),
             "kernel": {"geometry": list(GEOMETRY), "other_weight": OTHER_WEIGHT, "own_ignores": list(OWN_IGNORES)},
             "scenes": sorted(features_by_scene), "rows": rows, "scene_gaps": scene_gaps,
             "fitted_from": meta or {}}
+
+
+def scene_gap(features, gap: float | None) -> dict | None:
+    """A scene's measured gap (single scattering against all orders) as calibration data:
+    c = gap / (s (1 - gap)), s its multiple_scattering feature; None where it cannot calibrate."""
+    ms = features.multiple_scattering
+    if gap is None or not (0 < gap < 1) or ms <= 0:
+        return None
+    return {"features": feature_vector(features), "gap": gap, "multiple_scattering": ms, "c": gap / (ms * (1.0 - gap))}
 
 
 def load(path: Path | None = None) -> dict | None:

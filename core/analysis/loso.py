@@ -112,10 +112,7 @@ def variant_rows(entry: dict, features, references: dict) -> tuple[list, dict | 
                      "lights": max(1, features.lights), "error": float(c["error"]),
                      "measured_error": float(c.get("measured", c["error"])), "scene_seconds": 0.0,
                      "own_reference": ref, "own_error": own, "device": c.get("device")})
-    ms = features.multiple_scattering
-    scene_gap = ({"features": vec, "gap": gap, "multiple_scattering": ms, "c": gap / (ms * (1 - gap))}
-                 if gap is not None and 0 < gap < 1 and ms > 0 else None)
-    return rows, scene_gap
+    return rows, auto_model.scene_gap(features, gap)
 
 
 def with_variants(model: dict, data: dict, leave_out: str | None = None) -> dict:
