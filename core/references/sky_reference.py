@@ -101,7 +101,7 @@ class SunTransmittance:
 
     Until session 6 the table was uniform in theta with T read linearly, which near the
     Earth's shadow kept part of the brighter node: at 20 km, the sun 0.2 deg above the
-    grazing ray, 400x the exact T at 376 nm, 2.6x at 407 nm (helper 1's probe)."""
+    grazing ray, 400x the exact T at 376 nm, 2.6x at 407 nm (against sky_single_quadrature.optical_depth_to_top)."""
 
     def __init__(self, atm: SpectralAtmosphere, n_r: int = 256, n_mu: int = 1024, nodes: int = 384):
         if n_r < 2 or n_mu < 2:
