@@ -164,11 +164,41 @@ VARIANTS_S6 = (
     Variant("vdb_back_16px", "vdb", g=-0.3, width=16),
 )
 
+#: the fourth held-out set (session 7), written down on 2026-12-22 at 11:55 UTC before any of
+#: it was rendered and before the next model (a gap term for the light surfaces reflect) was
+#: designed: combinations not tried before, more of the mesh scenes (shafts, street, room,
+#: smoke_occluded) where the third set's error misses were, and faint variants for the 1% budget.
+VARIANTS_S7 = (
+    Variant("fog_14_g02", "fog_point", density=1.4, g=0.2),
+    Variant("fog_faint_08", "fog_point", density=0.8, albedo=0.04),
+    Variant("fog_moved_up_20px", "fog_point", move=(0.5, -0.5, 1.0), albedo=0.7, width=20),
+    Variant("smoke_04_08", "smoke", density=0.4, albedo=0.8),
+    Variant("smoke_sun_50", "smoke", sun=(50.0, 330.0)),
+    Variant("smoke_g02_dark", "smoke", g=0.2, albedo=0.4),
+    Variant("smoke_faint_12", "smoke", density=1.2, albedo=0.015),
+    Variant("smoke_grid16_g03", "smoke", block=4, g=0.3),
+    Variant("smoke_detail_08_05", "smoke_detail", density=0.8, albedo=0.5),
+    Variant("smoke_detail_grid_20px", "smoke_detail", block=2, albedo=0.8, width=20),
+    Variant("smoke_occluded_g03", "smoke_occluded", density=0.7, g=0.3),
+    Variant("smoke_occluded_faint", "smoke_occluded", albedo=0.03),
+    Variant("shafts_12_015", "shafts", density=1.2, albedo=0.15),
+    Variant("shafts_back_20px", "shafts", g=-0.2, width=20),
+    Variant("street_dark_02", "street", albedo=0.2),
+    Variant("street_moved_g03", "street", density=0.8, g=0.3, move=(0.5, 0.0, 0.5)),
+    Variant("cloud_bright_thin", "cloud", density=0.5, albedo=0.9),
+    Variant("cloud_sun_45_g03", "cloud", g=0.3, sun=(45.0, 200.0)),
+    Variant("room_dense_16px", "room", density=1.5, width=16),
+    Variant("room_dark_01_16px", "room", albedo=0.1, width=16),
+    Variant("vdb_07_04", "vdb", density=0.7, albedo=0.4),
+    Variant("vdb_faint_dense_16px", "vdb", density=2.0, albedo=0.02, width=16),
+    Variant("vdb_grid_g04", "vdb", block=2, g=0.4),
+)
+
 #: the held-out sets by name (cli.py auto-validate --set); "s4" is the first (model v3 was
-#: designed after seeing its results), "s5" the second, "s6" the third
-SETS = {"s4": VARIANTS, "s5": VARIANTS_S5, "s6": VARIANTS_S6}
+#: designed after seeing its results), "s5" the second, "s6" the third, "s7" the fourth
+SETS = {"s4": VARIANTS, "s5": VARIANTS_S5, "s6": VARIANTS_S6, "s7": VARIANTS_S7}
 #: every variant by name, for judging a saved run of any set
-ALL_VARIANTS = VARIANTS + VARIANTS_S5 + VARIANTS_S6
+ALL_VARIANTS = VARIANTS + VARIANTS_S5 + VARIANTS_S6 + VARIANTS_S7
 
 
 def _medium(m, v: Variant):
