@@ -371,7 +371,8 @@ def judge_run(doc: dict, model, vdb_medium, train_on_others: bool = False) -> di
     data = {}
     if train_on_others:
         refs = {n: s.reference for n, s in all_methods().items()}
-        data = {e["name"]: loso.variant_rows(e, analyse(scenes[e["name"]]), refs) for e in doc["variants"]}
+        how = (model.get("gap") or {}).get("combine")
+        data = {e["name"]: loso.variant_rows(e, analyse(scenes[e["name"]]), refs, how) for e in doc["variants"]}
     cases = []
     for entry in doc["variants"]:
         m = loso.with_variants(model, data, leave_out=entry["name"]) if train_on_others else model

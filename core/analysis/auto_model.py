@@ -65,11 +65,11 @@ MODEL_PATH = Path(__file__).with_name("auto_model.json")
 
 #: the feature vector (log1p of optical depths: they span 0.01 to 100)
 FEATURES = ("log_camera_tau", "log_camera_tau_p90", "log_light_tau", "albedo", "g", "multiple_scattering",
-            "homogeneous", "lights_inside", "occluded", "grid_loss_4")
+            "homogeneous", "lights_inside", "occluded", "grid_loss_4", "surface_gap")
 
 
 #: the least spread of each feature used in distances: a quarter of its usual range
-MIN_SPREAD = (0.5, 0.5, 0.5, 0.25, 0.25, 0.25, 0.5, 0.5, 0.5, 0.1)
+MIN_SPREAD = (0.5, 0.5, 0.5, 0.25, 0.25, 0.25, 0.5, 0.5, 0.5, 0.1, 0.1)
 #: the features that describe the scene's layout rather than its optical depth and albedo
 #: (which the multiple_scattering feature s carries): the gap's calibration c and a
 #: method's share of the higher orders are properties of the layout (a point light inside,
@@ -82,17 +82,29 @@ OTHER_WEIGHT = 0.1
 #: depend on: changing the albedo at a fixed extinction scales the single-scattering image
 #: by the same factor everywhere, so its relative error is unchanged
 OWN_IGNORES = ("albedo", "multiple_scattering")
+#: the features carried in the rows but left out of every distance (version 5: the surface
+#: gap enters the predicted gap directly, so scenes without meshes keep 4.1's weights)
+DISTANCE_IGNORES = ("surface_gap",)
+#: how the medium's gap g_m = c s / (1 + c s) and the surface term g_s (the scene's
+#: surface_gap feature) make the predicted gap: "quadrature" sqrt(g_m^2 + g_s^2) (min 0.99),
+#: "linear" 1 - (1 - g_m)(1 - g_s); None: the medium's alone (version 4)
+GAP_COMBINE = "quadrature"
 #: the reference of single-scattering methods: rows measured against it get the gap model
 SINGLE = "single_reference"
 #: the full solution: rows measured against it (multiple scattering) scale with the gap
 FULL = "reference"
 
 
-def feature_vector(f) -> list[float]:
-    """SceneFeatures -> the FEATURES vector."""
-    return [math.log1p(f.camera_tau[0]), math.log1p(f.camera_tau[1]), math.log1p(f.light_tau[0]), f.albedo, f.g,
-            f.multiple_scattering, float(f.homogeneous), float(bool(f.lights_inside)),
-            float(bool(f.occluded_lights)), float(f.grid_detail.get(4, 0.0))]
+def feature_vector(f, names=FEATURES) -> list[float]:
+    """SceneFeatures -> the vector of ``names`` (default FEATURES; a saved model's own list,
+    so a model fitted before a feature was added predicts as it did)."""
+    every = {"log_camera_tau": math.log1p(f.camera_tau[0]), "log_camera_tau_p90": math.log1p(f.camera_tau[1]),
+             "log_light_tau": math.log1p(f.light_tau[0]), "albedo": f.albedo, "g": f.g,
+             "multiple_scattering": f.multiple_scattering, "homogeneous": float(f.homogeneous),
+             "lights_inside": float(bool(f.lights_inside)), "occluded": float(bool(f.occluded_lights)),
+             "grid_loss_4": float(f.grid_detail.get(4, 0.0)),
+             "surface_gap": float(getattr(f, "surface_gap", 0.0) or 0.0)}
+    return [every[n] for n in names]
 
 
 def params_key(params: dict) -> str:
@@ -133,7 +145,7 @@ def scene_seconds(r: dict, warm_up: float | None = None) -> float:
     return max(0.0, float(one) - (warm_up or 0.0))
 
 
-def fit(records: list[dict], features_by_scene: dict, meta: dict | None = None) -> dict:
+def fit(records: list[dict], features_by_scene: dict, meta: dict | None = None, gap_combine: str | None = GAP_COMBINE) -> dict:
     """The model from benchmark records (dicts as cli.py bench writes them) and the
     SceneFeatures of their scenes at the benchmark's size. Rows without an error against
     the full solution, references and peers (Cycles) are left out as candidates; the
@@ -168,22 +180,58 @@ def fit(records: list[dict], features_by_scene: dict, meta: dict | None = None) 
     spread = np.maximum(np.where(spread > 1e-6, spread, 1.0), MIN_SPREAD)
     scene_gaps = {}
     for name, (_, gap) in gaps.items():
-        entry = scene_gap(features_by_scene[name], gap)
+        entry = scene_gap(features_by_scene[name], gap, gap_combine)
         if entry is not None:
             scene_gaps[name] = entry
-    return {"version": 4, "features": list(FEATURES), "spread": spread.tolist(),
-            "kernel": {"geometry": list(GEOMETRY), "other_weight": OTHER_WEIGHT, "own_ignores": list(OWN_IGNORES)},
+    return {"version": 5 if gap_combine else 4, "features": list(FEATURES), "spread": spread.tolist(),
+            "kernel": {"geometry": list(GEOMETRY), "other_weight": OTHER_WEIGHT, "own_ignores": list(OWN_IGNORES),
+                       "distance_ignores": list(DISTANCE_IGNORES)},
+            "gap": {"combine": gap_combine, "medium_floor": MEDIUM_FLOOR},
             "scenes": sorted(features_by_scene), "rows": rows, "scene_gaps": scene_gaps,
             "fitted_from": meta or {}}
 
 
-def scene_gap(features, gap: float | None) -> dict | None:
+#: the least medium part of a measured gap, as a fraction of it, when the surface term alone
+#: would explain more than the whole gap (the calibration's c then stays positive)
+MEDIUM_FLOOR = 0.1
+
+
+def combine_gaps(medium: float, surface: float, how: str | None) -> float:
+    """The predicted gap from the medium's part and the surface term (GAP_COMBINE)."""
+    if not how or surface <= 0:
+        return medium
+    if how == "quadrature":
+        return min(0.99, math.hypot(medium, surface))
+    if how == "linear":
+        return 1.0 - (1.0 - medium) * (1.0 - min(surface, 0.99))
+    raise ValueError(f"unknown gap combination {how!r}")
+
+
+def medium_part(gap: float, surface: float, how: str | None, floor: float = MEDIUM_FLOOR) -> float:
+    """The inverse of combine_gaps in its medium part: what of a measured gap the medium's
+    own higher orders leave once the surface term is taken out (at least ``floor`` x gap)."""
+    if not how or surface <= 0:
+        return gap
+    if how == "quadrature":
+        g = math.sqrt(max(0.0, gap * gap - surface * surface))
+    elif how == "linear":
+        g = 1.0 - (1.0 - gap) / (1.0 - min(surface, 0.99))
+    else:
+        raise ValueError(f"unknown gap combination {how!r}")
+    return max(g, floor * gap)
+
+
+def scene_gap(features, gap: float | None, combine: str | None = None) -> dict | None:
     """A scene's measured gap (single scattering against all orders) as calibration data:
-    c = gap / (s (1 - gap)), s its multiple_scattering feature; None where it cannot calibrate."""
+    c = g_m / (s (1 - g_m)), s its multiple_scattering feature and g_m the gap's medium part
+    (medium_part: the whole gap when ``combine`` is None); None where it cannot calibrate."""
     ms = features.multiple_scattering
     if gap is None or not (0 < gap < 1) or ms <= 0:
         return None
-    return {"features": feature_vector(features), "gap": gap, "multiple_scattering": ms, "c": gap / (ms * (1.0 - gap))}
+    gs = float(getattr(features, "surface_gap", 0.0) or 0.0)
+    gm = medium_part(gap, gs, combine)
+    return {"features": feature_vector(features), "gap": gap, "multiple_scattering": ms, "surface_gap": gs,
+            "medium_gap": gm, "c": gm / (ms * (1.0 - gm))}
 
 
 def load(path: Path | None = None) -> dict | None:
@@ -213,21 +261,31 @@ class Prediction:
                 "distance": self.distance, "nearest_scene": self.nearest}
 
 
+def _names(model: dict) -> list:
+    return list(model.get("features", FEATURES[:10]))
+
+
+def _base_scale(model: dict) -> np.ndarray:
+    """1, or ~0 for the features no distance uses (the kernel's distance_ignores)."""
+    ignore = (model.get("kernel") or {}).get("distance_ignores") or ()
+    return np.array([1e-6 if n in ignore else 1.0 for n in _names(model)], float)
+
+
 def _layout_scale(model: dict) -> np.ndarray | None:
     """Per-feature factors on the distance for layout-driven quantities (module docstring)."""
     k = model.get("kernel")
     if not k:
         return None
-    names = model.get("features", list(FEATURES))
-    return np.array([1.0 if n in k["geometry"] else math.sqrt(k["other_weight"]) for n in names], float)
+    names = _names(model)
+    return _base_scale(model) * np.array([1.0 if n in k["geometry"] else math.sqrt(k["other_weight"]) for n in names], float)
 
 
 def _own_scale(model: dict) -> np.ndarray | None:
     k = model.get("kernel")
     if not k or not k.get("own_ignores"):
         return None
-    names = model.get("features", list(FEATURES))
-    return np.array([1e-6 if n in k["own_ignores"] else 1.0 for n in names], float)
+    names = _names(model)
+    return _base_scale(model) * np.array([1e-6 if n in k["own_ignores"] else 1.0 for n in names], float)
 
 
 def _weights(vectors, x, spread, scale=None) -> tuple[np.ndarray, np.ndarray]:
@@ -254,18 +312,21 @@ def predicted_gap(model: dict, features) -> float | None:
     gaps = model.get("scene_gaps") or {}
     if not gaps:
         return None
-    x = np.array(feature_vector(features), float)
+    x = np.array(feature_vector(features, _names(model)), float)
     w, _ = _weights([g["features"] for g in gaps.values()], x, np.array(model["spread"], float), _layout_scale(model))
     c = _geomean(w, [g["c"] for g in gaps.values()])
     s = max(0.0, float(features.multiple_scattering))
-    return c * s / (1.0 + c * s)
+    medium = c * s / (1.0 + c * s)
+    how = (model.get("gap") or {}).get("combine")
+    return combine_gaps(medium, float(getattr(features, "surface_gap", 0.0) or 0.0), how)
 
 
 def predict(model: dict, features, pixels: int, lights: int, methods=None) -> list[Prediction]:
     """One Prediction per (method, parameters) of the model (of ``methods`` when given)."""
-    x = np.array(feature_vector(features), float)
+    x = np.array(feature_vector(features, _names(model)), float)
     spread = np.array(model["spread"], float)
     gap = predicted_gap(model, features)
+    base = _base_scale(model)
     groups: dict = {}
     for row in model["rows"]:
         if methods is not None and row["method"] not in methods:
@@ -274,7 +335,7 @@ def predict(model: dict, features, pixels: int, lights: int, methods=None) -> li
     out = []
     layout, own_scale = _layout_scale(model), _own_scale(model)
     for (method, _), rows in groups.items():
-        w, d = _weights([r["features"] for r in rows], x, spread)
+        w, d = _weights([r["features"] for r in rows], x, spread, base)
         single = gap is not None and all(r.get("own_reference") == SINGLE and r.get("own_error") is not None
                                          for r in rows)
         scene_gaps = model.get("scene_gaps") or {}

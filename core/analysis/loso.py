@@ -90,13 +90,14 @@ def _k(p) -> str:
     return f"{p.method} {auto_model.params_key(p.params)}"
 
 
-def variant_rows(entry: dict, features, references: dict) -> tuple[list, dict | None]:
+def variant_rows(entry: dict, features, references: dict, combine: str | None = None) -> tuple[list, dict | None]:
     """A measured held-out variant (an ``auto-validate`` run's entry) as training data: its
     measured candidates as model rows and its measured gap as a scene gap. ``features``:
     the variant's SceneFeatures; ``references``: method -> the reference its benchmark rows
     are scored against. The run measured errors against the full solution only, so a
     single-scattering row's own error is the model's own relation inverted,
-    e_own = (e - gap) / (1 - gap) (at least 1e-3)."""
+    e_own = (e - gap) / (1 - gap) (at least 1e-3). ``combine``: the model's gap combination
+    (its scene gap calibrates the medium's part, auto_model.scene_gap)."""
     gap = entry.get("ms_gap")
     vec = auto_model.feature_vector(features)
     rows = []
@@ -112,7 +113,7 @@ def variant_rows(entry: dict, features, references: dict) -> tuple[list, dict | 
                      "lights": max(1, features.lights), "error": float(c["error"]),
                      "measured_error": float(c.get("measured", c["error"])), "scene_seconds": 0.0,
                      "own_reference": ref, "own_error": own, "device": c.get("device")})
-    return rows, auto_model.scene_gap(features, gap)
+    return rows, auto_model.scene_gap(features, gap, combine)
 
 
 def with_variants(model: dict, data: dict, leave_out: str | None = None) -> dict:

@@ -23,7 +23,35 @@ pixels, ``PROBE_STEPS`` midpoint samples per ray), in SI units:
 - ``lights``: how many lights (a light march per light);
 - ``screen_pixels``: the pixels whose rays cross the media at the scene's resolution, and
   ``voxels_per_pixel``: the finest grid's voxel count along a pixel's footprint at the
-  medium's distance (> 1: the grid is finer than the image shows).
+  medium's distance (> 1: the grid is finer than the image shows);
+- ``surface_gap`` (new in model version 5): the predicted relative RMSE of single
+  scattering against all orders from light that reached the camera after a bounce off a
+  surface, which the medium's albedo does not scale away (``surface_bounce``, below); 0
+  without meshes.
+
+``surface_bounce``: on the probe camera (``PROBE_WIDTH`` px), S the single-scattering image
+(core/references/single_reference.radiance at ``SURFACE_STEPS`` samples per ray: the fog's
+single scattering plus T_cam times the diffuse surfaces' direct light, albedo / pi sum_l
+E_l cos T_l V_l), and at each surface point x the camera sees (albedo rho(x), normal n) the
+light reflected once more,
+
+    B1(x) = rho(x) / pi integral_{n . w > 0} L_1(x, w) (n . w) dw
+          ~ rho(x) mean_j L_1(x, w_j),   w_j cosine-distributed (``SURFACE_RAYS`` per point),
+
+L_1(x, w) (W/(m^2 sr)) the single-scattering radiance arriving at x from w: the medium's
+single scattering along the ray up to the first surface y (light -> medium -> x), plus
+T(x, y) rho(y) / pi sum_l E_l cos T_l V_l at y (light -> surface -> x: the direct light at the
+bounce point shadowed by meshes and attenuated by the medium), plus T times the background
+where the ray escapes. Higher surface orders as a geometric series, B = B1 / (1 - q), q (per
+channel) the mean over those rays of T(x, y) rho(y) (what a bounce sends back to surfaces).
+Then, over the pixels the medium covers (camera transmittance under 1 - 1e-3, as the
+validation's mask), with T_cam the camera ray's transmittance to x (0 off surfaces),
+
+    surface_gap = || T_cam B || / || S + T_cam B ||     (dimensionless, L2 over pixels and RGB).
+
+Left out: light reflected by surfaces into the medium and then scattered to the camera
+(surface -> medium -> camera; 1.04x on the fog-only pixels of the shafts at albedo 0.05),
+specular lobes (diffuse only), and the medium's own higher orders (multiple_scattering).
 """
 
 from __future__ import annotations
@@ -38,6 +66,10 @@ from ..numerics import marching
 PROBE_WIDTH = 24
 PROBE_STEPS = 48
 BLOCKS = (2, 4, 8)
+#: samples per ray (and per light ray) of the surface-bounce estimate's single scattering
+SURFACE_STEPS = (16, 8)
+#: cosine-distributed rays per visible surface point (a fixed stratified pattern)
+SURFACE_RAYS = 16
 
 
 def block_average_loss(d: np.ndarray, k: int) -> float:
@@ -69,6 +101,7 @@ class SceneFeatures:
     screen_pixels: int = 0
     voxels_per_pixel: float = 0.0
     lights: int = 0
+    surface_gap: float = 0.0
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -86,6 +119,8 @@ class SceneFeatures:
         if self.grid_detail:
             parts.append("grid loses " + ", ".join(f"{100 * v:.0f}% at /{k}" for k, v in self.grid_detail.items()))
         parts.append(f"{self.screen_pixels} px on screen, {self.voxels_per_pixel:.2g} voxels per pixel")
+        if self.surface_gap > 0:
+            parts.append(f"surface bounces {100 * self.surface_gap:.2g}%")
         return "; ".join(parts)
 
 
@@ -93,6 +128,104 @@ def _stats(v: np.ndarray) -> tuple:
     if v.size == 0:
         return (0.0, 0.0, 0.0)
     return (float(np.median(v)), float(np.percentile(v, 90)), float(v.max()))
+
+
+def _cosine_directions(normal: np.ndarray, k: int) -> np.ndarray:
+    """(N, k, 3) unit directions about unit normals (N, 3), cosine-distributed: a fixed
+    stratified pattern (sqrt(k) x sqrt(k) cells, jittered by a seeded generator), so the
+    feature is deterministic."""
+    side = max(1, int(round(np.sqrt(k))))
+    rng = np.random.default_rng(12345)
+    u = (np.arange(side)[:, None] + rng.random((side, side))) / side
+    v = (np.arange(side)[None, :] + rng.random((side, side))) / side
+    u, v = u.ravel(), v.ravel()
+    r, phi = np.sqrt(u), 2.0 * np.pi * v
+    local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(np.maximum(0.0, 1.0 - u))], axis=-1)
+    helper = np.where(np.abs(normal[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = np.cross(normal, helper)
+    e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
+    e2 = np.cross(normal, e1)
+    return (local[None, :, 0:1] * e1[:, None] + local[None, :, 1:2] * e2[:, None] + local[None, :, 2:3] * normal[:, None])
+
+
+def _segment_transmittance(scene, o, d, t0, t1, steps):
+    """exp(-tau) (N, 3) on [t0, t1] of rays (N, 3) (the midpoint rule; 1 where empty)."""
+    tr = np.ones((len(o), 3))
+    live = t1 > t0
+    if live.any():
+        tr[live] = np.exp(-marching.optical_depth(scene.extinction, o[live], d[live], t0[live], t1[live], steps))
+    return tr
+
+
+def _incoming_single(scene, o, d, n, m, bounds):
+    """(L_1 (N, 3), the ray's transmittance to its first surface T (N, 3), that surface's
+    albedo (N, 3), 0 on an escape): the single-scattering radiance arriving at o from
+    direction -d (see surface_bounce), diffuse surfaces only."""
+    from ..model.geometry import intersect_aabb
+    from ..references import single_reference as sr
+
+    t_hit, normal, albedo = marching.surface_hit(scene, o, d)
+    s0, s1 = intersect_aabb(o, d, *bounds)
+    t0 = np.maximum(s0, 0.0)
+    t1 = np.maximum(np.minimum(s1, t_hit), t0)
+    L = np.zeros((len(o), 3))
+    inside = t1 > t0
+    if inside.any():
+        for light in scene.lights:
+            L[inside] += sr._inscatter(scene, o[inside], d[inside], t0[inside], t1[inside], light, n, m, bounds,
+                                       exact_shadows=False)
+    T = _segment_transmittance(scene, o, d, t0, t1, n)
+    hit = np.isfinite(t_hit)
+    if hit.any():
+        xs = o[hit] + t_hit[hit, None] * d[hit]
+        xs = xs + 1e-6 * np.maximum(1.0, np.abs(xs).max()) * normal[hit]
+        surf = np.zeros((int(hit.sum()), 3))
+        for light in scene.lights:
+            tr_l, to_light, e = sr._light_transmittance(scene, xs, light, m, bounds)
+            surf += e * tr_l * np.maximum(np.sum(normal[hit] * to_light, axis=-1), 0.0)[:, None]
+        L[hit] += T[hit] * albedo[hit] / np.pi * surf
+    if (~hit).any():
+        L[~hit] += T[~hit] * scene.background_radiance(d[~hit])
+    return L, T, np.where(hit[:, None], albedo, 0.0)
+
+
+def surface_bounce(scene, rays: int = SURFACE_RAYS, steps=SURFACE_STEPS) -> dict:
+    """The surface-bounce estimate on ``scene`` as it is (call it on the probe): {"gap": the
+    predicted relative RMSE of single scattering against it (module docstring), "q": the
+    surfaces' mean return fraction (RGB), "surface_pixels": the fraction of the masked pixels
+    that see a surface, "ratio": ||S + T_cam B|| / ||S|| on those pixels}. 0 without meshes."""
+    from ..references import single_reference as sr
+
+    out = {"gap": 0.0, "q": [0.0, 0.0, 0.0], "surface_pixels": 0.0, "ratio": 1.0}
+    if not scene.meshes or not scene.lights:
+        return out
+    n, m = steps
+    S, T_cam = sr.radiance(scene, n, m, exact_shadows=False)
+    S, T_cam = S.reshape(-1, 3), T_cam.reshape(-1, 3)
+    o, d = scene.camera.rays()
+    o, d = o.reshape(-1, 3), d.reshape(-1, 3)
+    t_hit, normal, albedo = marching.surface_hit(scene, o, d)
+    mask = 1.0 - T_cam.mean(axis=-1) > 1e-3
+    hit = np.isfinite(t_hit) & mask & (albedo.max(axis=-1) > 0)
+    if not hit.any():
+        return out
+    xs = o[hit] + t_hit[hit, None] * d[hit]
+    xs = xs + 1e-6 * np.maximum(1.0, np.abs(xs).max()) * normal[hit]
+    w = _cosine_directions(normal[hit], rays)
+    k = w.shape[1]
+    L1, T, rho_y = _incoming_single(scene, np.repeat(xs, k, axis=0), w.reshape(-1, 3), n, m, marching.tight_bounds(scene))
+    q = np.clip((T * rho_y).reshape(-1, k, 3).mean(axis=1), 0.0, 0.95)  # per point and channel
+    b1 = albedo[hit] * L1.reshape(-1, k, 3).mean(axis=1)
+    B = np.zeros_like(S)
+    B[hit] = b1 / (1.0 - q)
+    TB = T_cam * B
+    full = S + TB
+    num, den = float(np.sqrt(np.sum(TB[mask] ** 2))), float(np.sqrt(np.sum(full[mask] ** 2)))
+    s_hit = float(np.sqrt(np.sum(S[hit] ** 2)))
+    out.update(gap=num / den if den > 0 else 0.0, q=q.mean(axis=0).tolist(),
+               surface_pixels=float(hit.sum() / max(1, mask.sum())),
+               ratio=float(np.sqrt(np.sum(full[hit] ** 2))) / s_hit if s_hit > 0 else float("inf"))
+    return out
 
 
 def analyse(scene) -> SceneFeatures:
@@ -144,4 +277,5 @@ def analyse(scene) -> SceneFeatures:
     return SceneFeatures(homogeneous=all(m.density.constant for m in scene.media), camera_tau=cam_stats,
                          light_tau=light_stats, albedo=albedo, g=g, multiple_scattering=float(ms),
                          lights_inside=lights_inside, occluded_lights=occluded, grid_detail=detail,
-                         screen_pixels=screen, voxels_per_pixel=float(vpp), lights=len(scene.lights))
+                         screen_pixels=screen, voxels_per_pixel=float(vpp), lights=len(scene.lights),
+                         surface_gap=float(surface_bounce(probe)["gap"]))
