@@ -43,6 +43,9 @@ def add_parser(sub):
     p.add_argument("--safety", type=float, nargs="+", default=[0.8],
                    help="the margin(s): a candidate must be predicted within this fraction of the budget")
     p.add_argument("--budgets", type=float, nargs="+", help="--loso: these budgets (default: the validation's)")
+    p.add_argument("--gap-combine", choices=("quadrature", "linear", "none"), default=None,
+                   help="how the medium's gap and the surface_gap feature make the predicted gap "
+                        "(default: auto_model.GAP_COMBINE; none: the medium's alone, as version 4)")
     p.add_argument("--no-scene-seconds", action="store_true",
                    help="fit a model whose time leaves out the per-scene one-time cost (map builds)")
     p.set_defaults(func=run)
@@ -179,7 +182,8 @@ def run(args) -> int:
         return loso(records, features, meta, args.safety, times if (args.retime or args.times) else None, args.budgets)
     if len(args.safety) != 1 or not 0 < args.safety[0] <= 1:
         raise InputError("give one --safety in (0, 1] to fit with")
-    model = auto_model.fit(records, features, meta)
+    how = auto_model.GAP_COMBINE if args.gap_combine is None else (None if args.gap_combine == "none" else args.gap_combine)
+    model = auto_model.fit(records, features, meta, how)
     model["safety"] = args.safety[0]
     model["time"] = {"scene_seconds": not args.no_scene_seconds}
     out = auto_model.save(model, args.out)

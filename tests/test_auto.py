@@ -154,3 +154,45 @@ def test_retimed_frames_replace_the_bench_times_only_where_the_device_matches():
     assert out[0]["seconds"] == 0.013 and out[0]["bench_seconds"] == 0.002
     assert out[1]["seconds"] == 0.002 and "bench_seconds" not in out[1]  # rendered elsewhere: kept
     assert records[0]["seconds"] == 0.002  # the bench's records are not changed
+
+
+def test_the_surface_gap_raises_the_predicted_error_where_surfaces_reflect_the_light():
+    """Shafts at albedo 0.05: the medium's gap c s / (1 + c s) is small (s ~ 0.02), but the
+    slats reflect the fog's and each other's light whatever its albedo (measured 19.3% for
+    single scattering on VARIANTS_S6 shafts_faint). With the surface term combined in
+    (version 5) the single-scattering prediction carries it; without (version 4) it does not.
+    The calibration takes the surface term out of the training scene's measured gap, so the
+    dense shafts the model was fitted on are predicted as measured either way."""
+    from participating_media.core.analysis import validation
+
+    def rows(scene, own, full, gap):
+        base = {"scene": scene, "method": "raymarch", "device": "gpu", "params": {}, "seconds": 0.01,
+                "reference": "single_reference", "noise_floor": 0.0, "width": 24, "height": 18}
+        return [{**base, "rel_rmse_scored": own, "extra": {"rel_rmse_vs_reference": full}},
+                {**base, "method": "single_reference", "rel_rmse_scored": 0.001, "extra": {"rel_rmse_vs_reference": gap}}]
+
+    features = {"shafts": analyse(builtin_scenes.build("shafts", 24, 18)),
+                "smoke": analyse(builtin_scenes.build("smoke", 24, 24))}
+    records = rows("shafts", 0.02, 0.38, 0.369) + rows("smoke", 0.02, 0.45, 0.441)
+    v5, v4 = auto_model.fit(records, features, gap_combine="linear"), auto_model.fit(records, features, gap_combine=None)
+    assert v5["version"] == 5 and v4["version"] == 4 and "surface_gap" in v5["features"]
+    assert all(len(r["features"]) == len(v5["features"]) for r in v5["rows"])
+    for m in (v5, v4):
+        assert auto_model.predicted_gap(m, features["shafts"]) == pytest.approx(0.369, rel=0.01)
+    faint = analyse(validation.build_variant(validation.Variant("f", "shafts", albedo=0.05, width=24)))
+    assert faint.surface_gap > 0.15
+    g5, g4 = auto_model.predicted_gap(v5, faint), auto_model.predicted_gap(v4, faint)
+    assert g4 < 0.1 and g5 > max(0.15, 2 * g4)
+    e5, e4 = ([p.error for p in auto_model.predict(m, faint, 24 * 18, 1) if p.method == "raymarch"][0] for m in (v5, v4))
+    assert e5 > 0.15 > e4
+
+
+def test_the_gap_combination_inverts_and_a_version_4_model_keeps_its_features():
+    for how in ("linear", "quadrature"):
+        for gm, gs in ((0.3, 0.1), (0.05, 0.2)):
+            g = auto_model.combine_gaps(gm, gs, how)
+            assert g > max(gm, gs) and auto_model.medium_part(g, gs, how) == pytest.approx(gm)
+    assert auto_model.combine_gaps(0.3, 0.0, "linear") == 0.3 and auto_model.combine_gaps(0.3, 0.2, None) == 0.3
+    assert auto_model.medium_part(0.2, 0.3, "linear") == pytest.approx(0.02)  # the floor: 0.1 x the gap
+    f = analyse(builtin_scenes.build("smoke", 24))
+    assert len(auto_model.feature_vector(f, auto_model.FEATURES[:10])) == 10  # a saved version 4 model's list

@@ -42,3 +42,46 @@ def test_block_average_loss_is_zero_for_constant_grids_and_grows_with_noise():
     smooth = np.fromfunction(lambda z, y, x: 1 + np.sin(x / 8.0), (16, 16, 16))
     noisy = smooth + rng.random((16, 16, 16))
     assert block_average_loss(smooth, 2) < block_average_loss(noisy, 2)
+
+
+def _closed_box(albedo, light_inside=True):
+    """A 4 m closed box room (six walls of one albedo) in thin fog, the camera and (or not)
+    a point light inside it."""
+    from participating_media.core.model.geometry import Mesh
+    from participating_media.core.model.lights import PointLight
+
+    t = 0.1
+    walls = [Mesh.box(lo, hi, albedo, f"w{i}") for i, (lo, hi) in enumerate([
+        ((-2 - t, -2 - t, -t), (2 + t, 2 + t, 0.0)), ((-2 - t, -2 - t, 4.0), (2 + t, 2 + t, 4 + t)),
+        ((-2 - t, -2 - t, 0.0), (-2.0, 2 + t, 4.0)), ((2.0, -2 - t, 0.0), (2 + t, 2 + t, 4.0)),
+        ((-2.0, -2 - t, 0.0), (2.0, -2.0, 4.0)), ((-2.0, 2.0, 0.0), (2.0, 2 + t, 4.0))])]
+    fog = Medium(BoxDensity((-2, -2, 0), (2, 2, 4)), sigma_s=0.02, sigma_a=0.005, g=0.0)
+    light = PointLight((0.5, 0.5, 3.0) if light_inside else (0.0, 0.0, 10.0), (20.0, 20.0, 20.0))
+    cam = Camera.look_at((0.0, -1.8, 1.5), (0.0, 2.0, 1.2), np.radians(70), 24, 18)
+    return Scene(cam, (light,), (fog,), tuple(walls))
+
+
+def test_the_surface_gap_is_zero_without_meshes_and_follows_the_walls_albedo():
+    """No meshes: no surface bounce. A closed box lit inside: white walls send back most of
+    the light (the bounce is a large part of the image), grey ones less, black ones none;
+    lit from outside (the walls shadow everything) nothing reaches the camera either way."""
+    assert analyse(builtin_scenes.build("fog_point", 24)).surface_gap == 0.0
+    white, grey, black = (analyse(_closed_box(a)).surface_gap for a in (0.8, 0.3, 0.0))
+    assert black == 0.0
+    assert 0.15 < grey < 0.4 < white
+    assert white > 0.45  # B = B1 (1 + q), q ~ 0.75: the bounce is about half the image (0.57)
+    assert analyse(_closed_box(0.8, light_inside=False)).surface_gap == 0.0
+
+
+def test_the_surface_gap_of_the_faint_shafts_is_near_their_measured_surface_part():
+    """Shafts at albedo 0.05 (VARIANTS_S6 shafts_faint): single scattering against all orders
+    measured 19.3%, 97% of its squared difference on the 13% of pixels that see a slat; the
+    estimate (no rendering of the full solution) must find most of that, and the dense
+    original shafts (gap mostly the medium's) a much smaller share."""
+    from participating_media.core.analysis import validation
+    from participating_media.core.analysis.scene_features import surface_bounce
+
+    faint = validation.build_variant(validation.Variant("f", "shafts", albedo=0.05, width=24))
+    est = surface_bounce(faint)
+    assert 0.15 < est["gap"] < 0.25 and 0.1 < est["surface_pixels"] < 0.2
+    assert surface_bounce(builtin_scenes.build("shafts", 24, 18))["gap"] < 0.5 * est["gap"]

@@ -88,7 +88,7 @@ DISTANCE_IGNORES = ("surface_gap",)
 #: how the medium's gap g_m = c s / (1 + c s) and the surface term g_s (the scene's
 #: surface_gap feature) make the predicted gap: "quadrature" sqrt(g_m^2 + g_s^2) (min 0.99),
 #: "linear" 1 - (1 - g_m)(1 - g_s); None: the medium's alone (version 4)
-GAP_COMBINE = "quadrature"
+GAP_COMBINE = "linear"
 #: the reference of single-scattering methods: rows measured against it get the gap model
 SINGLE = "single_reference"
 #: the full solution: rows measured against it (multiple scattering) scale with the gap

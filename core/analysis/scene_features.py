@@ -42,8 +42,11 @@ L_1(x, w) (W/(m^2 sr)) the single-scattering radiance arriving at x from w: the 
 single scattering along the ray up to the first surface y (light -> medium -> x), plus
 T(x, y) rho(y) / pi sum_l E_l cos T_l V_l at y (light -> surface -> x: the direct light at the
 bounce point shadowed by meshes and attenuated by the medium), plus T times the background
-where the ray escapes. Higher surface orders as a geometric series, B = B1 / (1 - q), q (per
-channel) the mean over those rays of T(x, y) rho(y) (what a bounce sends back to surfaces).
+where the ray escapes. The second surface order as q times the first, B = B1 (1 + q), q (per
+point and channel) the mean over those rays of T(x, y) rho(y) (what a bounce sends back to
+surfaces); the third and later are left out (the geometric series B1 / (1 - q) put the closed
+room at 0.316 against its measured 0.231, the two orders at 0.220: the first bounce's light is
+concentrated near the sun patch, so q times it overstates the later orders).
 Then, over the pixels the medium covers (camera transmittance under 1 - 1e-3, as the
 validation's mask), with T_cam the camera ray's transmittance to x (0 off surfaces),
 
@@ -217,7 +220,7 @@ def surface_bounce(scene, rays: int = SURFACE_RAYS, steps=SURFACE_STEPS) -> dict
     q = np.clip((T * rho_y).reshape(-1, k, 3).mean(axis=1), 0.0, 0.95)  # per point and channel
     b1 = albedo[hit] * L1.reshape(-1, k, 3).mean(axis=1)
     B = np.zeros_like(S)
-    B[hit] = b1 / (1.0 - q)
+    B[hit] = b1 * (1.0 + q)  # the second surface order as q times the first
     TB = T_cam * B
     full = S + TB
     num, den = float(np.sqrt(np.sum(TB[mask] ** 2))), float(np.sqrt(np.sum(full[mask] ** 2)))
