@@ -38,11 +38,16 @@ Per candidate:
 - error, a method measured against ``single_reference`` (single scattering): it misses the
   higher orders, so e = e_own (1 - gap) + gap, e_own the own-weighted geometric mean of its
   own errors (against single_reference) and gap the predicted relative RMSE of single
-  scattering against all orders: gap = c s / (1 + c s), s the scene's
+  scattering against all orders: in version 4 gap = g_m = c s / (1 + c s), s the scene's
   multiple_scattering feature and c the layout-weighted geometric mean, over the training
   scenes, of c_j = gap_j / (s_j (1 - gap_j)) (gap_j: their measured single_reference
   against reference). So a darker or thinner variant of a scene gets a smaller gap through
-  s, with the calibration of its layout;
+  s, with the calibration of its layout. Version 5 (the model's ``gap.combine``, "linear")
+  adds the light surfaces reflect, which the medium's albedo does not scale away: gap =
+  1 - (1 - g_m)(1 - g_s), g_s the scene's surface_gap feature (scene_features.surface_bounce,
+  0 without meshes), and c_j calibrated on the medium's part of gap_j, 1 - (1 - gap_j) /
+  (1 - g_s,j) (at least MEDIUM_FLOOR gap_j; ``medium_part``). surface_gap is carried in the
+  rows' feature vectors but left out of every distance (``DISTANCE_IGNORES``);
 - seconds: the frame a user waits for after changing the medium: the layout-weighted median
   of its rows' (seconds x pixels / row pixels + scene_seconds) x lights / row lights (the
   scaling study's exponents are about 1 in both), scene_seconds the row's per-scene
