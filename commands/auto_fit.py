@@ -46,6 +46,10 @@ def add_parser(sub):
     p.add_argument("--gap-combine", choices=("quadrature", "linear", "none"), default=None,
                    help="how the medium's gap and the surface_gap feature make the predicted gap "
                         "(default: auto_model.GAP_COMBINE; none: the medium's alone, as version 4)")
+    p.add_argument("--own-bias", nargs="+", metavar="RUN.json", default=[],
+                   help="after fitting: per single-scattering setting, a factor on its predicted own error from "
+                        "these auto-validate runs (auto_model.own_factors: the median of predicted / measured own "
+                        "error, the measured one inverted with each variant's measured gap)")
     p.add_argument("--no-scene-seconds", action="store_true",
                    help="fit a model whose time leaves out the per-scene one-time cost (map builds)")
     p.set_defaults(func=run)
@@ -149,6 +153,51 @@ def loso(records, features, meta, margins, times=None, budgets=None) -> int:
     return 0
 
 
+def own_bias_pairs(model: dict, runs) -> list:
+    """(setting key, predicted own error, measured own error) of every single-scattering
+    setting measured in the auto-validate ``runs`` (paths), predicted by ``model`` (without
+    own factors) on each variant: e = e_own (1 - gap) + gap inverted, with the predicted gap
+    for the prediction and the variant's measured gap for the measurement."""
+    from ..core.analysis import auto_model, validation
+    from ..core.analysis.scene_features import analyse
+    from ..core.methods import auto
+    from ..operators import pipeline
+    from .auto_validate import _key, _vdb_medium, default_vdb
+
+    pipeline.load_blender_methods()
+    model = {**model, "own_factor": {}}
+    single = {}
+    for r in model["rows"]:
+        k = _key(r["method"], r["params"])
+        single[k] = single.get(k, True) and r.get("own_reference") == auto_model.SINGLE
+    by_name = {v.name: v for v in validation.ALL_VARIANTS}
+    vdb, pairs = None, []
+    for path in runs:
+        try:
+            doc = json.loads(Path(path).read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read the run '{path}': {exc}") from None
+        for entry in doc.get("variants", []):
+            v = by_name.get(entry["name"])
+            gm = entry.get("ms_gap")
+            if v is None or gm is None or not 0 <= gm < 1:
+                continue
+            if v.base == "vdb" and vdb is None:
+                vdb = _vdb_medium(default_vdb())
+            scene = validation.build_variant(v, vdb if v.base == "vdb" else None)
+            f = analyse(scene)
+            gp = auto_model.predicted_gap(model, f)
+            if gp is None or gp >= 1:
+                continue
+            preds = {_key(p.method, p.params): p for p in auto.candidates(scene, model, f)}
+            for c in entry["candidates"]:
+                p = preds.get(c["key"])
+                if p is None or not single.get(c["key"]) or c.get("error") is None:
+                    continue
+                pairs.append((c["key"], (p.error - gp) / (1 - gp), (c["error"] - gm) / (1 - gm)))
+    return pairs
+
+
 def run(args) -> int:
     from ..core.analysis import auto_model
     from ..core.analysis.scene_features import analyse
@@ -186,6 +235,9 @@ def run(args) -> int:
     model = auto_model.fit(records, features, meta, how)
     model["safety"] = args.safety[0]
     model["time"] = {"scene_seconds": not args.no_scene_seconds}
+    if args.own_bias:
+        model["own_factor"] = auto_model.own_factors(own_bias_pairs(model, args.own_bias))
+        model["fitted_from"]["own_bias"] = [Path(p).name for p in args.own_bias]
     out = auto_model.save(model, args.out)
     note = f" (scenes not built in, left out: {', '.join(unknown)})" if unknown else ""
     print(f"auto-fit: {len(model['rows'])} rows over {len(features)} scenes and "

@@ -239,6 +239,24 @@ def scene_gap(features, gap: float | None, combine: str | None = None) -> dict |
             "medium_gap": gm, "c": gm / (ms * (1.0 - gm))}
 
 
+#: own_factors: the least cases per setting, and the clip of its factor
+OWN_MIN_CASES = 5
+OWN_CLIP = 3.0
+
+
+def own_factors(pairs) -> dict:
+    """Per setting key ("method params"), a factor on the predicted own error of a
+    single-scattering setting from measured cases ``pairs`` (key, predicted own error,
+    measured own error; both over 1%): exp(-median log(predicted / measured)), clipped to
+    [1 / OWN_CLIP, OWN_CLIP], for settings with at least OWN_MIN_CASES cases."""
+    logs: dict = {}
+    for key, pred, meas in pairs:
+        if pred > 0.01 and meas > 0.01:
+            logs.setdefault(key, []).append(math.log(pred / meas))
+    return {k: float(np.clip(math.exp(-float(np.median(v))), 1.0 / OWN_CLIP, OWN_CLIP))
+            for k, v in sorted(logs.items()) if len(v) >= OWN_MIN_CASES}
+
+
 def load(path: Path | None = None) -> dict | None:
     p = MODEL_PATH if path is None else Path(path)
     if not p.is_file():
@@ -347,7 +365,8 @@ def predict(model: dict, features, pixels: int, lights: int, methods=None) -> li
         multiple = gap is not None and all(r.get("own_reference") == FULL and r["scene"] in scene_gaps for r in rows)
         if single:
             wo = w if own_scale is None else _weights([r["features"] for r in rows], x, spread, own_scale)[0]
-            own = _geomean(wo, [r["own_error"] for r in rows])
+            own = _geomean(wo, [r["own_error"] for r in rows]) * (model.get("own_factor") or {}).get(
+                f"{method} {params_key(rows[0]['params'])}", 1.0)
             err = own * (1.0 - gap) + gap
         elif multiple:  # the fraction of the higher orders it gets wrong, times this scene's gap
             wl = w if layout is None else _weights([r["features"] for r in rows], x, spread, layout)[0]
