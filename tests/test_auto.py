@@ -196,3 +196,11 @@ def test_the_gap_combination_inverts_and_a_version_4_model_keeps_its_features():
     assert auto_model.medium_part(0.2, 0.3, "linear") == pytest.approx(0.02)  # the floor: 0.1 x the gap
     f = analyse(builtin_scenes.build("smoke", 24))
     assert len(auto_model.feature_vector(f, auto_model.FEATURES[:10])) == 10  # a saved version 4 model's list
+
+
+def test_own_factors_take_the_median_ratio_of_settings_with_enough_cases():
+    pairs = [("a", 0.2, 0.1)] * 4 + [("a", 0.1, 0.1)] + [("b", 0.3, 0.1)] * 4 + [("c", 1.0, 0.02)] * 5
+    pairs += [("a", 0.005, 0.1)] * 9  # under 1%: not counted
+    f = auto_model.own_factors(pairs)
+    assert f["a"] == pytest.approx(0.5) and "b" not in f  # b: 4 cases
+    assert f["c"] == pytest.approx(1.0 / auto_model.OWN_CLIP)  # 50x, clipped

@@ -45,15 +45,15 @@ def row_key(scene: str, method: str, params: dict) -> str:
 
 def leave_one_scene_out(records: list[dict], features_by_scene: dict, meta: dict | None = None, safety: float = 0.8,
                         scene_seconds: bool = True, probe: dict | None = None, frames: dict | None = None,
-                        budgets=None) -> dict:
+                        budgets=None, gap_combine=auto_model.GAP_COMBINE) -> dict:
     from ..methods import auto
 
-    full = auto_model.fit(records, features_by_scene, meta)
+    full = auto_model.fit(records, features_by_scene, meta, gap_combine)
     allowed = auto.candidate_methods()
     cases = []
     for name in sorted(features_by_scene):
         train = [r for r in records if r["scene"] != name]
-        m = auto_model.fit(train, {k: v for k, v in features_by_scene.items() if k != name}, meta)
+        m = auto_model.fit(train, {k: v for k, v in features_by_scene.items() if k != name}, meta, gap_combine)
         m["time"] = {"scene_seconds": scene_seconds}
         own = [r for r in full["rows"] if r["scene"] == name and r["method"] in allowed]
         if not own:
