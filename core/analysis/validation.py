@@ -194,11 +194,39 @@ VARIANTS_S7 = (
     Variant("vdb_grid_g04", "vdb", block=2, g=0.4),
 )
 
+#: the fifth held-out set (session 7), written down on 2026-12-22 at 12:31 UTC before any of it
+#: was rendered and before auto measured any own error at run time (the design after the fourth
+#: set's verdict): other combinations again, dense and coarse grids among them.
+VARIANTS_S8 = (
+    Variant("fog_dense_back", "fog_point", density=1.8, g=-0.2),
+    Variant("fog_albedo_05_moved", "fog_point", albedo=0.5, move=(-0.5, 1.0, 0.0)),
+    Variant("fog_faint_thin_20px", "fog_point", density=0.5, albedo=0.03, width=20),
+    Variant("smoke_dense_dark", "smoke", density=2.5, albedo=0.2),
+    Variant("smoke_sun_25_g05", "smoke", sun=(25.0, 250.0), g=0.5),
+    Variant("smoke_grid32_dense", "smoke", block=2, density=2.0),
+    Variant("smoke_faint_dense", "smoke", density=2.0, albedo=0.01),
+    Variant("smoke_thin_bright_20px", "smoke", density=0.3, albedo=0.9, width=20),
+    Variant("smoke_detail_dense", "smoke_detail", density=2.0, albedo=0.6),
+    Variant("smoke_detail_g05", "smoke_detail", g=0.5, albedo=0.4),
+    Variant("smoke_occluded_dense", "smoke_occluded", density=1.6),
+    Variant("smoke_occluded_back_20px", "smoke_occluded", g=-0.3, albedo=0.5, width=20),
+    Variant("shafts_thin_g06", "shafts", density=0.4, g=0.6),
+    Variant("shafts_dark_03", "shafts", albedo=0.3, density=0.8),
+    Variant("street_faint", "street", albedo=0.05),
+    Variant("street_dense_back", "street", density=1.5, g=-0.2),
+    Variant("cloud_dark_dense", "cloud", density=1.5, albedo=0.4),
+    Variant("cloud_thin_g07", "cloud", density=0.3, g=0.7),
+    Variant("room_g03_16px", "room", g=0.3, albedo=0.6, width=16),
+    Variant("vdb_dense_dark", "vdb", density=3.0, albedo=0.3),
+    Variant("vdb_grid4_16px", "vdb", block=4, albedo=0.7, width=16),
+    Variant("vdb_faint_20px", "vdb", density=1.5, albedo=0.015, width=20),
+)
+
 #: the held-out sets by name (cli.py auto-validate --set); "s4" is the first (model v3 was
-#: designed after seeing its results), "s5" the second, "s6" the third, "s7" the fourth
-SETS = {"s4": VARIANTS, "s5": VARIANTS_S5, "s6": VARIANTS_S6, "s7": VARIANTS_S7}
+#: designed after seeing its results), "s5" the second, "s6" the third, "s7" the fourth, "s8" the fifth
+SETS = {"s4": VARIANTS, "s5": VARIANTS_S5, "s6": VARIANTS_S6, "s7": VARIANTS_S7, "s8": VARIANTS_S8}
 #: every variant by name, for judging a saved run of any set
-ALL_VARIANTS = VARIANTS + VARIANTS_S5 + VARIANTS_S6 + VARIANTS_S7
+ALL_VARIANTS = VARIANTS + VARIANTS_S5 + VARIANTS_S6 + VARIANTS_S7 + VARIANTS_S8
 
 
 def _medium(m, v: Variant):
