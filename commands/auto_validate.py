@@ -52,6 +52,9 @@ def add_parser(sub):
     p.add_argument("--frames", type=int, default=FRAMES, help="timed frames per setting after its warm-up (median)")
     p.add_argument("--rounds", type=int, default=PAIR_ROUNDS,
                    help="interleaved rounds re-timing auto's choice against the brute-force cheapest")
+    p.add_argument("--probe", choices=("on", "off"), default="off",
+                   help="auto measures its single-scattering candidates' own errors on each variant (its probe "
+                        "parameter) before choosing; off: the model's predictions alone, as the runs before it")
     p.add_argument("--references-only", action="store_true",
                    help="only render (into the cache) the variants' full solutions and single_reference")
     p.add_argument("--vdb", metavar="PATH", help="the OpenVDB file of the vdb variants (default: ../shared/data/smoke.vdb)")
@@ -106,6 +109,22 @@ def selected(names, which: str = "s4"):
     return [by_name[n] for n in names]
 
 
+#: whether auto measures its single-scattering candidates' own errors on the scene (its
+#: ``probe`` parameter, core/analysis/own_probe.py) in this run's choices (--probe)
+PROBE = {"on": False}
+
+
+def choice(scene, budget: float, model):
+    """auto's Choice for ``scene`` at ``budget`` with ``model``, probing as --probe says (with
+    the pipeline's renderer: the GPU families, as a render would)."""
+    from ..core.methods import auto
+    from ..operators import pipeline
+
+    on = PROBE["on"]
+    return auto.choose(scene, {"budget": budget, "probe": on}, model,
+                       render=pipeline.probe_renderer("auto") if on else None)
+
+
 _SEEN: set = set()  # (method, params) keys run in this process: their shaders are compiled
 #: measured / predicted seconds per (method, homogeneous) in this run: the run's own load and
 #: what the training rows did not see (a method far slower on grids at this load)
@@ -151,14 +170,13 @@ def fair_pairs(entry: dict, scene, models, rounds: int | None = None) -> int:
     ``rounds`` rounds of one frame each), so that the two are compared at the same load;
     stored in entry["pairs"] (validation.verdict judges on them). Returns how many pairs."""
     from ..core.analysis import validation
-    from ..core.methods import auto
 
     by_key = {c["key"]: c for c in entry["candidates"]}
     pairs = entry.setdefault("pairs", {})
     n = 0
     for m in models:
         for budget in validation.budgets_for(entry["ms_gap"]):
-            c = auto.choose(scene, {"budget": budget}, m)
+            c = choice(scene, budget, m)
             key = _key(c.method, c.params)
             best = validation.cheapest_meeting(entry["candidates"], budget)
             mine = by_key.get(key)
@@ -229,7 +247,7 @@ def measure_variant(variant, vdb_medium, model, spp: int, noise: float, also=(),
     hom = bool(features.homogeneous)
     preds = sorted(auto.candidates(scene, model, features), key=lambda p: p.seconds * _scale(p.method, hom))
     # the choices of auto (with this model and the ``also`` models) are always measured
-    must = {_key(c.method, c.params) for m in (model, *also) for c in (auto.choose(scene, {"budget": b}, m)
+    must = {_key(c.method, c.params) for m in (model, *also) for c in (choice(scene, b, m)
                                                                        for b in budgets)}
     rows, pruned = [], []
     for p in preds:
@@ -276,7 +294,6 @@ def fill_missing(entry: dict, variant, vdb_medium, models, spp: int, noise: floa
 
     from ..core.analysis import validation
     from ..core.evaluation import metrics as M
-    from ..core.methods import auto
     from ..operators import compare
 
     scene = validation.build_variant(variant, vdb_medium)
@@ -284,7 +301,7 @@ def fill_missing(entry: dict, variant, vdb_medium, models, spp: int, noise: floa
     want = []
     for m in models:
         for budget in validation.budgets_for(entry["ms_gap"]):
-            c = auto.choose(scene, {"budget": budget}, m)
+            c = choice(scene, budget, m)
             key = _key(c.method, c.params)
             if key not in have and key not in {k for k, _ in want}:
                 want.append((key, c))
@@ -315,11 +332,10 @@ def fill_missing(entry: dict, variant, vdb_medium, models, spp: int, noise: floa
 def judge(entry: dict, scene, model) -> list[dict]:
     """auto's choice per budget on one measured variant, judged against its brute force."""
     from ..core.analysis import validation
-    from ..core.methods import auto
 
     cases = []
     for budget in validation.budgets_for(entry["ms_gap"]):
-        c = auto.choose(scene, {"budget": budget}, model)
+        c = choice(scene, budget, model)
         v = validation.verdict(entry["candidates"], _key(c.method, c.params), c.met, budget,
                                pruned={p["key"] for p in entry.get("pruned", [])}, pairs=entry.get("pairs"))
         v.update(variant=entry["name"], predicted_error=c.predicted_error, predicted_seconds=c.predicted_seconds,
@@ -389,7 +405,6 @@ def savings(model, width: int, scenes=None, repeats: int = 3) -> list[dict]:
     import os
     import statistics
 
-    from ..core.methods import auto
     from ..core.model import builtin_scenes
     from ..operators import pipeline
 
@@ -401,7 +416,7 @@ def savings(model, width: int, scenes=None, repeats: int = 3) -> list[dict]:
     out = []
     for name in scenes or builtin_scenes.BUILTIN:
         scene = builtin_scenes.build(name, width)
-        choices = {b: auto.choose(scene, {"budget": b}, model) for b in (0.01, 0.05, 0.20)}
+        choices = {b: choice(scene, b, model) for b in (0.01, 0.05, 0.20)}
         settings = []
         for c in choices.values():
             for params in (c.params, {}):
@@ -455,6 +470,7 @@ def run(args) -> int:
             Path(args.table).write_text(text + "\n")
         print(text)
         return 0
+    PROBE["on"] = args.probe == "on"
     if not args.json and not args.from_run and not args.references_only:
         raise InputError("give --json FILE (a new run) or --from RUN.json (judge a saved run)")
     model = auto_model.load(args.model) if args.model else auto_model.load()

@@ -56,17 +56,18 @@ def gpu_status():
 # --------------------------------------------------------------------------- method choice
 
 
-def resolve(scene, method: str, params: dict | None = None):
+def resolve(scene, method: str, params: dict | None = None, device: str = "auto"):
     """The method that renders ``scene``: ``method`` when its check() passes, else its
     fallback (and the fallback's, ...) with the reason. Returns (spec, params, warnings,
-    requested method name or None when ``method`` itself renders)."""
+    requested method name or None when ``method`` itself renders). A chooser (auto) gets
+    ``probe_renderer(device)`` to measure candidates on the scene with."""
     load_blender_methods()
     spec = methods.get(method)
     p = spec.params(params)
     if spec.kind != "sky":  # sky methods take no scene (scene is None)
         scene.validate(need_lights=spec.needs_lights)
     if spec.choose is not None:  # auto: the chosen method renders, with its own range and fallback
-        choice = spec.choose(scene, p)
+        choice = spec.choose(scene, p, render=probe_renderer(device))
         c_spec, c_p, c_warnings, _ = resolve(scene, choice.method, choice.params)
         own = list(spec.check(scene, p)) if spec.check is not None else []
         return c_spec, c_p, own + c_warnings, method
@@ -81,6 +82,17 @@ def resolve(scene, method: str, params: dict | None = None):
         fb_spec, fb_p, fb_warnings, _ = resolve(scene, spec.fallback, methods.get(spec.fallback).shared_params(params))
         note = f"{method} is outside its valid range ({exc}); rendered with {fb_spec.name} instead"
         return fb_spec, fb_p, [note] + fb_warnings, method
+
+
+def probe_renderer(device: str = "auto"):
+    """render(scene, method, params) -> (image, device used), or None when a fallback drew
+    it: how auto's probe (core/analysis/own_probe.py) renders a candidate, on ``device``."""
+
+    def render_candidate(scene, method, params):
+        r = render(scene, method, device, params)
+        return (r.image, r.device) if r.method == method else None
+
+    return render_candidate
 
 
 def has_gpu_family(spec) -> bool:
@@ -213,7 +225,7 @@ def render(scene, method: str, device: str = "auto", params: dict | None = None,
     it (the stability sweeps count the NaN / negative values the guard then removes)."""
     if device not in DEVICES:
         raise InputError(f"unknown device '{device}'; use one of {', '.join(DEVICES)}")
-    spec, p, warnings, requested = resolve(scene, method, params)
+    spec, p, warnings, requested = resolve(scene, method, params, device)
     image = None
     used = "cpu"
     if device in ("auto", "gpu"):
@@ -244,7 +256,7 @@ def render(scene, method: str, device: str = "auto", params: dict | None = None,
         info["requested_method"] = requested
         chooser = methods.get(requested)
         if chooser.choose is not None:
-            info.update(chooser.choose(scene, chooser.params(params)).info())
+            info.update(chooser.choose(scene, chooser.params(params), render=probe_renderer(device)).info())
     return RenderResult(image, spec.name, used, seconds, p, warnings, info, one_time)
 
 

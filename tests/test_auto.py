@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 from participating_media.core.analysis import auto_model
 from participating_media.core.analysis.scene_features import analyse
@@ -35,8 +36,10 @@ def model(tmp_path, monkeypatch):
     from participating_media.core.methods import auto
 
     auto._CHOICES.clear()
+    auto._PROBES.clear()
     yield m
     auto._CHOICES.clear()
+    auto._PROBES.clear()
 
 
 def test_a_training_scene_is_predicted_by_its_own_rows_and_time_follows_pixels(model):
@@ -204,3 +207,94 @@ def test_own_factors_take_the_median_ratio_of_settings_with_enough_cases():
     f = auto_model.own_factors(pairs)
     assert f["a"] == pytest.approx(0.5) and "b" not in f  # b: 4 cases
     assert f["c"] == pytest.approx(1.0 / auto_model.OWN_CLIP)  # 50x, clipped
+
+
+# --------------------------------------------------------------------------- the own-error probe
+
+
+def _committed():
+    from participating_media.core.methods import auto
+
+    auto._PROBES.clear()
+    return auto_model.load()
+
+
+def _key(method, params):
+    return f"{method} {auto_model.params_key(params)}"
+
+
+def test_the_probe_replaces_a_mispredicted_own_error_and_moves_the_choice():
+    """A candidate the model predicts within the budget but which measures far off on the
+    scene (the probe's renderer gives it an image twice the proxy's) is not chosen; the
+    measured own error is in the probe's report, and the error predicted for the new choice
+    uses measured own errors where it has them."""
+    from participating_media.core import methods
+    from participating_media.core.analysis import own_probe
+    from participating_media.core.methods import auto
+    from participating_media.core.methods.contract import run_numpy
+
+    model = _committed()
+    scene = builtin_scenes.build("fog_point", 12)
+    plain = auto.choose(scene, {"budget": 0.5, "probe": False}, model)
+    preds = {own_probe.key(p): p for p in auto.candidates(scene, model)}
+    bad = _key(plain.method, plain.params)
+    assert preds[bad].own is not None  # a single-scattering pick: the probe can measure it
+    proxy = own_probe.proxy_of(list(preds.values()))
+    spec = methods.get(proxy.method)
+    image = run_numpy(spec, own_probe.probe_scene(scene), spec.params(proxy.params))[0]
+    calls = []
+
+    def render(s, method, params):
+        calls.append(_key(method, params))
+        out = image.copy()
+        if _key(method, params) == bad:
+            out[..., :3] *= 2.0
+        return out, "fake"
+
+    probed = auto.choose(scene, {"budget": 0.5, "probe": True}, model, render=render)
+    assert _key(probed.method, probed.params) != bad
+    assert probed.probe["own"][bad] == pytest.approx(1.0, rel=1e-6)
+    assert probed.probe["devices"] == ["fake"] and calls[0] == own_probe.key(proxy)
+    assert probed.predicted_error <= 0.5 and "measured on the scene" in probed.why
+    assert "probe" in probed.info() and "probe" not in plain.info()
+
+
+def test_the_probe_measures_nothing_when_off_and_the_proxy_keeps_its_prediction():
+    from participating_media.core.analysis import own_probe
+    from participating_media.core.methods import auto
+
+    model = _committed()
+    scene = builtin_scenes.build("smoke", 12)
+
+    def render(*_):
+        raise AssertionError("probe off: nothing is rendered")
+
+    off = auto.choose(scene, {"budget": 0.2, "probe": False}, model, render=render)
+    assert off.probe is None
+    preds = auto.candidates(scene, model)
+    proxy = own_probe.proxy_of(preds)
+    same = own_probe.measure(scene, preds, lambda s, m, p: (np.ones((9, 12, 4), np.float32), "fake"))
+    assert same.proxy == own_probe.key(proxy) and same.own[same.proxy] == proxy.own
+    assert all(v == 0.0 for k, v in same.own.items() if k != same.proxy)  # identical images: no own error
+    # a candidate whose per-scene cost (a map build) is predicted over the probe's limit is not probed
+    assert all(p.scene_seconds > own_probe.PROBE_SCENE_SECONDS for p in preds if own_probe.key(p) in same.skipped)
+
+
+def test_the_probe_on_the_gpu_agrees_with_the_numpy_probe(gpu):
+    """The pipeline's probe renderer on the GPU measures the own errors the numpy cores do
+    (device asserted: a fallback cannot pass as the GPU)."""
+    from participating_media.core.analysis import own_probe
+    from participating_media.core.methods import auto
+    from participating_media.operators import pipeline
+
+    model = _committed()
+    scene = builtin_scenes.build("smoke", 12)
+    preds = [p for p in auto.candidates(scene, model) if p.method == "raymarch"]
+    proxy = own_probe.proxy_of(preds)
+    on_gpu = own_probe.measure(scene, preds, pipeline.probe_renderer("gpu"), proxy=proxy)
+    on_cpu = own_probe.measure(scene, preds, pipeline.probe_renderer("cpu"), proxy=proxy)
+    assert on_gpu.devices == {"gpu"} and on_cpu.devices == {"cpu"}
+    assert set(on_gpu.own) == set(on_cpu.own) and len(on_gpu.own) == 3
+    for k, v in on_gpu.own.items():
+        assert v == pytest.approx(on_cpu.own[k], rel=0.02, abs=1e-3), k
+    assert max(on_gpu.own.values()) > 0.05  # the coarse settings are measurably off

@@ -61,7 +61,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -272,16 +272,37 @@ def save(model: dict, path: Path | None = None) -> Path:
 
 @dataclass(frozen=True)
 class Prediction:
+    """error: relative RMSE against the full solution; seconds: the frame. For a
+    single-scattering setting, ``own`` is its own error (against single_reference) and
+    ``gap`` the scene's, error = own (1 - gap) + gap; ``measured`` says own was measured on
+    the scene (auto's probe, core/analysis/own_probe.py) rather than predicted.
+    ``scene_seconds``: its rows' per-scene one-time cost, seconds (map builds; not in ``seconds``
+    when the model leaves it out)."""
+
     method: str
     params: dict
     error: float
     seconds: float
     distance: float
     nearest: str
+    own: float | None = None
+    gap: float | None = None
+    measured: bool = False
+    #: the per-scene one-time cost (map builds) its rows measured, apart from ``seconds``
+    scene_seconds: float = 0.0
+
+    def with_own(self, own: float) -> Prediction:
+        """This prediction with its own error measured (single-scattering settings only)."""
+        if self.gap is None:
+            raise ValueError(f"{self.method}: not a single-scattering prediction, its own error is not separable")
+        return replace(self, own=float(own), error=float(own) * (1.0 - self.gap) + self.gap, measured=True)
 
     def to_json(self) -> dict:
-        return {"method": self.method, "params": self.params, "error": self.error, "seconds": self.seconds,
-                "distance": self.distance, "nearest_scene": self.nearest}
+        out = {"method": self.method, "params": self.params, "error": self.error, "seconds": self.seconds,
+               "distance": self.distance, "nearest_scene": self.nearest}
+        if self.measured:
+            out["own_error_measured"] = self.own
+        return out
 
 
 def _names(model: dict) -> list:
@@ -376,10 +397,13 @@ def predict(model: dict, features, pixels: int, lights: int, methods=None) -> li
         once = 1.0 if model.get("time", {}).get("scene_seconds", True) else 0.0
         per_row = [(r["seconds"] * pixels / r["pixels"] + once * r.get("scene_seconds", 0.0)) * max(1, lights)
                    / max(1, r["lights"]) for r in rows]
+        once_rows = [r.get("scene_seconds", 0.0) for r in rows]
         if layout is None:
-            secs = float(np.sum(w * per_row))
+            secs, once_secs = float(np.sum(w * per_row)), float(np.sum(w * once_rows))
         else:  # time follows the layout (grid or not, lights), not the albedo: the layout weights' median
-            secs = _weighted_median(_weights([r["features"] for r in rows], x, spread, layout)[0], per_row)
+            wl = _weights([r["features"] for r in rows], x, spread, layout)[0]
+            secs, once_secs = _weighted_median(wl, per_row), _weighted_median(wl, once_rows)
         k = int(np.argmin(d))
-        out.append(Prediction(method, dict(rows[0]["params"]), err, secs, float(d[k]), rows[k]["scene"]))
+        out.append(Prediction(method, dict(rows[0]["params"]), err, secs, float(d[k]), rows[k]["scene"],
+                              own if single else None, gap if single else None, scene_seconds=once_secs))
     return out

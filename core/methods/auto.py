@@ -33,6 +33,8 @@ SAFETY = 0.8
 
 BUDGET = Param("budget", 0.05, "relative RMSE against the full solution (reference, all orders) the image may have",
                min=1e-4, max=1.0, unit="1", cost=-1)
+PROBE = Param("probe", True, "measure the single-scattering candidates' own error on the scene (at most 32 px "
+              "wide, a few seconds once per scene) instead of predicting it")
 
 
 @dataclass(frozen=True)
@@ -44,13 +46,17 @@ class Choice:
     met: bool
     why: str
     rejected: list = field(default_factory=list)
+    probe: dict | None = None  # own_probe.Probe.to_json() when own errors were measured
 
     def info(self) -> dict:
-        """What a render reports: chosen, predicted, why."""
-        return {"chosen": {"method": self.method, "params": self.params},
-                "predicted": {"error": self.predicted_error, "seconds": self.predicted_seconds,
-                              "budget_met": self.met},
-                "why": self.why}
+        """What a render reports: chosen, predicted, why (and the probe, when there was one)."""
+        out = {"chosen": {"method": self.method, "params": self.params},
+               "predicted": {"error": self.predicted_error, "seconds": self.predicted_seconds,
+                             "budget_met": self.met},
+               "why": self.why}
+        if self.probe is not None:
+            out["probe"] = self.probe
+        return out
 
 
 def _in_range(spec, scene, params) -> bool:
@@ -103,10 +109,42 @@ def select(preds: list, budget: float, safety: float = SAFETY):
     return min((p for p in preds if p.error <= 1.02 * best), key=lambda p: p.seconds), False
 
 
-def _choose(scene, budget: float, model: dict | None = None) -> Choice:
+_PROBES: dict = {}  # (scene fingerprint, model id) -> own_probe.Probe, the last few
+#: rounds of probe and select: a pick whose probed error is over the budget moves to a slower
+#: candidate, whose faster single-scattering peers are then probed too
+PROBE_ROUNDS = 4
+
+
+def probed(scene, preds: list, budget: float, safety: float, render, model_key) -> tuple:
+    """(predictions with measured own errors, the Probe): the single-scattering candidates
+    predicted no slower than the current pick are measured on the scene (own_probe.measure,
+    ``render`` the caller's renderer), the pick made again, until no faster unmeasured one
+    is left (PROBE_ROUNDS at most). The probe is kept per scene, so every budget shares it."""
+    from ..analysis import own_probe
+
+    fp = (scene.fingerprint(), model_key)
+    probe = _PROBES.get(fp) or own_probe.Probe()
+    proxy = own_probe.proxy_of(preds)
+    cur = probe.apply(preds)
+    for _ in range(PROBE_ROUNDS):
+        pick, _ = select(cur, budget, safety)
+        todo = [p for p in cur if p.own is not None and not p.measured and own_probe.key(p) not in probe.skipped
+                and p.seconds <= pick.seconds]
+        if not todo or proxy is None:
+            break
+        probe = own_probe.measure(scene, todo, render, probe, proxy)
+        cur = probe.apply(preds)
+    if len(_PROBES) >= 16:
+        _PROBES.pop(next(iter(_PROBES)))
+    _PROBES[fp] = probe
+    return cur, probe
+
+
+def _choose(scene, budget: float, model: dict | None = None, render=None) -> Choice:
     from ..analysis import auto_model
     from ..analysis.scene_features import analyse
 
+    model_key = str(auto_model.MODEL_PATH) if model is None else id(model)
     model = auto_model.load() if model is None else model
     if model is None or not model["rows"]:
         raise InputError("auto has no fitted model (core/analysis/auto_model.json); run cli.py auto-fit BENCH.json")
@@ -115,6 +153,9 @@ def _choose(scene, budget: float, model: dict | None = None) -> Choice:
     if not preds:
         raise InputError("auto: no method with benchmark rows takes this scene")
     safety = float(model.get("safety", SAFETY))
+    probe = None
+    if render is not None:
+        preds, probe = probed(scene, preds, budget, safety, render, model_key)
     pick, met = select(preds, budget, safety)
     faster = sorted((p for p in preds if p.seconds < pick.seconds), key=lambda p: p.seconds)[:3]
     best_other = {}
@@ -123,26 +164,38 @@ def _choose(scene, budget: float, model: dict | None = None) -> Choice:
             best_other.setdefault(p.method, p)
     rejected = [f"{p.method} {p.params} ({100 * p.error:.2g}%, {p.seconds:.3g} s)" for p in faster]
     params = ", ".join(f"{k}={v}" for k, v in pick.params.items())
-    why = (f"{features.describe()}. Chose {pick.method}{f' ({params})' if params else ''}: predicted "
+    why = (f"{features.describe()}. "
+           + (f"{probe.describe()[0].upper()}{probe.describe()[1:]}. " if probe is not None else "")
+           + f"Chose {pick.method}{f' ({params})' if params else ''}: "
+           f"{'own error measured, ' if pick.measured else ''}predicted "
            f"{100 * pick.error:.2g}% from the full solution in {pick.seconds:.3g} s "
            f"(nearest training scene {pick.nearest}, feature distance {pick.distance:.2g})"
            + ("" if met else f"; no candidate is predicted within the {100 * budget:.2g}% budget: this is the closest")
            + (f". Faster but predicted over {100 * safety * budget:.2g}%: " + "; ".join(rejected) if rejected else "")
            + ". Other methods at their fastest: "
            + "; ".join(f"{p.method} {100 * p.error:.2g}% in {p.seconds:.3g} s" for p in best_other.values()))
-    return Choice(pick.method, pick.params, pick.error, pick.seconds, met, why, rejected)
+    return Choice(pick.method, pick.params, pick.error, pick.seconds, met, why, rejected,
+                  None if probe is None else probe.to_json())
 
 
-def choose(scene, params: dict, model: dict | None = None) -> Choice:
+def choose(scene, params: dict, model: dict | None = None, render=None) -> Choice:
     """The Choice for ``scene`` under ``params['budget']`` (cached per scene and budget);
-    ``model``: another fitted model than core/analysis/auto_model.json (not cached)."""
+    ``model``: another fitted model than core/analysis/auto_model.json (not cached).
+    ``render(scene, method, params) -> (image, device) or None``: the caller's renderer, with
+    which the single-scattering candidates' own errors are measured on the scene when
+    ``params['probe']`` is on (own_probe.py); without one, every error is predicted."""
+    budget = float(params["budget"])
+    probe_on = bool(params.get("probe", PROBE.default))
+    render = render if probe_on else None
     if model is not None:
-        return _choose(scene, float(params["budget"]), model)
-    key = (scene.fingerprint(), float(params["budget"]))
+        return _choose(scene, budget, model, render)
+    key = (scene.fingerprint(), budget, render is not None)
+    if render is None and probe_on and (key[0], budget, True) in _CHOICES:
+        return _CHOICES[(key[0], budget, True)]  # check() after the pipeline's probed choice: the same one
     if key not in _CHOICES:
         if len(_CHOICES) >= 16:
             _CHOICES.pop(next(iter(_CHOICES)))
-        _CHOICES[key] = _choose(scene, key[1])
+        _CHOICES[key] = _choose(scene, budget, None, render)
     return _CHOICES[key]
 
 
@@ -168,16 +221,24 @@ def render(scene, params, progress=None):
     chosen method's GPU family runs there)."""
     from . import get
 
-    c = choose(scene, params)
+    c = choose(scene, params, render=numpy_probe_render)
     image, info = run_numpy(get(c.method), scene, get(c.method).params(c.params), progress)
     return image, {**info, **c.info()}
+
+
+def numpy_probe_render(scene, method: str, params: dict):
+    """The probe's renderer on the numpy cores (the pipeline passes its own: the GPU family)."""
+    from . import get
+
+    spec = get(method)
+    return run_numpy(spec, scene, spec.params(params))[0], "cpu"
 
 
 METHOD = MethodSpec(
     name="auto",
     summary="the cheapest method and settings predicted to meet a relative RMSE budget against all orders",
     render=render,
-    parameters=(BUDGET,),
+    parameters=(BUDGET, PROBE),
     check=check,
     role="choice",
     reference="reference",
