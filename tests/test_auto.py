@@ -186,7 +186,7 @@ def test_the_surface_gap_raises_the_predicted_error_where_surfaces_reflect_the_l
     assert faint.surface_gap > 0.15
     g5, g4 = auto_model.predicted_gap(v5, faint), auto_model.predicted_gap(v4, faint)
     assert g4 < 0.1 and g5 > max(0.15, 2 * g4)
-    e5, e4 = ([p.error for p in auto_model.predict(m, faint, 24 * 18, 1) if p.method == "raymarch"][0] for m in (v5, v4))
+    e5, e4 = (next(p.error for p in auto_model.predict(m, faint, 24 * 18, 1) if p.method == "raymarch") for m in (v5, v4))
     assert e5 > 0.15 > e4
 
 

@@ -137,7 +137,7 @@ def _cosine_directions(normal: np.ndarray, k: int) -> np.ndarray:
     """(N, k, 3) unit directions about unit normals (N, 3), cosine-distributed: a fixed
     stratified pattern (sqrt(k) x sqrt(k) cells, jittered by a seeded generator), so the
     feature is deterministic."""
-    side = max(1, int(round(np.sqrt(k))))
+    side = max(1, round(np.sqrt(k)))
     rng = np.random.default_rng(12345)
     u = (np.arange(side)[:, None] + rng.random((side, side))) / side
     v = (np.arange(side)[None, :] + rng.random((side, side))) / side
