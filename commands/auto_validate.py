@@ -52,9 +52,10 @@ def add_parser(sub):
     p.add_argument("--frames", type=int, default=FRAMES, help="timed frames per setting after its warm-up (median)")
     p.add_argument("--rounds", type=int, default=PAIR_ROUNDS,
                    help="interleaved rounds re-timing auto's choice against the brute-force cheapest")
-    p.add_argument("--probe", choices=("on", "off"), default="off",
+    p.add_argument("--probe", choices=("on", "off"), default="on",
                    help="auto measures its single-scattering candidates' own errors on each variant (its probe "
-                        "parameter) before choosing; off: the model's predictions alone, as the runs before it")
+                        "parameter, on by default) before choosing; off: the model's predictions alone, as the "
+                        "sets before s8 were judged")
     p.add_argument("--references-only", action="store_true",
                    help="only render (into the cache) the variants' full solutions and single_reference")
     p.add_argument("--vdb", metavar="PATH", help="the OpenVDB file of the vdb variants (default: ../shared/data/smoke.vdb)")
