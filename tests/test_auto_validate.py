@@ -72,7 +72,7 @@ def test_fair_timing_is_a_median_after_a_warm_up_and_pairs_alternate(monkeypatch
     _, median, frames = auto_validate._timed(None, "raymarch", {}, "raymarch {}")
     assert median == pytest.approx(0.02) and frames == [0.02, 0.03, 0.01] and len(calls) == 4
     choice = auto.Choice("vpl", {"vpls": 256}, 0.03, 0.04, True, "why")
-    monkeypatch.setattr(auto, "choose", lambda scene, params, model=None: choice)
+    monkeypatch.setattr(auto, "choose", lambda scene, params, model=None, render=None: choice)
     mine = auto_validate._key("vpl", {"vpls": 256})
     entry = {"name": "x", "ms_gap": 0.3, "candidates": [
         {"key": mine, "method": "vpl", "params": {"vpls": 256}, "error": 0.03, "seconds": 0.05},
