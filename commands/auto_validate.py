@@ -112,7 +112,7 @@ def selected(names, which: str = "s4"):
 
 #: whether auto measures its single-scattering candidates' own errors on the scene (its
 #: ``probe`` parameter, core/analysis/own_probe.py) in this run's choices (--probe)
-PROBE = {"on": False}
+PROBE = {"on": True}
 
 
 def choice(scene, budget: float, model):

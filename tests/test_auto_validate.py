@@ -274,11 +274,11 @@ def test_held_out_reduced_the_chosen_error_is_within_the_budget(reduced_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="not met by the full runs (README, auto): the committed model 4.1 on the third held-out set "
-                          "(22 variants) 17 of 27 (63%); model v4 on the second (24 variants, "
-                          "fair timing) 15 of 24 (62%), v3 there 13 of 24, v3 on the first set 19 of 31; the misses "
-                          "are settings predicted over the budget that measure under it (vpl 4096 at a predicted 5.0% "
-                          "where 256 VPLs measure 3.2-3.8%; vpl 256 where raymarch or analytic measure 17-20%)",
+@pytest.mark.xfail(reason="not met by the full runs (README, auto): model 5 with the probe (the default) on the fifth "
+                          "held-out set 19 of 30 (63%; 17 of 30 without the probe), model 5 on the fourth 18 of 30, "
+                          "4.1 on the third 17 of 27; the misses are mostly settings that meet the budget at 0.4-1.0 x "
+                          "of it and are predicted over it (the gap decides: vpl chosen where shadowmap 256/16 or "
+                          "256 VPLs measure within it)",
                    strict=False)
 def test_held_out_reduced_the_chosen_time_is_within_2x_of_brute_force(reduced_run):
     s, text = reduced_run
