@@ -162,7 +162,7 @@ def own_bias_pairs(model: dict, runs) -> list:
     from ..core.analysis.scene_features import analyse
     from ..core.methods import auto
     from ..operators import pipeline
-    from .auto_validate import _key, _vdb_medium, default_vdb
+    from .auto_validate import _key, _vdb_medium, default_vdb, read_run
 
     pipeline.load_blender_methods()
     model = {**model, "own_factor": {}}
@@ -173,11 +173,7 @@ def own_bias_pairs(model: dict, runs) -> list:
     by_name = {v.name: v for v in validation.ALL_VARIANTS}
     vdb, pairs = None, []
     for path in runs:
-        try:
-            doc = json.loads(Path(path).read_text())
-        except (OSError, ValueError) as exc:
-            raise InputError(f"cannot read the run '{path}': {exc}") from None
-        for entry in doc.get("variants", []):
+        for entry in read_run(path).get("variants", []):
             v = by_name.get(entry["name"])
             gm = entry.get("ms_gap")
             if v is None or gm is None or not 0 <= gm < 1:

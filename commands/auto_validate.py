@@ -208,14 +208,18 @@ def _scale(method: str, homogeneous: bool) -> float:
     return statistics.median(every) if every else 1.0
 
 
+def read_run(path) -> dict:
+    """A saved run (``--json``'s document), or a clear InputError."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot read the run '{path}': {exc}") from None
+
+
 def calibrate(paths) -> None:
     """Seed the run's measured / predicted seconds from earlier runs (their candidates)."""
     for path in paths:
-        try:
-            doc = json.loads(Path(path).read_text())
-        except (OSError, ValueError) as exc:
-            raise InputError(f"cannot read the run '{path}': {exc}") from None
-        for entry in doc.get("variants", []):
+        for entry in read_run(path).get("variants", []):
             hom = bool(entry.get("features", {}).get("homogeneous"))
             for c in entry.get("candidates", []):
                 if c.get("predicted_seconds"):
@@ -507,10 +511,7 @@ def run(args) -> int:
     if args.from_run:
         doc = None
         for path in args.from_run:
-            try:
-                part = json.loads(Path(path).read_text())
-            except (OSError, ValueError) as exc:
-                raise InputError(f"cannot read the run '{path}': {exc}") from None
+            part = read_run(path)
             if doc is None:
                 doc = {**part, "meta": {**part.get("meta", {}), "parts": []}}
                 doc["variants"] = []
