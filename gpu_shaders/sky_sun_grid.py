@@ -66,7 +66,12 @@ def sky_grid(atm, tables, altitude: float, mu_rows, sun, steps: int = DEFAULT_ST
     mu_rows = np.asarray(mu_rows, float)
     sun = np.asarray(sun, float)
     mult = mult_tables if mult_tables is not None else multiple_only(tables)
-    sizes = tables.sizes
+    # the uniform block's table sizes and mu_s mapping are the multiple-only table's: the
+    # twilight tables (core/methods/sky_precomputed.py) differ from the day tables in their
+    # mu_s mapping only, so the transmittance sizes are the same
+    sizes = mult.sizes
+    if (sizes.transmittance_w, sizes.transmittance_h) != (tables.sizes.transmittance_w, tables.sizes.transmittance_h):
+        raise ValueError("the multiple-only tables' transmittance sizes differ from the tables'")
     nl = len(atm.wavelengths)
     rows = len(mu_rows)
     R, MU, X = sizes.scattering_shape

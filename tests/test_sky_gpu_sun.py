@@ -31,20 +31,21 @@ def _tables(params):
 def test_gpu_grid_matches_numpy(gpu, cache, elevation, twilight_tables):
     """Every grid value (single Rayleigh and Mie, orders 2..N, ground rows included) within
     0.5% mean and 1% max of numpy's (float32 against float64); 15 wavelengths: four passes.
-    -8 and -10 deg on the day tables (the deep-twilight extrapolation), -12 on tables with
-    the twilight mu_s mapping (TableSizes.mu_s_elevations, in the grid kernel too)."""
+    -8 and -10 deg on the day tables (the deep-twilight extrapolation), -12 as the method
+    reads it: single scattering with the day tables, orders 2..N from tables with the
+    twilight mu_s mapping (TableSizes.mu_s_elevations; the kernel's mapping is the
+    multiple-only tables')."""
     from participating_media.gpu_shaders import sky_sun_grid as G
 
     params = SP.METHOD.params({"tables": "reduced", "wavelengths": 15, "orders": 3})
+    tables, atm = _tables(params)
+    mult = SS.multiple_only(tables)
     if twilight_tables:
         sizes = replace(SP.sizes_for(params), mu_s_elevations=(-35.0, 10.0))
-        tables, _ = load_or_build(SP.atmosphere_from_params(params), SP.wavelengths_for(params), sizes, 3)
-        atm = SP.atmosphere_from_params(params).spectral(tables.wavelengths)
-    else:
-        tables, atm = _tables(params)
+        mult = SS.multiple_only(load_or_build(SP.atmosphere_from_params(params), SP.wavelengths_for(params), sizes,
+                                              3)[0])
     sun = common.sun_direction(math.radians(elevation), 0.7)
     mu_rows = common.equirect_directions(64, 32)[:, 0, 2]
-    mult = SS.multiple_only(tables)
     ours = G.sky_grid(atm, tables, 0.0, mu_rows, sun, mult_tables=mult)
     want = SS.sky_grid(atm, tables, 0.0, mu_rows, sun, mult_tables=mult)
     for name, a, b in zip(("S_R", "S_M", "L_mult"), ours, want):

@@ -120,6 +120,30 @@ def test_twilight_is_finite_non_negative_and_darker_with_depth(cache):
     assert means[-1] > 0  # the glow of multiple scattering, not black
 
 
+def test_deep_twilight_order_2_is_dark_where_no_sunlit_air_is_seen(cache):
+    """-18 deg: order 2 (orders=2) of the per-sun sky, read from the twilight tables (16 mu_s
+    columns 3 deg apart; here reduced: 8 columns, 6.4 deg apart), towards the anti-sun
+    horizon and at the zenith, against the sunward horizon (green). No point of an anti-sun
+    view ray near the horizon sees sunlit air below the 60 km top: the guided order-2
+    reference there is 0 within its noise (1e-12 of the sunward 1.1e-7), and 0.004 of it at
+    the zenith (15 wavelengths, two seeds). The day tables' columns (-24, -14.9 deg; the
+    sun at -18 extrapolated in angle) gave 0.13 and 0.021 (3 wavelengths, reduced), the
+    twilight tables 8e-4 and 0.0024."""
+    params = SP.METHOD.params({"tables": "reduced", "wavelengths": 3, "orders": 2,
+                               "sun_elevation": math.radians(-18.0)})
+    assert SP.uses_twilight_tables(params)
+    tables, _ = SP.tables_for(params, twilight=True)  # one table: its transmittance is the day tables'
+    atm = SP.atmosphere_from_params(params).spectral(tables.wavelengths)
+    mu_rows = np.sin(np.radians([1.0, 85.0]))
+    L_mult = SS.sky_grid(atm, tables, 0.0, mu_rows, sun_at_zenith(108.0), mult_tables=SS.multiple_only(tables))[2]
+    phi = np.radians([[22.5, 157.5], [22.5, 157.5]])
+    g = A.spectrum_to_rgb(atm.wavelengths, SS.interpolate_phi(L_mult, phi))[..., 1]
+    print(f"-18 deg, order 2 (green): anti-sun / sunward horizon {g[0, 1] / g[0, 0]:.2e}, "
+          f"zenith / sunward horizon {g[1, 0] / g[0, 0]:.2e}")
+    assert g[0, 0] > 0
+    assert abs(g[0, 1]) < 0.01 * g[0, 0] and abs(g[1, 0]) < 0.01 * g[0, 0]
+
+
 def test_earths_shadow_rises_opposite_the_sun(cache):
     """Civil twilight: the anti-sun sky near the horizon (in the Earth's shadow) is darker
     than the sky at the same elevation towards the sun."""
@@ -180,12 +204,13 @@ def _vs_reference(zenith, paths=384, **reference):
     ``reference``: more settings of the path tracer (the twilight estimators)."""
     from participating_media.gpu_shaders import runtime
 
-    params = SP.METHOD.params({"orders": 8})
+    params = SP.METHOD.params({"orders": 8, "sun_elevation": math.radians(90.0 - zenith)})
     if runtime.ensure_context().available:
         from participating_media.gpu_shaders.sky_precomputed import GPU_BUILDER as builder
     else:
         from participating_media.core.sky.bruneton_tables import NUMPY_BUILDER as builder
-    tables, _ = SP.tables_for(params, builder)
+    tables, _ = SP.prepare(None, params, builder=builder)
+    mult = SS.multiple_only(SP.multiple_tables_for(params, tables)[0])  # the twilight tables below -8 deg
     atm = SP.atmosphere_from_params(params).spectral(tables.wavelengths)
     el = np.radians([1.0, 4.0, 10.0, 25.0, 50.0, 85.0])[:, None]
     az = ((np.arange(8) + 0.5) / 8 * 2 * math.pi)[None, :]
@@ -200,10 +225,11 @@ def _vs_reference(zenith, paths=384, **reference):
 
     ref = rgb(0.5 * (refs[0] + refs[1]))
     noise = R.compare(rgb(refs[0]), rgb(refs[1])) / 2
-    ours = rgb(SS.radiance_rows(atm, tables, 0.0, dirs, sun).reshape(-1, len(atm.wavelengths)))
+    ours = rgb(SS.radiance_rows(atm, tables, 0.0, dirs, sun, mult_tables=mult).reshape(-1, len(atm.wavelengths)))
     old = rgb(SPB.view_radiance(atm, tables, 0.0, dirs.reshape(-1, 3), sun))
     err = R.compare(ours, ref)
-    print(f"sun zenith {zenith:g} deg: per-sun {err:.4f}, tables {R.compare(old, ref):.4f} rel RMSE against the "
+    which = "twilight" if SP.uses_twilight_tables(params) else "day"
+    print(f"sun zenith {zenith:g} deg: per-sun ({which} tables) {err:.4f}, tables {R.compare(old, ref):.4f} rel RMSE against the "
           f"path tracer (its noise ~{noise:.4f})")
     return err
 

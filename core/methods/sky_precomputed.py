@@ -10,6 +10,7 @@ equirectangular texture from them (core/sky/bruneton.py view_radiance).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -132,18 +133,87 @@ def check(scene, params: dict) -> list[str]:
     return w
 
 
-def tables_for(params: dict, builder: TableBuilder | None = None, progress=None) -> tuple[Tables, dict]:
-    """The tables the parameters ask for (cache or build) and what it cost."""
+#: The twilight tables (issue 20): the same sizes as the day tables but their 16 mu_s columns
+#: uniform in sun elevation from -35 to 10 deg, 3 deg apart (TableSizes.mu_s_elevations;
+#: the day tables' columns are at -24 / -14.9 / -10.0 / -6.7 deg below the horizon). The
+#: per-sun sky reads its orders 2..N from them for a sun below TWILIGHT_TABLES_DEG.
+TWILIGHT_MU_S_ELEVATIONS = (-35.0, 10.0)
+TWILIGHT_TABLES_DEG = -5.0
+
+
+#: ... and more quadrature nodes than the day tables' medium sizes (30 along a ray, 10 x 20 over
+#: the sphere): in the Earth's shadow a point sees light only in a thin band of directions
+#: grazing its horizon towards the sun, and along a ray the sunlit stretch is short. Order 2
+#: alone (orders=2, medium twilight tables) against the guided order-2 reference at -18 / -12 /
+#: -6 deg: 22% / 19% / 8.9% with 30 and 10, 15% / 12% / 5.3% with 120 and 10, 9.0% / 4.7% /
+#: 5.1% with 120 and 20 (reference noise 11% / 5.6% / 2.0%). Not for the reduced (test) sizes.
+TWILIGHT_SCATTERING_SAMPLES = 120
+TWILIGHT_SPHERE_SAMPLES = 20
+
+
+def twilight_sizes(params: dict) -> TableSizes:
+    s = replace(sizes_for(params), mu_s_elevations=TWILIGHT_MU_S_ELEVATIONS)
+    if params["tables"] == "reduced":
+        return s
+    return replace(s, scattering_samples=max(s.scattering_samples, TWILIGHT_SCATTERING_SAMPLES),
+                   sphere_samples=max(s.sphere_samples, TWILIGHT_SPHERE_SAMPLES))
+
+
+def uses_twilight_tables(params: dict) -> bool:
+    """True when the sky of these parameters reads multiple scattering from the twilight
+    tables: evaluation per_sun, a viewer inside the atmosphere, the sun below
+    TWILIGHT_TABLES_DEG."""
+    atm = atmosphere_from_params(params)
+    return (params["evaluation"] == "per_sun" and float(params["altitude"]) < atm.top_radius - atm.bottom_radius
+            and float(params["sun_elevation"]) < math.radians(TWILIGHT_TABLES_DEG))
+
+
+def tables_for(params: dict, builder: TableBuilder | None = None, progress=None,
+               twilight: bool = False) -> tuple[Tables, dict]:
+    """The tables the parameters ask for (cache or build) and what it cost; ``twilight``:
+    the twilight tables of the same atmosphere (twilight_sizes)."""
     builder = builder or NUMPY_BUILDER
-    tables, cached = load_or_build(atmosphere_from_params(params), wavelengths_for(params), sizes_for(params),
+    sizes = twilight_sizes(params) if twilight else sizes_for(params)
+    tables, cached = load_or_build(atmosphere_from_params(params), wavelengths_for(params), sizes,
                                    int(params["orders"]), builder, bool(params["cache"]), progress)
-    return tables, {"tables_cached": cached, "tables_builder": builder.name, "table_build_seconds": tables.seconds}
+    key = "twilight_" if twilight else ""
+    return tables, {f"{key}tables_cached": cached, f"{key}tables_builder": builder.name,
+                    f"{key}table_build_seconds": tables.seconds}
+
+
+def multiple_tables_for(params: dict, tables: Tables, progress=None) -> tuple[Tables, dict]:
+    """The tables the per-sun sky reads orders 2..N from: ``tables`` (the day tables,
+    prepare's state) or, for a sun below TWILIGHT_TABLES_DEG, the twilight tables from the
+    loader prepare attached (same builder; loaded or built once, then kept on the state),
+    else loaded or built by numpy. The info says what that cost (a one-time build)."""
+    if not uses_twilight_tables(params):
+        return tables, {}
+    if tables.twilight is None:
+        tables.twilight = _twilight_loader(params, None)
+    return tables.twilight(progress)
+
+
+def _twilight_loader(params: dict, builder: TableBuilder | None):
+    kept = {}
+
+    def load(progress=None):
+        if "tables" not in kept:
+            t, info = tables_for(params, builder, progress, twilight=True)
+            kept["tables"] = t
+            return t, info
+        return kept["tables"], {"twilight_tables_cached": True}
+
+    return load
 
 
 def prepare(scene, params: dict, progress=None, builder: TableBuilder | None = None):
     """(state, info): the tables of the atmosphere the parameters describe (they depend on
-    TABLE_PARAMETERS only), and how they were had (cache hit, builder, build seconds)."""
-    return tables_for(params, builder, progress)
+    TABLE_PARAMETERS only), and how they were had (cache hit, builder, build seconds). The
+    state carries a loader of the twilight tables of the same atmosphere and builder, which
+    a sun below TWILIGHT_TABLES_DEG calls once (multiple_tables_for)."""
+    tables, info = tables_for(params, builder, progress)
+    tables.twilight = _twilight_loader(params, builder)
+    return tables, info
 
 
 def render(scene, params: dict, progress=None, state=None, grid=None):
@@ -151,7 +221,7 @@ def render(scene, params: dict, progress=None, state=None, grid=None):
     ``state`` is ``prepare``'s (tables, info) for these parameters; ``grid`` the per-sun
     grid's evaluator (sun_sky.sky_grid's signature: numpy by default, the GPU family's)."""
     tables = state if state is not None else prepare(scene, params)[0]
-    info = {}
+    _, info = multiple_tables_for(params, tables, progress)  # the twilight tables' one-time cost, if any
     atm = atmosphere_from_params(params).spectral(tables.wavelengths)
     L = spectral_sky(params, tables, grid)
     rgb = spectrum_to_rgb(tables.wavelengths, L) * float(params["exposure"])
@@ -208,7 +278,7 @@ def spectral_radiance(params: dict, tables: Tables, dirs, sun, grid=None) -> np.
     alt = float(params["altitude"])
     h = dirs.shape[0]
     if params["evaluation"] == "per_sun" and alt < atm.top - atm.bottom:
-        mult = multiple_only(tables)
+        mult = multiple_only(multiple_tables_for(params, tables)[0])
         S_R, S_M, L_mult = (grid or sky_grid)(atm, tables, alt, dirs[:, 0, 2], sun, mult_tables=mult)
         return np.concatenate([assemble(atm, S_R[i:i + 64], S_M[i:i + 64], L_mult[i:i + 64], dirs[i:i + 64], sun)
                                for i in range(0, h, 64)])

@@ -107,6 +107,10 @@ class Tables:
     seconds: float = 0.0
     builder: str = "numpy"
     single_rayleigh: np.ndarray | None = None
+    #: the twilight tables of the same atmosphere (core/methods/sky_precomputed.py), a
+    #: loader set by the method's prepare (so they come from the same builder), called
+    #: once on the first sun below the switch; None: the method loads or builds them itself
+    twilight: object = None
 
 
 # --------------------------------------------------------------------------- geometry
