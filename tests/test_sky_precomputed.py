@@ -226,7 +226,7 @@ def test_bad_inputs_raise():
 def test_guard_warnings():
     assert SP.check(None, SP.METHOD.params({"sun_elevation": math.radians(-8)})) == []  # twilight: claimed
     w = SP.check(None, SP.METHOD.params({"sun_elevation": math.radians(-15)}))  # deep twilight: measured off
-    assert len(w) == 1 and "deep twilight" in w[0] and "37%" in w[0], w
+    assert len(w) == 1 and "deep twilight" in w[0] and "6.3%" in w[0], w
     w = SP.check(None, SP.METHOD.params({"sun_elevation": math.radians(-25)}))
     assert any("below astronomical twilight" in x for x in w)
     # a viewer above the atmosphere is handled exactly (rays start at its top): a note, no warning

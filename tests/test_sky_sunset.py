@@ -246,16 +246,10 @@ def test_full_sky_matches_brute_force_at_the_ground(zenith):
 #: next-event estimation of it at every vertex, 1024 paths a seed: noise of the two-seed mean 0.5%
 #: at -6 deg, 0.7% at -12, 2.3-2.8% at -18 (README, Skies)
 _TWILIGHT_REFERENCE = {"paths": 1024, "nee": 4, "guide": PG.PathGuide}
-_TWILIGHT_18 = pytest.mark.xfail(strict=False, reason=(
-    "measured 37.3% against the session-6 reference (two pooled 1024-path seeds, noise 2.8%), table version "
-    "4 (sphere-integral band): ours is 1.05x / 1.01x / 1.15x in mean R / G / B, 1.84x at 376 nm, 0.95x at 815 "
-    "nm, and tens of times too bright away from the sun near the horizon, where the reference's order 2 is 0 "
-    "(the tables' mu_s columns at -24 and -14.9 deg, extrapolated in angle, cannot hold the sky's angular "
-    "shape there); version 3: 54% against the same reference"))
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("elevation", [-6.0, -12.0, pytest.param(-18.0, marks=_TWILIGHT_18)])
+@pytest.mark.parametrize("elevation", [-6.0, -12.0, -18.0])
 def test_twilight_matches_brute_force(elevation):
     """Done when: twilight within 10% of the path tracer, here the twilight estimator: paths
     guided towards the sunlit atmosphere with next-event estimation of it (the plain path

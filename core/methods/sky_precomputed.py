@@ -99,8 +99,9 @@ def vertical_optical_depth_440(atm: Atmosphere) -> float:
             + atm.mie_angstrom_beta * 0.44**-atm.mie_angstrom_alpha)
 
 
-#: Below this sun elevation (deg) the twilight sky is warned as approximate (issue 20:
-#: measured 8.4% at -12 deg and 37% at -18 deg against the session-6 twilight reference).
+#: Below this sun elevation (deg) the twilight sky is warned with its measured error (issue 20,
+#: session 7, the twilight tables: 2.8% at -12 deg and 6.3% at -18 deg against the session-6
+#: twilight reference; the day tables gave 8.4% and 37%).
 DEEP_TWILIGHT_DEG = -10.0
 
 
@@ -111,12 +112,11 @@ def check(scene, params: dict) -> list[str]:
     elev = float(params["sun_elevation"])
     if elev < MIN_SUN_ELEVATION - 1e-9:
         w.append(f"precomputed: sun elevation {math.degrees(elev):.3g} deg is below astronomical twilight (-18 deg); "
-                 f"multiple scattering is read at the tables' edge ({90 - math.degrees(atm.max_sun_zenith_angle):.0f} "
-                 "deg): night sky too bright, and no airglow or stars")
+                 f"not measured there, multiple scattering is read at the twilight tables' edge "
+                 f"({TWILIGHT_MU_S_ELEVATIONS[0]:.0f} deg) below it, and there is no airglow or starlight")
     elif elev < math.radians(DEEP_TWILIGHT_DEG):
-        w.append(f"precomputed: sun elevation {math.degrees(elev):.3g} deg is deep twilight, approximate here: "
-                 "against the brute-force reference 8.4% RMS at -12 deg (blue 0.7x) and 37% at -18 deg "
-                 "(too blue, far too bright away from the sun near the horizon); within 2% down to -6 deg")
+        w.append(f"precomputed: sun elevation {math.degrees(elev):.3g} deg is deep twilight: against the brute-force "
+                 "reference 2.8% RMS at -12 deg and 6.3% at -18 deg (376 nm 1.3x, the zenith 1.3x), 1% at -6 deg")
     if params["evaluation"] == "tables" and elev < math.radians(10.0):
         w.append("precomputed: evaluation=tables at a low sun reads the 4D tables' coarse sun-angle dimension "
                  "(about 12% RMS off at sun elevation 2 deg); evaluation=per_sun is accurate there")
