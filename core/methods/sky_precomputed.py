@@ -141,8 +141,8 @@ TWILIGHT_MU_S_ELEVATIONS = (-35.0, 10.0)
 TWILIGHT_TABLES_DEG = -5.0
 
 
-#: ... and more quadrature nodes than the day tables' medium sizes (30 along a ray, 10 x 20 over
-#: the sphere): in the Earth's shadow a point sees light only in a thin band of directions
+#: ... and more quadrature nodes than the day tables' medium sizes (30 along a ray; sphere_samples
+#: 10, three zenith pieces of 5 nodes x 20 azimuths): in the Earth's shadow a point sees light only in a thin band of directions
 #: grazing its horizon towards the sun, and along a ray the sunlit stretch is short. Order 2
 #: alone (orders=2, medium twilight tables) against the guided order-2 reference at -18 / -12 /
 #: -6 deg: 22% / 19% / 8.9% with 30 and 10, 15% / 12% / 5.3% with 120 and 10, 9.0% / 4.7% /
