@@ -223,9 +223,18 @@ def test_bad_inputs_raise():
             SP.check(None, SP.METHOD.params(kw))
 
 
-def test_guard_warnings():
-    assert SP.check(None, SP.METHOD.params({"sun_elevation": math.radians(-8)})) == []  # twilight: claimed
-    w = SP.check(None, SP.METHOD.params({"sun_elevation": math.radians(-15)}))  # deep twilight: measured off
+def test_guard_warnings(tmp_path, monkeypatch):
+    from participating_media.core.sky import bruneton_tables as SPT
+
+    monkeypatch.setattr(SPT, "table_dir", lambda: tmp_path)  # an empty cache: the twilight tables are not built
+    p = SP.METHOD.params({"sun_elevation": math.radians(-8)})
+    w = SP.check(None, p)  # twilight: claimed; the one-time build of its tables said before it is taken
+    assert len(w) == 1 and "twilight tables, not built yet" in w[0] and "29 min" in w[0], w
+    SPT.cache_path(SP.atmosphere_from_params(p), SP.wavelengths_for(p), SP.twilight_sizes(p), int(p["orders"]),
+                   "gpu").write_bytes(b"")
+    assert SP.check(None, p) == []  # cached: nothing to say
+    assert SP.check(None, SP.METHOD.params({"sun_elevation": math.radians(-3)})) == []  # the day tables
+    w = SP.check(None, SP.METHOD.params({"sun_elevation": math.radians(-15)}))  # deep twilight: measured
     assert len(w) == 1 and "deep twilight" in w[0] and "6.3%" in w[0], w
     w = SP.check(None, SP.METHOD.params({"sun_elevation": math.radians(-25)}))
     assert any("below astronomical twilight" in x for x in w)

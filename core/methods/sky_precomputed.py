@@ -117,6 +117,11 @@ def check(scene, params: dict) -> list[str]:
     elif elev < math.radians(DEEP_TWILIGHT_DEG):
         w.append(f"precomputed: sun elevation {math.degrees(elev):.3g} deg is deep twilight: against the brute-force "
                  "reference 2.8% RMS at -12 deg and 6.3% at -18 deg (376 nm 1.3x, the zenith 1.3x), 1% at -6 deg")
+    if (uses_twilight_tables(params) and params["tables"] != "reduced" and bool(params["cache"])
+            and not twilight_tables_cached(params)):
+        w.append(f"precomputed: a sun below {-TWILIGHT_TABLES_DEG:g} deg under the horizon reads the twilight tables, "
+                 f"not built yet: the first render builds them once ({TWILIGHT_BUILD_SECONDS / 60:.0f} min measured "
+                 "on a software GPU for the medium tables, longer on the numpy core), then reads them from the cache")
     if params["evaluation"] == "tables" and elev < math.radians(10.0):
         w.append("precomputed: evaluation=tables at a low sun reads the 4D tables' coarse sun-angle dimension "
                  "(about 12% RMS off at sun elevation 2 deg); evaluation=per_sun is accurate there")
@@ -157,6 +162,19 @@ def twilight_sizes(params: dict) -> TableSizes:
         return s
     return replace(s, scattering_samples=max(s.scattering_samples, TWILIGHT_SCATTERING_SAMPLES),
                    sphere_samples=max(s.sphere_samples, TWILIGHT_SPHERE_SAMPLES))
+
+
+#: the twilight tables' one-time build as measured: medium sizes, 8 orders, 15 wavelengths, the
+#: GPU builder on this machine's software GPU (llvmpipe), load 4-5 (the day tables: 825 s)
+TWILIGHT_BUILD_SECONDS = 1738.0
+
+
+def twilight_tables_cached(params: dict) -> bool:
+    """Whether the twilight tables of these parameters are in the cache (either builder's)."""
+    from ..sky.bruneton_tables import cache_path
+
+    args = (atmosphere_from_params(params), wavelengths_for(params), twilight_sizes(params), int(params["orders"]))
+    return any(cache_path(*args, b).is_file() for b in ("gpu", "numpy"))
 
 
 def uses_twilight_tables(params: dict) -> bool:

@@ -138,13 +138,17 @@ def table_key(atmosphere: Atmosphere, wavelengths, sizes: TableSizes, orders: in
     return hashlib.sha1(blob.encode()).hexdigest()[:20]
 
 
+def cache_path(atmosphere: Atmosphere, wavelengths, sizes: TableSizes, orders: int, builder: str) -> Path:
+    """Where the tables of these parameters, built by ``builder`` (its name), are cached."""
+    return table_dir() / f"{table_key(atmosphere, wavelengths, sizes, orders, builder)}.npz"
+
+
 def load_or_build(atmosphere: Atmosphere, wavelengths, sizes: TableSizes, orders: int,
                   builder: TableBuilder | None = None, use_cache: bool = True, progress=None) -> tuple[Tables, bool]:
     """Tables for these parameters from the disk cache, else built (and cached) by
     ``builder`` (default: numpy). Returns (tables, loaded_from_cache)."""
     builder = builder or NUMPY_BUILDER
-    key = table_key(atmosphere, wavelengths, sizes, orders, builder.name)
-    path = table_dir() / f"{key}.npz"
+    path = cache_path(atmosphere, wavelengths, sizes, orders, builder.name)
     if use_cache and path.is_file():
         try:
             z = np.load(path)
