@@ -89,7 +89,10 @@ def probe_renderer(device: str = "auto"):
     it: how auto's probe (core/analysis/own_probe.py) renders a candidate, on ``device``."""
 
     def render_candidate(scene, method, params):
-        r = render(scene, method, device, params)
+        try:
+            r = render(scene, method, device, params)
+        except InputError:  # not for this scene, or not on this device (DeviceError): left predicted
+            return None
         return (r.image, r.device) if r.method == method else None
 
     return render_candidate

@@ -64,9 +64,10 @@ class Probe:
 
     def describe(self) -> str:
         if not self.own:
-            return "no own error measured" + (f" ({'; '.join(self.skipped.values())})" if self.skipped else "")
+            return "No own error measured" + (f" ({'; '.join(self.skipped.values())})" if self.skipped else "")
         dev = "/".join(sorted(self.devices)) or "?"
-        out = (f"own errors of {len(self.own) - 1} single-scattering settings measured on the scene against "
+        n = len(self.own) - 1
+        out = (f"Own errors of {n} single-scattering setting{'' if n == 1 else 's'} measured on the scene against "
                f"{self.proxy} ({self.seconds:.2g} s, {dev})")
         return out + (f", {len(self.skipped)} left predicted" if self.skipped else "")
 
@@ -125,7 +126,7 @@ def measure(scene, preds: list, render, probe: Probe | None = None, proxy=None,
             continue
         out = render(small, p.method, p.params)
         if out is None:
-            probe.skipped[k] = "a fallback rendered it"
+            probe.skipped[k] = "it did not render itself here (a fallback, or not on this device)"
             continue
         probe.own[k] = metrics.rel_rmse(np.asarray(out[0]), probe.image, mask)
         probe.devices.add(out[1])

@@ -165,7 +165,7 @@ def _choose(scene, budget: float, model: dict | None = None, render=None) -> Cho
     rejected = [f"{p.method} {p.params} ({100 * p.error:.2g}%, {p.seconds:.3g} s)" for p in faster]
     params = ", ".join(f"{k}={v}" for k, v in pick.params.items())
     why = (f"{features.describe()}. "
-           + (f"{probe.describe()[0].upper()}{probe.describe()[1:]}. " if probe is not None else "")
+           + (f"{probe.describe()}. " if probe is not None else "")
            + f"Chose {pick.method}{f' ({params})' if params else ''}: "
            f"{'own error measured, ' if pick.measured else ''}predicted "
            f"{100 * pick.error:.2g}% from the full solution in {pick.seconds:.3g} s "
