@@ -7,7 +7,11 @@ it leaves out cost less than the budget. For a scene, ``choose``:
 1. measures its features (core/analysis/scene_features.py);
 2. predicts, for every rendering method and quality setting with benchmark rows in the
    fitted model (core/analysis/auto_model.py), its error and frame time at this view size;
-3. keeps the candidates inside their own valid range (their ``check``) whose predicted
+3. with ``probe`` on (the default) and a renderer from the caller (the pipeline's GPU
+   families, or the numpy cores), measures the own error of the single-scattering
+   candidates that could be picked on the scene itself, at most 32 px wide, instead of
+   predicting it (core/analysis/own_probe.py; the gap stays predicted);
+4. keeps the candidates inside their own valid range (their ``check``) whose predicted
    error is within the model's margin (``safety`` in the model, 1.0 in version 4; ``SAFETY``
    for a model without one) x budget, and picks the fastest; when none is predicted to
    meet the budget it picks the most accurate (the fastest of those within 2% of the best
