@@ -138,6 +138,8 @@ def probed(scene, preds: list, budget: float, safety: float, render, model_key) 
             break
         probe = own_probe.measure(scene, todo, render, probe, proxy)
         cur = probe.apply(preds)
+        if probe.proxy is None:  # the proxy did not render here: nothing can be measured against it
+            break
     if len(_PROBES) >= 16:
         _PROBES.pop(next(iter(_PROBES)))
     _PROBES[fp] = probe
