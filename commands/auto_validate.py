@@ -81,9 +81,9 @@ def _log(msg: str) -> None:
 
 
 def _key(method: str, params: dict) -> str:
-    from ..core.analysis.auto_model import params_key
+    from ..core.analysis.auto_model import setting_key
 
-    return f"{method} {params_key(params)}"
+    return setting_key(method, params)
 
 
 def _vdb_medium(path):

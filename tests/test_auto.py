@@ -220,7 +220,7 @@ def _committed():
 
 
 def _key(method, params):
-    return f"{method} {auto_model.params_key(params)}"
+    return auto_model.setting_key(method, params)
 
 
 def test_the_probe_replaces_a_mispredicted_own_error_and_moves_the_choice():
@@ -236,7 +236,7 @@ def test_the_probe_replaces_a_mispredicted_own_error_and_moves_the_choice():
     model = _committed()
     scene = builtin_scenes.build("fog_point", 12)
     plain = auto.choose(scene, {"budget": 0.5, "probe": False}, model)
-    preds = {own_probe.key(p): p for p in auto.candidates(scene, model)}
+    preds = {p.key: p for p in auto.candidates(scene, model)}
     bad = _key(plain.method, plain.params)
     assert preds[bad].own is not None  # a single-scattering pick: the probe can measure it
     proxy = own_probe.proxy_of(list(preds.values()))
@@ -254,7 +254,7 @@ def test_the_probe_replaces_a_mispredicted_own_error_and_moves_the_choice():
     probed = auto.choose(scene, {"budget": 0.5, "probe": True}, model, render=render)
     assert _key(probed.method, probed.params) != bad
     assert probed.probe["own"][bad] == pytest.approx(1.0, rel=1e-6)
-    assert probed.probe["devices"] == ["fake"] and calls[0] == own_probe.key(proxy)
+    assert probed.probe["devices"] == ["fake"] and calls[0] == proxy.key
     assert probed.predicted_error <= 0.5 and "measured on the scene" in probed.why
     assert "probe" in probed.info() and "probe" not in plain.info()
 
@@ -274,10 +274,10 @@ def test_the_probe_measures_nothing_when_off_and_the_proxy_keeps_its_prediction(
     preds = auto.candidates(scene, model)
     proxy = own_probe.proxy_of(preds)
     same = own_probe.measure(scene, preds, lambda s, m, p: (np.ones((9, 12, 4), np.float32), "fake"))
-    assert same.proxy == own_probe.key(proxy) and same.own[same.proxy] == proxy.own
+    assert same.proxy == proxy.key and same.own[same.proxy] == proxy.own
     assert all(v == 0.0 for k, v in same.own.items() if k != same.proxy)  # identical images: no own error
     # a candidate whose per-scene cost (a map build) is predicted over the probe's limit is not probed
-    assert all(p.scene_seconds > own_probe.PROBE_SCENE_SECONDS for p in preds if own_probe.key(p) in same.skipped)
+    assert all(p.scene_seconds > own_probe.PROBE_SCENE_SECONDS for p in preds if p.key in same.skipped)
 
 
 def test_the_probe_on_the_gpu_agrees_with_the_numpy_probe(gpu):

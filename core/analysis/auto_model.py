@@ -116,6 +116,11 @@ def params_key(params: dict) -> str:
     return json.dumps(params, sort_keys=True, default=str)
 
 
+def setting_key(method: str, params: dict) -> str:
+    """One candidate setting's name, "method {params}", as runs, tables and probes key it."""
+    return f"{method} {params_key(params)}"
+
+
 def beyond_floor(e: float, floor: float) -> float:
     """A measured error beyond its reference's noise floor (in quadrature); f / 2 at the floor."""
     e, floor = float(e), float(floor or 0.0)
@@ -291,6 +296,10 @@ class Prediction:
     #: the per-scene one-time cost (map builds) its rows measured, apart from ``seconds``
     scene_seconds: float = 0.0
 
+    @property
+    def key(self) -> str:
+        return setting_key(self.method, self.params)
+
     def with_own(self, own: float) -> Prediction:
         """This prediction with its own error measured (single-scattering settings only)."""
         if self.gap is None:
@@ -387,7 +396,7 @@ def predict(model: dict, features, pixels: int, lights: int, methods=None) -> li
         if single:
             wo = w if own_scale is None else _weights([r["features"] for r in rows], x, spread, own_scale)[0]
             own = _geomean(wo, [r["own_error"] for r in rows]) * (model.get("own_factor") or {}).get(
-                f"{method} {params_key(rows[0]['params'])}", 1.0)
+                setting_key(method, rows[0]["params"]), 1.0)
             err = own * (1.0 - gap) + gap
         elif multiple:  # the fraction of the higher orders it gets wrong, times this scene's gap
             wl = w if layout is None else _weights([r["features"] for r in rows], x, spread, layout)[0]

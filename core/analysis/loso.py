@@ -58,12 +58,12 @@ def leave_one_scene_out(records: list[dict], features_by_scene: dict, meta: dict
         own = [r for r in full["rows"] if r["scene"] == name and r["method"] in allowed]
         if not own:
             continue
-        cands = [{"key": f"{r['method']} {auto_model.params_key(r['params'])}", "error": r["error"],
+        cands = [{"key": auto_model.setting_key(r["method"], r["params"]), "error": r["error"],
                   "seconds": r["seconds"]} for r in own]
         keys = {c["key"] for c in cands}
         f = features_by_scene[name]
         preds = [p for p in auto_model.predict(m, f, own[0]["pixels"], own[0]["lights"], allowed)
-                 if f"{p.method} {auto_model.params_key(p.params)}" in keys]
+                 if p.key in keys]
         if not preds:
             continue
         gap = (full.get("scene_gaps") or {}).get(name, {}).get("gap")
@@ -75,19 +75,15 @@ def leave_one_scene_out(records: list[dict], features_by_scene: dict, meta: dict
                 measured = {}
                 for p in short:
                     fr = (frames or {}).get(row_key(name, p.method, p.params))
-                    measured[id(p)] = fr[0] if fr else next(c["seconds"] for c in cands if c["key"] == _k(p))
+                    measured[id(p)] = fr[0] if fr else next(c["seconds"] for c in cands if c["key"] == p.key)
                     probed += measured[id(p)]
                 if short:
                     pick = min(short, key=lambda p: measured[id(p)])
-            v = validation.verdict(cands, _k(pick), met, budget)
+            v = validation.verdict(cands, pick.key, met, budget)
             v.update(variant=name, predicted_error=pick.error, predicted_seconds=pick.seconds, probe_seconds=probed)
             cases.append(v)
     return {"safety": safety, "scene_seconds": scene_seconds, "probe": probe, "cases": cases,
             "summary": validation.summary(cases)}
-
-
-def _k(p) -> str:
-    return f"{p.method} {auto_model.params_key(p.params)}"
 
 
 def variant_rows(entry: dict, features, references: dict, combine: str | None = None) -> tuple[list, dict | None]:

@@ -29,7 +29,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..evaluation import metrics
-from .auto_model import params_key
 
 #: the probe renders at most this wide (the scene's aspect kept)
 PROBE_WIDTH = 32
@@ -40,10 +39,6 @@ PROBE_SECONDS = 10.0
 #: this is not probed: deep shadow and transmittance function maps take 2-28 s to build in numpy
 #: (analytic's 1.4 s on fog_point is a first frame, not a build: under it)
 PROBE_SCENE_SECONDS = 2.0
-
-
-def key(p) -> str:
-    return f"{p.method} {params_key(p.params)}"
 
 
 @dataclass
@@ -60,7 +55,7 @@ class Probe:
 
     def apply(self, preds: list) -> list:
         """The predictions with the measured own errors in (Prediction.with_own)."""
-        return [p.with_own(self.own[key(p)]) if key(p) in self.own and p.gap is not None else p for p in preds]
+        return [p.with_own(self.own[p.key]) if p.key in self.own and p.gap is not None else p for p in preds]
 
     def describe(self) -> str:
         if not self.own:
@@ -107,14 +102,14 @@ def measure(scene, preds: list, render, probe: Probe | None = None, proxy=None,
             return probe
         out = render(small, proxy.method, proxy.params)
         if out is None:
-            probe.skipped[key(proxy)] = f"the proxy {key(proxy)} did not render itself"
+            probe.skipped[proxy.key] = f"the proxy {proxy.key} did not render itself"
             return probe
-        probe.proxy, probe.image = key(proxy), np.asarray(out[0])
-        probe.own[key(proxy)] = float(proxy.own)
+        probe.proxy, probe.image = proxy.key, np.asarray(out[0])
+        probe.own[proxy.key] = float(proxy.own)
         probe.devices.add(out[1])
     mask = metrics.medium_mask(probe.image)
     for p in sorted(preds, key=lambda p: p.seconds):
-        k = key(p)
+        k = p.key
         if p.own is None or p.gap is None or k in probe.own:
             continue
         if p.scene_seconds > PROBE_SCENE_SECONDS:

@@ -132,7 +132,7 @@ def probed(scene, preds: list, budget: float, safety: float, render, model_key) 
     cur = probe.apply(preds)
     for _ in range(PROBE_ROUNDS):
         pick, _ = select(cur, budget, safety)
-        todo = [p for p in cur if p.own is not None and not p.measured and own_probe.key(p) not in probe.skipped
+        todo = [p for p in cur if p.own is not None and not p.measured and p.key not in probe.skipped
                 and p.seconds <= pick.seconds]
         if not todo or proxy is None:
             break
