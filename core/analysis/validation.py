@@ -222,11 +222,40 @@ VARIANTS_S8 = (
     Variant("vdb_faint_20px", "vdb", density=1.5, albedo=0.015, width=20),
 )
 
+#: the sixth held-out set (session 8), written down on 2026-12-22 at 14:35 UTC before any of it
+#: was rendered and before the next change to auto (measuring the gap at run time) was designed
+#: or studied: other combinations again, light positions and sun angles not tried, mid albedos
+#: where single scattering meets a budget by a hair, and faint variants for the 1% budget.
+VARIANTS_S9 = (
+    Variant("fog_12_g04_20px", "fog_point", density=1.2, g=0.4, width=20),
+    Variant("fog_dark_moved", "fog_point", albedo=0.25, move=(1.0, 0.5, -0.5)),
+    Variant("fog_faint_dense", "fog_point", density=1.6, albedo=0.02),
+    Variant("smoke_06_g_back", "smoke", density=0.6, g=-0.4),
+    Variant("smoke_sun_60_dark", "smoke", sun=(60.0, 20.0), albedo=0.35),
+    Variant("smoke_grid16_dense", "smoke", block=4, density=1.8, albedo=0.7),
+    Variant("smoke_albedo_015_20px", "smoke", albedo=0.15, width=20),
+    Variant("smoke_faint_thin", "smoke", density=0.6, albedo=0.02),
+    Variant("smoke_detail_sun_40", "smoke_detail", sun=(40.0, 150.0), albedo=0.6),
+    Variant("smoke_detail_faint_dense", "smoke_detail", density=1.8, albedo=0.02),
+    Variant("smoke_occluded_thin_bright", "smoke_occluded", density=0.4, albedo=0.9),
+    Variant("smoke_occluded_g05_dark", "smoke_occluded", g=0.5, albedo=0.3),
+    Variant("shafts_bright_20px", "shafts", albedo=0.9, density=0.6, width=20),
+    Variant("shafts_faint_dense", "shafts", density=1.5, albedo=0.03),
+    Variant("street_g05_dark", "street", g=0.5, albedo=0.3),
+    Variant("street_thin_moved", "street", density=0.5, move=(-1.0, 0.5, 0.3)),
+    Variant("cloud_sun_20", "cloud", sun=(20.0, 300.0), albedo=0.6),
+    Variant("cloud_dense_back", "cloud", density=1.8, g=-0.2, albedo=0.5),
+    Variant("room_thin_bright_16px", "room", density=0.4, albedo=0.9, width=16),
+    Variant("vdb_05_g06", "vdb", density=0.5, g=0.6, albedo=0.6),
+    Variant("vdb_grid2_dense_20px", "vdb", block=2, density=2.5, albedo=0.5, width=20),
+    Variant("vdb_faint_thin", "vdb", density=0.6, albedo=0.01),
+)
+
 #: the held-out sets by name (cli.py auto-validate --set); "s4" is the first (model v3 was
-#: designed after seeing its results), "s5" the second, "s6" the third, "s7" the fourth, "s8" the fifth
-SETS = {"s4": VARIANTS, "s5": VARIANTS_S5, "s6": VARIANTS_S6, "s7": VARIANTS_S7, "s8": VARIANTS_S8}
+#: designed after seeing its results), "s5" the second, "s6" the third, "s7" the fourth, "s8" the fifth, "s9" the sixth
+SETS = {"s4": VARIANTS, "s5": VARIANTS_S5, "s6": VARIANTS_S6, "s7": VARIANTS_S7, "s8": VARIANTS_S8, "s9": VARIANTS_S9}
 #: every variant by name, for judging a saved run of any set
-ALL_VARIANTS = VARIANTS + VARIANTS_S5 + VARIANTS_S6 + VARIANTS_S7 + VARIANTS_S8
+ALL_VARIANTS = VARIANTS + VARIANTS_S5 + VARIANTS_S6 + VARIANTS_S7 + VARIANTS_S8 + VARIANTS_S9
 
 
 def _medium(m, v: Variant):
