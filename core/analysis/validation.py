@@ -222,7 +222,7 @@ VARIANTS_S8 = (
     Variant("vdb_faint_20px", "vdb", density=1.5, albedo=0.015, width=20),
 )
 
-#: the sixth held-out set (session 8), written down on 2026-12-22 at 14:35 UTC before any of it
+#: the sixth held-out set (session 8), written down on 2026-12-22 at 14:22 UTC before any of it
 #: was rendered and before the next change to auto (measuring the gap at run time) was designed
 #: or studied: other combinations again, light positions and sun angles not tried, mid albedos
 #: where single scattering meets a budget by a hair, and faint variants for the 1% budget.
