@@ -52,10 +52,11 @@ def add_parser(sub):
     p.add_argument("--frames", type=int, default=FRAMES, help="timed frames per setting after its warm-up (median)")
     p.add_argument("--rounds", type=int, default=PAIR_ROUNDS,
                    help="interleaved rounds re-timing auto's choice against the brute-force cheapest")
-    p.add_argument("--probe", choices=("on", "off"), default="on",
-                   help="auto measures its single-scattering candidates' own errors on each variant (its probe "
-                        "parameter, on by default) before choosing; off: the model's predictions alone, as the "
-                        "sets before s8 were judged")
+    p.add_argument("--probe", choices=("on", "own", "off"), default="on",
+                   help="on: auto measures on each variant the gap (its gap_probe parameter) and its "
+                        "single-scattering candidates' own errors (its probe parameter) before choosing, as by "
+                        "default; own: the own errors only, as s8 was judged; off: the model's predictions alone, "
+                        "as the sets before s8 were judged")
     p.add_argument("--references-only", action="store_true",
                    help="only render (into the cache) the variants' full solutions and single_reference")
     p.add_argument("--vdb", metavar="PATH", help="the OpenVDB file of the vdb variants (default: ../shared/data/smoke.vdb)")
@@ -111,8 +112,9 @@ def selected(names, which: str = "s4"):
 
 
 #: whether auto measures its single-scattering candidates' own errors on the scene (its
-#: ``probe`` parameter, core/analysis/own_probe.py) in this run's choices (--probe)
-PROBE = {"on": True}
+#: ``probe`` parameter, core/analysis/own_probe.py) and the gap (``gap_probe``,
+#: core/analysis/gap_probe.py) in this run's choices (--probe)
+PROBE = {"on": True, "gap": True}
 
 
 def choice(scene, budget: float, model):
@@ -122,7 +124,7 @@ def choice(scene, budget: float, model):
     from ..operators import pipeline
 
     on = PROBE["on"]
-    return auto.choose(scene, {"budget": budget, "probe": on}, model,
+    return auto.choose(scene, {"budget": budget, "probe": on, "gap_probe": PROBE["gap"]}, model,
                        render=pipeline.probe_renderer("auto") if on else None)
 
 
@@ -475,7 +477,7 @@ def run(args) -> int:
             Path(args.table).write_text(text + "\n")
         print(text)
         return 0
-    PROBE["on"] = args.probe == "on"
+    PROBE["on"], PROBE["gap"] = args.probe != "off", args.probe == "on"
     if not args.json and not args.from_run and not args.references_only:
         raise InputError("give --json FILE (a new run) or --from RUN.json (judge a saved run)")
     model = auto_model.load(args.model) if args.model else auto_model.load()

@@ -306,6 +306,11 @@ class Prediction:
             raise ValueError(f"{self.method}: not a single-scattering prediction, its own error is not separable")
         return replace(self, own=float(own), error=float(own) * (1.0 - self.gap) + self.gap, measured=True)
 
+    def with_measured(self, error: float) -> Prediction:
+        """This prediction with its error against all orders measured on the scene (auto's
+        truth probe, core/analysis/truth_probe.py: the measurement and the prediction combined)."""
+        return replace(self, error=float(error), measured=True)
+
     def to_json(self) -> dict:
         out = {"method": self.method, "params": self.params, "error": self.error, "seconds": self.seconds,
                "distance": self.distance, "nearest_scene": self.nearest}
@@ -374,11 +379,14 @@ def predicted_gap(model: dict, features) -> float | None:
     return combine_gaps(medium, float(getattr(features, "surface_gap", 0.0) or 0.0), how)
 
 
-def predict(model: dict, features, pixels: int, lights: int, methods=None) -> list[Prediction]:
-    """One Prediction per (method, parameters) of the model (of ``methods`` when given)."""
+def predict(model: dict, features, pixels: int, lights: int, methods=None, gap: float | None = None
+            ) -> list[Prediction]:
+    """One Prediction per (method, parameters) of the model (of ``methods`` when given);
+    ``gap``: the scene's gap measured (core/analysis/gap_probe.py) instead of predicted."""
     x = np.array(feature_vector(features, _names(model)), float)
     spread = np.array(model["spread"], float)
-    gap = predicted_gap(model, features)
+    if gap is None or not model.get("scene_gaps"):
+        gap = predicted_gap(model, features)
     base = _base_scale(model)
     groups: dict = {}
     for row in model["rows"]:

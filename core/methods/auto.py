@@ -39,6 +39,8 @@ BUDGET = Param("budget", 0.05, "relative RMSE against the full solution (referen
                min=1e-4, max=1.0, unit="1", cost=-1)
 PROBE = Param("probe", True, "measure the single-scattering candidates' own error on the scene (at most 32 px "
               "wide, a few seconds once per scene) instead of predicting it")
+GAP_PROBE = Param("gap_probe", True, "measure what single scattering leaves out on the scene with a short path "
+                  "trace (at most 32 px wide, about a second once per scene) instead of predicting it")
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,7 @@ class Choice:
     why: str
     rejected: list = field(default_factory=list)
     probe: dict | None = None  # own_probe.Probe.to_json() when own errors were measured
+    gap: dict | None = None  # gap_probe.GapProbe.to_json() when the gap was measured
 
     def info(self) -> dict:
         """What a render reports: chosen, predicted, why (and the probe, when there was one)."""
@@ -60,6 +63,8 @@ class Choice:
                "why": self.why}
         if self.probe is not None:
             out["probe"] = self.probe
+        if self.gap is not None:
+            out["gap"] = self.gap
         return out
 
 
@@ -83,9 +88,10 @@ def candidate_methods() -> set:
     return {n for n, s in all_methods().items() if s.kind == "image" and not s.is_reference and s.choose is None}
 
 
-def candidates(scene, model: dict, features=None) -> list:
+def candidates(scene, model: dict, features=None, gap: float | None = None) -> list:
     """auto_model.Prediction per candidate (method, setting) of ``model`` that takes ``scene``
-    (its check passes): what auto chooses among, and what the validation brute-forces."""
+    (its check passes): what auto chooses among, and what the validation brute-forces;
+    ``gap``: the scene's measured gap (gap_probe.py), else the model predicts it."""
     from ..analysis import auto_model
     from ..analysis.scene_features import analyse
     from . import all_methods
@@ -93,7 +99,7 @@ def candidates(scene, model: dict, features=None) -> list:
     registry = all_methods()
     features = analyse(scene) if features is None else features
     preds = auto_model.predict(model, features, scene.camera.width * scene.camera.height, len(scene.lights),
-                               candidate_methods())
+                               candidate_methods(), gap=gap)
     return [p for p in preds if _in_range(registry[p.method], scene, p.params)]
 
 
@@ -119,11 +125,15 @@ _PROBES: dict = {}  # (scene fingerprint, model id) -> own_probe.Probe, the last
 PROBE_ROUNDS = 4
 
 
-def probed(scene, preds: list, budget: float, safety: float, render, model_key) -> tuple:
-    """(predictions with measured own errors, the Probe): the single-scattering candidates
-    predicted no slower than the current pick are measured on the scene (own_probe.measure,
-    ``render`` the caller's renderer), the pick made again, until no faster unmeasured one
-    is left (PROBE_ROUNDS at most). The probe is kept per scene, so every budget shares it."""
+def probed(scene, preds: list, budget: float, safety: float, render, model_key, truth=None) -> tuple:
+    """(predictions with measured errors, the probe): the candidates predicted no slower than
+    the current pick are measured on the scene (``render`` the caller's renderer), the pick
+    made again, until no faster unmeasured one is left (PROBE_ROUNDS at most). With ``truth``
+    (the gap probe's trace, gap_probe.GapProbe) every candidate against all orders
+    (truth_probe.measure), else the single-scattering ones' own errors (own_probe.measure).
+    The probe is kept per scene, so every budget shares it."""
+    if truth is not None:
+        return _truth_probed(scene, preds, budget, safety, render, model_key, truth)
     from ..analysis import own_probe
 
     fp = (scene.fingerprint(), model_key)
@@ -146,7 +156,45 @@ def probed(scene, preds: list, budget: float, safety: float, render, model_key) 
     return cur, probe
 
 
-def _choose(scene, budget: float, model: dict | None = None, render=None) -> Choice:
+_GAPS: dict = {}  # scene fingerprint -> gap_probe.GapProbe, the last few
+
+
+def _truth_probed(scene, preds, budget, safety, render, model_key, truth) -> tuple:
+    from ..analysis import truth_probe
+
+    fp = (scene.fingerprint(), model_key, "truth")
+    probe = _PROBES.get(fp) or truth_probe.TruthProbe()
+    cur = probe.apply(preds)
+    for _ in range(PROBE_ROUNDS):
+        pick, _ = select(cur, budget, safety)
+        todo = [p for p in cur if not p.measured and p.key not in probe.skipped and p.seconds <= pick.seconds]
+        if not todo:
+            break
+        probe = truth_probe.measure(scene, todo, render, truth, probe)
+        cur = probe.apply(preds)
+    if len(_PROBES) >= 16:
+        _PROBES.pop(next(iter(_PROBES)))
+    _PROBES[fp] = probe
+    return cur, probe
+
+
+def measured_gap(scene, model: dict, features):
+    """The scene's gap_probe.GapProbe (kept per scene, so every budget shares it), or None when
+    the model carries no gap (no single-scattering rows) to measure it for."""
+    from ..analysis import auto_model, gap_probe
+
+    predicted = auto_model.predicted_gap(model, features)
+    if predicted is None:
+        return None
+    fp = scene.fingerprint()
+    if fp not in _GAPS:
+        if len(_GAPS) >= 16:
+            _GAPS.pop(next(iter(_GAPS)))
+        _GAPS[fp] = gap_probe.measure(scene, predicted=predicted)
+    return _GAPS[fp]
+
+
+def _choose(scene, budget: float, model: dict | None = None, render=None, gap_on: bool = False) -> Choice:
     from ..analysis import auto_model
     from ..analysis.scene_features import analyse
 
@@ -155,13 +203,14 @@ def _choose(scene, budget: float, model: dict | None = None, render=None) -> Cho
     if model is None or not model["rows"]:
         raise InputError("auto has no fitted model (core/analysis/auto_model.json); run cli.py auto-fit BENCH.json")
     features = analyse(scene)
-    preds = candidates(scene, model, features)
+    gap = measured_gap(scene, model, features) if gap_on else None
+    preds = candidates(scene, model, features, None if gap is None else gap.gap)
     if not preds:
         raise InputError("auto: no method with benchmark rows takes this scene")
     safety = float(model.get("safety", SAFETY))
     probe = None
     if render is not None:
-        preds, probe = probed(scene, preds, budget, safety, render, model_key)
+        preds, probe = probed(scene, preds, budget, safety, render, model_key, gap)
     pick, met = select(preds, budget, safety)
     faster = sorted((p for p in preds if p.seconds < pick.seconds), key=lambda p: p.seconds)[:3]
     best_other = {}
@@ -171,9 +220,10 @@ def _choose(scene, budget: float, model: dict | None = None, render=None) -> Cho
     rejected = [f"{p.method} {p.params} ({100 * p.error:.2g}%, {p.seconds:.3g} s)" for p in faster]
     params = ", ".join(f"{k}={v}" for k, v in pick.params.items())
     why = (f"{features.describe()}. "
+           + (f"{gap.describe()}. " if gap is not None else "")
            + (f"{probe.describe()}. " if probe is not None else "")
            + f"Chose {pick.method}{f' ({params})' if params else ''}: "
-           f"{'own error measured, ' if pick.measured else ''}predicted "
+           f"{('measured on the scene and predicted, combined: ' if gap is not None else 'own error measured, ') if pick.measured else ''}predicted "
            f"{100 * pick.error:.2g}% from the full solution in {pick.seconds:.3g} s "
            f"(nearest training scene {pick.nearest}, feature distance {pick.distance:.2g})"
            + ("" if met else f"; no candidate is predicted within the {100 * budget:.2g}% budget: this is the closest")
@@ -181,7 +231,7 @@ def _choose(scene, budget: float, model: dict | None = None, render=None) -> Cho
            + ". Other methods at their fastest: "
            + "; ".join(f"{p.method} {100 * p.error:.2g}% in {p.seconds:.3g} s" for p in best_other.values()))
     return Choice(pick.method, pick.params, pick.error, pick.seconds, met, why, rejected,
-                  None if probe is None else probe.to_json())
+                  None if probe is None else probe.to_json(), None if gap is None else gap.to_json())
 
 
 def choose(scene, params: dict, model: dict | None = None, render=None) -> Choice:
@@ -192,16 +242,17 @@ def choose(scene, params: dict, model: dict | None = None, render=None) -> Choic
     ``params['probe']`` is on (own_probe.py); without one, every error is predicted."""
     budget = float(params["budget"])
     probe_on = bool(params.get("probe", PROBE.default))
+    gap_on = bool(params.get("gap_probe", GAP_PROBE.default))
     render = render if probe_on else None
     if model is not None:
-        return _choose(scene, budget, model, render)
-    key = (scene.fingerprint(), budget, render is not None)
-    if render is None and probe_on and (key[0], budget, True) in _CHOICES:
-        return _CHOICES[(key[0], budget, True)]  # check() after the pipeline's probed choice: the same one
+        return _choose(scene, budget, model, render, gap_on)
+    key = (scene.fingerprint(), budget, render is not None, gap_on)
+    if render is None and probe_on and (key[0], budget, True, gap_on) in _CHOICES:
+        return _CHOICES[(key[0], budget, True, gap_on)]  # check() after the pipeline's probed choice: the same one
     if key not in _CHOICES:
         if len(_CHOICES) >= 16:
             _CHOICES.pop(next(iter(_CHOICES)))
-        _CHOICES[key] = _choose(scene, budget, None, render)
+        _CHOICES[key] = _choose(scene, budget, None, render, gap_on)
     return _CHOICES[key]
 
 
@@ -244,7 +295,7 @@ METHOD = MethodSpec(
     name="auto",
     summary="the cheapest method and settings predicted to meet a relative RMSE budget against all orders",
     render=render,
-    parameters=(BUDGET, PROBE),
+    parameters=(BUDGET, PROBE, GAP_PROBE),
     check=check,
     role="choice",
     reference="reference",

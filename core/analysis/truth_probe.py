@@ -1,0 +1,109 @@
+"""auto's run-time measurement of candidates against the traced full solution.
+
+With the gap measured (gap_probe.py) auto holds, on the probe image (at most
+``own_probe.PROBE_WIDTH`` px wide), a short path trace of all orders with its noise. Any
+candidate, single or multiple scattering, rendered there with the caller's renderer (the GPU
+family where there is one) is then measured against it (gap_probe.error_of): its relative RMSE
+against all orders e_m, beyond the trace's noise, with a standard deviation sigma.
+
+A measurement with few samples is noisy where the higher orders are large (a 5% error under a
+trace noise of 15% is not resolved), so it is combined with the model's prediction e_p, in log
+space, by their inverse variances:
+
+    log e = (log e_p / s_p^2 + log e_m / s_m^2) / (1 / s_p^2 + 1 / s_m^2),   s_m = sigma / e_m
+
+s_p = PREDICTION_SIGMA, the model's spread (its predicted gaps were off by a mean |log ratio|
+0.27 over the 116 held-out variants of s4-s8; a normal spread of 0.34 has that mean). Where the
+measurement does not resolve the error (e_m < 2 sigma) it bounds it: e = min(e_p, e_m + 2 sigma).
+
+Candidates are measured fastest first while they are predicted no slower than the pick,
+their per-scene cost (map builds) and their frame are predicted under PROBE_SCENE_SECONDS and
+PROBE_FRAME_SECONDS, and the probe's time (own_probe.PROBE_SECONDS) lasts.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .gap_probe import GapProbe, Measured, error_of
+from .own_probe import PROBE_SCENE_SECONDS, PROBE_SECONDS, probe_scene
+
+#: the spread of the model's predicted errors, in log (module docstring)
+PREDICTION_SIGMA = 0.34
+#: a candidate whose frame (at the scene's size) is predicted slower than this is not probed
+PROBE_FRAME_SECONDS = 2.0
+
+
+def combine(predicted: float, m: Measured) -> float:
+    """The error auto decides with: the prediction and the measurement by their spreads."""
+    if m.error < 2.0 * m.sigma:
+        return min(predicted, m.error + 2.0 * m.sigma)
+    s_m = m.sigma / m.error
+    wp, wm = 1.0 / PREDICTION_SIGMA**2, 1.0 / max(s_m, 1e-6) ** 2
+    return math.exp((wp * math.log(max(predicted, 1e-9)) + wm * math.log(m.error)) / (wp + wm))
+
+
+@dataclass
+class TruthProbe:
+    """What was measured on one scene: Measured by candidate key, the wall seconds, the devices
+    that rendered, and the candidates left unmeasured (why)."""
+
+    measured: dict = field(default_factory=dict)
+    seconds: float = 0.0
+    devices: set = field(default_factory=set)
+    skipped: dict = field(default_factory=dict)
+
+    def apply(self, preds: list) -> list:
+        """The predictions with the measurements in (Prediction.with_measured)."""
+        return [p.with_measured(combine(p.error, self.measured[p.key])) if p.key in self.measured else p
+                for p in preds]
+
+    def describe(self) -> str:
+        if not self.measured:
+            return "No candidate measured" + (f" ({'; '.join(self.skipped.values())})" if self.skipped else "")
+        n = len(self.measured)
+        dev = "/".join(sorted(self.devices)) or "?"
+        out = (f"{n} setting{'' if n == 1 else 's'} measured on the scene against the trace "
+               f"({self.seconds:.2g} s, {dev})")
+        return out + (f", {len(self.skipped)} left predicted" if self.skipped else "")
+
+    def to_json(self) -> dict:
+        return {"measured": {k: {"error": m.error, "sigma": m.sigma} for k, m in self.measured.items()},
+                "seconds": self.seconds, "devices": sorted(self.devices), "skipped": self.skipped}
+
+
+def measure(scene, preds: list, render, truth: GapProbe, probe: TruthProbe | None = None,
+            seconds: float = PROBE_SECONDS) -> TruthProbe:
+    """Measure ``preds`` (fastest first) on ``scene``'s probe image against ``truth``, adding to
+    ``probe`` (a new one when None). render(scene, method, params) -> (image, device) or None
+    when the method did not render itself (a fallback drew it): then it is skipped."""
+    probe = TruthProbe() if probe is None else probe
+    small = probe_scene(scene)
+    t0 = time.perf_counter()
+    for p in sorted(preds, key=lambda p: p.seconds):
+        k = p.key
+        if k in probe.measured:
+            continue
+        if p.scene_seconds > PROBE_SCENE_SECONDS:
+            probe.skipped[k] = f"its per-scene cost is predicted {p.scene_seconds:.2g} s"
+            continue
+        if p.seconds > PROBE_FRAME_SECONDS:
+            probe.skipped[k] = f"its frame is predicted {p.seconds:.2g} s"
+            continue
+        spent = probe.seconds + time.perf_counter() - t0
+        if spent > seconds:
+            probe.skipped[k] = f"probe time {spent:.2g} s over {seconds:g} s"
+            continue
+        out = render(small, p.method, p.params)
+        if out is None:
+            probe.skipped[k] = "it did not render itself here (a fallback, or not on this device)"
+            continue
+        probe.measured[k] = error_of(truth, np.asarray(out[0]))
+        probe.devices.add(out[1])
+        probe.skipped.pop(k, None)
+    probe.seconds += time.perf_counter() - t0
+    return probe
