@@ -46,9 +46,9 @@ def add_parser(sub):
     p.add_argument("--also-model", nargs="+", default=[], metavar="MODEL.json",
                    help="models whose choices are measured too (so that --from can judge them)")
     p.add_argument("--variants", nargs="+", help="only these variants (default: all of --set)")
-    p.add_argument("--set", dest="which", default="s4", choices=("s4", "s5", "s6", "s7", "s8", "s9"),
+    p.add_argument("--set", dest="which", default="s4", choices=("s4", "s5", "s6", "s7", "s8", "s9", "s10"),
                    help="the held-out set (core/analysis/validation.py SETS): s4 the first, s5 the second, s6 the third, "
-                        "s7 the fourth, s8 the fifth, s9 the sixth")
+                        "s7 the fourth, s8 the fifth, s9 the sixth, s10 the seventh")
     p.add_argument("--frames", type=int, default=FRAMES, help="timed frames per setting after its warm-up (median)")
     p.add_argument("--rounds", type=int, default=PAIR_ROUNDS,
                    help="interleaved rounds re-timing auto's choice against the brute-force cheapest")

@@ -251,11 +251,40 @@ VARIANTS_S9 = (
     Variant("vdb_faint_thin", "vdb", density=0.6, albedo=0.01),
 )
 
+#: the seventh held-out set (session 8), written down on 2026-12-22 at 15:06 UTC before any of it
+#: was rendered, after the sixth set judged the gap and truth probes and before anything is judged
+#: with the per-method factor on unmeasured settings (truth_probe.method_factors): other
+#: combinations again, every built-in scene, faint variants for the 1% budget.
+VARIANTS_S10 = (
+    Variant("fog_07_g06", "fog_point", density=0.7, g=0.6),
+    Variant("fog_dense_dark_16px", "fog_point", density=2.2, albedo=0.35, width=16),
+    Variant("fog_faint_moved", "fog_point", albedo=0.03, move=(0.0, -1.0, 1.0)),
+    Variant("smoke_13_g03_bright", "smoke", density=1.3, g=0.3, albedo=0.85),
+    Variant("smoke_sun_30_back", "smoke", sun=(30.0, 100.0), g=-0.2),
+    Variant("smoke_grid32_thin_20px", "smoke", block=2, density=0.5, width=20),
+    Variant("smoke_albedo_025_dense", "smoke", albedo=0.25, density=1.5),
+    Variant("smoke_faint_grid16", "smoke", block=4, albedo=0.02),
+    Variant("smoke_detail_thin_g04", "smoke_detail", density=0.6, g=0.4),
+    Variant("smoke_detail_dark_16px", "smoke_detail", albedo=0.2, width=16),
+    Variant("smoke_occluded_07_g02", "smoke_occluded", density=0.7, g=0.2, albedo=0.7),
+    Variant("smoke_occluded_faint_dense", "smoke_occluded", density=1.5, albedo=0.02),
+    Variant("shafts_g03_dark", "shafts", g=0.3, albedo=0.45),
+    Variant("shafts_thin_bright_16px", "shafts", density=0.3, albedo=0.9, width=16),
+    Variant("street_dense_dark", "street", density=1.4, albedo=0.35),
+    Variant("street_faint_moved", "street", albedo=0.04, move=(1.0, -0.5, 0.2)),
+    Variant("cloud_thin_dark", "cloud", density=0.4, albedo=0.5),
+    Variant("cloud_sun_60_g05", "cloud", sun=(60.0, 45.0), g=0.5),
+    Variant("room_dense_dark_16px", "room", density=1.3, albedo=0.3, width=16),
+    Variant("vdb_dense_g03", "vdb", density=2.0, g=0.3, albedo=0.7),
+    Variant("vdb_grid2_thin_16px", "vdb", block=2, density=0.4, width=16),
+    Variant("vdb_faint_g05", "vdb", albedo=0.02, g=0.5),
+)
+
 #: the held-out sets by name (cli.py auto-validate --set); "s4" is the first (model v3 was
-#: designed after seeing its results), "s5" the second, "s6" the third, "s7" the fourth, "s8" the fifth, "s9" the sixth
-SETS = {"s4": VARIANTS, "s5": VARIANTS_S5, "s6": VARIANTS_S6, "s7": VARIANTS_S7, "s8": VARIANTS_S8, "s9": VARIANTS_S9}
+#: designed after seeing its results), "s5" the second, "s6" the third, "s7" the fourth, "s8" the fifth, "s9" the sixth, "s10" the seventh
+SETS = {"s4": VARIANTS, "s5": VARIANTS_S5, "s6": VARIANTS_S6, "s7": VARIANTS_S7, "s8": VARIANTS_S8, "s9": VARIANTS_S9, "s10": VARIANTS_S10}
 #: every variant by name, for judging a saved run of any set
-ALL_VARIANTS = VARIANTS + VARIANTS_S5 + VARIANTS_S6 + VARIANTS_S7 + VARIANTS_S8 + VARIANTS_S9
+ALL_VARIANTS = VARIANTS + VARIANTS_S5 + VARIANTS_S6 + VARIANTS_S7 + VARIANTS_S8 + VARIANTS_S9 + VARIANTS_S10
 
 
 def _medium(m, v: Variant):
