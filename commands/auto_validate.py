@@ -57,6 +57,9 @@ def add_parser(sub):
                         "single-scattering candidates' own errors (its probe parameter) before choosing, as by "
                         "default; own: the own errors only, as s8 was judged; off: the model's predictions alone, "
                         "as the sets before s8 were judged")
+    p.add_argument("--method-factors", choices=("on", "off"), default="on",
+                   help="with the truth probe: raise a method's unmeasured settings by the factor its measured "
+                        "ones are off (core/analysis/truth_probe.py method_factors; on by default)")
     p.add_argument("--references-only", action="store_true",
                    help="only render (into the cache) the variants' full solutions and single_reference")
     p.add_argument("--vdb", metavar="PATH", help="the OpenVDB file of the vdb variants (default: ../shared/data/smoke.vdb)")
@@ -478,6 +481,9 @@ def run(args) -> int:
         print(text)
         return 0
     PROBE["on"], PROBE["gap"] = args.probe != "off", args.probe == "on"
+    from ..core.analysis import truth_probe
+
+    truth_probe.METHOD_FACTORS = args.method_factors == "on"
     if not args.json and not args.from_run and not args.references_only:
         raise InputError("give --json FILE (a new run) or --from RUN.json (judge a saved run)")
     model = auto_model.load(args.model) if args.model else auto_model.load()

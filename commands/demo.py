@@ -27,13 +27,14 @@ from ..core.model import builtin_scenes
 #: (the common baseline), slicing, billboards, VPLs for the smoke's multiple scattering,
 #: half-angle slicing, Wang's billboard clouds and illumination networks for the cloud's;
 #: occluders, the shadow-map family (raymarch ignores mesh shadows on light rays, so it is not
-#: shown there) and auto's choice (LPV's bounce off the ground; LPV in the room costs a minute
-#: of CPU at 512 pixels wide). Every image method appears at least once, by name or as auto's
-#: choice (tests/test_demo.py).
+#: shown there), LPV (the bounce off the ground; LPV in the room costs a minute of CPU at 512
+#: pixels wide) and auto's choice (on the shafts at 5% nothing is predicted to meet the budget and
+#: the closest, LPV or the shadow map within a few per cent of each other, is said and rendered).
+#: Every image method appears at least once, by name or as auto's choice (tests/test_demo.py).
 GALLERY = {
     "fog_point": ("analytic",),
     "smoke": ("raymarch", "absorption", "slicing", "billboards", "vpl"),
-    "shafts": ("shadowmap", "auto"),
+    "shafts": ("shadowmap", "lpv", "auto"),
     "cloud": ("halfangle", "wang", "raymarch", "illumnet"),
     "smoke_occluded": ("dsm", "tfm"),
     "street": ("analytic",),

@@ -37,6 +37,7 @@ def model(tmp_path, monkeypatch):
 
     auto._CHOICES.clear()
     auto._PROBES.clear()
+    auto._GAPS.clear()
     yield m
     auto._CHOICES.clear()
     auto._PROBES.clear()
@@ -251,7 +252,7 @@ def test_the_probe_replaces_a_mispredicted_own_error_and_moves_the_choice():
             out[..., :3] *= 2.0
         return out, "fake"
 
-    probed = auto.choose(scene, {"budget": 0.5, "probe": True}, model, render=render)
+    probed = auto.choose(scene, {"budget": 0.5, "probe": True, "gap_probe": False}, model, render=render)
     assert _key(probed.method, probed.params) != bad
     assert probed.probe["own"][bad] == pytest.approx(1.0, rel=1e-6)
     assert probed.probe["devices"] == ["fake"] and calls[0] == proxy.key

@@ -9,7 +9,14 @@ its relative RMSE) removed in quadrature as the validation removes the reference
 of the saved runs, at the variant's size, at a few spp and another seed than the runs', scored
 as mean |log(g / ms_gap)| against the model's predicted gap (auto_model.predicted_gap).
 
-    nice -n 5 .venv/bin/python tools/gap_pt_study.py [--spp 32 128] [RUN.json ...]
+    nice -n 5 .venv/bin/python tools/gap_pt_study.py [--spp 16 32 128] [RUN.json ...]
+
+Measured (116 variants of s4-s8, session 8, `--spp 16 32 128`, load 2-4, 6 min): mean |log(estimate /
+measured gap)| model 0.266 (median 0.171, worst 1.19), 16 spp 0.080 (0.050; 0.14 s median per
+variant, 1.18 s most), 32 spp 0.050 (0.030, worst 0.39 on the thin clouds, whose trace noise is
+near their gap; 0.21 s, 2.24 s most), 128 spp 0.022 (0.014, worst 0.14; 0.71 s, 8.83 s most on
+the room). Built into auto as core/analysis/gap_probe.py (32-spp traces until the noise is
+under half the gap).
 """
 
 from __future__ import annotations

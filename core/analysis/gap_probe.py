@@ -114,7 +114,7 @@ def _terms(single, full, var, mask, image=None) -> tuple:
     d = np.zeros_like(S) if image is None else np.asarray(image, np.float64)[..., :3][mask] - S
     sv = float(v.sum())
     num_m = float((M * M).sum()) - sv
-    den = max(float((F * F).sum()) - sv, 0.5 * float((F * F).sum()))
+    den = max(float((F * F).sum()) - sv, 0.5 * float((F * F).sum()), 1e-30)  # 1e-30: a black image
     # numerator n = |d|^2 - 2 <d, M^> + |M^|^2 - sum s^2 = |d - M^|^2 - sum s^2: its variance,
     # with M^ = M + noise of variance s^2 per element (Gaussian), about sum 4 (d - M)^2 s^2 + 2 s^4
     r = d - M

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -36,6 +36,26 @@ from .own_probe import PROBE_SCENE_SECONDS, PROBE_SECONDS, probe_scene
 PREDICTION_SIGMA = 0.34
 #: a candidate whose frame (at the scene's size) is predicted slower than this is not probed
 PROBE_FRAME_SECONDS = 2.0
+#: raise a method's unmeasured settings by its measured factor (method_factors); off only to
+#: judge it (cli.py auto-validate --method-factors off)
+METHOD_FACTORS = True
+
+
+def method_factors(preds: list, measured: dict) -> dict:
+    """method -> the factor its unmeasured settings' predictions are raised by on this scene:
+    the median over its measured settings that resolve their error (e_m >= 2 sigma) of e_m / e_p,
+    where that is over 1. The model's misprediction of a method on a scene comes mostly from what
+    its settings share (the fraction k of the higher orders the method misses on this layout: the
+    street's VPLs were predicted 3-5x too accurate at every count), so a method that measures
+    worse than predicted is assumed worse in the settings the probe could not afford (the slow
+    ones) too; one that measures better is not assumed better, since a cheap setting's luck does
+    not carry to its slow siblings."""
+    logs: dict = {}
+    for p in preds:
+        m = measured.get(p.key)
+        if m is not None and m.error >= 2.0 * m.sigma and p.error > 0:
+            logs.setdefault(p.method, []).append(math.log(m.error / p.error))
+    return {k: math.exp(float(np.median(v))) for k, v in logs.items() if np.median(v) > 0}
 
 
 def combine(predicted: float, m: Measured) -> float:
@@ -58,9 +78,12 @@ class TruthProbe:
     skipped: dict = field(default_factory=dict)
 
     def apply(self, preds: list) -> list:
-        """The predictions with the measurements in (Prediction.with_measured)."""
-        return [p.with_measured(combine(p.error, self.measured[p.key])) if p.key in self.measured else p
-                for p in preds]
+        """The predictions with the measurements in (Prediction.with_measured), and the
+        unmeasured settings of a method that measures worse than predicted raised by its
+        factor (``method_factors``)."""
+        up = method_factors(preds, self.measured) if METHOD_FACTORS else {}
+        return [p.with_measured(combine(p.error, self.measured[p.key])) if p.key in self.measured
+                else replace(p, error=p.error * up[p.method]) if p.method in up else p for p in preds]
 
     def describe(self) -> str:
         if not self.measured:
