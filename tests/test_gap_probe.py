@@ -27,7 +27,7 @@ def fog():
     scene = builtin_scenes.build("fog_point", 12)
     params = dict(path_reference.METHOD.defaults, spp=1024, target_noise=0.0, seed=5)
     full, info = path_reference.render(scene, params)
-    single, _ = path_reference._single_part(scene, float(params["single_tol"]))
+    single, _ = path_reference.single_part(scene, float(params["single_tol"]))
     raw = metrics.rel_rmse(single, full, metrics.medium_mask(full))
     return scene, math.sqrt(max(0.0, raw**2 - info["noise"] ** 2)), full, info
 
@@ -55,7 +55,7 @@ def test_a_medium_that_does_not_scatter_has_no_gap():
 def test_error_of_measures_images_against_all_orders(fog):
     """Single scattering measures the gap; the long trace (an exact image to the probe's
     noise) measures near 0; 1.3 x the long trace 30% (a scale error) within its sigma."""
-    scene, gap, full, _ = fog
+    scene, _, full, _ = fog
     g = gap_probe.measure(scene)
     s = gap_probe.error_of(g, g.single)
     assert s.error == pytest.approx(g.gap, rel=1e-9)

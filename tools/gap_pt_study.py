@@ -71,7 +71,7 @@ def main() -> None:
                 vdb = _vdb_medium(default_vdb())
             scene = validation.build_variant(v, vdb if v.base == "vdb" else None)
             t = time.perf_counter()
-            single, _ = path_reference._single_part(scene, 0.005)  # the hybrid trace reuses it
+            single, _ = path_reference.single_part(scene, 0.005)  # the hybrid trace reuses it
             row = {"run": Path(path).name, "name": v.name, "measured": gap, "single_s": time.perf_counter() - t,
                    "model": auto_model.predicted_gap(model, analyse(scene))}
             for spp in a.spp:

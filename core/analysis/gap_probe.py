@@ -54,7 +54,7 @@ from .own_probe import PROBE_WIDTH, probe_scene
 PASS_SPP = 32
 #: the most samples per pixel in all
 MAX_SPP = 1024
-#: wall-clock seconds the trace may take once the first pass is done
+#: wall-clock seconds after which no further trace is added (the first always runs)
 GAP_SECONDS = 3.0
 #: stop once the trace's noise is under this fraction of the measured gap ...
 NOISE_FRACTION = 0.5
@@ -148,7 +148,7 @@ def measure(scene, seconds: float = GAP_SECONDS, width: int = PROBE_WIDTH, predi
     if path_reference.majorant(small) <= 0:  # nothing scatters: single scattering is all there is
         return GapProbe(0.0, 0.0, 0.0, 0, time.perf_counter() - t0, cam.width, cam.height, predicted)
     params = dict(path_reference.METHOD.defaults, spp=PASS_SPP, target_noise=0.0, min_spp=2)
-    single, _ = path_reference._single_part(small, float(params["single_tol"]))  # the trace's own S
+    single, _ = path_reference.single_part(small, float(params["single_tol"]))  # the trace's own S
     total = var = None
     spp = k = 0
     while True:

@@ -7,10 +7,12 @@ it leaves out cost less than the budget. For a scene, ``choose``:
 1. measures its features (core/analysis/scene_features.py);
 2. predicts, for every rendering method and quality setting with benchmark rows in the
    fitted model (core/analysis/auto_model.py), its error and frame time at this view size;
-3. with ``probe`` on (the default) and a renderer from the caller (the pipeline's GPU
-   families, or the numpy cores), measures the own error of the single-scattering
-   candidates that could be picked on the scene itself, at most 32 px wide, instead of
-   predicting it (core/analysis/own_probe.py; the gap stays predicted);
+3. with ``gap_probe`` on (the default) measures the gap, what single scattering leaves out,
+   on the scene at most 32 px wide by a short path trace, instead of predicting it
+   (core/analysis/gap_probe.py); with ``probe`` on too and a renderer from the caller (the
+   pipeline's GPU families, or the numpy cores), measures the candidates that could be
+   picked against that trace, combined with their predictions (core/analysis/truth_probe.py);
+   with ``probe`` alone, the single-scattering candidates' own errors (own_probe.py);
 4. keeps the candidates inside their own valid range (their ``check``) whose predicted
    error is within the model's margin (``safety`` in the model, 1.0 in version 4; ``SAFETY``
    for a model without one) x budget, and picks the fastest; when none is predicted to
@@ -37,8 +39,8 @@ SAFETY = 0.8
 
 BUDGET = Param("budget", 0.05, "relative RMSE against the full solution (reference, all orders) the image may have",
                min=1e-4, max=1.0, unit="1", cost=-1)
-PROBE = Param("probe", True, "measure the single-scattering candidates' own error on the scene (at most 32 px "
-              "wide, a few seconds once per scene) instead of predicting it")
+PROBE = Param("probe", True, "measure candidates on the scene (at most 32 px wide, a few seconds once per scene): "
+              "against the gap probe's trace with gap_probe on, else the single-scattering ones' own errors")
 GAP_PROBE = Param("gap_probe", True, "measure what single scattering leaves out on the scene with a short path "
                   "trace (at most 32 px wide, about a second once per scene) instead of predicting it")
 
@@ -210,7 +212,8 @@ def _choose(scene, budget: float, model: dict | None = None, render=None, gap_on
     safety = float(model.get("safety", SAFETY))
     probe = None
     if render is not None:
-        preds, probe = probed(scene, preds, budget, safety, render, model_key, gap)
+        traced = gap if gap is not None and gap.single is not None else None  # None: nothing scatters
+        preds, probe = probed(scene, preds, budget, safety, render, model_key, traced)
     pick, met = select(preds, budget, safety)
     faster = sorted((p for p in preds if p.seconds < pick.seconds), key=lambda p: p.seconds)[:3]
     best_other = {}

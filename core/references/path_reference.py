@@ -405,7 +405,9 @@ def camera_transmittance(scene, steps: int) -> np.ndarray:
 _SINGLE_MEMO: dict = {}
 
 
-def _single_part(scene, tol: float):
+def single_part(scene, tol: float):
+    """(image, info) of single_reference at ``tol``: the deterministic part of a hybrid render
+    (kept for the last few scenes; auto's gap probe reads it too)."""
     from . import single_reference
 
     key = (scene.fingerprint(), tol)
@@ -434,7 +436,7 @@ def render(scene, params, progress=None):
     noise = np.inf
     single = single_info = None
     if params["hybrid"]:
-        single, single_info = _single_part(scene, float(params["single_tol"]))
+        single, single_info = single_part(scene, float(params["single_tol"]))
         single = single.astype(np.float64).reshape(H * W, 4)
     while n < spp:
         k = min(per_pass, spp - n)
