@@ -158,3 +158,28 @@ def test_a_method_that_measures_worse_than_predicted_raises_its_unmeasured_setti
     assert all(applied[p.key].error == p.error for p in rest)  # never lowered
     unresolved = truth_probe.TruthProbe(measured={cheap.key: Measured(3.0 * cheap.error, 2.0 * cheap.error)})
     assert all(a.error == p.error for a, p in zip(unresolved.apply(rest), rest))
+
+
+def test_a_large_render_is_probed_on_the_small_image_at_its_cost_there():
+    """At 640 px every frame is predicted slower than at the probe's 32 px: the frame limit is
+    applied to the probe image's share of it, so the candidates are still measured."""
+    from participating_media.core.methods import auto
+
+    _fresh()
+    model = auto_model.load()
+    scene = builtin_scenes.build("fog_point", 640)
+    truth = gap_probe.measure(scene)
+    assert (truth.width, truth.height) == (32, 24)
+    preds = auto.candidates(scene, model, gap=truth.gap)
+    assert sum(p.seconds > truth_probe.PROBE_FRAME_SECONDS for p in preds) >= 3  # slow at full size
+
+    def render(s, method, params):
+        assert s.camera.width == 32
+        return np.array(truth.full, np.float32, copy=True), "fake"
+
+    probe = truth_probe.measure(scene, preds, render, truth)
+    shrink = 32 * 24 / (scene.camera.width * scene.camera.height)
+    small = [p for p in preds if p.seconds * shrink <= truth_probe.PROBE_FRAME_SECONDS
+             and p.scene_seconds <= truth_probe.PROBE_SCENE_SECONDS]
+    assert {p.key for p in small} <= set(probe.measured) | {k for k, why in probe.skipped.items() if "probe time" in why}
+    assert len(probe.measured) >= 3

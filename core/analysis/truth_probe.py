@@ -17,8 +17,8 @@ s_p = PREDICTION_SIGMA, the model's spread (its predicted gaps were off by a mea
 measurement does not resolve the error (e_m < 2 sigma) it bounds it: e = min(e_p, e_m + 2 sigma).
 
 Candidates are measured fastest first while they are predicted no slower than the pick,
-their per-scene cost (map builds) and their frame are predicted under PROBE_SCENE_SECONDS and
-PROBE_FRAME_SECONDS, and the probe's time (own_probe.PROBE_SECONDS) lasts.
+their per-scene cost (map builds) and their frame on the probe image are predicted under
+PROBE_SCENE_SECONDS and PROBE_FRAME_SECONDS, and the probe's time (own_probe.PROBE_SECONDS) lasts.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from .own_probe import PROBE_SCENE_SECONDS, PROBE_SECONDS, probe_scene
 
 #: the spread of the model's predicted errors, in log (module docstring)
 PREDICTION_SIGMA = 0.34
-#: a candidate whose frame (at the scene's size) is predicted slower than this is not probed
+#: a candidate whose frame on the probe image is predicted slower than this is not probed
 PROBE_FRAME_SECONDS = 2.0
 #: raise a method's unmeasured settings by its measured factor (method_factors); off only to
 #: judge it (cli.py auto-validate --method-factors off)
@@ -106,6 +106,8 @@ def measure(scene, preds: list, render, truth: GapProbe, probe: TruthProbe | Non
     when the method did not render itself (a fallback drew it): then it is skipped."""
     probe = TruthProbe() if probe is None else probe
     small = probe_scene(scene)
+    # the model's frame times go as the pixels: a frame on the probe image costs this fraction
+    shrink = (small.camera.width * small.camera.height) / (scene.camera.width * scene.camera.height)
     t0 = time.perf_counter()
     for p in sorted(preds, key=lambda p: p.seconds):
         k = p.key
@@ -114,8 +116,8 @@ def measure(scene, preds: list, render, truth: GapProbe, probe: TruthProbe | Non
         if p.scene_seconds > PROBE_SCENE_SECONDS:
             probe.skipped[k] = f"its per-scene cost is predicted {p.scene_seconds:.2g} s"
             continue
-        if p.seconds > PROBE_FRAME_SECONDS:
-            probe.skipped[k] = f"its frame is predicted {p.seconds:.2g} s"
+        if p.seconds * shrink > PROBE_FRAME_SECONDS:
+            probe.skipped[k] = f"its frame on the probe image is predicted {p.seconds * shrink:.2g} s"
             continue
         spent = probe.seconds + time.perf_counter() - t0
         if spent > seconds:
