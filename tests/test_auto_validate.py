@@ -274,12 +274,6 @@ def test_held_out_reduced_the_chosen_error_is_within_the_budget(reduced_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="not met by the full runs (README, auto): model 5 with the probe (the default) on the fifth "
-                          "held-out set 19 of 30 (63%; 17 of 30 without the probe), model 5 on the fourth 18 of 30, "
-                          "4.1 on the third 17 of 27; the misses are mostly settings that meet the budget at 0.4-1.0 x "
-                          "of it and are predicted over it (the gap decides: vpl chosen where shadowmap 256/16 or "
-                          "256 VPLs measure within it)",
-                   strict=False)
 def test_held_out_reduced_the_chosen_time_is_within_2x_of_brute_force(reduced_run):
     s, text = reduced_run
     assert s["time_ok_fraction"] >= 0.9, text
