@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from participating_media.core.analysis import auto_model, gap_probe, truth_probe
+from participating_media.core.analysis import auto_model, gap_probe, own_probe, truth_probe
 from participating_media.core.analysis.gap_probe import Measured
 from participating_media.core.evaluation import metrics
 from participating_media.core.model import builtin_scenes
@@ -180,6 +180,6 @@ def test_a_large_render_is_probed_on_the_small_image_at_its_cost_there():
     probe = truth_probe.measure(scene, preds, render, truth)
     shrink = 32 * 24 / (scene.camera.width * scene.camera.height)
     small = [p for p in preds if p.seconds * shrink <= truth_probe.PROBE_FRAME_SECONDS
-             and p.scene_seconds <= truth_probe.PROBE_SCENE_SECONDS]
+             and p.scene_seconds <= own_probe.PROBE_SCENE_SECONDS]
     assert {p.key for p in small} <= set(probe.measured) | {k for k, why in probe.skipped.items() if "probe time" in why}
     assert len(probe.measured) >= 3

@@ -108,23 +108,30 @@ def measure(scene, preds: list, render, probe: Probe | None = None, proxy=None,
         probe.own[proxy.key] = float(proxy.own)
         probe.devices.add(out[1])
     mask = metrics.medium_mask(probe.image)
-    for p in sorted(preds, key=lambda p: p.seconds):
-        k = p.key
-        if p.own is None or p.gap is None or k in probe.own:
-            continue
-        if p.scene_seconds > PROBE_SCENE_SECONDS:
-            probe.skipped[k] = f"its per-scene cost is predicted {p.scene_seconds:.2g} s"
-            continue
-        spent = probe.seconds + time.perf_counter() - t0
-        if spent > seconds:
-            probe.skipped[k] = f"probe time {spent:.2g} s over {seconds:g} s"
-            continue
-        out = render(small, p.method, p.params)
-        if out is None:
-            probe.skipped[k] = "it did not render itself here (a fallback, or not on this device)"
-            continue
-        probe.own[k] = metrics.rel_rmse(np.asarray(out[0]), probe.image, mask)
-        probe.devices.add(out[1])
-        probe.skipped.pop(k, None)
+    todo = [p for p in preds if p.own is not None and p.gap is not None and p.key not in probe.own]
+    for p, image in affordable_renders(small, todo, render, probe, seconds, t0):
+        probe.own[p.key] = metrics.rel_rmse(image, probe.image, mask)
     probe.seconds += time.perf_counter() - t0
     return probe
+
+
+def affordable_renders(small, preds: list, render, probe, seconds: float, t0: float, too_slow=None):
+    """(prediction, image) for each of ``preds``, fastest first, rendered on the probe scene
+    ``small`` while the probe can afford it: its per-scene cost under PROBE_SCENE_SECONDS, not
+    ``too_slow(p)`` (a reason, or None), the probe's time (``probe.seconds`` plus the time since
+    ``t0``) under ``seconds``, and the method rendered itself. Why a candidate was not rendered
+    goes to ``probe.skipped``, the device that rendered to ``probe.devices``."""
+    for p in sorted(preds, key=lambda p: p.seconds):
+        k = p.key
+        reason = f"its per-scene cost is predicted {p.scene_seconds:.2g} s" if p.scene_seconds > PROBE_SCENE_SECONDS \
+            else (too_slow(p) if too_slow is not None else None)
+        spent = probe.seconds + time.perf_counter() - t0
+        if reason is None and spent > seconds:
+            reason = f"probe time {spent:.2g} s over {seconds:g} s"
+        out = None if reason is not None else render(small, p.method, p.params)
+        if out is None:
+            probe.skipped[k] = reason or "it did not render itself here (a fallback, or not on this device)"
+            continue
+        probe.devices.add(out[1])
+        probe.skipped.pop(k, None)
+        yield p, np.asarray(out[0])

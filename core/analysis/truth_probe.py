@@ -18,7 +18,7 @@ measurement does not resolve the error (e_m < 2 sigma) it bounds it: e = min(e_p
 
 Candidates are measured fastest first while they are predicted no slower than the pick,
 their per-scene cost (map builds) and their frame on the probe image are predicted under
-PROBE_SCENE_SECONDS and PROBE_FRAME_SECONDS, and the probe's time (own_probe.PROBE_SECONDS) lasts.
+own_probe.PROBE_SCENE_SECONDS and PROBE_FRAME_SECONDS, and the probe's time (own_probe.PROBE_SECONDS) lasts.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .gap_probe import GapProbe, Measured, error_of
-from .own_probe import PROBE_SCENE_SECONDS, PROBE_SECONDS, probe_scene
+from .own_probe import PROBE_SECONDS, affordable_renders, probe_scene
 
 #: the spread of the model's predicted errors, in log (module docstring)
 PREDICTION_SIGMA = 0.34
@@ -109,26 +109,13 @@ def measure(scene, preds: list, render, truth: GapProbe, probe: TruthProbe | Non
     # the model's frame times go as the pixels: a frame on the probe image costs this fraction
     shrink = (small.camera.width * small.camera.height) / (scene.camera.width * scene.camera.height)
     t0 = time.perf_counter()
-    for p in sorted(preds, key=lambda p: p.seconds):
-        k = p.key
-        if k in probe.measured:
-            continue
-        if p.scene_seconds > PROBE_SCENE_SECONDS:
-            probe.skipped[k] = f"its per-scene cost is predicted {p.scene_seconds:.2g} s"
-            continue
-        if p.seconds * shrink > PROBE_FRAME_SECONDS:
-            probe.skipped[k] = f"its frame on the probe image is predicted {p.seconds * shrink:.2g} s"
-            continue
-        spent = probe.seconds + time.perf_counter() - t0
-        if spent > seconds:
-            probe.skipped[k] = f"probe time {spent:.2g} s over {seconds:g} s"
-            continue
-        out = render(small, p.method, p.params)
-        if out is None:
-            probe.skipped[k] = "it did not render itself here (a fallback, or not on this device)"
-            continue
-        probe.measured[k] = error_of(truth, np.asarray(out[0]))
-        probe.devices.add(out[1])
-        probe.skipped.pop(k, None)
+
+    def too_slow(p):
+        frame = p.seconds * shrink
+        return f"its frame on the probe image is predicted {frame:.2g} s" if frame > PROBE_FRAME_SECONDS else None
+
+    todo = [p for p in preds if p.key not in probe.measured]
+    for p, image in affordable_renders(small, todo, render, probe, seconds, t0, too_slow):
+        probe.measured[p.key] = error_of(truth, image)
     probe.seconds += time.perf_counter() - t0
     return probe
