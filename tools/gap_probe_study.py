@@ -40,11 +40,11 @@ ESTIMATORS = {"vpl": ("vpl", {"gather_steps": 16, "light_steps": 16, "steps": 64
               "lpv": ("lpv", {"cells": 16, "iterations": 8, "steps": 16})}
 
 
-def main(paths) -> None:
-    pipeline.load_blender_methods()
-    model = auto_model.load()
+def gapped_variants(paths):
+    """(run path, variant, measured gap, scene) for every variant of the saved runs ``paths``
+    with a measured gap in (0, 1)."""
     by_name = {v.name: v for v in validation.ALL_VARIANTS}
-    vdb, rows = None, []
+    vdb = None
     for path in paths:
         for entry in read_run(path).get("variants", []):
             v, gap = by_name[entry["name"]], entry.get("ms_gap")
@@ -52,15 +52,22 @@ def main(paths) -> None:
                 continue
             if v.base == "vdb" and vdb is None:
                 vdb = _vdb_medium(default_vdb())
-            scene = validation.build_variant(v, vdb if v.base == "vdb" else None)
-            single = pipeline.render(scene, SINGLE[0], "gpu", SINGLE[1]).image
-            row = {"run": Path(path).name, "name": v.name, "measured": gap,
-                   "model": auto_model.predicted_gap(model, analyse(scene))}
-            for tag, (method, params) in ESTIMATORS.items():
-                ms = pipeline.render(scene, method, "gpu", params).image
-                row[tag] = metrics.rel_rmse(single, ms, metrics.medium_mask(ms))
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+            yield path, v, gap, validation.build_variant(v, vdb if v.base == "vdb" else None)
+
+
+def main(paths) -> None:
+    pipeline.load_blender_methods()
+    model = auto_model.load()
+    rows = []
+    for path, v, gap, scene in gapped_variants(paths):
+        single = pipeline.render(scene, SINGLE[0], "gpu", SINGLE[1]).image
+        row = {"run": Path(path).name, "name": v.name, "measured": gap,
+               "model": auto_model.predicted_gap(model, analyse(scene))}
+        for tag, (method, params) in ESTIMATORS.items():
+            ms = pipeline.render(scene, method, "gpu", params).image
+            row[tag] = metrics.rel_rmse(single, ms, metrics.medium_mask(ms))
+        rows.append(row)
+        print(json.dumps(row), flush=True)
     for tag in ("model", *ESTIMATORS):
         logs = [abs(math.log(max(r[tag], 1e-4) / r["measured"])) for r in rows]
         print(f"{tag}: mean |log(estimate / measured gap)| {np.mean(logs):.3f} over {len(logs)} variants")

@@ -16,7 +16,8 @@ measured gap)| model 0.266 (median 0.171, worst 1.19), 16 spp 0.080 (0.050; 0.14
 variant, 1.18 s most), 32 spp 0.050 (0.030, worst 0.39 on the thin clouds, whose trace noise is
 near their gap; 0.21 s, 2.24 s most), 128 spp 0.022 (0.014, worst 0.14; 0.71 s, 8.83 s most on
 the room). Built into auto as core/analysis/gap_probe.py (32-spp traces until the noise is
-under half the gap).
+under half the gap). On the seventh set's 22 variants, which the gap probe's design never saw:
+model 0.294, 32 spp 0.050 (0.25 s median, 1.64 s most).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from cli import load_package
 load_package()
 
 import numpy as np
-from participating_media.commands.auto_validate import _vdb_medium, default_vdb, read_run
+from gap_probe_study import gapped_variants
 from participating_media.core.analysis import auto_model, validation
 from participating_media.core.analysis.scene_features import analyse
 from participating_media.core.evaluation import metrics
@@ -60,27 +61,19 @@ def main() -> None:
     a = ap.parse_args()
     paths = a.runs or sorted(str(p) for p in Path("docs/auto").glob("validation_run*.json"))
     model = auto_model.load()
-    by_name = {v.name: v for v in validation.ALL_VARIANTS}
-    vdb, rows = None, []
-    for path in paths:
-        for entry in read_run(path).get("variants", []):
-            v, gap = by_name[entry["name"]], entry.get("ms_gap")
-            if not gap or not 0 < gap < 1:
-                continue
-            if v.base == "vdb" and vdb is None:
-                vdb = _vdb_medium(default_vdb())
-            scene = validation.build_variant(v, vdb if v.base == "vdb" else None)
+    rows = []
+    for path, v, gap, scene in gapped_variants(paths):
+        t = time.perf_counter()
+        single, _ = path_reference.single_part(scene, 0.005)  # the hybrid trace reuses it
+        row = {"run": Path(path).name, "name": v.name, "measured": gap, "single_s": time.perf_counter() - t,
+               "model": auto_model.predicted_gap(model, analyse(scene))}
+        for spp in a.spp:
             t = time.perf_counter()
-            single, _ = path_reference.single_part(scene, 0.005)  # the hybrid trace reuses it
-            row = {"run": Path(path).name, "name": v.name, "measured": gap, "single_s": time.perf_counter() - t,
-                   "model": auto_model.predicted_gap(model, analyse(scene))}
-            for spp in a.spp:
-                t = time.perf_counter()
-                g, raw, noise = traced_gap(scene, spp, single)
-                row[f"pt{spp}"], row[f"pt{spp}_raw"], row[f"pt{spp}_noise"] = g, raw, noise
-                row[f"pt{spp}_s"] = time.perf_counter() - t
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+            g, raw, noise = traced_gap(scene, spp, single)
+            row[f"pt{spp}"], row[f"pt{spp}_raw"], row[f"pt{spp}_noise"] = g, raw, noise
+            row[f"pt{spp}_s"] = time.perf_counter() - t
+        rows.append(row)
+        print(json.dumps(row), flush=True)
     for tag in ("model", *(f"pt{s}" for s in a.spp)):
         logs = [abs(math.log(max(r[tag], 1e-4) / r["measured"])) for r in rows]
         secs = [r.get(f"{tag}_s", 0.0) for r in rows]
