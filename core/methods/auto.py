@@ -54,11 +54,12 @@ class Choice:
     met: bool
     why: str
     rejected: list = field(default_factory=list)
-    probe: dict | None = None  # own_probe.Probe.to_json() when own errors were measured
+    probe: dict | None = None  # truth_probe.TruthProbe (or own_probe.Probe) .to_json() when candidates were measured
     gap: dict | None = None  # gap_probe.GapProbe.to_json() when the gap was measured
 
     def info(self) -> dict:
-        """What a render reports: chosen, predicted, why (and the probe, when there was one)."""
+        """What a render reports: chosen, predicted, why (and the probe and the measured gap,
+        when there were)."""
         out = {"chosen": {"method": self.method, "params": self.params},
                "predicted": {"error": self.predicted_error, "seconds": self.predicted_seconds,
                              "budget_met": self.met},
