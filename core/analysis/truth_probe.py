@@ -18,7 +18,10 @@ measurement does not resolve the error (e_m < 2 sigma) it bounds it: e = min(e_p
 
 Candidates are measured fastest first while they are predicted no slower than the pick,
 their per-scene cost (map builds) and their frame on the probe image are predicted under
-own_probe.PROBE_SCENE_SECONDS and PROBE_FRAME_SECONDS, and the probe's time (own_probe.PROBE_SECONDS) lasts.
+own_probe.PROBE_SCENE_SECONDS and PROBE_FRAME_SECONDS, and the probe's time
+(own_probe.PROBE_SECONDS) lasts. The slow settings left unmeasured keep their predictions,
+raised by their method's factor where its measured settings came out worse than predicted
+(``method_factors``).
 """
 
 from __future__ import annotations
