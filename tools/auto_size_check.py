@@ -8,6 +8,10 @@ full solution at that size beyond its noise: right when within the budget, or wh
 budget is not met. No brute force (too slow at this size): time is not judged.
 
     nice -n 5 .venv/bin/python tools/auto_size_check.py [--width 64] [--variants NAME ...]
+
+Measured (session 8, load 1-2): at 64 px, fog_07_g06, smoke_13_g03_bright, shafts_g03_dark,
+vdb_dense_g03: right 8 of 8 (5 min); at 128 px, the first three: 6 of 6 (7 min), vpl 256 on the
+smoke 11.5% at the probe's 32 px, 14.2% at 64, 18.6% at 128 (README, auto).
 """
 
 from __future__ import annotations
