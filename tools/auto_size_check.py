@@ -68,7 +68,7 @@ def main() -> None:
             row = {"variant": name, "size": [scene.camera.width, scene.camera.height], "budget": budget,
                    "chosen": key, "predicted": c.predicted_error, "met": c.met, "measured": err,
                    "probe_measured": probe["error"] if probe else None, "noise_floor": floor,
-                   "reference_seconds": ref_s, "right": err <= budget or not c.met, "device": r.device}
+                   "reference_seconds": ref_s, "reference_spp": info.get("spp"), "right": err <= budget or not c.met, "device": r.device}
             rows.append(row)
             print(json.dumps(row), flush=True)
     right = sum(r["right"] for r in rows)
