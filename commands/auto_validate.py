@@ -53,10 +53,10 @@ def add_parser(sub):
     p.add_argument("--rounds", type=int, default=PAIR_ROUNDS,
                    help="interleaved rounds re-timing auto's choice against the brute-force cheapest")
     p.add_argument("--probe", choices=("on", "own", "off"), default="on",
-                   help="on: auto measures on each variant the gap (its gap_probe parameter) and its "
-                        "single-scattering candidates' own errors (its probe parameter) before choosing, as by "
-                        "default; own: the own errors only, as s8 was judged; off: the model's predictions alone, "
-                        "as the sets before s8 were judged")
+                   help="on: auto measures on each variant the gap by a short path trace (its gap_probe "
+                        "parameter) and its candidates against that trace (its probe parameter) before choosing, as "
+                        "by default; own: session 7's probe, the single-scattering candidates' own errors, as s8 was "
+                        "judged; off: the model's predictions alone, as the sets before s8 were judged")
     p.add_argument("--method-factors", choices=("on", "off"), default="on",
                    help="with the truth probe: raise a method's unmeasured settings by the factor its measured "
                         "ones are off (core/analysis/truth_probe.py method_factors; on by default)")
@@ -114,9 +114,9 @@ def selected(names, which: str = "s4"):
     return [by_name[n] for n in names]
 
 
-#: whether auto measures its single-scattering candidates' own errors on the scene (its
-#: ``probe`` parameter, core/analysis/own_probe.py) and the gap (``gap_probe``,
-#: core/analysis/gap_probe.py) in this run's choices (--probe)
+#: whether auto measures candidates on the scene (its ``probe`` parameter: against the gap
+#: probe's trace, core/analysis/truth_probe.py, or their own errors, own_probe.py) and the gap
+#: (``gap_probe``, core/analysis/gap_probe.py) in this run's choices (--probe)
 PROBE = {"on": True, "gap": True}
 
 
