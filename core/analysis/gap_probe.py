@@ -27,11 +27,12 @@ image c: with S exact and F^ = S + M^ the trace (M^ unbiased for the higher orde
 variance s^2), over the medium's pixels and channels,
 
     ||c - F||^2 = ||c - S||^2 - 2 <c - S, M> + ||M||^2
-    e^2 = (||c - S||^2 - 2 <c - S, M^> + ||M^||^2 - sum s^2) / (||F^||^2 - sum s^2)
+    e^2 = (||c - F^||^2 - sum s^2) / (||F^||^2 - sum s^2)
 
-every term unbiased: the trace's noise enters only linearly through <c - S, M^> and, shared by
-all candidates, through ||M^||^2 - sum s^2 (the gap). Its standard deviation, from the same
-variances, says whether a measurement can decide a budget (``Measured.sigma``).
+every term of the expansion unbiased with M^ for M: the trace's noise enters only linearly
+through <c - S, M^> and, shared by all candidates, through ||M^||^2 - sum s^2 (the gap). Its
+standard deviation, from the same variances, says whether a measurement can decide a budget
+(``Measured.sigma``).
 
 What it cannot see: the gap at a larger size than the probe's (the higher orders are smooth,
 so it changes little with resolution; single scattering's fine detail does not enter it), and a
@@ -107,27 +108,23 @@ class Measured:
 
 
 def _terms(single, full, var, mask, image=None) -> tuple:
-    """(||c - S||^2, <c - S, M^>, ||M^||^2 - sum s^2, ||F^||^2 - sum s^2, Var of the numerator)
-    over the mask, c = image (S when None)."""
-    S, F, v = single[..., :3][mask], full[..., :3][mask], var[mask]
-    M = F - S
-    d = np.zeros_like(S) if image is None else np.asarray(image, np.float64)[..., :3][mask] - S
+    """(||c - F^||^2 - sum s^2, ||F^||^2 - sum s^2, the variance of the first) over the mask,
+    c = image (S when None: the first is then ||M^||^2 - sum s^2, the gap's)."""
+    F, v = full[..., :3][mask], var[mask]
+    c = single[..., :3][mask] if image is None else np.asarray(image, np.float64)[..., :3][mask]
+    r = c - F  # = (c - S) - M^
     sv = float(v.sum())
-    num_m = float((M * M).sum()) - sv
     den = max(float((F * F).sum()) - sv, 0.5 * float((F * F).sum()), 1e-30)  # 1e-30: a black image
-    # numerator n = |d|^2 - 2 <d, M^> + |M^|^2 - sum s^2 = |d - M^|^2 - sum s^2: its variance,
-    # with M^ = M + noise of variance s^2 per element (Gaussian), about sum 4 (d - M)^2 s^2 + 2 s^4
-    r = d - M
-    var_num = float((4.0 * r * r * v + 2.0 * v * v).sum())
-    return float((d * d).sum()), float((d * M).sum()), num_m, den, var_num
+    # with M^ = M + noise of variance s^2 per element (Gaussian), the variance of |r|^2 - sum s^2
+    # is about sum 4 (c - F)^2 s^2 + 2 s^4
+    return float((r * r).sum()) - sv, den, float((4.0 * r * r * v + 2.0 * v * v).sum())
 
 
 def error_of(probe: GapProbe, image) -> Measured:
     """``image`` (the candidate on the probe scene, H x W x 3+) against the traced full solution:
     the relative RMSE beyond the trace's noise (module docstring) and its standard deviation."""
-    mask = probe.mask if probe.mask.any() else np.ones(probe.mask.shape, bool)
-    dd, dm, mm, den, var_num = _terms(probe.single, probe.full, probe.var, mask, image)
-    e2 = max(0.0, (dd - 2.0 * dm + mm) / den)
+    num, den, var_num = _terms(probe.single, probe.full, probe.var, probe.mask, image)
+    e2 = max(0.0, num / den)
     e = math.sqrt(e2)
     sigma_e2 = math.sqrt(var_num) / den
     # e = sqrt(e^2): d e = d e^2 / (2 e), bounded by sqrt(sigma) where e is near 0
@@ -149,25 +146,25 @@ def measure(scene, seconds: float = GAP_SECONDS, width: int = PROBE_WIDTH, predi
         return GapProbe(0.0, 0.0, 0.0, 0, time.perf_counter() - t0, cam.width, cam.height, predicted)
     params = dict(path_reference.METHOD.defaults, spp=PASS_SPP, target_noise=0.0, min_spp=2)
     single, _ = path_reference.single_part(small, float(params["single_tol"]))  # the trace's own S
-    total = var = None
+    total = var = mask = None
     spp = k = 0
     while True:
         img, info = path_reference.render(small, dict(params, seed=SEED + k))
         w = float(info["spp"])
         rgb, se2 = np.asarray(img, np.float64)[..., :3], np.asarray(info["stderr"], np.float64) ** 2
-        if total is None:
+        if total is None:  # alpha is deterministic (a march, not traced): the mask of the first trace
             total, var, alpha = rgb, se2, img[..., 3]
+            mask = path_reference.medium_mask(alpha)
+            mask = mask if mask.any() else np.ones(mask.shape, bool)
         else:  # the mean of the traces, weighted by their samples; its standard error
             total = (total * spp + rgb * w) / (spp + w)
             var = (var * spp**2 + se2 * w**2) / (spp + w) ** 2
         spp, k = spp + int(w), k + 1
-        mask = path_reference.medium_mask(alpha)
         noise = path_reference.noise_level(total.reshape(-1, 3), np.sqrt(var).reshape(-1, 3), mask.reshape(-1))
         full = np.concatenate([total, alpha[..., None]], axis=-1)
-        raw = metrics.rel_rmse(single, full, mask)
-        m = mask if mask.any() else np.ones(mask.shape, bool)
-        _, _, mm, den, _ = _terms(single, full, var, m)
-        gap = math.sqrt(max(0.0, mm / den))
+        num, den, _ = _terms(single, full, var, mask)
+        gap = math.sqrt(max(0.0, num / den))
         if _done(gap, noise, spp, time.perf_counter() - t0, seconds):
+            raw = metrics.rel_rmse(single, full, mask)
             return GapProbe(gap, float(raw), float(noise), spp, time.perf_counter() - t0, cam.width, cam.height,
-                            predicted, np.asarray(single, np.float64), full, var, m)
+                            predicted, np.asarray(single, np.float64), full, var, mask)

@@ -128,6 +128,14 @@ _PROBES: dict = {}  # (scene fingerprint, model id) -> own_probe.Probe, the last
 PROBE_ROUNDS = 4
 
 
+def _remember(cache: dict, key, value, most: int = 16):
+    """``cache[key] = value``, the oldest entry dropped once it holds ``most``; returns value."""
+    if key not in cache and len(cache) >= most:
+        cache.pop(next(iter(cache)))
+    cache[key] = value
+    return value
+
+
 def probed(scene, preds: list, budget: float, safety: float, render, model_key, truth=None) -> tuple:
     """(predictions with measured errors, the probe): the candidates predicted no slower than
     the current pick are measured on the scene (``render`` the caller's renderer), the pick
@@ -135,50 +143,42 @@ def probed(scene, preds: list, budget: float, safety: float, render, model_key, 
     (the gap probe's trace, gap_probe.GapProbe) every candidate against all orders
     (truth_probe.measure), else the single-scattering ones' own errors (own_probe.measure).
     The probe is kept per scene, so every budget shares it."""
-    if truth is not None:
-        return _truth_probed(scene, preds, budget, safety, render, model_key, truth)
-    from ..analysis import own_probe
+    from ..analysis import own_probe, truth_probe
 
-    fp = (scene.fingerprint(), model_key)
-    probe = _PROBES.get(fp) or own_probe.Probe()
-    proxy = own_probe.proxy_of(preds)
+    if truth is not None:
+        fp = (scene.fingerprint(), model_key, "truth")
+        probe = _PROBES.get(fp) or truth_probe.TruthProbe()
+
+        def eligible(p):
+            return True
+
+        def step(todo, probe):
+            return truth_probe.measure(scene, todo, render, truth, probe)
+    else:
+        fp = (scene.fingerprint(), model_key)
+        probe = _PROBES.get(fp) or own_probe.Probe()
+        proxy = own_probe.proxy_of(preds)
+
+        def eligible(p):
+            return p.own is not None and proxy is not None
+
+        def step(todo, probe):
+            return own_probe.measure(scene, todo, render, probe, proxy)
     cur = probe.apply(preds)
     for _ in range(PROBE_ROUNDS):
         pick, _ = select(cur, budget, safety)
-        todo = [p for p in cur if p.own is not None and not p.measured and p.key not in probe.skipped
+        todo = [p for p in cur if eligible(p) and not p.measured and p.key not in probe.skipped
                 and p.seconds <= pick.seconds]
-        if not todo or proxy is None:
+        if not todo:
             break
-        probe = own_probe.measure(scene, todo, render, probe, proxy)
+        probe = step(todo, probe)
         cur = probe.apply(preds)
-        if probe.proxy is None:  # the proxy did not render here: nothing can be measured against it
+        if truth is None and probe.proxy is None:  # the own errors' proxy did not render: nothing to measure against
             break
-    if len(_PROBES) >= 16:
-        _PROBES.pop(next(iter(_PROBES)))
-    _PROBES[fp] = probe
-    return cur, probe
+    return cur, _remember(_PROBES, fp, probe)
 
 
 _GAPS: dict = {}  # scene fingerprint -> gap_probe.GapProbe, the last few
-
-
-def _truth_probed(scene, preds, budget, safety, render, model_key, truth) -> tuple:
-    from ..analysis import truth_probe
-
-    fp = (scene.fingerprint(), model_key, "truth")
-    probe = _PROBES.get(fp) or truth_probe.TruthProbe()
-    cur = probe.apply(preds)
-    for _ in range(PROBE_ROUNDS):
-        pick, _ = select(cur, budget, safety)
-        todo = [p for p in cur if not p.measured and p.key not in probe.skipped and p.seconds <= pick.seconds]
-        if not todo:
-            break
-        probe = truth_probe.measure(scene, todo, render, truth, probe)
-        cur = probe.apply(preds)
-    if len(_PROBES) >= 16:
-        _PROBES.pop(next(iter(_PROBES)))
-    _PROBES[fp] = probe
-    return cur, probe
 
 
 def measured_gap(scene, model: dict, features):
@@ -190,11 +190,7 @@ def measured_gap(scene, model: dict, features):
     if predicted is None:
         return None
     fp = scene.fingerprint()
-    if fp not in _GAPS:
-        if len(_GAPS) >= 16:
-            _GAPS.pop(next(iter(_GAPS)))
-        _GAPS[fp] = gap_probe.measure(scene, predicted=predicted)
-    return _GAPS[fp]
+    return _GAPS[fp] if fp in _GAPS else _remember(_GAPS, fp, gap_probe.measure(scene, predicted=predicted))
 
 
 def _choose(scene, budget: float, model: dict | None = None, render=None, gap_on: bool = False) -> Choice:
@@ -254,9 +250,7 @@ def choose(scene, params: dict, model: dict | None = None, render=None) -> Choic
     if render is None and probe_on and (key[0], budget, True, gap_on) in _CHOICES:
         return _CHOICES[(key[0], budget, True, gap_on)]  # check() after the pipeline's probed choice: the same one
     if key not in _CHOICES:
-        if len(_CHOICES) >= 16:
-            _CHOICES.pop(next(iter(_CHOICES)))
-        _CHOICES[key] = _choose(scene, budget, None, render, gap_on)
+        _remember(_CHOICES, key, _choose(scene, budget, None, render, gap_on))
     return _CHOICES[key]
 
 
